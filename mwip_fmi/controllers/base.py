@@ -1,0 +1,68 @@
+"""Common controller interface and the sliding-mode law shared by SMC1 and SMC2."""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, NamedTuple
+
+from ..dynamics import compact
+from ..params import PlantParams
+
+
+class Measured(NamedTuple):
+    """What a controller reads: the measured (possibly noisy) plant signals."""
+
+    th_w: float
+    th_b: float
+    dth_w: float
+    dth_b: float
+
+
+class ControlOutput(NamedTuple):
+    """Motor torque and the controller's diagnostic (sliding variable s, or LQR error)."""
+
+    tau: float
+    s: float
+
+
+class Controller(ABC):
+    """A sampled controller: ``output`` is a pure function of time, measurement and memory."""
+
+    name: str = "controller"
+    diagnostic: str = "s"
+
+    def __init__(self, nominal: PlantParams) -> None:
+        if nominal.alpha != 0.0:
+            raise ValueError("the controllers' nominal model assumes flat ground (alpha = 0)")
+        self.nominal = nominal
+
+    @abstractmethod
+    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+        """tau and the diagnostic at time ``t`` for measurement ``y``."""
+
+    def advance(self, h: float, dth_w_ref: float) -> None:
+        """Update the controller memory over one communication step (none by default)."""
+
+    def memory(self) -> dict[str, Any]:
+        return {}
+
+    def set_memory(self, memory: dict[str, Any]) -> None:
+        pass
+
+
+def sat(v: float) -> float:
+    """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v)."""
+    return 1.0 if v > 1.0 else -1.0 if v < -1.0 else v
+
+
+def smc_torque(nominal: PlantParams, x1: float, x2: float, x3: float, w: float, v: float,
+               s: float, beta: float, eta: float, F_gain: float, phi: float) -> float:
+    """The sliding-mode law shared by (15) and (38).
+
+    With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
+    f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
+    tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^).
+    """
+    cm = compact(nominal, x1, x2, x3)
+    f = (cm.a + w * cm.b) / cm.Mbar
+    k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
+    return (cm.a + w * cm.b - cm.Mbar * v + cm.Mbar * k * sat(s / phi)) / (w * cm.M2 - cm.M1)

@@ -1,0 +1,70 @@
+"""LQR baseline designed on the linearised nominal flat-ground model (Section V)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..dynamics import compact
+from ..equilibria import holding_torque, x_hat_star
+from ..params import NOMINAL, LQRParams, PlantParams
+from .base import ControlOutput, Controller, Measured
+
+
+def reduced_derivative(p: PlantParams, x: np.ndarray, tau: float) -> np.ndarray:
+    """dx/dt of the reduced state x = (x1, x2, x3), eq. (10)."""
+    cm = compact(p, float(x[0]), float(x[1]), float(x[2]))
+    return np.array([x[2], (cm.M2 * tau - cm.b) / cm.Mbar, (-cm.M1 * tau - cm.a) / cm.Mbar])
+
+
+def linearize(p: PlantParams, x_eq: np.ndarray, tau_eq: float, eps: float = 1e-6
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A, B of dx/dt about (x_eq, tau_eq), by central differences (error O(eps^2))."""
+    A = np.empty((3, 3))
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        A[:, j] = (reduced_derivative(p, x_eq + d, tau_eq) - reduced_derivative(p, x_eq - d, tau_eq)) / (2 * eps)
+    B = (reduced_derivative(p, x_eq, tau_eq + eps) - reduced_derivative(p, x_eq, tau_eq - eps)) / (2 * eps)
+    return A, B.reshape(3, 1)
+
+
+def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous LQR gain K (u = -K x) and the Riccati solution P (python-control's naming)."""
+    from scipy.linalg import solve_continuous_are
+
+    P = solve_continuous_are(A, B, Q, R)
+    return np.linalg.solve(R, B.T @ P), P
+
+
+class LQR(Controller):
+    """tau = tau^* - K (x - x^*), K from the nominal linearisation about x^* (6).
+
+    The design is redone whenever the reference changes; the diagnostic is the
+    velocity error dth_w - dth_w*.
+    """
+
+    name = "lqr"
+    diagnostic = "e"
+
+    def __init__(self, weights: LQRParams = LQRParams(), nominal: PlantParams = NOMINAL) -> None:
+        super().__init__(nominal)
+        self.weights = weights
+        self._design_ref: float | None = None
+
+    def design(self, dth_w_ref: float) -> None:
+        """Linearise the nominal model at x^*(dth_w_ref) and solve the Riccati equation."""
+        w = self.weights
+        self.x_eq = np.array(x_hat_star(self.nominal, dth_w_ref))
+        self.tau_eq = holding_torque(self.nominal, dth_w_ref)
+        self.A, self.B = linearize(self.nominal, self.x_eq, self.tau_eq)
+        Q = np.diag([w.q_th_b, w.q_dth_w, w.q_dth_b])
+        self.K, _ = lqr(self.A, self.B, Q, np.array([[w.r_tau]]))
+        self._k = tuple(float(v) for v in self.K.ravel())
+        self._xe = tuple(float(v) for v in self.x_eq)
+        self._design_ref = dth_w_ref
+
+    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+        if dth_w_ref != self._design_ref:
+            self.design(dth_w_ref)
+        k, xe = self._k, self._xe
+        tau = self.tau_eq - (k[0] * (y.th_b - xe[0]) + k[1] * (y.dth_w - xe[1]) + k[2] * (y.dth_b - xe[2]))
+        return ControlOutput(tau, y.dth_w - dth_w_ref)

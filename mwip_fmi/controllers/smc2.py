@@ -1,0 +1,45 @@
+"""Second sliding-mode velocity controller, SMC2: eq. (32)-(38)."""
+from __future__ import annotations
+
+from typing import Any
+
+from ..params import NOMINAL, PlantParams, SMC2Params
+from .base import ControlOutput, Controller, Measured, smc_torque
+
+
+class SMC2(Controller):
+    """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32) with z3 = th_w - integral of dth_w*; tau from (38).
+
+    The controller memory is ``th_w_ref``, the integral of the velocity reference, so
+    that a time-varying reference is handled; for a constant one it equals dth_w* t.
+    The z3 term acts as the integral part of a PID and removes the steady error.
+    """
+
+    name = "smc2"
+
+    def __init__(self, gains: SMC2Params = SMC2Params(), nominal: PlantParams = NOMINAL,
+                 th_w_ref0: float = 0.0) -> None:
+        super().__init__(nominal)
+        self.gains = gains
+        self.th_w_ref = th_w_ref0
+
+    def z(self, y: Measured, dth_w_ref: float) -> tuple[float, float, float, float]:
+        """z = [th_b, th_b', th_w - th_w_ref, th_w' - dth_w*] (32)."""
+        return (y.th_b, y.dth_b, y.th_w - self.th_w_ref, y.dth_w - dth_w_ref)
+
+    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+        g = self.gains
+        z1, z2, z3, z4 = self.z(y, dth_w_ref)
+        s = g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4
+        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.mu3, v=g.mu1 * z2 + g.mu2 * z4,
+                         s=s, beta=g.beta2, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
+        return ControlOutput(tau, s)
+
+    def advance(self, h: float, dth_w_ref: float) -> None:
+        self.th_w_ref += dth_w_ref * h
+
+    def memory(self) -> dict[str, Any]:
+        return {"th_w_ref": self.th_w_ref}
+
+    def set_memory(self, memory: dict[str, Any]) -> None:
+        self.th_w_ref = float(memory["th_w_ref"])

@@ -1,0 +1,78 @@
+"""Seeded Gaussian disturbances of Table III and their sampling rules.
+
+The paper does not say how its random quantities evolve in time.  Our reading
+(each part can be switched off):
+
+* ``D_w``, ``D_b``: drawn **once per run** from N(mean, variance), clipped at 0
+  (negative damping is not physical; with variance 0.03, D_b < 0 would occur in
+  28 % of draws).
+* ``tau1``: one amplitude drawn once per run from N(tau1_mean, tau1_var), applied
+  on ``tau1_t_on <= t < tau1_t_off`` (evaluated at each communication step's start).
+* measurement noise on th_b, dth_w, dth_b: a new N(0, var) triple every
+  ``noise_period`` seconds (sample index floor(t / noise_period)), held in between;
+  th_w is measured without noise (Table III lists none for it).
+
+The random stream does not depend on the switches or on the step size: the
+per-run values are always drawn first, in the order D_w, D_b, tau1; then one
+noise triple per noise sample index, skipped indices included.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .params import DisturbanceParams, PlantParams
+
+# Tolerance on event times: communication points t0 + k h carry rounding errors of
+# order 1e-13; 1e-9 s keeps window edges and sample indices unambiguous.
+TIME_EPS = 1e-9
+
+
+class Disturbances:
+    """The realisation of Table III for one run."""
+
+    def __init__(self, dist: DisturbanceParams, plant: PlantParams) -> None:
+        self.params = dist
+        self.rng = np.random.default_rng(dist.seed)
+        z = self.rng.standard_normal(3)
+        if dist.damping_random:
+            self.D_w = max(0.0, plant.D_w + math.sqrt(dist.D_w_var) * float(z[0]))
+            self.D_b = max(0.0, plant.D_b + math.sqrt(dist.D_b_var) * float(z[1]))
+        else:
+            self.D_w, self.D_b = plant.D_w, plant.D_b
+        self.tau1_amplitude = dist.tau1_mean + math.sqrt(dist.tau1_var) * float(z[2])
+        self._sd = (math.sqrt(dist.noise_var_th_b), math.sqrt(dist.noise_var_dth_w),
+                    math.sqrt(dist.noise_var_dth_b))
+        self.noise_index = -1
+        self.noise = (0.0, 0.0, 0.0)
+
+    def tau1(self, t: float) -> float:
+        """Disturbance torque on the body at time t (held over a step)."""
+        p = self.params
+        if p.tau1_on and p.tau1_t_on <= t + TIME_EPS < p.tau1_t_off:
+            return self.tau1_amplitude
+        return 0.0
+
+    def measurement_noise(self, t: float) -> tuple[float, float, float]:
+        """Noise on (th_b, dth_w, dth_b) at time t; draws the samples up to t's index."""
+        if not self.params.noise_on:
+            return (0.0, 0.0, 0.0)
+        k = math.floor((t + TIME_EPS) / self.params.noise_period)
+        if k > self.noise_index:
+            n = k - self.noise_index if self.noise_index >= 0 else 1
+            z = self.rng.standard_normal((n, 3))[-1]
+            self.noise = tuple(float(s * v) for s, v in zip(self._sd, z))  # type: ignore[assignment]
+            self.noise_index = k
+        return self.noise
+
+    def get_state(self) -> dict[str, Any]:
+        """JSON-serialisable hidden state (RNG position and the held noise sample)."""
+        return {"rng": self.rng.bit_generator.state, "noise_index": self.noise_index,
+                "noise": list(self.noise)}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.noise_index = int(state["noise_index"])
+        self.noise = tuple(float(v) for v in state["noise"])  # type: ignore[assignment]

@@ -1,0 +1,98 @@
+"""MWIP dynamics: eq. (1)-(3) and the compact form (8)-(10).
+
+State ``q = (th_w, th_b, dth_w, dth_b)``.  The paper's reduced state is
+``x = (x1, x2, x3) = (th_b, dth_w, dth_b)``.  Everything here works on plain
+floats: the functions run inside the FMUs at every RK4 stage, where numpy's
+per-call overhead on 2x2 systems would dominate.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .params import PlantParams
+
+State = tuple[float, float, float, float]
+
+
+class Compact(NamedTuple):
+    """The paper's functions at one state, eq. (8)-(10)."""
+
+    a: float
+    b: float
+    M1: float
+    M2: float
+    Mbar: float
+
+
+def coupling(p: PlantParams, x1: float) -> float:
+    """c = m12 cos(x1 + alpha), the off-diagonal mass-matrix entry of (1)."""
+    return p.m12 * math.cos(x1 + p.alpha)
+
+
+def forces(p: PlantParams, x1: float, x2: float, x3: float) -> tuple[float, float]:
+    """F2, F3: the non-input right-hand sides of (1) without tau1 (see MODEL.md)."""
+    F2 = -p.D_w * x2 + p.D_b * (x3 - x2) + p.m12 * x3 * x3 * math.sin(x1 + p.alpha) - p.Mt
+    F3 = -p.D_b * (x3 - x2) + p.G_b * math.sin(x1)
+    return F2, F3
+
+
+def compact(p: PlantParams, x1: float, x2: float, x3: float) -> Compact:
+    """a(x), b(x), M1, M2, Mbar of eq. (8)-(10).
+
+    ``Mbar x2' + b = M2 tau`` and ``Mbar x3' + a = -M1 tau``.
+    """
+    c = coupling(p, x1)
+    F2, F3 = forces(p, x1, x2, x3)
+    return Compact(
+        a=c * F2 - p.m11 * F3,
+        b=c * F3 - p.m22 * F2,
+        M1=p.m11 + c,
+        M2=p.m22 + c,
+        Mbar=p.m11 * p.m22 - c * c,
+    )
+
+
+def accelerations(p: PlantParams, q: State, tau: float, tau1: float = 0.0) -> tuple[float, float]:
+    """(th_w'', th_b'') from eq. (1): the 2x2 mass matrix solved by Cramer's rule.
+
+    ``tau1`` is the external torque on the body (wind), unknown to the controllers.
+    """
+    _, x1, x2, x3 = q
+    c = coupling(p, x1)
+    F2, F3 = forces(p, x1, x2, x3)
+    rhs1 = tau + F2
+    rhs2 = -tau + F3 + tau1
+    det = p.m11 * p.m22 - c * c
+    return (p.m22 * rhs1 - c * rhs2) / det, (p.m11 * rhs2 - c * rhs1) / det
+
+
+def derivative(p: PlantParams, q: State, tau: float, tau1: float = 0.0) -> State:
+    """dq/dt for q = (th_w, th_b, dth_w, dth_b), eq. (1)/(3)."""
+    ddw, ddb = accelerations(p, q, tau, tau1)
+    return (q[2], q[3], ddw, ddb)
+
+
+def rk4_step(p: PlantParams, q: State, h: float, tau: float, tau1: float = 0.0,
+             substeps: int = 1) -> State:
+    """Integrate dq/dt over ``h`` with ``tau`` and ``tau1`` held, classical RK4."""
+    dt = h / substeps
+    for _ in range(substeps):
+        k1 = derivative(p, q, tau, tau1)
+        k2 = derivative(p, _axpy(q, 0.5 * dt, k1), tau, tau1)
+        k3 = derivative(p, _axpy(q, 0.5 * dt, k2), tau, tau1)
+        k4 = derivative(p, _axpy(q, dt, k3), tau, tau1)
+        q = tuple(q[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4))
+    return q  # type: ignore[return-value]
+
+
+def _axpy(q: State, a: float, k: State) -> State:
+    return (q[0] + a * k[0], q[1] + a * k[1], q[2] + a * k[2], q[3] + a * k[3])
+
+
+def energy(p: PlantParams, q: State) -> float:
+    """Mechanical energy T + V (body CoG and slope potential), conserved when D = tau = tau1 = 0."""
+    th_w, th_b, dw, db = q
+    T = 0.5 * (p.m11 * dw * dw + 2.0 * coupling(p, th_b) * dw * db + p.m22 * db * db)
+    V = p.G_b * math.cos(th_b) + (p.m_b + p.m_w) * p.g * p.r * th_w * math.sin(p.alpha)
+    return T + V

@@ -1,0 +1,131 @@
+"""The stateful MWIP plant: dynamics + disturbances + measurement + fall detection.
+
+One class used by the plant FMU and by the in-process reference simulator, so both
+run the same floating-point operations.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .controllers.base import Measured
+from .disturbances import Disturbances
+from .dynamics import State, derivative, rk4_step
+from .params import ACTUAL, DisturbanceParams, InitialState, PlantParams
+
+FALL_ANGLE = math.pi / 2
+"""|th_b| at which the body has fallen (90 deg)."""
+
+
+class StepError(ValueError):
+    """A step that cannot be taken (bad step size or input); names the culprit."""
+
+
+@dataclass
+class StepReport:
+    ok: bool
+    message: str = ""
+
+
+class Plant:
+    """MWIP with the actual parameters, Table III disturbances and measurement noise.
+
+    ``integrator`` is "rk4" (fixed step, ``substeps`` per communication step) or
+    "scipy" (DOP853 per step, rtol 1e-11: the high-accuracy reference).
+    """
+
+    def __init__(self, params: PlantParams = ACTUAL, dist: DisturbanceParams = DisturbanceParams(),
+                 init: InitialState = InitialState(), substeps: int = 1, t0: float = 0.0,
+                 integrator: str = "rk4") -> None:
+        if integrator not in ("rk4", "scipy"):
+            raise ValueError(f"integrator must be 'rk4' or 'scipy', not {integrator!r}")
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise StepError(f"substeps = {substeps!r} must be an integer >= 1")
+        self.nominal_params = params
+        self.dist = Disturbances(dist, params)
+        self.params = params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b)
+        self.substeps = substeps
+        self.integrator = integrator
+        self.t = float(t0)
+        self.q: State = init.vector()
+        self.th_w0 = init.th_w0
+        self.fallen = False
+        self.fall_time = math.nan
+        self.tau1_applied = 0.0
+        self._check_fall(self.t)
+
+    @property
+    def distance(self) -> float:
+        """Distance travelled along the ground since t0: r (th_w - th_w0)."""
+        return self.params.r * (self.q[0] - self.th_w0)
+
+    def measured(self) -> Measured:
+        """Measured signals at the current time (noise per :mod:`disturbances`)."""
+        n = self.dist.measurement_noise(self.t)
+        th_w, th_b, dw, db = self.q
+        return Measured(th_w, th_b + n[0], dw + n[1], db + n[2])
+
+    def step(self, h: float, tau: float, tau_ext: float = 0.0) -> StepReport:
+        """Advance by ``h`` with ``tau`` (and an external body torque) held."""
+        if not (math.isfinite(h) and h > 0):
+            raise StepError(f"communication step size h = {h!r} must be finite and > 0")
+        for name, v in (("tau", tau), ("tau_ext", tau_ext)):
+            if not math.isfinite(v):
+                raise StepError(f"input {name} = {v!r} is not finite")
+        if self.fallen:
+            return StepReport(False, f"the body fell at t = {self.fall_time:.6g} s; no further steps")
+        tau1 = self.dist.tau1(self.t) + tau_ext
+        self.tau1_applied = tau1
+        if self.integrator == "rk4":
+            dt = h / self.substeps
+            for i in range(self.substeps):
+                self.q = rk4_step(self.params, self.q, dt, tau, tau1)
+                t_sub = self.t + (i + 1) * dt
+                if self._check_fall(t_sub):
+                    self.t = t_sub
+                    return StepReport(False, self._fall_message())
+        else:
+            self.q = self._scipy_step(h, tau, tau1)
+            if self._check_fall(self.t + h):
+                self.t = self.fall_time
+                return StepReport(False, self._fall_message())
+        self.t += h
+        return StepReport(True)
+
+    def _scipy_step(self, h: float, tau: float, tau1: float) -> State:
+        from scipy.integrate import solve_ivp
+
+        def fall(t: float, q: Any) -> float:
+            return abs(q[1]) - FALL_ANGLE
+        fall.terminal = True  # type: ignore[attr-defined]
+        sol = solve_ivp(lambda t, q: derivative(self.params, tuple(q), tau, tau1), (self.t, self.t + h),
+                        self.q, method="DOP853", rtol=1e-11, atol=1e-12, events=fall)
+        if sol.status == 1:
+            self.fall_time = float(sol.t_events[0][0])
+        return tuple(float(v) for v in sol.y[:, -1])  # type: ignore[return-value]
+
+    def _check_fall(self, t: float) -> bool:
+        if all(math.isfinite(v) for v in self.q) and abs(self.q[1]) < FALL_ANGLE:
+            return False
+        self.fallen = True
+        if math.isnan(self.fall_time):
+            self.fall_time = t
+        return True
+
+    def _fall_message(self) -> str:
+        why = "non-finite state" if not all(math.isfinite(v) for v in self.q) else "|th_b| >= 90 deg"
+        return f"the body fell ({why}) at t = {self.fall_time:.6g} s"
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to resume exactly (JSON-serialisable)."""
+        return {"t": self.t, "q": list(self.q), "fallen": self.fallen, "fall_time": self.fall_time,
+                "tau1_applied": self.tau1_applied, "dist": self.dist.get_state()}
+
+    def set_state(self, s: dict[str, Any]) -> None:
+        self.t = float(s["t"])
+        self.q = tuple(float(v) for v in s["q"])  # type: ignore[assignment]
+        self.fallen = bool(s["fallen"])
+        self.fall_time = float(s["fall_time"])
+        self.tau1_applied = float(s["tau1_applied"])
+        self.dist.set_state(s["dist"])
