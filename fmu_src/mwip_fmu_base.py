@@ -1,0 +1,76 @@
+"""Shared base of the mwip-fmi pythonfmu slaves: load the bundled core, delegate to it.
+
+The core is copied into ``resources/<core id>/`` by ``build_fmu.py``; the id carries a
+hash of its sources, so FMUs built from the same core share one module in a process,
+while FMUs from different builds never run each other's code (pythonfmu #228) nor an
+``mwip_fmi`` package the host may have installed.  This module holds no physics and
+no build-specific code, so sharing it between FMUs in one process is harmless.
+"""
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.default_experiment import DefaultExperiment
+
+
+_PINNED = []
+
+
+def pin_module_globals(namespace):
+    """Keep one more reference to a slave script's globals; call it from the script's top level.
+
+    pythonfmu 0.7's loader re-executes the slave script at every instantiation with the
+    module's globals and then releases one reference to that dict that it never took.
+    A script without functions of its own then loses its globals at the second instance
+    (a crash). One reference per execution balances the extra release.
+    """
+    _PINNED.append(namespace)
+
+
+def load_core(resources):
+    """The core package bundled in the FMU's ``resources`` folder."""
+    folder = Path(resources)
+    name = (folder / "mwip_core_id.txt").read_text().strip()
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            name, folder / name / "__init__.py", submodule_search_locations=[str(folder / name)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return importlib.import_module(name + ".fmu.glue")
+
+
+class MwipSlave(Fmi2Slave):
+    """Forwards every FMI call to the core's ``fmu.glue`` for the FMU ``kind``."""
+
+    kind = ""
+    author = "mwip-fmi"
+    license = "MIT"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._glue = load_core(self.resources)
+        self._model = self._glue.bind(self, self.kind)
+        self._start_time = 0.0
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = start_time
+
+    def exit_initialization_mode(self):
+        self._glue.initialize(self, self._model, self._start_time)
+
+    def do_step(self, current_time, step_size):
+        return self._glue.do_step(self, self._model, current_time, step_size)
+
+    def _get_fmu_state(self):
+        return self._model.get_state()
+
+    def _set_fmu_state(self, state):
+        self._model.set_state(state)
+
+    def to_xml(self, model_options=dict()):
+        return self._glue.complete_model_description(super().to_xml(model_options), self._model)

@@ -1,0 +1,129 @@
+"""Build every FMU with pythonfmu, bundle the core, validate with fmpy.
+
+Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped when
+no source changed (a hash stamp beside the FMUs); validation always runs.
+"""
+from __future__ import annotations
+
+import hashlib
+import shutil
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = Path(__file__).resolve().parent
+FMU_SRC = ROOT / "fmu_src"
+DEFAULT_OUT = ROOT / "build"
+
+# The modules an FMU needs at run time (the core and the FMI glue), relative to PACKAGE.
+CORE_FILES = ("__init__.py", "params.py", "dynamics.py", "equilibria.py", "disturbances.py",
+              "plant.py", "controllers/__init__.py", "controllers/base.py", "controllers/smc1.py",
+              "controllers/smc2.py", "controllers/lqr.py", "fmu/__init__.py", "fmu/interface.py",
+              "fmu/units.py", "fmu/models.py", "fmu/glue.py")
+SLAVES = {"plant": "MwipPlant", "smc1": "MwipSMC1", "smc2": "MwipSMC2", "lqr": "MwipLQR"}
+
+
+@dataclass
+class FmuInfo:
+    kind: str
+    path: Path
+    fmi_version: str
+    n_variables: int
+    size: int
+    problems: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def core_id() -> str:
+    """Module name of the bundled core: ``mwip_core_`` + hash of its sources."""
+    h = hashlib.sha256()
+    for rel in CORE_FILES:
+        h.update(rel.encode())
+        h.update((PACKAGE / rel).read_bytes())
+    return "mwip_core_" + h.hexdigest()[:12]
+
+
+def _stamp() -> str:
+    import pythonfmu
+
+    h = hashlib.sha256(core_id().encode())
+    for f in sorted(FMU_SRC.glob("*.py")) + [Path(__file__)]:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    h.update(pythonfmu.__version__.encode())
+    return h.hexdigest()
+
+
+def fmu_dir(out: Path = DEFAULT_OUT) -> Path:
+    return Path(out) / "fmus"
+
+
+def fmu_path(kind: str, out: Path = DEFAULT_OUT) -> Path:
+    """Where ``build`` puts the FMU of ``kind`` (plant, smc1, smc2, lqr)."""
+    return fmu_dir(out) / f"{SLAVES[kind]}.fmu"
+
+
+def _stage_core(stage: Path) -> list[Path]:
+    cid = core_id()
+    for rel in CORE_FILES:
+        dst = stage / cid / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(PACKAGE / rel, dst)
+    (stage / "mwip_core_id.txt").write_text(cid + "\n")
+    return [stage / cid, stage / "mwip_core_id.txt", FMU_SRC / "mwip_fmu_base.py"]
+
+
+def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
+    """Build (if needed) and validate all FMUs into ``out/fmus``."""
+    from pythonfmu.builder import FmuBuilder
+
+    dest = fmu_dir(out)
+    dest.mkdir(parents=True, exist_ok=True)
+    stamp_file = dest / ".stamp"
+    stamp = _stamp()
+    fresh = (not force and stamp_file.exists() and stamp_file.read_text() == stamp
+             and all(fmu_path(k, out).exists() for k in SLAVES))
+    if not fresh:
+        stamp_file.unlink(missing_ok=True)
+        with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
+            project_files = _stage_core(Path(tmp))
+            for kind in SLAVES:
+                script = FMU_SRC / f"mwip_{kind}_fmu.py"
+                FmuBuilder.build_FMU(script, dest=fmu_path(kind, out), project_files=project_files,
+                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                sys.modules.pop(script.stem, None)
+        stamp_file.write_text(stamp)
+    return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
+
+
+def inspect_fmu(kind: str, path: Path) -> FmuInfo:
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(path))
+    md = read_model_description(str(path), validate=False)
+    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems)
+
+
+def table(infos: list[FmuInfo]) -> str:
+    rows = [("FMU", "FMI", "variables", "size (kB)", "validation")]
+    for i in infos:
+        rows.append((i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+                     "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)"))
+    widths = [max(len(r[c]) for r in rows) for c in range(5)]
+    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows]
+    for i in infos:
+        lines += [f"  {i.path.name}: {p}" for p in i.problems]
+    return "\n".join(lines)
+
+
+def bundled_core(path: Path) -> str:
+    """Core id inside a built FMU (to check which core it carries)."""
+    with zipfile.ZipFile(path) as z:
+        return z.read("resources/mwip_core_id.txt").decode().strip()

@@ -1,0 +1,110 @@
+"""Binds a :mod:`models` model to a pythonfmu ``Fmi2Slave`` (the only pythonfmu import).
+
+Also completes pythonfmu's modelDescription: units, UnitDefinitions, min/max and a
+full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfmu
+0.7 does not write.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from ..params import ParameterError
+from .models import MODELS, Model, StepRejected
+from .units import base_units
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+_CONTROLLER_OUTPUTS = ("tau", "s", "e")
+
+
+def bind(slave: Any, kind: str) -> Model:
+    """Create the model for ``kind`` and register all its variables on ``slave``."""
+    model = MODELS[kind]()
+    controller = kind != "plant"
+    for var in model.vars:
+        getter = _getter(model, var.name, controller and var.name in _CONTROLLER_OUTPUTS)
+        setter = None if var.causality == "output" else _setter(model, var.name)
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
+                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
+        slave.register_variable(_TYPES[var.kind](var.name, **kwargs), nested=False)
+    return model
+
+
+def _getter(model: Model, name: str, computed: bool):
+    if computed:
+        i = 0 if name == "tau" else 1
+        return lambda: model.evaluate()[i]
+    return lambda: model.values[name]
+
+
+def _setter(model: Model, name: str):
+    def set_value(value: Any) -> None:
+        model.values[name] = value
+    return set_value
+
+
+def initialize(slave: Any, model: Model, start_time: float) -> None:
+    """exitInitializationMode: validate parameters and build the core objects."""
+    try:
+        model.initialize(start_time)
+    except (ParameterError, ValueError) as e:
+        slave.log(f"{slave.instance_name}: invalid parameter: {e}", Fmi2Status.error)
+        raise ParameterError(str(e)) from None
+
+
+def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
+    """doStep: True on success; on a rejected step, log why and return False (fmi2Discard)."""
+    try:
+        model.step(t, h)
+    except StepRejected as e:
+        slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Fmi2Status.discard)
+        return False
+    return True
+
+
+def complete_model_description(root: Element, model: Model) -> Element:
+    """Add units, ranges, UnitDefinitions and the full ModelStructure to pythonfmu's XML."""
+    by_name = {v.name: v for v in model.vars}
+    index = {}
+    units: list[str] = []
+    variables = root.find("ModelVariables")
+    for i, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        var = by_name[sv.get("name")]
+        index[var.name] = i
+        if var.initial:
+            sv.set("initial", var.initial)
+        typed = sv[0]
+        if var.kind == "Real":
+            if var.unit and var.unit != "1":
+                typed.set("unit", var.unit)
+                if var.unit not in units:
+                    units.append(var.unit)
+            for attr in ("min", "max"):
+                value = getattr(var, attr)
+                if value is not None and math.isfinite(value):
+                    typed.set(attr, repr(float(value)))
+        elif var.kind == "Integer":
+            for attr in ("min", "max"):
+                value = getattr(var, attr)
+                if value is not None:
+                    typed.set(attr, str(int(value)))
+    unit_defs = Element("UnitDefinitions")
+    for u in units:
+        SubElement(SubElement(unit_defs, "Unit", name=u), "BaseUnit",
+                   {k: str(e) for k, e in base_units(u).items()})
+    root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [v for v in model.vars if v.causality == "output"]
+    out_el = SubElement(structure, "Outputs")
+    init_el = SubElement(structure, "InitialUnknowns")
+    for v in outputs:
+        deps = " ".join(str(index[d]) for d in v.depends_on)
+        SubElement(out_el, "Unknown", index=str(index[v.name]), dependencies=deps)
+        SubElement(init_el, "Unknown", index=str(index[v.name]))
+    return root

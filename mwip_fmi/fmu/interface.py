@@ -1,0 +1,110 @@
+"""The variables of each FMU, generated from the parameter specs (no FMI library here).
+
+Connector names are shared with the SSP files and the Modelica package:
+the plant's measured outputs ``*_meas`` feed the controllers' inputs of the
+same name without the suffix.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from ..params import (NOMINAL, SPECS, DisturbanceParams, InitialState, LQRParams, PlantParams,
+                      SMC1Params, SMC2Params)
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable: FMI attributes plus the unit and range from the specs."""
+
+    name: str
+    causality: str  # parameter | input | output
+    kind: str  # Real | Integer | Boolean
+    unit: str
+    description: str
+    start: Any = None
+    min: float | None = None
+    max: float | None = None
+    variability: str = "continuous"
+    depends_on: tuple[str, ...] = ()  # inputs an output depends on directly
+
+    @property
+    def initial(self) -> str | None:
+        return "calculated" if self.causality == "output" else None
+
+
+def _param(name: str, start: Any, description: str | None = None) -> Var:
+    s = SPECS[name]
+    doc = description or s.description
+    lo = hi = None
+    if s.kind != "Boolean" and (s.low is not None or s.high is not None):
+        # FMI min/max are inclusive; open bounds are written too and enforced strictly
+        # when the FMU is initialised, so the description states the exact range
+        lo, hi = s.low, s.high
+        doc += f"; valid range {s.range_text()}"
+    return Var(name, "parameter", s.kind, s.unit, doc, start, lo, hi, variability="fixed")
+
+
+MEASURED = ("th_w", "th_b", "dth_w", "dth_b")
+_STATE_DOC = {
+    "th_w": ("rad", "wheel rotation angle"),
+    "th_b": ("rad", "body inclination from the vertical (0 = upright)"),
+    "dth_w": ("rad/s", "wheel rotation rate"),
+    "dth_b": ("rad/s", "body inclination rate"),
+}
+
+
+def plant_variables() -> list[Var]:
+    """Parameters, inputs and outputs of the plant FMU."""
+    v: list[Var] = []
+    plant = PlantParams()
+    for name in PlantParams.names():
+        v.append(_param(name, getattr(plant, name), f"actual {SPECS[name].description}"))
+    for cls in (DisturbanceParams, InitialState):
+        inst = cls()
+        v += [_param(n, getattr(inst, n)) for n in cls.names()]
+    v.append(_param("substeps", SPECS["substeps"].default))
+    v.append(Var("tau", "input", "Real", "N.m", "motor torque between body and wheel (held over a step)", 0.0))
+    v.append(Var("tau_ext", "input", "Real", "N.m", "extra external torque on the body, added to tau1", 0.0))
+    for name, (unit, doc) in _STATE_DOC.items():
+        v.append(Var(name, "output", "Real", unit, f"true {doc}"))
+    for name, (unit, doc) in _STATE_DOC.items():
+        v.append(Var(f"{name}_meas", "output", "Real", unit, f"measured {doc} (with Table III noise)"))
+    v.append(Var("distance", "output", "Real", "m", "distance travelled along the ground, r (th_w - th_w0)"))
+    v.append(Var("tau1", "output", "Real", "N.m", "body disturbance torque applied over the last step"))
+    v.append(Var("fallen", "output", "Boolean", "", "true once |th_b| >= 90 deg or the state is not finite",
+                 variability="discrete"))
+    return v
+
+
+_GAINS = {"smc1": SMC1Params, "smc2": SMC2Params, "lqr": LQRParams}
+_DIAG = {"smc1": ("s", "rad/s", "sliding variable s of eq. (5)"),
+         "smc2": ("s", "rad/s", "sliding variable s of eq. (32)"),
+         "lqr": ("e", "rad/s", "velocity error dth_w - dth_w_ref")}
+
+
+def controller_variables(kind: str) -> list[Var]:
+    """Parameters, inputs and outputs of the controller FMU ``kind`` (smc1, smc2, lqr)."""
+    gains = _GAINS[kind]()
+    v = [_param(n, getattr(gains, n)) for n in type(gains).names()]
+    for name in PlantParams.names():
+        if name != "alpha":  # the nominal model is flat ground by definition
+            v.append(_param(name, getattr(NOMINAL, name), f"nominal {SPECS[name].description}"))
+    inputs = tuple(MEASURED) if kind == "smc2" else MEASURED[1:]
+    for name in inputs:
+        unit, doc = _STATE_DOC[name]
+        v.append(Var(name, "input", "Real", unit, f"measured {doc}", 0.0))
+    v.append(Var("dth_w_ref", "input", "Real", "rad/s", "desired wheel rate dth_w* (may vary in time)", 7.0))
+    deps = inputs + ("dth_w_ref",)
+    v.append(Var("tau", "output", "Real", "N.m", "motor torque command", depends_on=deps))
+    name, unit, doc = _DIAG[kind]
+    v.append(Var(name, "output", "Real", unit, doc, depends_on=deps))
+    return v
+
+
+def variables(kind: str) -> list[Var]:
+    """Variables of the FMU ``kind``: plant, smc1, smc2 or lqr."""
+    return plant_variables() if kind == "plant" else controller_variables(kind)
+
+
+KINDS = ("plant", "smc1", "smc2", "lqr")
