@@ -102,6 +102,65 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
     return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
 
 
+SSP_SRC = ROOT / "ssp"
+
+
+def ssp_path(system: str, out: Path = DEFAULT_OUT) -> Path:
+    """Where ``build`` puts the SSP archive of ``system`` (plant_smc1, plant_smc2, plant_lqr)."""
+    return Path(out) / "ssp" / f"{system}.ssp"
+
+
+@dataclass
+class SspInfo:
+    path: Path
+    n_components: int
+    n_connections: int
+    size: int
+    problems: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
+    """Regenerate ``ssp/`` from the core, pack each system with the FMUs, validate it."""
+    from fmpy.ssp.ssd import read_ssd
+
+    from .cosim.errors import SSPError
+    from .cosim.generate import SYSTEMS, generate_sources, pack
+    from .cosim.ssp import read_system
+
+    generate_sources(SSP_SRC)
+    infos = []
+    for system in SYSTEMS:
+        path = ssp_path(system, out)
+        problems: list[str] = []
+        n_comp = n_conn = 0
+        try:
+            pack(SSP_SRC / f"{system}.ssd", fmu_dir(out), path)
+            read_ssd(str(path), validate=True)  # fmpy's own schema check
+            desc = read_system(path)
+            n_comp, n_conn = len(desc.components), len(desc.connections)
+            desc.workdir.cleanup()
+        except (SSPError, Exception) as e:  # report every problem in the table, never half-silently
+            problems.append(str(e))
+        infos.append(SspInfo(path, n_comp, n_conn, path.stat().st_size if path.exists() else 0, problems))
+    return infos
+
+
+def ssp_table(infos: list[SspInfo]) -> str:
+    rows = [("SSP", "components", "connections", "size (kB)", "validation")]
+    for i in infos:
+        rows.append((i.path.name, str(i.n_components), str(i.n_connections), f"{i.size / 1024:.0f}",
+                     "OK (schema + consistency)" if i.ok else f"{len(i.problems)} problem(s)"))
+    widths = [max(len(r[c]) for r in rows) for c in range(5)]
+    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows]
+    for i in infos:
+        lines += [f"  {i.path.name}: {p}" for p in i.problems]
+    return "\n".join(lines)
+
+
 def inspect_fmu(kind: str, path: Path) -> FmuInfo:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu

@@ -7,12 +7,18 @@ from pathlib import Path
 
 
 def _build(args: argparse.Namespace) -> int:
-    from .build import build_fmus, fmu_dir, table
+    from .build import build_fmus, build_ssps, fmu_dir, ssp_table, table
 
-    infos = build_fmus(Path(args.out), force=args.force)
+    out = Path(args.out)
+    infos = build_fmus(out, force=args.force)
     print(table(infos))
-    print(f"FMUs in {fmu_dir(Path(args.out))}")
-    return 0 if all(i.ok for i in infos) else 1
+    print(f"FMUs in {fmu_dir(out)}\n")
+    if not all(i.ok for i in infos):
+        return 1
+    sinfos = build_ssps(out)
+    print(ssp_table(sinfos))
+    print(f"SSP archives in {out / 'ssp'}")
+    return 0 if all(i.ok for i in sinfos) else 1
 
 
 def main(argv: list[str] | None = None) -> int:
