@@ -67,10 +67,10 @@ class MwipSlave(Fmi2Slave):
         return self._glue.do_step(self, self._model, current_time, step_size)
 
     def _get_fmu_state(self):
-        return self._model.get_state()
+        return self._glue.get_state(self, self._model)
 
     def _set_fmu_state(self, state):
-        self._model.set_state(state)
+        self._glue.set_state(self, self._model, state)
 
     def to_xml(self, model_options=dict()):
         return self._glue.complete_model_description(super().to_xml(model_options), self._model)

@@ -1,4 +1,10 @@
-"""Command line: ``mwip-fmi build | simulate | run | info | reproduce | ...``."""
+"""mwip-fmi: build, run and check the MWIP FMUs and SSP systems.
+
+  mwip-fmi build                      build + validate every FMU and SSP archive
+  mwip-fmi run SSP [options]          co-simulate an SSP system with the fmpy master
+  mwip-fmi info SSP                   components, connectors, connections, parameters
+  mwip-fmi generate-ssp               regenerate ssp/*.ssd and ssp/resources/*.ssv from the core
+"""
 from __future__ import annotations
 
 import argparse
@@ -21,15 +27,90 @@ def _build(args: argparse.Namespace) -> int:
     return 0 if all(i.ok for i in sinfos) else 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="mwip-fmi", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _run(args: argparse.Namespace) -> int:
+    from .cosim import run
+    from .output import write_run
+
+    result = run(args.ssp, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
+                 set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None)
+    paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
+    ref = result.settings
+    print(f"{Path(args.ssp).name}: {result.summary()}")
+    if "plant.dth_w" in result.names:
+        print(f"  final dth_w = {result['plant.dth_w'][-1]:.6g} rad/s, max |th_b| = "
+              f"{abs(result['plant.th_b']).max():.4g} rad  ({ref['algorithm']}, h = {ref['step']:g} s)")
+    for name, dropped in ref.get("dropped_parameters", {}).items():
+        print(f"  note: parameters bound to {name!r} that the swapped FMU lacks were not applied: "
+              f"{', '.join(dropped)}")
+    for name, loose in ref.get("unconnected_inputs", {}).items():
+        print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
+    print("  wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0 if result.ok else 2
+
+
+def _info(args: argparse.Namespace) -> int:
+    from .cosim.info import describe
+
+    print(describe(args.ssp))
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from .build import SSP_SRC
+    from .cosim.generate import generate_sources
+
+    for p in generate_sources(Path(args.out) if args.out else SSP_SRC):
+        print(p)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mwip-fmi", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="build and validate all FMUs and SSP archives")
     b.add_argument("--out", default="build", help="output folder (default: build)")
     b.add_argument("--force", action="store_true", help="rebuild even if nothing changed")
     b.set_defaults(func=_build)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    r = sub.add_parser("run", help="co-simulate an SSP system (fmpy master)")
+    r.add_argument("ssp", help=".ssp archive or .ssd file")
+    r.add_argument("--start", type=float, help="start time (s); default from the SSD")
+    r.add_argument("--stop", type=float, help="stop time (s); default from the SSD")
+    r.add_argument("--step", type=float, help="communication step (s); default from the SSD annotation")
+    r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    r.add_argument("--set", action="append", metavar="COMP.NAME=VALUE", help="override a parameter")
+    r.add_argument("--swap", action="append", metavar="COMP=PATH.fmu", help="replace a component's FMU")
+    r.add_argument("--ssv", action="append", metavar="COMP=FILE.ssv",
+                   help="bind another parameter set, e.g. plant=resources/slope_p5.ssv")
+    r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
+    r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=_run)
+    i = sub.add_parser("info", help="describe an SSP system")
+    i.add_argument("ssp")
+    i.set_defaults(func=_info)
+    g = sub.add_parser("generate-ssp", help="regenerate the SSP sources in ssp/ from the core")
+    g.add_argument("--out", help="folder (default: the repository's ssp/)")
+    g.set_defaults(func=_generate)
+    for module in ("reproduce", "modelica", "doctor"):
+        try:
+            mod = __import__(f"mwip_fmi.{module}", fromlist=["register_cli"])
+        except ImportError:
+            continue
+        mod.register_cli(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    from .cosim.errors import CosimError, SSPError
+    from .params import ParameterError
+
+    try:
+        return args.func(args)
+    except (CosimError, SSPError, ParameterError) as e:
+        print(f"mwip-fmi {args.command}: error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -147,11 +147,17 @@ class FmuComponent:
 
     # life cycle -------------------------------------------------------------------------
     def initialize(self) -> None:
+        n_log = len(self.log)
         try:
             self.fmu.enterInitializationMode()
             self.fmu.exitInitializationMode()
         except Exception as e:
+            if "fatal" in str(e):
+                self._alive = False  # after fmi2Fatal no call is allowed, not even fmi2FreeInstance
             raise CosimError(f"component {self.name!r}: initialization failed{self.last_log(3)} ({e})") from None
+        errors = [m for s, m in self.log[n_log:] if s in ("ERROR", "FATAL")]
+        if errors:  # an FMU may report a failed initialisation in its log only
+            raise CosimError(f"component {self.name!r} ({self.path.name}): {' | '.join(errors)}")
 
     def do_step(self, t: float, h: float) -> tuple[bool, str]:
         """Step; returns (ok, message from the FMU's log when not ok)."""

@@ -112,13 +112,21 @@ def ssv_document(name: str, description: str, values: dict[str, Any]) -> etree._
     return etree.ElementTree(root)
 
 
-def _component(parent: etree._Element, name: str, kind: str, bindings: list[str]) -> list[str]:
+def _component(parent: etree._Element, name: str, kind: str, bindings: list[str],
+               connected: set[str]) -> list[str]:
+    """A component with its outputs and its *connected* inputs as connectors.
+
+    Unconnected inputs (tau_ext, dth_w_ref) stay FMU inputs at their start values but are
+    not declared: fmpy 0.3's ``simulate_ssp`` wires a declared input that has no connection
+    to the source of the previous connection (a stale loop variable in
+    ``fmpy.ssp.ssd.get_connections``).
+    """
     comp = etree.SubElement(parent, _q("ssd", "Component"), name=name,
                             type="application/x-fmu-sharedlibrary", source=f"resources/{FMU_FILES[kind]}")
     conns = etree.SubElement(comp, _q("ssd", "Connectors"))
     units = []
     for v in variables(kind):
-        if v.causality not in ("input", "output"):
+        if v.causality not in ("input", "output") or (v.causality == "input" and v.name not in connected):
             continue
         c = etree.SubElement(conns, _q("ssd", "Connector"), name=v.name, kind=v.causality)
         _typed(c, "ssc", v.kind, unit=v.unit if v.kind == "Real" else None)
@@ -130,10 +138,6 @@ def _component(parent: etree._Element, name: str, kind: str, bindings: list[str]
     return units
 
 
-def _controller_inputs(kind: str) -> list[str]:
-    return [v.name for v in variables(kind) if v.causality == "input" and v.name in MEASURED]
-
-
 def ssd_document(system: str) -> etree._ElementTree:
     kind, gains, description = SYSTEMS[system]
     root = etree.Element(_q("ssd", "SystemStructureDescription"),
@@ -141,12 +145,12 @@ def ssd_document(system: str) -> etree._ElementTree:
     root.append(etree.Comment(f" {description}; generated from mwip_fmi (mwip-fmi generate-ssp) "))
     sys_el = etree.SubElement(root, _q("ssd", "System"), name=system, description=description)
     elements = etree.SubElement(sys_el, _q("ssd", "Elements"))
-    units = _component(elements, "plant", "plant", PLANT_BINDINGS)
-    for u in _component(elements, "controller", kind, gains + ["controller_nominal"]):
+    units = _component(elements, "plant", "plant", PLANT_BINDINGS, {"tau"})
+    for u in _component(elements, "controller", kind, gains + ["controller_nominal"], set(MEASURED)):
         if u not in units:
             units.append(u)
     connections = etree.SubElement(sys_el, _q("ssd", "Connections"))
-    for name in _controller_inputs(kind):
+    for name in MEASURED:
         etree.SubElement(connections, _q("ssd", "Connection"), startElement="plant",
                          startConnector=f"{name}_meas", endElement="controller", endConnector=name)
     etree.SubElement(connections, _q("ssd", "Connection"), startElement="controller", startConnector="tau",
@@ -193,7 +197,9 @@ def pack(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
 
     tree = etree.parse(str(ssd))
     sources = {c.get("source") for c in tree.getroot().iter(_q("ssd", "Component"))}
-    bindings = {b.get("source") for b in tree.getroot().iter(_q("ssd", "ParameterBinding"))}
+    # every parameter set travels in every archive, so any can be bound with --ssv
+    bindings = {f"resources/{p.name}" for p in (ssd.parent / "resources").glob("*.ssv")}
+    bindings |= {b.get("source") for b in tree.getroot().iter(_q("ssd", "ParameterBinding"))}
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_suffix(".ssp.part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:

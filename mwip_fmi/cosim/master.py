@@ -62,11 +62,16 @@ def parse_assignments(items: list[str] | dict[str, Any] | None, what: str) -> di
 def run(system: str | Path | SystemDescription, *, start: float | None = None, stop: float | None = None,
         step: float | None = None, algorithm: str = "gauss-seidel",
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
+        ssv: list[str] | None = None, initial_exchange: bool = True,
         progress: bool | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
-    FMU (``"controller=build/fmus/MwipSMC2.fmu"``) when its connectors match.  A run that
+    FMU (``"controller=build/fmus/MwipSMC2.fmu"``) when its connectors match; ``ssv`` binds
+    extra parameter sets (``"plant=resources/slope_p5.ssv"``, a path inside the SSP or on
+    disk) after the SSD's own bindings.  Precedence: SSD bindings < ssv < set.
+    ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
+    their start values (what libcosim does).  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
     ``status`` and ``message`` saying when and why.
     """
@@ -89,6 +94,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     n_steps = int(round((t1 - t0) / h))
     if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
+    _bind_extra(desc, parse_assignments(ssv, "--ssv"))
     for name in swaps:
         if name not in desc.components:
             raise CosimError(f"--swap {name}=...: no component {name!r} in {desc.ssd_path.name}; "
@@ -111,7 +117,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
             c.initialize()
         nodes = _wire(desc, comps)
         order = _order(nodes) if algorithm == "gauss-seidel" else list(nodes)
-        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress)
+        settings["initial_exchange"] = initial_exchange
+        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange)
     finally:
         for c in comps.values():
             c.free()
@@ -119,8 +126,24 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
             desc.workdir.cleanup()
 
 
+def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
+    from .ssp import read_ssv
+
+    for name, file in extra.items():
+        if name not in desc.components:
+            raise CosimError(f"--ssv {name}=...: no component {name!r} in {desc.ssd_path.name}")
+        for f in str(file).split(","):
+            path = desc.ssd_path.parent / f
+            path = path if path.exists() else Path(f)
+            if not path.exists():
+                raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
+            read_ssv(path)
+            desc.components[name].bindings.append(path)
+
+
 def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, swapped: bool) -> None:
-    where = f"{desc.ssd_path.name}: component {name!r}"
+    where = (f"--swap {name}={comp.path}: the FMU does not match the connectors of component {name!r}"
+             if swapped else f"{desc.ssd_path.name}: component {name!r}")
     used = {c.end_connector for c in desc.connections if c.end_element == name} | \
            {c.start_connector for c in desc.connections if c.start_element == name}
     for cname, conn in desc.components[name].connectors.items():
@@ -128,8 +151,7 @@ def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, sw
             if swapped and cname not in used:
                 continue
             raise (CosimError if swapped else SSPError)(
-                f"{where}: connector {cname!r} does not exist in {comp.path.name}"
-                + (" (the swapped FMU does not match the connectors)" if swapped else ""))
+                f"{where}: connector {cname!r} does not exist in {comp.path.name}")
         v = comp.vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise (CosimError if swapped else SSPError)(
@@ -152,6 +174,14 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
         comp.set(pname, p.value)
     if dropped:
         settings["dropped_parameters"][name] = dropped
+    if swapped:
+        from fmpy import read_model_description
+
+        old = read_model_description(str(desc.components[name].source), validate=False)
+        old_inputs = {v.name for v in old.modelVariables if v.causality == "input"}
+        loose = [i for i in comp.inputs if i not in old_inputs]  # inputs the SSD never had to feed
+        if loose:
+            settings.setdefault("unconnected_inputs", {})[name] = loose
     for key, value in sets.items():
         cname, _, var = key.partition(".")
         if cname != name:
@@ -219,7 +249,7 @@ def _feed(nodes: dict[str, _Node], node: _Node) -> None:
 
 
 def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, h: float, n_steps: int,
-          settings: dict[str, Any], progress: bool | None) -> SimResult:
+          settings: dict[str, Any], progress: bool | None, initial_exchange: bool) -> SimResult:
     columns = ["time"]
     for name, node in nodes.items():
         columns += [f"{name}.{v}" for v in node.out_names] + [f"{name}.{v}" for v in node.in_names]
@@ -227,7 +257,8 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
     gs = _order(nodes) if algorithm == "jacobi" else order
     for node in nodes.values():
         node.values = node.get_out()
-    _exchange(nodes, gs)  # initial exchange
+    if initial_exchange:
+        _exchange(nodes, gs)
     bar = _progress(n_steps, progress)
     status, message, rows = "completed", "", 0
     names = list(nodes)

@@ -76,6 +76,10 @@ class SystemDescription:
     step_size: float | None = None
     workdir: tempfile.TemporaryDirectory | None = None  # keeps an extracted archive alive
 
+    @staticmethod
+    def parameters_from(ssv: Path) -> list[Parameter]:
+        return read_ssv(ssv)
+
     def parameters(self, component: str) -> dict[str, Parameter]:
         """The component's parameters from all its bindings, later ones overriding earlier."""
         out: dict[str, Parameter] = {}

@@ -47,23 +47,54 @@ def _setter(model: Model, name: str):
     return set_value
 
 
+# pythonfmu 0.7 turns every Python exception into fmi2Fatal, after which no FMI call is
+# safe (fmi2FreeInstance then crashes the host).  So nothing here lets an exception
+# escape: failures are logged with their FMI status and refused steps return False
+# (fmi2Discard); an instance that failed to initialise refuses every step.
+
+
 def initialize(slave: Any, model: Model, start_time: float) -> None:
     """exitInitializationMode: validate parameters and build the core objects."""
     try:
         model.initialize(start_time)
-    except (ParameterError, ValueError) as e:
-        slave.log(f"{slave.instance_name}: invalid parameter: {e}", Fmi2Status.error)
-        raise ParameterError(str(e)) from None
+        model.invalid = ""
+    except ParameterError as e:
+        model.invalid = f"initialization failed: invalid parameter: {e}"
+    except Exception as e:  # noqa: BLE001 - see the note above
+        model.invalid = f"initialization failed: {type(e).__name__}: {e}"
+    if model.invalid:
+        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
 
 
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
     """doStep: True on success; on a rejected step, log why and return False (fmi2Discard)."""
+    if model.invalid:
+        slave.log(f"{slave.instance_name}: step refused, {model.invalid}", Fmi2Status.discard)
+        return False
     try:
         model.step(t, h)
     except StepRejected as e:
         slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Fmi2Status.discard)
         return False
+    except Exception as e:  # noqa: BLE001 - see the note above
+        model.invalid = f"internal error at t = {t:.9g} s: {type(e).__name__}: {e}"
+        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        return False
     return True
+
+
+def get_state(slave: Any, model: Model) -> dict[str, Any]:
+    return {"model": model.get_state(), "invalid": model.invalid}
+
+
+def set_state(slave: Any, model: Model, state: dict[str, Any]) -> None:
+    """fmi2SetFMUstate: a state that does not fit this FMU leaves it refusing steps."""
+    try:
+        model.set_state(state["model"])
+        model.invalid = state["invalid"]
+    except Exception as e:  # noqa: BLE001 - see the note above
+        model.invalid = f"fmi2SetFMUstate got a state this FMU cannot use: {type(e).__name__}: {e}"
+        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
 
 
 def complete_model_description(root: Element, model: Model) -> Element:

@@ -90,12 +90,15 @@ def controller_variables(kind: str) -> list[Var]:
     for name in PlantParams.names():
         if name != "alpha":  # the nominal model is flat ground by definition
             v.append(_param(name, getattr(NOMINAL, name), f"nominal {SPECS[name].description}"))
-    inputs = tuple(MEASURED) if kind == "smc2" else MEASURED[1:]
-    for name in inputs:
+    # every controller has the same inputs, so one can replace another in an SSP (--swap);
+    # only SMC2 uses th_w, and the ModelStructure says which inputs each output depends on
+    used = MEASURED if kind == "smc2" else MEASURED[1:]
+    for name in MEASURED:
         unit, doc = _STATE_DOC[name]
-        v.append(Var(name, "input", "Real", unit, f"measured {doc}", 0.0))
+        note = "" if name in used else f" (not used by {kind.upper()})"
+        v.append(Var(name, "input", "Real", unit, f"measured {doc}{note}", 0.0))
     v.append(Var("dth_w_ref", "input", "Real", "rad/s", "desired wheel rate dth_w* (may vary in time)", 7.0))
-    deps = inputs + ("dth_w_ref",)
+    deps = used + ("dth_w_ref",)
     v.append(Var("tau", "output", "Real", "N.m", "motor torque command", depends_on=deps))
     name, unit, doc = _DIAG[kind]
     v.append(Var(name, "output", "Real", unit, doc, depends_on=deps))

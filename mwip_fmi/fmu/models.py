@@ -32,6 +32,7 @@ class Model:
             for v in self.vars}
         self.inputs = [v.name for v in self.vars if v.causality == "input"]
         self.time = 0.0
+        self.invalid = "not initialized"  # why steps are refused; "" once initialized
 
     def _pick(self, cls):
         """Build a ParamSet from the parameter values (raises ParameterError naming the culprit)."""
@@ -124,16 +125,22 @@ class ControllerModel(Model):
         y = Measured(v.get("th_w", 0.0), v["th_b"], v["dth_w"], v["dth_b"])
         key = (*y, v["dth_w_ref"], self.time, *self.controller.memory().values())
         if key != self._key:
+            tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
             if all(math.isfinite(x) for x in key):
-                tau, s = self.controller.output(self.time, y, v["dth_w_ref"])
-            else:
-                tau = s = math.nan  # reported by step(); the plant rejects a NaN tau by name
+                try:
+                    tau, s = self.controller.output(self.time, y, v["dth_w_ref"])
+                except ValueError as e:  # e.g. no equilibrium (6) for this reference
+                    self.output_error = str(e)
             v["tau"], v[self.diag] = tau, s
             self._key = key
         return v["tau"], v[self.diag]
 
+    output_error = ""
+
     def step(self, t: float, h: float) -> None:
         self.check_step(h)
+        if self.output_error:
+            raise StepRejected(f"the control law failed: {self.output_error}")
         self.controller.advance(h, self.values["dth_w_ref"])
         self.time = t + h
 

@@ -1,0 +1,53 @@
+"""Figures in the paper's layout: th_b, dth_w, dth_b and tau against time (matplotlib, Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .results import SimResult
+
+PANELS = (("th_b", "th_b (rad)"), ("dth_w", "dth_w (rad/s)"), ("dth_b", "dth_b (rad/s)"), ("tau", "tau (N m)"))
+
+
+def column(result: SimResult, signal: str) -> np.ndarray:
+    """A signal by its short name in a reference result ("th_b") or a co-simulation one ("plant.th_b")."""
+    names = result.names
+    for candidate in (signal, f"plant.{signal}", f"controller.{signal}"):
+        if candidate in names:
+            return result[candidate]
+    matches = [n for n in names if n.endswith("." + signal)]
+    if not matches:
+        raise KeyError(f"no column {signal!r} in the result (columns: {', '.join(names)})")
+    return result[matches[0]]
+
+
+def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: str = "",
+              reference: float | None = None) -> Path:
+    """Overlay ``runs`` (label, result) in four stacked panels; ``reference`` dashed on dth_w."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(PANELS), 1, figsize=(7.5, 9.0), sharex=True)
+    for label, res in runs:
+        t = res["time"]
+        for ax, (sig, _) in zip(axes, PANELS):
+            ax.plot(t, column(res, sig), lw=1.0, label=label)
+    if reference is not None:
+        axes[1].axhline(reference, color="k", ls="--", lw=0.8, label="dth_w*")
+    for ax, (_, ylabel) in zip(axes, PANELS):
+        ax.set_ylabel(ylabel)
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
