@@ -9,7 +9,7 @@ The paper does not say how its random quantities evolve in time.  Our reading
 * ``tau1``: one amplitude drawn once per run from N(tau1_mean, tau1_var), applied
   on ``tau1_t_on <= t < tau1_t_off`` (evaluated at each communication step's start).
 * measurement noise on th_b, dth_w, dth_b: a new N(0, var) triple every
-  ``noise_period`` seconds (sample index floor(t / noise_period)), held in between;
+  ``noise_period`` seconds (sample index floor((t - t0) / noise_period)), held in between;
   th_w is measured without noise (Table III lists none for it).
 
 The random stream does not depend on the switches or on the step size: the
@@ -33,8 +33,9 @@ TIME_EPS = 1e-9
 class Disturbances:
     """The realisation of Table III for one run."""
 
-    def __init__(self, dist: DisturbanceParams, plant: PlantParams) -> None:
+    def __init__(self, dist: DisturbanceParams, plant: PlantParams, t0: float = 0.0) -> None:
         self.params = dist
+        self.t0 = t0
         self.rng = np.random.default_rng(dist.seed)
         z = self.rng.standard_normal(3)
         if dist.damping_random:
@@ -59,10 +60,9 @@ class Disturbances:
         """Noise on (th_b, dth_w, dth_b) at time t; draws the samples up to t's index."""
         if not self.params.noise_on:
             return (0.0, 0.0, 0.0)
-        k = math.floor((t + TIME_EPS) / self.params.noise_period)
+        k = math.floor((t - self.t0 + TIME_EPS) / self.params.noise_period)
         if k > self.noise_index:
-            n = k - self.noise_index if self.noise_index >= 0 else 1
-            z = self.rng.standard_normal((n, 3))[-1]
+            z = self.rng.standard_normal((k - self.noise_index, 3))[-1]
             self.noise = tuple(float(s * v) for s, v in zip(self._sd, z))  # type: ignore[assignment]
             self.noise_index = k
         return self.noise
@@ -70,9 +70,10 @@ class Disturbances:
     def get_state(self) -> dict[str, Any]:
         """JSON-serialisable hidden state (RNG position and the held noise sample)."""
         return {"rng": self.rng.bit_generator.state, "noise_index": self.noise_index,
-                "noise": list(self.noise)}
+                "noise": list(self.noise), "t0": self.t0}
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.noise_index = int(state["noise_index"])
+        self.t0 = float(state["t0"])
         self.noise = tuple(float(v) for v in state["noise"])  # type: ignore[assignment]

@@ -43,7 +43,7 @@ class Plant:
         if not (isinstance(substeps, int) and substeps >= 1):
             raise StepError(f"substeps = {substeps!r} must be an integer >= 1")
         self.nominal_params = params
-        self.dist = Disturbances(dist, params)
+        self.dist = Disturbances(dist, params, t0)
         self.params = params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b)
         self.substeps = substeps
         self.integrator = integrator
@@ -120,7 +120,9 @@ class Plant:
     def get_state(self) -> dict[str, Any]:
         """Everything needed to resume exactly (JSON-serialisable)."""
         return {"t": self.t, "q": list(self.q), "fallen": self.fallen, "fall_time": self.fall_time,
-                "tau1_applied": self.tau1_applied, "dist": self.dist.get_state()}
+                "tau1_applied": self.tau1_applied, "dist": self.dist.get_state(),
+                "realized": {"D_w": self.dist.D_w, "D_b": self.dist.D_b,
+                             "tau1_amplitude": self.dist.tau1_amplitude}}
 
     def set_state(self, s: dict[str, Any]) -> None:
         self.t = float(s["t"])
@@ -129,3 +131,7 @@ class Plant:
         self.fall_time = float(s["fall_time"])
         self.tau1_applied = float(s["tau1_applied"])
         self.dist.set_state(s["dist"])
+        real = s["realized"]
+        self.dist.D_w, self.dist.D_b = float(real["D_w"]), float(real["D_b"])
+        self.dist.tau1_amplitude = float(real["tau1_amplitude"])
+        self.params = self.params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b)

@@ -49,8 +49,10 @@ class Model:
         return {"values": dict(self.values), "time": self.time}
 
     def set_state(self, state: dict[str, Any]) -> None:
+        """Restore values and rebuild the core objects from the restored parameters, so a
+        state also transfers into an instance that was initialised differently."""
         self.values.update(state["values"])
-        self.time = float(state["time"])
+        self.initialize(float(state["time"]))
 
 
 class PlantModel(Model):
@@ -95,6 +97,7 @@ class PlantModel(Model):
     def set_state(self, state: dict[str, Any]) -> None:
         super().set_state(state)
         self.plant.set_state(state["plant"])
+        self._publish()
 
 
 class ControllerModel(Model):
