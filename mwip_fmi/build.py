@@ -6,6 +6,7 @@ no source changed (a hash stamp beside the FMUs); validation always runs.
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import sys
 import tempfile
@@ -71,6 +72,7 @@ def fmu_path(kind: str, out: Path = DEFAULT_OUT) -> Path:
 
 def _stage_core(stage: Path) -> list[Path]:
     cid = core_id()
+    stage.mkdir(parents=True, exist_ok=True)
     for rel in CORE_FILES:
         dst = stage / cid / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
@@ -92,12 +94,16 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
     if not fresh:
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
-            project_files = _stage_core(Path(tmp))
+            project_files = _stage_core(Path(tmp) / "core")
             for kind in SLAVES:
                 script = FMU_SRC / f"mwip_{kind}_fmu.py"
-                FmuBuilder.build_FMU(script, dest=fmu_path(kind, out), project_files=project_files,
-                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                built = FmuBuilder.build_FMU(script, dest=Path(tmp) / fmu_path(kind, out).name,
+                                             project_files=project_files, canGetAndSetFMUstate=True,
+                                             canSerializeFMUstate=True)
                 sys.modules.pop(script.stem, None)
+                # replace atomically: a process using the old FMU never reads a half-written zip
+                shutil.move(str(built), str(fmu_path(kind, out)) + ".part")
+                os.replace(str(fmu_path(kind, out)) + ".part", fmu_path(kind, out))
         stamp_file.write_text(stamp)
     return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
 

@@ -84,9 +84,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     t1 = desc.stop_time if stop is None else float(stop)
     h = desc.step_size if step is None else float(step)
     if t1 is None:
-        raise CosimError(f"{desc.ssd_path.name}: no stop time in the DefaultExperiment; pass stop=")
+        raise CosimError(f"{desc.label}: no stop time in the DefaultExperiment; pass stop=")
     if h is None:
-        raise CosimError(f"{desc.ssd_path.name}: no step size annotation; pass step=")
+        raise CosimError(f"{desc.label}: no step size annotation; pass step=")
     if not (math.isfinite(h) and h > 0):
         raise CosimError(f"communication step {h!r} must be finite and > 0")
     if not t1 > t0:
@@ -97,7 +97,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     _bind_extra(desc, parse_assignments(ssv, "--ssv"))
     for name in swaps:
         if name not in desc.components:
-            raise CosimError(f"--swap {name}=...: no component {name!r} in {desc.ssd_path.name}; "
+            raise CosimError(f"--swap {name}=...: no component {name!r} in {desc.label}; "
                              f"components: {', '.join(desc.components)}")
     for key in sets:
         comp = key.partition(".")[0]
@@ -105,7 +105,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
             raise CosimError(f"--set {key}: expected COMPONENT.PARAMETER with COMPONENT one of "
                              f"{', '.join(desc.components)}")
     comps: dict[str, FmuComponent] = {}
-    settings: dict[str, Any] = dict(system=str(desc.ssd_path.name), start=t0, stop=t1, step=h,
+    settings: dict[str, Any] = dict(system=str(desc.label), start=t0, stop=t1, step=h,
                                     algorithm=algorithm, sets=sets, swaps={k: str(v) for k, v in swaps.items()},
                                     dropped_parameters={})
     try:
@@ -131,7 +131,7 @@ def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
 
     for name, file in extra.items():
         if name not in desc.components:
-            raise CosimError(f"--ssv {name}=...: no component {name!r} in {desc.ssd_path.name}")
+            raise CosimError(f"--ssv {name}=...: no component {name!r} in {desc.label}")
         for f in str(file).split(","):
             path = desc.ssd_path.parent / f
             path = path if path.exists() else Path(f)
@@ -143,7 +143,7 @@ def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
 
 def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, swapped: bool) -> None:
     where = (f"--swap {name}={comp.path}: the FMU does not match the connectors of component {name!r}"
-             if swapped else f"{desc.ssd_path.name}: component {name!r}")
+             if swapped else f"{desc.label}: component {name!r}")
     used = {c.end_connector for c in desc.connections if c.end_element == name} | \
            {c.start_connector for c in desc.connections if c.start_element == name}
     for cname, conn in desc.components[name].connectors.items():
@@ -169,7 +169,7 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
             if swapped:  # the bindings were written for the FMU that was swapped out
                 dropped.append(pname)
                 continue
-            raise SSPError(f"{desc.ssd_path.name}: parameter {pname!r} bound to component {name!r} "
+            raise SSPError(f"{desc.label}: parameter {pname!r} bound to component {name!r} "
                            f"does not exist in {comp.path.name}")
         comp.set(pname, p.value)
     if dropped:
@@ -204,7 +204,7 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
         for x in ins:
             src = nodes[x.start_element]
             if x.start_connector not in src.out_names:
-                raise SSPError(f"{desc.ssd_path.name}: connection {x}: {x.start_connector!r} is not an output "
+                raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
             node.wired.append((x.start_element, src.out_names.index(x.start_connector)))
             names.append(x.end_connector)

@@ -75,6 +75,7 @@ class SystemDescription:
     stop_time: float | None = None
     step_size: float | None = None
     workdir: tempfile.TemporaryDirectory | None = None  # keeps an extracted archive alive
+    label: str = ""  # how messages name the system: the archive's or the SSD's file name
 
     @staticmethod
     def parameters_from(ssv: Path) -> list[Parameter]:
@@ -109,8 +110,10 @@ def _validate(root: etree._Element, schema: str, path: Path) -> None:
     try:
         validate_tree(root, schema)
     except Exception as e:  # fmpy raises a plain Exception with the schema errors
-        raise SSPError(f"{path.name} fails the SSP 1.0 schema ({schema}): "
-                       f"{str(e).replace('SystemStructure.ssd', path.name)}") from None
+        text = str(e).split(":", 1)[-1].strip()
+        for prefix, uri in NS.items():
+            text = text.replace(f"{{{uri}}}", f"{prefix}:")
+        raise SSPError(f"{path.name} fails the SSP 1.0 schema ({schema}): {text}") from None
 
 
 def safe_extract(archive: Path, dest: Path) -> None:
@@ -154,11 +157,14 @@ def read_system(path: str | Path, fmu_dir: str | Path | None = None) -> SystemDe
         ssd = path
     try:
         system = _read_ssd(ssd, origin=path, fmu_dir=Path(fmu_dir) if fmu_dir else None)
-    except SSPError:
+    except SSPError as e:
         if workdir:
             workdir.cleanup()
+            if not str(e).startswith(path.name):
+                raise SSPError(f"{path.name}: {e}") from None
         raise
     system.workdir = workdir
+    system.label = path.name
     return system
 
 
