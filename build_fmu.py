@@ -10,4 +10,4 @@ import sys
 from mwip_fmi.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(["build", *sys.argv[1:]]))
+    sys.exit(main(["build", *sys.argv[1:]]))  # loads no FMU binary: a normal exit is safe

@@ -4,10 +4,14 @@
   mwip-fmi run SSP [options]          co-simulate an SSP system with the fmpy master
   mwip-fmi info SSP                   components, connectors, connections, parameters
   mwip-fmi generate-ssp               regenerate ssp/*.ssd and ssp/resources/*.ssv from the core
+  mwip-fmi reproduce                  the paper's Section V through the FMUs -> REPORT.md
+  mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
+  mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -113,5 +117,27 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def hard_exit(code: int) -> None:
+    """Leave the process without running shared-library destructors.
+
+    pythonfmu 0.7's library destructor can read freed memory when the process ends
+    (seen under valgrind; "free(): corrupted unsorted chunks"), turning a finished run
+    into a crash report.  Everything is written and flushed before this point.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    code = main()
+    from .cosim import component
+
+    if component.loaded_in_process:
+        hard_exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

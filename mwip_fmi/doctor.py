@@ -423,7 +423,8 @@ def _run(args: argparse.Namespace) -> int:
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``doctor`` subcommand to ``mwip-fmi``'s subparsers."""
     p = subparsers.add_parser("doctor", help="say what a C/C++/OpenModelica/Simulink host needs to run the FMUs",
-                              description=__doc__.split("\n\n")[0])
+                              description="Say what a non-Python FMI host (C/C++ program, OMSimulator, "
+                                          "OMEdit, Simulink) needs on this machine to run the FMUs.")
     p.add_argument("--shell", action="store_true",
                    help='print only the export lines, for eval "$(mwip-fmi doctor --shell)"')
     p.add_argument("--fmu", action="append", type=Path, metavar="PATH",

@@ -24,6 +24,7 @@ import argparse
 import csv
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -36,9 +37,10 @@ PACKAGE = "MWIP"
 
 SOLVER = "rk-like"
 """rumoca's explicit adaptive Runge-Kutta: the loops are not stiff, and at equal tolerance it
-was 10-30x more accurate than rumoca's default BDF on the open-loop test (docs/modelica.md)."""
+was 8-27x more accurate than rumoca's default (BDF) on the open-loop test (docs/modelica.md)."""
 RTOL_CLOSED = 1e-10
-"""Closed-loop solver tolerance: its error (~1e-9) is five orders below the O(h) sampling effect."""
+"""Closed-loop solver tolerance: its error (measured against rtol 1e-12: <= 1.2e-7 in the states,
+4e-5 N.m in tau) is four orders below the O(h) sampling differences at h = 0.5 ms."""
 RTOLS_OPEN = (1e-8, 1e-10, 1e-12)
 """Open loop: three tolerances, to show that the FMU-Modelica difference follows the tolerance."""
 
@@ -57,9 +59,9 @@ UNITS = {"plant.th_w": "rad", "plant.th_b": "rad", "plant.dth_w": "rad/s", "plan
 
 CLOSED_LOOP_BOUND_PER_H = {
     "plant.th_b": 4.0,        # rad/s   -> 4 mrad (0.23 deg) at h = 1 ms
-    "plant.dth_w": 200.0,     # rad/s2  -> 0.2 rad/s at h = 1 ms (0.04 rad/s where the body stays up)
+    "plant.dth_w": 200.0,     # rad/s2  -> 0.2 rad/s at h = 1 ms (measured <= 0.04 where the body stays up)
     "plant.dth_b": 12.0,      # rad/s2  -> 12 mrad/s at h = 1 ms
-    "plant.th_w": 300.0,      # rad/s   -> 0.3 rad (7.6 cm of the ~35 m travelled in 20 s) at h = 1 ms
+    "plant.th_w": 300.0,      # rad/s   -> 0.3 rad (7.6 cm of the ~40 m travelled in 20 s) at h = 1 ms
     "controller.tau": 2.5e4,  # N.m/s   -> 25 N.m at h = 1 ms (peak |tau| is several hundred N.m)
 }
 """Stated closed-loop tolerance: max |FMU(h) - Modelica| <= K h, for every scenario and h.
@@ -67,8 +69,8 @@ CLOSED_LOOP_BOUND_PER_H = {
 Why linear in h: the FMU loop holds tau over each step, i.e. it applies the continuous law
 to a state up to h old (a mean delay of h/2), so its difference from the continuous loop is
 first order in h; RATIO_RANGE and RICHARDSON_FRACTION check exactly that.  The constants K
-are not derived: they are 1.5-2x the largest e(h)/h measured over the eight scenarios (which
-is the same at all three steps to 1 %, see docs/modelica.md).  The largest values come from
+are not derived: they are about 1.5x the largest e(h)/h measured over the eight scenarios
+(which is the same at all three steps to 1 %, see docs/modelica.md).  The largest values come from
 the runs that fall, where the states run away before the fall."""
 RATIO_RANGE = (1.8, 2.2)
 """Halving h must halve the difference: e(h)/e(h/2) = 2 + O(h).  Measured 1.90-2.01 (tau) and
@@ -77,7 +79,7 @@ difference that does not vanish with h, and the ratio drops towards 1."""
 RICHARDSON_FRACTION = 0.25
 """2 FMU(h/2) - FMU(h) cancels the O(h) term and leaves O(h^2); it must match the Modelica
 result to within 25 % of e(h/2).  Measured <= 16 % (SMC1 -5 deg, dth_b, h/2 = 1 ms) and <= 9 %
-at h/2 = 0.5 ms; a 1 % change of m_b in the Modelica plant gives 90-100 %.  Checked for the
+at h/2 = 0.5 ms; a 1 % change of m_b in the Modelica plant gives 86-114 %.  Checked for the
 states only: tau = law(x) has slope jumps where |s| crosses phi, and there (measured: exactly
 at those instants) the O(h^2) expansion does not hold; tau is checked by bound and ratio."""
 FALL_TIME_BOUND_PER_H = 10.0
@@ -285,16 +287,19 @@ def open_loop_profile(compiler: Compiler) -> dict[str, Any]:
     """Torque levels, hold time, tau_ext and plant modifiers, read from the compiled OpenLoop."""
     m = compiler.load(OPEN_LOOP)
     p = {x.name: x.value for x in m.parameters}
-    text = _strip_comments((MODELICA_DIR / PACKAGE / "Examples" / "OpenLoop.mo").read_text())
+    # the array and the modifier expressions are not evaluated in rumoca's parameter view
+    # (value None), so they are read from the source: OpenLoop.mo is the one place they live
+    text = _strip_comments((compiler.root / PACKAGE / "Examples" / "OpenLoop.mo").read_text())
     levels = re.search(r"tau_levels\s*\[\s*\d+\s*\]\s*=\s*\{([^}]*)\}", text)
     mods = re.search(r"MWIP\.Plant\s+plant\s*\((.*?)\)\s*;", text, re.S)
+    stop = re.search(r"StopTime\s*=\s*([0-9.eE+-]+)", text)
     plant = {}
     for item in mods.group(1).split(","):
         key, _, expr = item.partition("=")
-        key, expr = key.strip(), expr.strip()
-        plant[key] = p.get("tau_ext") if expr == "tau_ext" else _number(expr)
+        if key.strip() != "tau_ext":  # an input, set on its own below
+            plant[key.strip()] = _number(expr.strip())
     return dict(levels=[float(v) for v in levels.group(1).split(",")], T_hold=p["T_hold"],
-                tau_ext=p["tau_ext"], plant=plant, stop=1.0)
+                tau_ext=p["tau_ext"], plant=plant, stop=float(stop.group(1)))
 
 
 def _number(expr: str) -> float:
@@ -760,3 +765,16 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stop", type=float, default=STOP, help=f"closed-loop horizon in s (default: {STOP:g})")
     p.set_defaults(func=_cli)
     return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m mwip_fmi.modelica [--out DIR]``: the same as ``mwip-fmi compare-modelica``."""
+    parser = argparse.ArgumentParser(prog="python -m mwip_fmi.modelica")
+    sub = parser.add_subparsers(dest="command")
+    register_cli(sub)
+    args = parser.parse_args(["compare-modelica", *(sys.argv[1:] if argv is None else argv)])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -42,7 +42,7 @@ def write_run(result: SimResult, out: str | Path, name: str = "results", plot: b
     if plot:
         from .plots import plot_runs
 
-        paths["png"] = plot_runs([(name, result)], out / f"{name}.png",
+        paths["png"], _ = plot_runs([(name, result)], out / f"{name}.png",
                                  title=f"{result.settings.get('system', name)}: {result.summary()}"[:120],
                                  reference=reference)
     return paths

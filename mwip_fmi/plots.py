@@ -24,8 +24,10 @@ def column(result: SimResult, signal: str) -> np.ndarray:
 
 
 def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: str = "",
-              reference: float | None = None) -> Path:
-    """Overlay ``runs`` (label, result) in four stacked panels; ``reference`` dashed on dth_w."""
+              reference: float | None = None) -> tuple[Path, int]:
+    """Overlay ``runs`` (label, result) in four stacked panels; ``reference`` dashed on dth_w.
+
+    Returns the PNG's path and the number of panels drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,5 +51,6 @@ def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: st
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
+    n = len(fig.axes)
     plt.close(fig)
-    return path
+    return path, n

@@ -1,14 +1,25 @@
-import math
+import sys
+from pathlib import Path
 
 import pytest
 
-from mwip_fmi.params import ACTUAL, NOMINAL, DisturbanceParams
+sys.path.insert(0, str(Path(__file__).parent))  # tests/helpers.py
+
+_STATUS = {"code": 0}
 
 
-@pytest.fixture
-def quiet():
-    """Table III switched off: deterministic, noise-free runs."""
-    return DisturbanceParams.OFF
+def pytest_sessionfinish(session, exitstatus):
+    _STATUS["code"] = int(exitstatus)
 
 
-DEG = math.pi / 180
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """End the test process without shared-library destructors once FMUs were loaded:
+    pythonfmu 0.7's destructor can corrupt the heap at exit (see mwip_fmi.cli.hard_exit),
+    which would turn a finished, reported test run into a crash."""
+    from mwip_fmi.cosim import component
+
+    if component.loaded_in_process:
+        from mwip_fmi.cli import hard_exit
+
+        hard_exit(_STATUS["code"])

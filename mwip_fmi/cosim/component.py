@@ -10,6 +10,7 @@ from typing import Any
 from .errors import CosimError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+loaded_in_process = False  # set once any FMU binary was loaded (see mwip_fmi.cli.entry)
 
 
 class FmuComponent:
@@ -36,6 +37,8 @@ class FmuComponent:
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
+        global loaded_in_process
+        loaded_in_process = True
         self.unzipdir = extract(str(self.path))
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)

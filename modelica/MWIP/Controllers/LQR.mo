@@ -12,6 +12,7 @@ block LQR "LQR baseline: tau = tau_eq - K (x - x_eq), gain and equilibrium given
   parameter AngularVelocity x2_eq = 7.0 "equilibrium wheel rate x^2* = dth_w* used in the design";
   parameter AngularVelocity x3_eq = 0.0 "equilibrium body rate x^3* = 0";
   parameter Torque tau_eq = 23.8 "nominal holding torque (D^_w + D^_b) x^2*";
+  input Angle th_w "measured wheel rotation angle (not used; the inputs are those of every controller FMU)";
   input Angle th_b "measured body inclination";
   input AngularVelocity dth_w "measured wheel rotation rate";
   input AngularVelocity dth_b "measured body inclination rate";

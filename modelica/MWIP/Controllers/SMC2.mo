@@ -7,7 +7,6 @@ block SMC2 "Second sliding-mode velocity controller: s = mu1 z1 + z2 + mu2 z3 + 
   parameter DimensionlessGain mu3 = 0.05 "SMC2 sliding-surface gain on the wheel-rate error (32)";
   parameter DimensionlessGain beta2 = 0.1 "SMC2 bound on the input-gain uncertainty |Delta~| (36)";
   parameter Angle th_w_ref0 = 0.0 "th_w_ref at the start time (0: the reference starts at th_w(0) = 0)";
-  input Angle th_w "measured wheel rotation angle";
   // integral of the reference, so that a time-varying dth_w* is handled (= dth_w* t if constant)
   Angle th_w_ref(start = th_w_ref0, fixed = true) "reference wheel angle, integral of dth_w_ref";
   // z = [th_b, th_b', th_w - th_w_ref, th_w' - dth_w*] (32)

@@ -6,6 +6,7 @@ model LQRLoop "Actual plant + continuous LQR designed on the linearised nominal 
   MWIP.Plant plant(alpha = alpha, tau_ext = 0.0);
   MWIP.Controllers.LQR controller(dth_w_ref = dth_w_ref);
 equation
+  connect(plant.th_w, controller.th_w);
   connect(plant.th_b, controller.th_b);
   connect(plant.dth_w, controller.dth_w);
   connect(plant.dth_b, controller.dth_b);

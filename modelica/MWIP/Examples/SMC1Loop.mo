@@ -7,6 +7,7 @@ model SMC1Loop "Actual plant + continuous SMC1 on the nominal model, disturbance
   MWIP.Plant plant(alpha = alpha, tau_ext = 0.0);
   MWIP.Controllers.SMC1 controller(lam1 = lam1, dth_w_ref = dth_w_ref);
 equation
+  connect(plant.th_w, controller.th_w);
   connect(plant.th_b, controller.th_b);
   connect(plant.dth_w, controller.dth_w);
   connect(plant.dth_b, controller.dth_b);

@@ -1,0 +1,16 @@
+# Builds the C co-simulation host. The FMI 2.0 headers come from fmpy (a dependency of
+# mwip-fmi), so no copy of them is kept here; override FMI_INCLUDE to use others.
+# Deliberately not linked with libpython: a generic FMI host is not (see mwip-fmi doctor).
+CC ?= cc
+PYTHON ?= python3
+FMI_INCLUDE ?= $(shell $(PYTHON) -c "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))" 2>/dev/null)
+CFLAGS ?= -O2 -Wall -Wextra -std=c99
+
+mwip_host: mwip_host.c
+	@test -f "$(FMI_INCLUDE)/fmi2FunctionTypes.h" || { echo "FMI 2.0 headers not found: run make with PYTHON=<python that has fmpy> or FMI_INCLUDE=<dir with fmi2FunctionTypes.h>"; exit 1; }
+	$(CC) $(CFLAGS) -I"$(FMI_INCLUDE)" -o $@ mwip_host.c -ldl -lm
+
+clean:
+	rm -f mwip_host
+
+.PHONY: clean

@@ -1,0 +1,210 @@
+"""The FMUs in a C host (chost/mwip_host.c) with what ``mwip-fmi doctor`` prints.
+
+A C program has no Python in it, unlike fmpy: without the doctor's settings it must
+fail with a message pointing to ``mwip-fmi doctor``; with them it must reproduce the
+fmpy master.  The agreement asked for is 1e-9, and it is reachable (here it is exact)
+because nothing differs numerically between the two hosts: the same FMU binaries run
+the same bundled Python sources with the same numpy/scipy, the C host makes the same
+sequence of set/get/doStep calls as the Gauss-Seidel master with the same doubles
+(t_k = t0 + k*h in IEEE double in both, values crossing the FMI API unchanged).
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mwip_fmi import cosim
+from mwip_fmi.doctor import find_libpython
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCE = ROOT / "chost" / "mwip_host.c"
+QUIET = {"plant.damping_random": "false", "plant.noise_on": "false", "plant.tau1_on": "false"}
+COLUMNS = ["time", "plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"]
+PY_VARS = ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")
+EXIT_DISCARD, EXIT_PYTHON = 3, 4  # mwip_host's exit codes for a discarded step and a missing Python
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+@pytest.fixture(scope="session")
+def built():
+    from mwip_fmi.build import SLAVES, build_fmus, build_ssps, fmu_path, ssp_path
+
+    infos = build_fmus()  # skips the build when nothing changed
+    assert all(i.ok for i in infos), [i.problems for i in infos]
+    assert all(i.ok for i in build_ssps())
+    return {k: fmu_path(k) for k in SLAVES}, ssp_path("plant_smc2")
+
+
+@pytest.fixture(scope="session")
+def host(tmp_path_factory) -> Path:
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the C host loads linux64 binaries with dlopen; other platforms are not covered")
+    cc = _compiler()
+    if cc is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the C host cannot be built")
+    import fmpy
+
+    include = Path(fmpy.__file__).parent / "c-code"  # FMI 2.0 headers shipped with fmpy
+    exe = tmp_path_factory.mktemp("chost") / "mwip_host"
+    # -Werror: the host is small enough to stay warning-free; not linked with libpython on purpose
+    r = subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{include}", "-o", str(exe),
+                        str(SOURCE), "-ldl", "-lm"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+@pytest.fixture(scope="session")
+def folders(built, tmp_path_factory) -> dict[str, Path]:
+    """Each FMU extracted, as a tool does before loading it."""
+    fmus, _ = built
+    out = {}
+    for kind, path in fmus.items():
+        d = tmp_path_factory.mktemp(kind)
+        with zipfile.ZipFile(path) as z:
+            z.extractall(d)
+        out[kind] = d
+    return out
+
+
+def _bare_env() -> dict[str, str]:
+    """This process's environment without any Python runtime settings for the host."""
+    env = dict(os.environ)
+    for k in PY_VARS:
+        env.pop(k, None)
+    return env
+
+
+@pytest.fixture(scope="session")
+def doctor_env(built) -> dict[str, str]:
+    """The settings ``mwip-fmi doctor --shell`` prints (for the built FMUs), applied as eval would."""
+    r = subprocess.run([sys.executable, "-m", "mwip_fmi.doctor", "--shell"], capture_output=True, text=True,
+                       env=_bare_env())
+    assert r.returncode == 0, f"doctor found something missing:\n{r.stderr}"
+    env = _bare_env()
+    for line in r.stdout.splitlines():
+        words = shlex.split(line)
+        assert words[0] == "export" and "=" in words[1], line  # --shell prints only export lines
+        key, _, value = words[1].partition("=")
+        env[key] = value
+    return env
+
+
+def _run_host(host: Path, plant: Path, controller: Path, env: dict[str, str], *args: str,
+              out: Path | None = None) -> subprocess.CompletedProcess:
+    cmd = [str(host), str(plant), str(controller), *args] + (["--out", str(out)] if out else [])
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    header = path.read_text().splitlines()[0].split(",")
+    assert header == COLUMNS
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {c: data[:, i] for i, c in enumerate(header)}
+
+
+def _sets(d: dict[str, str]) -> list[str]:
+    return [a for k, v in d.items() for a in ("--set", f"{k}={v}")]
+
+
+def test_doctor_names_libpython_and_the_packages(doctor_env):
+    lib = Path(doctor_env["LD_PRELOAD"])
+    assert lib.exists() and lib.name.startswith(f"libpython{sys.version_info.major}.{sys.version_info.minor}")
+    paths = doctor_env["PYTHONPATH"].split(os.pathsep)
+    import numpy
+    import scipy
+
+    for mod in (numpy, scipy):
+        assert any(Path(mod.__file__).resolve().is_relative_to(Path(p)) for p in paths), (mod.__name__, paths)
+    assert (Path(doctor_env["PYTHONHOME"]) / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
+            / "os.py").exists()
+
+
+def test_without_the_doctor_settings_the_host_says_what_to_do(host, folders, tmp_path):
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "0.01", out=tmp_path / "x.csv")
+    assert r.returncode == EXIT_PYTHON, r.stderr
+    assert "undefined symbol" in r.stderr  # the loader's own reason is passed on
+    assert "the Python runtime (libpython) is not loaded in this process" in r.stderr
+    assert "Run `mwip-fmi doctor`" in r.stderr
+
+
+def test_c_host_matches_the_fmpy_master_for_20_s(host, built, folders, doctor_env, tmp_path):
+    _, ssp = built
+    csv = tmp_path / "smc2.csv"
+    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "20", *_sets(QUIET), out=csv)
+    assert r.returncode == 0, r.stderr
+    c = _read_csv(csv)
+    ref = cosim.run(ssp, stop=20.0, set=QUIET, progress=False)
+    assert ref.status == "completed"
+    assert len(c["time"]) == len(ref.data) == 20001
+    diffs = {col: float(np.max(np.abs(c[col] - ref.data[col]))) for col in COLUMNS}
+    assert max(diffs.values()) <= 1e-9, diffs
+    assert abs(c["plant.dth_w"][-1] - 7.0) < 0.05  # and it is the SMC2 run: tracking 7 rad/s
+
+
+def test_seeded_noisy_run_agrees_up_to_the_fall(host, built, folders, doctor_env, tmp_path):
+    """The paper's disturbances (seed 0): SMC2 falls at ~3.9 s in both hosts, at the same step."""
+    _, ssp = built
+    csv = tmp_path / "noisy.csv"
+    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "20", out=csv)
+    assert r.returncode == EXIT_DISCARD, r.stderr
+    assert "fell" in r.stderr and "fmi2Discard" in r.stderr  # the FMU's own log message is quoted
+    c = _read_csv(csv)
+    ref = cosim.run(ssp, stop=20.0, progress=False)
+    assert ref.status == "fallen"
+    n = len(c["time"])
+    # the master also records the plant's state after the refused step; the C host stops before it
+    assert n == len(ref.data) - 1
+    diffs = {col: float(np.max(np.abs(c[col] - ref.data[col][:n]))) for col in COLUMNS}
+    assert max(diffs.values()) <= 1e-9, diffs
+
+
+def test_fmi_errors_are_reported_with_the_fmu_message(host, folders, doctor_env, tmp_path):
+    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "0.01", "--set", "plant.m_b=-1",
+                  out=tmp_path / "x.csv")
+    assert r.returncode != 0
+    assert "m_b = -1 kg is out of range" in r.stderr and "plant (MwipPlant) says" in r.stderr
+    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--set", "controller.nope=1")
+    assert r.returncode == 2 and "MwipSMC2 has no variable nope" in r.stderr
+
+
+def test_lqr_from_the_fmu_archive_runs_and_exits_cleanly(host, built, folders, doctor_env, tmp_path):
+    """The .fmu itself (the host unzips it) and a clean exit: pythonfmu 0.7 corrupts the
+    heap in its library destructor at a normal process exit after the LQR FMU ran."""
+    fmus, _ = built
+    controller = fmus["lqr"] if shutil.which("unzip") else folders["lqr"]
+    csv = tmp_path / "lqr.csv"
+    r = _run_host(host, folders["plant"], controller, doctor_env, "--stop", "0.5", out=csv)
+    assert r.returncode == 0, r.stderr
+    assert len(_read_csv(csv)["time"]) == 501
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="the libpython search is the Linux/POSIX one")
+def test_doctor_for_a_static_interpreter(tmp_path):
+    """Py_ENABLE_SHARED=0: a system libpython of the same X.Y, with its own standard library;
+    none at all: say how to get one."""
+    ver = f"{sys.version_info.major}.{sys.version_info.minor}"
+    cfg = dict(sysconfig.get_config_vars(), Py_ENABLE_SHARED=0)
+    libdir = tmp_path / "usr" / "lib" / "x86_64-linux-gnu"
+    libdir.mkdir(parents=True)
+    (libdir / f"libpython{ver}.so.1.0").write_bytes(b"")
+    (tmp_path / "usr" / "lib" / f"python{ver}").mkdir()
+    (tmp_path / "usr" / "lib" / f"python{ver}" / "os.py").write_text("")
+    found = find_libpython(cfg, system_dirs=[str(libdir)])
+    assert found.path == libdir / f"libpython{ver}.so.1.0" and found.home == str((tmp_path / "usr").resolve())
+    missing = find_libpython(cfg, system_dirs=[])
+    assert missing.path is None and f"apt-get install libpython{ver}" in missing.note

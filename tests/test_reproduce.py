@@ -1,0 +1,106 @@
+"""The claims report: computed from runs, deterministic facts hold, figures and GIFs exist."""
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from helpers import ensure_built
+from mwip_fmi.animate import animate_runs
+from mwip_fmi.engine import run_scenario
+from mwip_fmi.equilibria import x_bar_star_smc1
+from mwip_fmi.monitor import metrics, realized_plant
+from mwip_fmi.params import NOMINAL, SMC1Params
+from mwip_fmi.plots import plot_runs
+from mwip_fmi.reproduce import claims, max_slope, reproduce, run_all, summary_table
+from mwip_fmi.scenarios import Scenario, paper_scenarios
+
+
+def _quiet(log):
+    return None
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return run_all(paper_scenarios(), engine="reference", log=_quiet)
+
+
+def _by_claim(cl):
+    return {c.claim: c for c in cl}
+
+
+def test_fmu_engine_equals_reference_engine():
+    ensure_built()
+    sc = next(s for s in paper_scenarios() if s.key == "fig4_smc1_alpha_m5_deg_paper")
+    sc = Scenario(sc.key, sc.figure, sc.label, sc.controller, sc.gains, sc.plant, sc.disturbances, t_stop=3.0)
+    a, b = run_scenario(sc, "fmu"), run_scenario(sc, "reference")
+    for name in ("th_b", "dth_w", "tau", "s", "distance"):
+        assert np.max(np.abs(a[name] - b[name])) <= 1e-9, name
+
+
+def test_claims_are_computed_and_react_to_gains(runs):
+    base = _by_claim(claims(runs, []))
+    changed_runs = run_all([s for s in paper_scenarios({"smc1": {"lam2": 0.2}})], engine="reference", log=_quiet)
+    changed = _by_claim(claims(changed_runs, []))
+    key = "SMC1 leaves a steady velocity error"
+    assert base[key].measured != changed[key].measured
+    # the numbers in the text are the runs' numbers
+    e5 = runs["fig3_smc1_lam1_5_off"].metrics.steady_error
+    assert f"{e5:+.3f}" in base[key].measured
+    assert "SMC1 lam1 = 5" not in summary_table(list(base.values()))  # table shows claims, not labels
+
+
+def test_deterministic_facts(runs):
+    cl = _by_claim(claims(runs, []))
+    assert cl["The steady state of SMC1 is the equilibrium (21)"].holds
+    assert cl["Smaller lam1 gives a smaller steady error"].holds
+    assert cl["SMC2 removes the steady error (very small error)"].holds
+    s2 = runs["fig5_smc2_alpha_p0_deg_off"].metrics
+    assert abs(s2.steady_error) < 0.01 * 7.0
+
+
+def test_smc1_error_matches_eq21_in_every_settled_slope_case():
+    """Each slope case of Fig. 4 that settles (100 s, no disturbances) sits on (21)."""
+    checked = 0
+    for deg in (0.0, -5.0):  # +5 deg falls under our reading; it is reported, not asserted
+        sc = Scenario("s", "s", "s", "smc1", {"lam1": 5.0}, {"alpha": math.radians(deg)}, "off", t_stop=100.0)
+        res = run_scenario(sc, "reference")
+        m = metrics(res)
+        if not m.settled:
+            continue
+        p = realized_plant(sc)
+        g = SMC1Params(lam1=5.0)
+        xb = x_bar_star_smc1(p, NOMINAL, g, 7.0)
+        bound = g.phi / (g.lam2 + g.lam1 * p.D_w / (p.G_b * math.cos(xb[0])))  # the boundary layer
+        assert abs(m.final_dth_w - xb[1]) <= bound
+        checked += 1
+    assert checked == 2
+
+
+def test_max_slope_bisection_brackets_the_boundary():
+    r = max_slope("smc2", "nominal", +1, engine="reference", tol_deg=2.0)
+    assert 30.0 < r.max_deg < 60.0  # measured 47.9 deg at 0.5 deg resolution
+    assert r.runs == 1 + math.ceil(math.log2(89.5 / 2.0))
+
+
+def test_report_figures_and_gifs(tmp_path, runs):
+    fig = [(r.scenario.label, r.result) for r in runs.values() if r.scenario.figure == "fig5"][:3]
+    path, panels = plot_runs(fig, tmp_path / "f.png", reference=7.0)
+    assert panels == 4 and path.stat().st_size > 20_000
+    sel = [(r.scenario.label, r.scenario.plant.get("alpha", 0.0), r.result) for r in runs.values()
+           if r.scenario.figure == "fig4" and r.scenario.disturbances == "paper"]
+    gif, n = animate_runs(sel, tmp_path / "a.gif", t_stop=20.0, fps=2.0)
+    assert n == 41
+    with Image.open(gif) as im:
+        assert im.n_frames == n and im.size[0] > 3 * im.size[1] / 2  # three panels side by side
+
+
+def test_reproduce_writes_report(tmp_path):
+    cl, path = reproduce(tmp_path, engine="reference", slopes=False, gifs=False, log=_quiet)
+    text = path.read_text()
+    assert "| claim from the paper |" in text and "## Assumption monitor" in text
+    for c in cl:
+        assert c.claim in text
+    failing = [c for c in cl if c.holds is False]
+    assert all(c.why for c in failing)  # every failing claim says why
+    assert all((tmp_path / f"{f}_{d}.png").exists() for f in ("fig3", "fig4", "fig5", "lqr") for d in ("paper", "off"))
