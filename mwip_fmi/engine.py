@@ -20,9 +20,11 @@ ENGINES = ("fmu", "reference")
 _GAINS = {"smc1": (SMC1, SMC1Params), "smc2": (SMC2, SMC2Params), "lqr": (LQR, LQRParams)}
 
 
-def _dist(name: str) -> DisturbanceParams:
-    return {"paper": DisturbanceParams(), "off": DisturbanceParams.OFF,
-            "bias": DisturbanceParams(noise_period=1e9)}[name]
+def dist(sc: Scenario) -> DisturbanceParams:
+    """The disturbance parameters of a scenario: its named set, then its overrides."""
+    base = {"paper": DisturbanceParams(), "off": DisturbanceParams.OFF,
+            "bias": DisturbanceParams(noise_period=1e9)}[sc.disturbances]
+    return base.replace(**sc.dist_overrides)
 
 
 def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
@@ -30,7 +32,7 @@ def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResul
     if engine == "reference":
         ctrl_cls, gains_cls = _GAINS[sc.controller]
         res = simulate(ctrl_cls(gains_cls(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
-                       dist=_dist(sc.disturbances), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
+                       dist=dist(sc), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
     elif engine == "fmu":
         res = _fmu(sc)
     else:
@@ -43,7 +45,8 @@ def _fmu(sc: Scenario) -> SimResult:
     from .build import ssp_path
     from .cosim import run
 
-    sets = [f"plant.{k}={v!r}" for k, v in sc.plant.items()] + [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
+    sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
+        [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
     ssv = {"paper": [], "off": ["plant=resources/disturbances_off.ssv"],
            "bias": ["plant=resources/disturbances_bias.ssv"]}[sc.disturbances]
     raw = run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)

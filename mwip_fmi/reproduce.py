@@ -142,7 +142,7 @@ def explain(r: Run) -> str:
     if mon.surface:
         bad = [str(c) for c in mon.surface if not c.holds]
         parts.append("surface conditions at the reached equilibrium: " + ("; ".join(bad) if bad else "all hold"))
-    return "assumption monitor: " + "; ".join(parts)
+    return f"assumption monitor along '{r.scenario.label}' ({r.scenario.disturbances}): " + "; ".join(parts)
 
 
 def _settings(*runs: Run) -> str:

@@ -31,6 +31,7 @@ class Scenario:
     disturbances: str = "paper"
     t_stop: float = T_STOP
     h: float = H
+    dist_overrides: dict[str, Any] = field(default_factory=dict)  # e.g. {"seed": 3}
 
     @property
     def alpha_deg(self) -> float:
