@@ -27,18 +27,22 @@ CORE_FILES = ("__init__.py", "params.py", "dynamics.py", "equilibria.py", "distu
 SLAVES = {"plant": "MwipPlant", "smc1": "MwipSMC1", "smc2": "MwipSMC2", "lqr": "MwipLQR"}
 
 
+class _Checked:
+    problems: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
 @dataclass
-class FmuInfo:
+class FmuInfo(_Checked):
     kind: str
     path: Path
     fmi_version: str
     n_variables: int
     size: int
     problems: list[str]
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
 
 
 def core_id() -> str:
@@ -117,16 +121,12 @@ def ssp_path(system: str, out: Path = DEFAULT_OUT) -> Path:
 
 
 @dataclass
-class SspInfo:
+class SspInfo(_Checked):
     path: Path
     n_components: int
     n_connections: int
     size: int
     problems: list[str]
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
 
 
 def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
@@ -156,12 +156,16 @@ def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
 
 
 def ssp_table(infos: list[SspInfo]) -> str:
-    rows = [("SSP", "components", "connections", "size (kB)", "validation")]
-    for i in infos:
-        rows.append((i.path.name, str(i.n_components), str(i.n_connections), f"{i.size / 1024:.0f}",
-                     "OK (schema + consistency)" if i.ok else f"{len(i.problems)} problem(s)"))
-    widths = [max(len(r[c]) for r in rows) for c in range(5)]
-    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows]
+    rows = [(i.path.name, str(i.n_components), str(i.n_connections), f"{i.size / 1024:.0f}",
+             "OK (schema + consistency)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
+    return _table(("SSP", "components", "connections", "size (kB)", "validation"), rows, infos)
+
+
+def _table(header: tuple[str, ...], rows: list[tuple[str, ...]], infos: list) -> str:
+    """Aligned columns, then each problem on its own line under the table."""
+    rows = [header, *rows]
+    widths = [max(len(r[c]) for r in rows) for c in range(len(header))]
+    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
     for i in infos:
         lines += [f"  {i.path.name}: {p}" for p in i.problems]
     return "\n".join(lines)
@@ -177,15 +181,9 @@ def inspect_fmu(kind: str, path: Path) -> FmuInfo:
 
 
 def table(infos: list[FmuInfo]) -> str:
-    rows = [("FMU", "FMI", "variables", "size (kB)", "validation")]
-    for i in infos:
-        rows.append((i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
-                     "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)"))
-    widths = [max(len(r[c]) for r in rows) for c in range(5)]
-    lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows]
-    for i in infos:
-        lines += [f"  {i.path.name}: {p}" for p in i.problems]
-    return "\n".join(lines)
+    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+             "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
+    return _table(("FMU", "FMI", "variables", "size (kB)", "validation"), rows, infos)
 
 
 def bundled_core(path: Path) -> str:
