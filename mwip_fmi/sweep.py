@@ -51,6 +51,19 @@ def _one(args: tuple[Scenario, str]) -> dict[str, Any]:
             "steady_error": m.steady_error, "peak_th_b": m.peak_th_b, "settled": m.settled}
 
 
+def run_points(scenarios: list[Scenario], engine: str = "reference", jobs: int | None = None
+               ) -> Iterator[tuple[int, dict[str, Any] | Exception]]:
+    """Run scenarios in worker processes; yields (index, outcome or the exception) as they finish."""
+    jobs = jobs or max(1, (os.cpu_count() or 1))
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_one, (sc, engine)): i for i, sc in enumerate(scenarios)}
+        for fut in as_completed(futures):
+            try:
+                yield futures[fut], fut.result()
+            except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
+                yield futures[fut], e
+
+
 def sweep(controller: str, seeds: list[int], params: dict[str, list[float]], out: str | Path,
           disturbances: str = "paper", engine: str = "reference", jobs: int | None = None,
           t_stop: float = 20.0) -> Path:
@@ -59,22 +72,17 @@ def sweep(controller: str, seeds: list[int], params: dict[str, list[float]], out
     out.mkdir(parents=True, exist_ok=True)
     points = list(grid(controller, seeds, params, disturbances, t_stop))
     path = out / "sweep.csv"
-    jobs = jobs or max(1, (os.cpu_count() or 1))
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, FIELDS)
         w.writeheader()
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_one, (sc, engine)): (seed, values) for seed, values, sc in points}
-            for fut in as_completed(futures):
-                seed, values = futures[fut]
-                row = {"controller": controller, "disturbances": disturbances, "seed": seed,
-                       "params": ";".join(f"{k}={v:g}" for k, v in values.items())}
-                try:
-                    row.update(fut.result())
-                except Exception as e:  # noqa: BLE001 - one failed run must not lose the sweep
-                    row.update(status=f"error: {e}", stop_time=math.nan)
-                w.writerow(row)
-                f.flush()
+        for i, outcome in run_points([sc for _, _, sc in points], engine, jobs):
+            seed, values, _ = points[i]
+            row = {"controller": controller, "disturbances": disturbances, "seed": seed,
+                   "params": ";".join(f"{k}={v:g}" for k, v in values.items())}
+            row.update(outcome if isinstance(outcome, dict) else {"status": f"error: {outcome}",
+                                                                  "stop_time": math.nan})
+            w.writerow(row)
+            f.flush()
     return path
 
 

@@ -104,3 +104,14 @@ def test_reproduce_writes_report(tmp_path):
     failing = [c for c in cl if c.holds is False]
     assert all(c.why for c in failing)  # every failing claim says why
     assert all((tmp_path / f"{f}_{d}.png").exists() for f in ("fig3", "fig4", "fig5", "lqr") for d in ("paper", "off"))
+
+
+def test_readings_study_counts_runs_per_reading():
+    from mwip_fmi.reproduce import readings_study
+
+    r = readings_study(seeds=range(2), jobs=2)
+    assert len(r) == 2 * 3 * 3
+    for (label, deg, reading), (up, n) in r.items():
+        assert n == (1 if reading == "off" else 2) and 0 <= up <= n
+    # the deterministic 'off' cells agree with the scenario runs (SMC2 flat stays up, +5 deg falls)
+    assert r[("SMC2", 0.0, "off")] == (1, 1) and r[("SMC2", 5.0, "off")] == (0, 1)
