@@ -33,10 +33,11 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .cosim import run
+    from .cosim import read_system, run
     from .output import write_run
 
-    result = run(args.ssp, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
+    system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
+    result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
                  set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None)
     paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
     ref = result.settings
@@ -54,9 +55,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
+    from .cosim import read_system
     from .cosim.info import describe
 
-    print(describe(args.ssp))
+    print(describe(read_system(args.ssp, fmu_dir=args.fmu_dir) if args.fmu_dir else args.ssp))
     return 0
 
 
@@ -90,9 +92,12 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
     r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--fmu-dir", help="where to find the FMUs of an .ssd whose sources are elsewhere "
+                   "(e.g. ssp/plant_smc2.ssd with build/fmus)")
     r.set_defaults(func=_run)
     i = sub.add_parser("info", help="describe an SSP system")
     i.add_argument("ssp")
+    i.add_argument("--fmu-dir", help="where to find the FMUs of an .ssd (e.g. build/fmus)")
     i.set_defaults(func=_info)
     g = sub.add_parser("generate-ssp", help="regenerate the SSP sources in ssp/ from the core")
     g.add_argument("--out", help="folder (default: the repository's ssp/)")

@@ -228,8 +228,9 @@ def test_missing_ssp_file():
 
 
 def test_ssd_with_fmu_folder_runs_like_the_archive():
-    a = run(SSP_SRC / "plant_lqr.ssd", stop=0.5, progress=False) if False else None
+    with pytest.raises(SSPError, match="source 'resources/MwipPlant.fmu' not found; give fmu_dir="):
+        read_system(SSP_SRC / "plant_lqr.ssd")
     desc = read_system(SSP_SRC / "plant_lqr.ssd", fmu_dir=fmu_path("plant").parent)
     b = run(desc, stop=0.5, progress=False)
     c = run(ssp_path("plant_lqr"), stop=0.5, progress=False)
-    assert a is None and np.array_equal(b["plant.th_b"], c["plant.th_b"])
+    assert np.array_equal(b["plant.th_b"], c["plant.th_b"])

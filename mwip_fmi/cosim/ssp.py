@@ -188,8 +188,9 @@ def _read_ssd(ssd: Path, origin: Path, fmu_dir: Path | None) -> SystemDescriptio
         if not src.exists() and fmu_dir is not None:
             src = fmu_dir / PurePosixPath(el.get("source")).name
         if not src.exists():
+            hint = "" if origin != ssd or fmu_dir else "; give fmu_dir= (--fmu-dir) if the FMUs are elsewhere"
             raise SSPError(f"{label}: component {name!r} (line {el.sourceline}): source "
-                           f"{el.get('source')!r} not found")
+                           f"{el.get('source')!r} not found{hint}")
         comp = Component(name, src, bindings=_bindings(el, base, label))
         for c in el.findall("ssd:Connectors/ssd:Connector", NS):
             typed = [t for t in c if etree.QName(t).localname in TYPES]
