@@ -308,3 +308,11 @@ def test_fmus_run_in_fresh_venv_without_mwip_fmi(tmp_path):
     ref = simulate(SMC2(), t_stop=1.0)  # paper disturbances, seed 0: the FMU defaults
     assert max_abs_diff(rows[:, 1], ref["th_b"]) <= 1e-9
     assert max_abs_diff(rows[:, 3], ref["tau"]) <= 1e-9
+
+
+def test_fixed_parameter_change_after_initialization_is_refused():
+    c = _component(noise_on=False)
+    c.set("m_b", 100.0)
+    assert c.log[-1][0] == "ERROR" and "parameter m_b is fixed after initialization" in c.log[-1][1]
+    assert c.getter(["m_b"])() == [310.6]
+    c.free()

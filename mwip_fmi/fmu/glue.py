@@ -27,7 +27,7 @@ def bind(slave: Any, kind: str) -> Model:
     controller = kind != "plant"
     for var in model.vars:
         getter = _getter(model, var.name, controller and var.name in _CONTROLLER_OUTPUTS)
-        setter = None if var.causality == "output" else _setter(model, var.name)
+        setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
         kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
                       variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
         slave.register_variable(_TYPES[var.kind](var.name, **kwargs), nested=False)
@@ -41,8 +41,14 @@ def _getter(model: Model, name: str, computed: bool):
     return lambda: model.values[name]
 
 
-def _setter(model: Model, name: str):
+def _setter(slave: Any, model: Model, name: str, causality: str):
     def set_value(value: Any) -> None:
+        if causality == "parameter" and not model.invalid:
+            # fixed parameters shape the core objects built at initialisation: a later change
+            # would be silently ignored, so it is refused with a message instead
+            slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; "
+                      f"{value!r} ignored (it stays {model.values[name]!r})", Fmi2Status.error)
+            return
         model.values[name] = value
     return set_value
 
