@@ -234,3 +234,16 @@ def test_ssd_with_fmu_folder_runs_like_the_archive():
     b = run(desc, stop=0.5, progress=False)
     c = run(ssp_path("plant_lqr"), stop=0.5, progress=False)
     assert np.array_equal(b["plant.th_b"], c["plant.th_b"])
+
+
+def test_system_level_binding_applies_prefixed_names(tmp_path):
+    ssv = (SSP_SRC / "resources" / "slope_p5.ssv").read_text().replace('name="alpha"', 'name="plant.alpha"')
+    path = _variant(tmp_path, add={"resources/system.ssv": ssv},
+                    edit=lambda s: s.replace('<ssd:Elements>', '<ssd:ParameterBindings><ssd:ParameterBinding '
+                                             'source="resources/system.ssv"/></ssd:ParameterBindings><ssd:Elements>', 1))
+    desc = read_system(path)
+    assert desc.parameters("plant")["alpha"].value == pytest.approx(math.radians(5))
+    desc.workdir.cleanup()
+    res = run(path, stop=0.2, set=QUIET, progress=False)
+    ref = run(ssp_path("plant_smc2"), stop=0.2, set={**QUIET, "plant.alpha": repr(math.radians(5))}, progress=False)
+    assert np.array_equal(res["plant.th_b"], ref["plant.th_b"])

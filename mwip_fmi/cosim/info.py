@@ -29,6 +29,11 @@ def describe(path: str | Path | SystemDescription) -> str:
         for ssv in comp.bindings:
             for p in desc.parameters_from(ssv):
                 bound[p.name] = (p.value, ssv.name)
+        prefix = name + "."
+        for ssv in desc.system_bindings:
+            for p in desc.parameters_from(ssv):
+                if p.name.startswith(prefix):
+                    bound[p.name[len(prefix):]] = (p.value, f"{ssv.name} (system)")
         for v in md.modelVariables:
             if v.causality != "parameter":
                 continue

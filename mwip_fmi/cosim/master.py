@@ -69,7 +69,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
     FMU (``"controller=build/fmus/MwipSMC2.fmu"``) when its connectors match; ``ssv`` binds
     extra parameter sets (``"plant=resources/slope_p5.ssv"``, a path inside the SSP or on
-    disk) after the SSD's own bindings.  Precedence: SSD bindings < ssv < set.
+    disk) after the SSD's own bindings.  Precedence: the component's SSD bindings < the
+    system's < ``ssv`` < ``set``.
     ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
     their start values (what libcosim does).  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
@@ -94,6 +95,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     n_steps = int(round((t1 - t0) / h))
     if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
+    desc.extra_bindings = {}  # a description reused for another run starts clean
     _bind_extra(desc, parse_assignments(ssv, "--ssv"))
     for name in swaps:
         if name not in desc.components:
@@ -138,7 +140,7 @@ def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
             if not path.exists():
                 raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
             read_ssv(path)
-            desc.components[name].bindings.append(path)
+            desc.extra_bindings.setdefault(name, []).append(path)
 
 
 def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, swapped: bool) -> None:

@@ -76,20 +76,30 @@ class SystemDescription:
     step_size: float | None = None
     workdir: tempfile.TemporaryDirectory | None = None  # keeps an extracted archive alive
     label: str = ""  # how messages name the system: the archive's or the SSD's file name
+    extra_bindings: dict[str, list[Path]] = field(default_factory=dict)  # --ssv, applied last
 
     @staticmethod
     def parameters_from(ssv: Path) -> list[Parameter]:
         return read_ssv(ssv)
 
     def parameters(self, component: str) -> dict[str, Parameter]:
-        """The component's parameters from all its bindings, later ones overriding earlier."""
+        """The component's parameters from all its bindings.
+
+        Within a level later bindings override earlier ones; the system's bindings (names
+        prefixed "component.") come after the component's own and override them: the outer
+        level configures the inner one, which is how we read SSP 1.0.  Extra bindings given
+        to the master (``--ssv``) come last.
+        """
         out: dict[str, Parameter] = {}
+        for ssv in self.components[component].bindings:
+            for p in read_ssv(ssv):
+                out[p.name] = p
+        prefix = component + "."
         for ssv in self.system_bindings:
-            prefix = component + "."
             for p in read_ssv(ssv):
                 if p.name.startswith(prefix):
                     out[p.name[len(prefix):]] = Parameter(p.name[len(prefix):], p.type, p.value, p.unit)
-        for ssv in self.components[component].bindings:
+        for ssv in self.extra_bindings.get(component, []):
             for p in read_ssv(ssv):
                 out[p.name] = p
         return out
