@@ -15,7 +15,6 @@ from typing import Any, ClassVar, Iterator
 __all__ = [
     "Spec", "SPECS", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
     "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "ACTUAL", "NOMINAL",
-    "spec",
 ]
 
 
@@ -140,14 +139,6 @@ _S: list[Spec] = [
     Spec("r_tau", "1/(N.m)2", "LQR input weight on tau - tau^*", 0.01, 0.0, None, low_open=True),
 ]
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
-
-
-def spec(name: str) -> Spec:
-    """The :class:`Spec` named ``name`` (KeyError lists the known names)."""
-    try:
-        return SPECS[name]
-    except KeyError:
-        raise KeyError(f"unknown parameter {name!r}; known: {', '.join(SPECS)}") from None
 
 
 def _default(name: str, nominal: bool = False) -> Any:

@@ -109,5 +109,3 @@ def variables(kind: str) -> list[Var]:
     """Variables of the FMU ``kind``: plant, smc1, smc2 or lqr."""
     return plant_variables() if kind == "plant" else controller_variables(kind)
 
-
-KINDS = ("plant", "smc1", "smc2", "lqr")

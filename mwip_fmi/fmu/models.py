@@ -104,10 +104,11 @@ class ControllerModel(Model):
     """A controller FMU: tau is a direct feedthrough of the current inputs (sample and hold)."""
 
     controller: Controller | None = None
+    controller_cls: type[Controller]
 
     def __init__(self) -> None:
         super().__init__()
-        self.diag = "e" if self.kind == "lqr" else "s"
+        self.diag = self.controller_cls.diagnostic  # the output name of s (or e for the LQR)
         self._key: tuple | None = None
 
     def initialize(self, start_time: float) -> None:
@@ -158,6 +159,7 @@ class ControllerModel(Model):
 
 class SMC1Model(ControllerModel):
     kind = "smc1"
+    controller_cls = SMC1
 
     def make(self, nominal: PlantParams) -> Controller:
         return SMC1(self._pick(SMC1Params), nominal)
@@ -165,6 +167,7 @@ class SMC1Model(ControllerModel):
 
 class SMC2Model(ControllerModel):
     kind = "smc2"
+    controller_cls = SMC2
 
     def make(self, nominal: PlantParams) -> Controller:
         return SMC2(self._pick(SMC2Params), nominal)
@@ -172,6 +175,7 @@ class SMC2Model(ControllerModel):
 
 class LQRModel(ControllerModel):
     kind = "lqr"
+    controller_cls = LQR
 
     def make(self, nominal: PlantParams) -> Controller:
         ctrl = LQR(self._pick(LQRParams), nominal)
