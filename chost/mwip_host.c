@@ -488,6 +488,17 @@ static void *sym(Fmu *f, const char *name, int *ok)
     return p;
 }
 
+
+/* Says what went wrong; a Python cause gets the doctor hint and its own exit code. */
+static int python_advice(int python, const char *python_msg, const char *other_msg)
+{
+    if (python)
+        fprintf(stderr, "mwip_host: %s\n%s", python_msg, DOCTOR_HINT);
+    else
+        fprintf(stderr, "mwip_host: %s\n", other_msg);
+    return python ? EXIT_PYTHON : EXIT_FMI;
+}
+
 static int load_library(Fmu *f)
 {
     char path[PATH_MAX * 2];
@@ -507,12 +518,8 @@ static int load_library(Fmu *f)
         int python = err && (strstr(err, "undefined symbol: Py") || strstr(err, "undefined symbol: _Py"));
         fprintf(stderr, "mwip_host: %s: cannot load the FMU's shared library %s:\n  %s\n", f->role, path,
                 err ? err : "(no reason given)");
-        if (python)
-            fprintf(stderr, "mwip_host: the Python runtime (libpython) is not loaded in this process.\n%s",
-                    DOCTOR_HINT);
-        else
-            fprintf(stderr, "mwip_host: if the missing piece is Python related, run `mwip-fmi doctor`.\n");
-        return python ? EXIT_PYTHON : EXIT_FMI;
+        return python_advice(python, "the Python runtime (libpython) is not loaded in this process.",
+                             "if the missing piece is Python related, run `mwip-fmi doctor`.");
     }
     f->instantiate = (fmi2InstantiateTYPE *)sym(f, "fmi2Instantiate", &ok);
     f->free_instance = (fmi2FreeInstanceTYPE *)sym(f, "fmi2FreeInstance", &ok);
@@ -560,12 +567,8 @@ static int instantiate(Fmu *f)
                  log_mentions(f, mark, "No module named");
         fprintf(stderr, "mwip_host: %s: fmi2Instantiate of %s failed\n", f->role, f->model_id);
         print_log_since(f, mark);
-        if (py)
-            fprintf(stderr, "mwip_host: the embedded Python interpreter cannot import what the FMU needs.\n%s",
-                    DOCTOR_HINT);
-        else
-            fprintf(stderr, "mwip_host: run `mwip-fmi doctor` to check this machine's Python set-up.\n");
-        return py ? EXIT_PYTHON : EXIT_FMI;
+        return python_advice(py, "the embedded Python interpreter cannot import what the FMU needs.",
+                             "run `mwip-fmi doctor` to check this machine's Python set-up.");
     }
     return 0;
 }

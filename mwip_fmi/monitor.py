@@ -14,6 +14,7 @@ import numpy as np
 
 from .disturbances import Disturbances
 from .dynamics import compact
+from .engine import dist
 from .equilibria import Condition, theorem2_conditions, theorem4_conditions, x_hat_star
 from .params import ACTUAL, NOMINAL, PlantParams, SMC1Params, SMC2Params
 from .results import SimResult
@@ -79,8 +80,6 @@ class Monitor:
 
 def realized_plant(sc: Scenario) -> PlantParams:
     """The actual plant of a scenario with the run's realised D_w, D_b (same draw as the FMU)."""
-    from .engine import dist
-
     base = ACTUAL.replace(**sc.plant)
     d = Disturbances(dist(sc), base)
     return base.replace(D_w=d.D_w, D_b=d.D_b)

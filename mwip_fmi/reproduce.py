@@ -7,12 +7,14 @@ whose every number is computed here from the runs.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
+from .controllers import SMC1
 from .engine import run_scenario
 from .equilibria import NoEquilibrium, closed_loop_equilibrium, x_bar_star_smc1
 from .monitor import Metrics, Monitor, metrics, monitor, realized_plant
@@ -67,8 +69,6 @@ SLOPE_RULE = (f"no disturbances, {SLOPE_T_STOP:g} s; 'holds' = stays up, dth_w v
 
 
 def _stays_up(controller: str, body: str, alpha: float, engine: str) -> bool:
-    import numpy as np
-
     plant = {"alpha": alpha}
     if body == "nominal":
         plant.update(m_b=NOMINAL.m_b, I_b=NOMINAL.I_b)
@@ -203,8 +203,6 @@ def claims(runs: dict[str, Run], slopes: list[SlopeResult]) -> list[Claim]:
         gains = SMC1Params(**r.scenario.gains)
         p = realized_plant(r.scenario)
         xb = x_bar_star_smc1(p, NOMINAL, gains, REF)
-        from .controllers import SMC1
-
         try:
             xe = closed_loop_equilibrium(p, SMC1(gains), REF, guess=xb)
         except NoEquilibrium:
@@ -420,7 +418,3 @@ def register_cli(sub) -> None:
     p.add_argument("--no-gifs", action="store_true", help="skip the animations")
     p.set_defaults(func=_cli)
 
-
-if __name__ == "__main__":
-    sys.exit(_cli(__import__("argparse").Namespace(out="out/reproduce", engine="fmu", no_slopes=False,
-                                                   no_gifs=False, slope_engine="reference")))
