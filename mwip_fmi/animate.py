@@ -9,6 +9,7 @@ import numpy as np
 
 from .params import ACTUAL
 from .results import SimResult
+from .signals import plant as plant_column
 
 
 def _frame_indices(t: np.ndarray, t_stop: float, fps: float) -> list[int]:
@@ -52,10 +53,10 @@ def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path,
         out = []
         for (ax, alpha, ground, wheel, spoke, body, stamp), (idx, res) in zip(artists, frames):
             i = idx[k]
-            d = r * res["th_w"][i]
+            d = r * res[plant_column("th_w")][i]
             cx = d * math.cos(alpha) - r * math.sin(alpha)
             cy = d * math.sin(alpha) + r * math.cos(alpha)
-            th_w, th_b = res["th_w"][i], res["th_b"][i]
+            th_w, th_b = res[plant_column("th_w")][i], res[plant_column("th_b")][i]
             s = np.linspace(d - 2.0, d + 2.0, 2)
             ground.set_data(s * math.cos(alpha), s * math.sin(alpha))
             wheel.center = (cx, cy)

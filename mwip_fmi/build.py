@@ -5,6 +5,7 @@ no source changed (a hash stamp beside the FMUs); validation always runs.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
 import shutil
@@ -19,11 +20,8 @@ PACKAGE = Path(__file__).resolve().parent
 FMU_SRC = ROOT / "fmu_src"
 DEFAULT_OUT = ROOT / "build"
 
-# The modules an FMU needs at run time (the core and the FMI glue), relative to PACKAGE.
-CORE_FILES = ("__init__.py", "params.py", "dynamics.py", "equilibria.py", "disturbances.py",
-              "plant.py", "controllers/__init__.py", "controllers/base.py", "controllers/smc1.py",
-              "controllers/smc2.py", "controllers/lqr.py", "fmu/__init__.py", "fmu/interface.py",
-              "fmu/units.py", "fmu/models.py", "fmu/glue.py")
+CORE_ROOTS = ("fmu/glue.py",)
+"""Where an FMU enters the core; :func:`core_files` follows the imports from there."""
 SLAVES = {"plant": "MwipPlant", "smc1": "MwipSMC1", "smc2": "MwipSMC2", "lqr": "MwipLQR"}
 
 
@@ -45,10 +43,40 @@ class FmuInfo(_Checked):
     problems: list[str]
 
 
+def core_files(roots: tuple[str, ...] = CORE_ROOTS, package: Path = PACKAGE) -> tuple[str, ...]:
+    """The modules an FMU needs at run time, relative to ``package``: ``roots`` and every
+    module of the package they import (relative imports, also those inside functions),
+    with each package's ``__init__.py``.  Derived, so a new module cannot be forgotten."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        rel = todo.pop()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        parts = Path(rel).parts
+        for i in range(len(parts)):  # the enclosing packages
+            init = "/".join((*parts[:i], "__init__.py"))
+            if init not in seen:
+                todo.append(init)
+        here = Path(rel).parent.parts
+        for node in ast.walk(ast.parse((package / rel).read_text(), rel)):
+            if not isinstance(node, ast.ImportFrom) or node.level == 0:
+                continue  # absolute imports are third-party (numpy, scipy, pythonfmu)
+            base = here[:len(here) - (node.level - 1)] + tuple((node.module or "").split(".") if node.module else ())
+            names = [base] if node.module else [base + (a.name,) for a in node.names]
+            for mod in names:
+                for candidate in ("/".join(mod) + ".py", "/".join((*mod, "__init__.py"))):
+                    if (package / candidate).exists():
+                        todo.append(candidate)
+                        break
+    return tuple(sorted(seen))
+
+
 def core_id() -> str:
     """Module name of the bundled core: ``mwip_core_`` + hash of its sources."""
     h = hashlib.sha256()
-    for rel in CORE_FILES:
+    for rel in core_files():
         h.update(rel.encode())
         h.update((PACKAGE / rel).read_bytes())
     return "mwip_core_" + h.hexdigest()[:12]
@@ -77,7 +105,7 @@ def fmu_path(kind: str, out: Path = DEFAULT_OUT) -> Path:
 def _stage_core(stage: Path) -> list[Path]:
     cid = core_id()
     stage.mkdir(parents=True, exist_ok=True)
-    for rel in CORE_FILES:
+    for rel in core_files():
         dst = stage / cid / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(PACKAGE / rel, dst)

@@ -142,10 +142,10 @@ def inspect_fmu(path: Path) -> FmuFacts:
 
 def source_imports() -> list[str]:
     """Imports of the sources the build bundles (when no built FMU is at hand)."""
-    from .build import CORE_FILES, FMU_SRC, PACKAGE
+    from .build import FMU_SRC, PACKAGE, core_files
 
     names: set[str] = set()
-    files = [PACKAGE / rel for rel in CORE_FILES] + sorted(FMU_SRC.glob("*.py"))
+    files = [PACKAGE / rel for rel in core_files()] + sorted(FMU_SRC.glob("*.py"))
     for f in files:
         names |= _top_imports(f.read_text(encoding="utf-8"))
     bundled = {"pythonfmu", "mwip_fmi"} | {f.stem for f in FMU_SRC.glob("*.py")}

@@ -2,19 +2,19 @@
 
 Both give identical numbers (tests check 1e-9; measured 0.0): ``"fmu"`` is what the
 report uses, ``"reference"`` is the fast in-process path for searches and tests.
-Results come back with short column names (``th_b``, ``tau``, ``s``, ...).
+Both name their columns the same way (``plant.th_b``, ``controller.tau``, see
+:mod:`mwip_fmi.signals`); the FMU result also has the master's other columns.
 """
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from .controllers import LQR, SMC1, SMC2
-from .params import ACTUAL, NOMINAL, DisturbanceParams, LQRParams, SMC1Params, SMC2Params
+from .params import ACTUAL, NOMINAL, READINGS, DisturbanceParams, LQRParams, SMC1Params, SMC2Params
 from .reference import simulate
 from .results import SimResult
 from .scenarios import REF, Scenario
+from .signals import plant as plant_column
 
 ENGINES = ("fmu", "reference")
 _GAINS = {"smc1": (SMC1, SMC1Params), "smc2": (SMC2, SMC2Params), "lqr": (LQR, LQRParams)}
@@ -22,13 +22,21 @@ _GAINS = {"smc1": (SMC1, SMC1Params), "smc2": (SMC2, SMC2Params), "lqr": (LQR, L
 
 def dist(sc: Scenario) -> DisturbanceParams:
     """The disturbance parameters of a scenario: its named set, then its overrides."""
-    base = {"paper": DisturbanceParams(), "off": DisturbanceParams.OFF,
-            "bias": DisturbanceParams(noise_period=1e9)}[sc.disturbances]
-    return base.replace(**sc.dist_overrides)
+    return READINGS[sc.disturbances].replace(**sc.dist_overrides)
+
+
+def quiet() -> dict[str, str]:
+    """``set=`` overrides of the master that switch Table III off (the switches of DisturbanceParams.OFF)."""
+    on = DisturbanceParams()
+    return {plant_column(k): _literal(v) for k, v in DisturbanceParams.OFF.as_dict().items() if v != getattr(on, k)}
+
+
+def _literal(value: Any) -> str:
+    return ("true" if value else "false") if isinstance(value, bool) else repr(value)
 
 
 def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
-    """Run ``sc``; the result has columns time, th_w, th_b, dth_w, dth_b, *_meas, distance, tau1, tau, s."""
+    """Run ``sc``; the result has (at least) the columns of :func:`mwip_fmi.reference.columns`."""
     if engine == "reference":
         ctrl_cls, gains_cls = _GAINS[sc.controller]
         res = simulate(ctrl_cls(gains_cls(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
@@ -47,16 +55,5 @@ def _fmu(sc: Scenario) -> SimResult:
 
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
         [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
-    ssv = {"paper": [], "off": ["plant=resources/disturbances_off.ssv"],
-           "bias": ["plant=resources/disturbances_bias.ssv"]}[sc.disturbances]
-    raw = run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
-    diag = "controller.e" if sc.controller == "lqr" else "controller.s"
-    names = [n for n in raw.names if n.startswith("plant.")]
-    cols = ["time"] + [n[len("plant."):] for n in names if n != "plant.tau"] + ["tau", "s", "dth_w_ref"]
-    data = np.empty(len(raw.data), dtype=[(c, np.float64) for c in cols])
-    data["time"] = raw["time"]
-    for n in names:
-        if n != "plant.tau":
-            data[n[len("plant."):]] = raw[n]
-    data["tau"], data["s"], data["dth_w_ref"] = raw["controller.tau"], raw[diag], raw["controller.dth_w_ref"]
-    return SimResult(data, raw.status, raw.stop_time, raw.message, raw.settings)
+    ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
+    return run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)

@@ -31,6 +31,9 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .engine import quiet
+from .params import DisturbanceParams
+
 ROOT = Path(__file__).resolve().parents[1]
 MODELICA_DIR = ROOT / "modelica"
 PACKAGE = "MWIP"
@@ -48,7 +51,7 @@ STEPS = (2e-3, 1e-3, 5e-4)
 """FMU communication steps h of the closed-loop comparison: each is half the previous one."""
 STOP = 20.0
 """Horizon of the paper's plots (Section V)."""
-QUIET = {"plant.damping_random": "false", "plant.noise_on": "false", "plant.tau1_on": "false"}
+QUIET = quiet()
 """FMU settings that switch Table III off: the Modelica plant has no random quantities."""
 
 STATE_SIGNALS = ("plant.th_b", "plant.dth_w", "plant.dth_b", "plant.th_w")
@@ -326,7 +329,7 @@ def run_plant_fmu(fmu: Path, levels: Sequence[float], T_hold: float, stop: float
     n = int(round(stop / h))
     comp = FmuComponent("plant", fmu)
     try:
-        for k, v in {"damping_random": False, "noise_on": False, "tau1_on": False, **parameters}.items():
+        for k, v in {**DisturbanceParams.OFF.as_dict(), **parameters}.items():
             comp.set(k, v)
         comp.initialize()
         names = [s.split(".", 1)[1] for s in OPEN_LOOP_SIGNALS]

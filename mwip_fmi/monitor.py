@@ -18,6 +18,7 @@ from .engine import dist
 from .equilibria import Condition, theorem2_conditions, theorem4_conditions, x_hat_star
 from .params import ACTUAL, NOMINAL, PlantParams, SMC1Params, SMC2Params
 from .results import SimResult
+from .signals import STATE_NAMES, plant as col
 from .scenarios import REF, Scenario
 
 
@@ -39,7 +40,7 @@ SETTLE_PTP = 0.1  # rad/s; with the paper's noise the true dth_w still wanders ~
 
 
 def metrics(res: SimResult) -> Metrics:
-    t, w = res["time"], res["dth_w"]
+    t, w = res["time"], res[col("dth_w")]
     last1 = t >= t[-1] - 1.0
     last2 = t >= t[-1] - 2.0
     final = float(np.mean(w[last1]))
@@ -49,7 +50,7 @@ def metrics(res: SimResult) -> Metrics:
     ts = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else float(t[0])
     return Metrics(res.status, float(res.stop_time), final, final - REF,
                    ok and float(np.ptp(w[last2])) < SETTLE_PTP, ts if ok else math.nan,
-                   float(np.max(np.abs(res["th_b"]))), max(0.0, float(np.max(w) - final)))
+                   float(np.max(np.abs(res[col("th_b")]))), max(0.0, float(np.max(w) - final)))
 
 
 @dataclass
@@ -95,7 +96,7 @@ def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
     w = g.lam2 if smc1 else g.mu3
     beta = g.beta1 if smc1 else g.beta2
     t = res["time"]
-    x1, x2, x3, thw = res["th_b"], res["dth_w"], res["dth_b"], res["th_w"]
+    thw, x1, x2, x3 = (res[col(n)] for n in STATE_NAMES)
     n = len(t) - (1 if res.status != "completed" else 0)  # the fall row is past the physics
     delta = np.empty(n)
     ferr = np.empty(n)

@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Iterator
 
 __all__ = [
     "Spec", "SPECS", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
-    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "ACTUAL", "NOMINAL",
+    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "ACTUAL", "NOMINAL", "READINGS",
 ]
 
 
@@ -245,6 +245,7 @@ class DisturbanceParams(ParamSet):
     tau1_t_off: float = _default("tau1_t_off")
 
     OFF: ClassVar["DisturbanceParams"]
+    BIAS: ClassVar["DisturbanceParams"]
 
     def _check_relations(self) -> None:
         if self.tau1_t_off < self.tau1_t_on:
@@ -254,6 +255,12 @@ class DisturbanceParams(ParamSet):
 
 
 DisturbanceParams.OFF = DisturbanceParams(damping_random=False, noise_on=False, tau1_on=False)
+"""No random quantities: mean damping, no noise, no tau1."""
+DisturbanceParams.BIAS = DisturbanceParams(noise_period=1e9)
+"""Table III with the measurement noise drawn once per run (a constant sensor bias)."""
+READINGS: dict[str, DisturbanceParams] = {"paper": DisturbanceParams(), "bias": DisturbanceParams.BIAS,
+                                          "off": DisturbanceParams.OFF}
+"""The readings of Table III by name (``disturbances_<name>.ssv`` in the SSP archives)."""
 
 
 @dataclass(frozen=True)

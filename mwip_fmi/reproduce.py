@@ -21,6 +21,7 @@ from .monitor import Metrics, Monitor, metrics, monitor, realized_plant
 from .params import NOMINAL, SMC1Params, SPECS
 from .results import SimResult
 from .scenarios import FIGURES, REF, Scenario, paper_scenarios
+from .signals import plant as plant_column
 
 
 @dataclass
@@ -76,7 +77,7 @@ def _stays_up(controller: str, body: str, alpha: float, engine: str) -> bool:
     res = run_scenario(sc, engine)
     if res.status != "completed":
         return False
-    t, w = res["time"], res["dth_w"]
+    t, w = res["time"], res[plant_column("dth_w")]
     return float(np.ptp(w[t >= t[-1] - 5.0])) < SLOPE_SETTLE and abs(w[-1] - REF) < SLOPE_TRACK * REF
 
 

@@ -9,15 +9,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-PLANT_SIGNALS = ("th_w", "th_b", "dth_w", "dth_b", "th_w_meas", "th_b_meas", "dth_w_meas",
-                 "dth_b_meas", "distance", "tau1")
-"""Plant signals recorded by the reference simulator (FMU output names)."""
-CONTROLLER_SIGNALS = ("tau", "s", "dth_w_ref")
 
 
 @dataclass
 class SimResult:
     """Result of one run: ``data`` has a ``time`` column and one per signal.
+
+    Columns are named ``component.signal`` (``plant.th_b``, ``controller.tau``; see
+    :mod:`mwip_fmi.signals`) by the reference simulator and the co-simulation master alike.
 
     ``status`` is "completed", "fallen" or "error"; ``stop_time`` is the last
     recorded time and ``message`` says why a run stopped early.

@@ -6,8 +6,9 @@ import math
 import numpy as np
 
 from mwip_fmi.build import build_fmus, build_ssps, fmu_path, ssp_path
+from mwip_fmi.engine import quiet
 
-QUIET = {"plant.damping_random": "false", "plant.noise_on": "false", "plant.tau1_on": "false"}
+QUIET = quiet()
 """Table III switched off (deterministic, noise-free)."""
 
 _BUILT = False

@@ -22,13 +22,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mwip_fmi import cosim
+from mwip_fmi import cosim, signals
 from mwip_fmi.doctor import find_libpython
+from mwip_fmi.engine import quiet
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "chost" / "mwip_host.c"
-QUIET = {"plant.damping_random": "false", "plant.noise_on": "false", "plant.tau1_on": "false"}
-COLUMNS = ["time", "plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"]
+COLUMNS = ["time", *map(signals.plant, signals.STATE_NAMES), signals.controller("tau")]
+QUIET = quiet()
 PY_VARS = ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")
 EXIT_DISCARD, EXIT_PYTHON = 3, 4  # mwip_host's exit codes for a discarded step and a missing Python
 

@@ -96,17 +96,17 @@ def test_smc1_steady_speed_matches_eq21(lam1):
     assert res.ok
     x_bar = x_bar_star_smc1(ACTUAL, NOMINAL, gains, 7.0)
     tail = res.data[-2000:]
-    assert np.ptp(tail["dth_w"]) < 1e-6  # settled
+    assert np.ptp(tail["plant.dth_w"]) < 1e-6  # settled
     # With sat(s/phi) the loop rests where |s| <= phi, not on s = 0: moving along
     # G_b sin x1 = D_w x2 + Mt changes s by (lam2 + lam1 D_w / (G_b cos x1)) per rad/s.
     ds_dx2 = gains.lam2 + lam1 * ACTUAL.D_w / (ACTUAL.G_b * math.cos(x_bar[0]))
-    s_end = tail["s"][-1]
+    s_end = tail["controller.s"][-1]
     assert abs(s_end) <= gains.phi
-    assert tail["dth_w"][-1] == pytest.approx(x_bar[1] + s_end / ds_dx2, abs=2e-3)
-    assert abs(tail["dth_w"][-1] - x_bar[1]) <= gains.phi / ds_dx2
+    assert tail["plant.dth_w"][-1] == pytest.approx(x_bar[1] + s_end / ds_dx2, abs=2e-3)
+    assert abs(tail["plant.dth_w"][-1] - x_bar[1]) <= gains.phi / ds_dx2
     # the boundary-layer equilibrium solved directly agrees to solver precision
     x_eq = closed_loop_equilibrium(ACTUAL, ctrl, 7.0, guess=x_bar)
-    assert tail["dth_w"][-1] == pytest.approx(x_eq[1], abs=1e-6)
+    assert tail["plant.dth_w"][-1] == pytest.approx(x_eq[1], abs=1e-6)
     # the steady error is real: (21) is far from 7 rad/s
     assert abs(x_bar[1] - 7.0) > 1.0
 
@@ -116,7 +116,7 @@ def test_smc1_tends_to_eq21_as_boundary_layer_shrinks():
     errs = []
     for phi in (0.05, 0.005):
         res = simulate(SMC1(SMC1Params(phi=phi)), dist=OFF, t_stop=40.0)
-        errs.append(abs(res["dth_w"][-1] - x_bar[1]))
+        errs.append(abs(res["plant.dth_w"][-1] - x_bar[1]))
     assert errs[1] < errs[0] / 5
 
 
@@ -127,23 +127,23 @@ def test_smaller_lam1_smaller_steady_error():
 
 def test_smc1_on_nominal_plant_has_no_steady_error():
     res = simulate(SMC1(), plant=NOMINAL, dist=OFF, t_stop=40.0)
-    assert res["dth_w"][-1] == pytest.approx(7.0, abs=1e-6)
+    assert res["plant.dth_w"][-1] == pytest.approx(7.0, abs=1e-6)
 
 
 def test_smc2_removes_steady_error():
     res = simulate(SMC2(), dist=OFF, t_stop=60.0)
     assert res.ok
-    assert res["dth_w"][-1] == pytest.approx(7.0, abs=1e-4)
+    assert res["plant.dth_w"][-1] == pytest.approx(7.0, abs=1e-4)
     # at rest on the surface (32): z2 = z4 = 0, so mu1 th_b + mu2 (th_w - 7 t) = s, |s| <= phi
     g = SMC2Params()
-    z3 = res["th_w"][-1] - 7.0 * 60.0
-    assert abs(g.mu1 * res["th_b"][-1] + g.mu2 * z3 - res["s"][-1]) < 1e-6
-    assert abs(res["s"][-1]) <= g.phi
+    z3 = res["plant.th_w"][-1] - 7.0 * 60.0
+    assert abs(g.mu1 * res["plant.th_b"][-1] + g.mu2 * z3 - res["controller.s"][-1]) < 1e-6
+    assert abs(res["controller.s"][-1]) <= g.phi
 
 
 def test_lqr_on_nominal_plant_tracks_reference():
     res = simulate(LQR(), plant=NOMINAL, dist=OFF, t_stop=30.0)
-    assert res["dth_w"][-1] == pytest.approx(7.0, abs=1e-6)
+    assert res["plant.dth_w"][-1] == pytest.approx(7.0, abs=1e-6)
     ctrl = LQR()
     ctrl.output(0.0, Measured(0, 0, 0, 0), 7.0)
     closed = ctrl.A - ctrl.B @ ctrl.K
@@ -169,7 +169,7 @@ def test_fixed_step_agrees_with_high_accuracy():
     kw = dict(dist=OFF, t_stop=3.0)
     a = simulate(SMC2(), **kw)
     b = simulate(SMC2(), integrator="scipy", **kw)
-    for name in ("th_b", "dth_w", "dth_b", "tau"):
+    for name in ("plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"):
         scale = max(1.0, np.abs(b[name]).max())
         # relative to max(1, |signal|); the SMC feedback amplifies RK4's O(h^4) error mildly
         assert np.abs(a[name] - b[name]).max() / scale < 1e-7, name
@@ -179,16 +179,16 @@ def test_fall_is_detected_and_run_keeps_its_data():
     res = simulate(SMC2(), plant=ACTUAL.replace(alpha=math.radians(5)), dist=OFF, t_stop=20.0)
     assert res.status == "fallen"
     assert 1.0 < res.stop_time < 20.0
-    assert abs(res["th_b"][-1]) >= math.pi / 2 and abs(res["th_b"][-2]) < math.pi / 2
+    assert abs(res["plant.th_b"][-1]) >= math.pi / 2 and abs(res["plant.th_b"][-2]) < math.pi / 2
     assert "fell" in res.message and len(res.data) == round(res.stop_time / 1e-3) + 1
 
 
 def test_jacobi_is_a_one_step_delay():
     a = simulate(SMC1(), dist=OFF, t_stop=2.0)
-    b = simulate(SMC1(), dist=OFF, t_stop=2.0, coupling="jacobi")
-    assert a["tau"][0] == b["tau"][0]
-    assert a["tau"][5] != b["tau"][5]
-    assert np.abs(a["dth_w"] - b["dth_w"]).max() < 0.05
+    b = simulate(SMC1(), dist=OFF, t_stop=2.0, algorithm="jacobi")
+    assert a["controller.tau"][0] == b["controller.tau"][0]
+    assert a["controller.tau"][5] != b["controller.tau"][5]
+    assert np.abs(a["plant.dth_w"] - b["plant.dth_w"]).max() < 0.05
 
 
 def test_disturbances_are_seeded_and_documented_rules():

@@ -18,8 +18,9 @@ from mwip_fmi.cosim.info import describe
 from mwip_fmi.equilibria import closed_loop_equilibrium, x_bar_star_smc1
 from mwip_fmi.params import ACTUAL, NOMINAL, DisturbanceParams, SMC1Params
 from mwip_fmi.reference import simulate
+from mwip_fmi.signals import STATE_NAMES
 
-STATES = ("th_w", "th_b", "dth_w", "dth_b")
+STATES = STATE_NAMES
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -33,15 +34,16 @@ def test_cosim_equals_reference(system, ctrl, algorithm):
     """Paper disturbances (seed 0), 5 s: the same core behind both, so equal to 1e-9 (measured 0.0).
     SMC2 falls at 3.894 s under this reading of Table III; both must agree on that too."""
     res = run(ssp_path(system), stop=5.0, algorithm=algorithm, progress=False)
-    ref = simulate(ctrl(), t_stop=5.0, coupling=algorithm)
+    ref = simulate(ctrl(), t_stop=5.0, algorithm=algorithm)
     assert res.status == ref.status and res.stop_time == pytest.approx(ref.stop_time, abs=1e-12)
     n = len(ref.data) - (1 if ref.status == "fallen" else 0)  # the fall row has no controller
     assert len(res.data) == len(ref.data)
     for name in STATES:
-        assert max_abs_diff(res[f"plant.{name}"], ref[name]) <= 1e-9, name
-    assert max_abs_diff(res["controller.tau"][:n], ref["tau"][:n]) <= 1e-9
-    assert max_abs_diff(res["controller.s"][:n], ref["s"][:n]) <= 1e-9
-    assert max_abs_diff(res["plant.th_b_meas"], ref["th_b_meas"]) <= 1e-9
+        assert max_abs_diff(res[f"plant.{name}"], ref[f"plant.{name}"]) <= 1e-9, name
+    assert set(ref.names) <= set(res.names)  # one column naming for both
+    assert max_abs_diff(res["controller.tau"][:n], ref["controller.tau"][:n]) <= 1e-9
+    assert max_abs_diff(res["controller.s"][:n], ref["controller.s"][:n]) <= 1e-9
+    assert max_abs_diff(res["plant.th_b_meas"], ref["plant.th_b_meas"]) <= 1e-9
 
 
 def test_fmpy_simulate_ssp_runs_our_archive():

@@ -18,6 +18,7 @@ from mwip_fmi.fmu.interface import variables
 from mwip_fmi.params import ACTUAL, DisturbanceParams, SPECS
 from mwip_fmi.plant import Plant
 from mwip_fmi.reference import simulate
+from mwip_fmi.signals import MEASURED_NAMES, STATE_NAMES
 
 KINDS = list(SLAVES)
 
@@ -93,9 +94,9 @@ class Loop:
             self.plant.set(k, v)
         self.plant.initialize()
         self.ctrl.initialize()
-        self.y = self.plant.getter(["th_w_meas", "th_b_meas", "dth_w_meas", "dth_b_meas"])
-        self.states = self.plant.getter(["th_w", "th_b", "dth_w", "dth_b"])
-        self.feed = self.ctrl.setter(["th_w", "th_b", "dth_w", "dth_b"])
+        self.y = self.plant.getter(list(MEASURED_NAMES))
+        self.states = self.plant.getter(list(STATE_NAMES))
+        self.feed = self.ctrl.setter(list(STATE_NAMES))
         self.tau = self.ctrl.getter(["tau"])
         self.apply = self.plant.setter(["tau"])
 
@@ -122,8 +123,9 @@ def test_fmu_loop_reproduces_reference(kind, ctrl):
     rows = np.array(loop.run(0.0, 1e-3, 2000))
     loop.close()
     ref = simulate(ctrl(), dist=DisturbanceParams(seed=7), t_stop=2.0)
-    for i, name in enumerate(("th_w", "th_b", "dth_w", "dth_b", "tau"), start=1):
-        assert max_abs_diff(rows[:, i], ref[name]) <= 1e-9, name
+    for i, name in enumerate((*STATE_NAMES, "tau"), start=1):
+        col = "controller.tau" if name == "tau" else f"plant.{name}"
+        assert max_abs_diff(rows[:, i], ref[col]) <= 1e-9, name
 
 
 def test_three_plant_instances_are_independent():
@@ -306,8 +308,8 @@ def test_fmus_run_in_fresh_venv_without_mwip_fmi(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = np.array(json.loads(proc.stdout.strip().splitlines()[-1])["rows"])
     ref = simulate(SMC2(), t_stop=1.0)  # paper disturbances, seed 0: the FMU defaults
-    assert max_abs_diff(rows[:, 1], ref["th_b"]) <= 1e-9
-    assert max_abs_diff(rows[:, 3], ref["tau"]) <= 1e-9
+    assert max_abs_diff(rows[:, 1], ref["plant.th_b"]) <= 1e-9
+    assert max_abs_diff(rows[:, 3], ref["controller.tau"]) <= 1e-9
 
 
 def test_fixed_parameter_change_after_initialization_is_refused():

@@ -34,7 +34,8 @@ def test_fmu_engine_equals_reference_engine():
     sc = next(s for s in paper_scenarios() if s.key == "fig4_smc1_alpha_m5_deg_paper")
     sc = Scenario(sc.key, sc.figure, sc.label, sc.controller, sc.gains, sc.plant, sc.disturbances, t_stop=3.0)
     a, b = run_scenario(sc, "fmu"), run_scenario(sc, "reference")
-    for name in ("th_b", "dth_w", "tau", "s", "distance"):
+    assert set(b.names) <= set(a.names)  # one column naming for both engines
+    for name in b.names:
         assert np.max(np.abs(a[name] - b[name])) <= 1e-9, name
 
 

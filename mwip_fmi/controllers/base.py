@@ -6,15 +6,10 @@ from typing import Any, NamedTuple
 
 from ..dynamics import compact
 from ..params import PlantParams
+from ..signals import STATE_NAMES
 
-
-class Measured(NamedTuple):
-    """What a controller reads: the measured (possibly noisy) plant signals."""
-
-    th_w: float
-    th_b: float
-    dth_w: float
-    dth_b: float
+Measured = NamedTuple("Measured", [(name, float) for name in STATE_NAMES])
+Measured.__doc__ = "What a controller reads: the measured (possibly noisy) plant state, as in signals.STATES."
 
 
 class ControlOutput(NamedTuple):

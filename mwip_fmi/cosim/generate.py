@@ -16,8 +16,7 @@ from lxml import etree
 
 from ..fmu.interface import MEASURED, Var, variables
 from ..fmu.units import base_units
-from ..params import (NOMINAL, SPECS, DisturbanceParams, LQRParams, PlantParams, SMC1Params,
-                      SMC2Params)
+from ..params import NOMINAL, READINGS, SPECS, LQRParams, PlantParams, SMC1Params, SMC2Params
 from .ssp import NS
 
 FMU_FILES = {"plant": "MwipPlant.fmu", "smc1": "MwipSMC1.fmu", "smc2": "MwipSMC2.fmu", "lqr": "MwipLQR.fmu"}
@@ -34,7 +33,6 @@ def parameter_sets() -> dict[str, tuple[str, dict[str, Any]]]:
     plant_names = PlantParams.names()
     body = ("m_b", "I_b")
     nominal_ctrl = {n: getattr(NOMINAL, n) for n in plant_names if n != "alpha"}
-    dist_on = DisturbanceParams().as_dict()
     return {
         "plant_actual": ("actual plant: Table I, Table II 'actual', mean damping (Table III)",
                          {n: getattr(PlantParams(), n) for n in plant_names if n != "alpha"}),
@@ -44,11 +42,11 @@ def parameter_sets() -> dict[str, tuple[str, dict[str, Any]]]:
         "slope_p5": ("5 deg uphill", {"alpha": _deg(5.0)}),
         "slope_m5": ("5 deg downhill", {"alpha": _deg(-5.0)}),
         "disturbances_paper": ("Table III: D_w, D_b and tau1 drawn once per run; measurement noise "
-                               "redrawn every 1 ms", dist_on),
+                               "redrawn every 1 ms", READINGS["paper"].as_dict()),
         "disturbances_bias": ("Table III with the measurement noise drawn once per run (a constant bias)",
-                              {**dist_on, "noise_period": 1e9}),
+                              READINGS["bias"].as_dict()),
         "disturbances_off": ("no random quantities: mean damping, no noise, no tau1",
-                             DisturbanceParams.OFF.as_dict()),
+                             READINGS["off"].as_dict()),
         "controller_nominal": ("nominal model of the controllers (Table I, Table II 'nominal')", nominal_ctrl),
         "smc1_lam1_5": ("SMC1 gains of Fig. 3: lam1 = 5, lam2 = 0.1", SMC1Params(lam1=5.0).as_dict()),
         "smc1_lam1_15": ("SMC1 gains of Fig. 3: lam1 = 15, lam2 = 0.1", SMC1Params(lam1=15.0).as_dict()),

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .. import signals as sig
 from ..params import (NOMINAL, SPECS, DisturbanceParams, InitialState, LQRParams, PlantParams,
                       SMC1Params, SMC2Params)
 
@@ -45,13 +46,7 @@ def _param(name: str, start: Any, description: str | None = None) -> Var:
     return Var(name, "parameter", s.kind, s.unit, doc, start, lo, hi, variability="fixed")
 
 
-MEASURED = ("th_w", "th_b", "dth_w", "dth_b")
-_STATE_DOC = {
-    "th_w": ("rad", "wheel rotation angle"),
-    "th_b": ("rad", "body inclination from the vertical (0 = upright)"),
-    "dth_w": ("rad/s", "wheel rotation rate"),
-    "dth_b": ("rad/s", "body inclination rate"),
-}
+MEASURED = sig.STATE_NAMES  # the controllers' measured inputs
 
 
 def plant_variables() -> list[Var]:
@@ -64,15 +59,12 @@ def plant_variables() -> list[Var]:
         inst = cls()
         v += [_param(n, getattr(inst, n)) for n in cls.names()]
     v.append(_param("substeps", SPECS["substeps"].default))
-    v.append(Var("tau", "input", "Real", "N.m", "motor torque between body and wheel (held over a step)", 0.0))
-    v.append(Var("tau_ext", "input", "Real", "N.m", "extra external torque on the body, added to tau1", 0.0))
-    for name, (unit, doc) in _STATE_DOC.items():
-        v.append(Var(name, "output", "Real", unit, f"true {doc}"))
-    for name, (unit, doc) in _STATE_DOC.items():
-        v.append(Var(f"{name}_meas", "output", "Real", unit, f"measured {doc} (with Table III noise)"))
-    v.append(Var("distance", "output", "Real", "m", "distance travelled along the ground, r (th_w - th_w0)"))
-    v.append(Var("tau1", "output", "Real", "N.m", "body disturbance torque applied over the last step"))
-    v.append(Var("fallen", "output", "Boolean", "", "true once |th_b| >= 90 deg or the state is not finite",
+    v += [Var(s.name, "input", "Real", s.unit, s.description, 0.0) for s in sig.PLANT_INPUTS]
+    v += [Var(s.name, "output", "Real", s.unit, f"true {s.description}") for s in sig.STATES]
+    v += [Var(s.name + sig.MEASURED_SUFFIX, "output", "Real", s.unit, f"measured {s.description} (with Table III noise)")
+          for s in sig.STATES]
+    v += [Var(s.name, "output", "Real", s.unit, s.description) for s in sig.PLANT_EXTRA_OUTPUTS]
+    v.append(Var(sig.FALLEN.name, "output", "Boolean", sig.FALLEN.unit, sig.FALLEN.description,
                  variability="discrete"))
     return v
 
@@ -93,13 +85,13 @@ def controller_variables(kind: str) -> list[Var]:
     # every controller has the same inputs, so one can replace another in an SSP (--swap);
     # only SMC2 uses th_w, and the ModelStructure says which inputs each output depends on
     used = MEASURED if kind == "smc2" else MEASURED[1:]
-    for name in MEASURED:
-        unit, doc = _STATE_DOC[name]
-        note = "" if name in used else f" (not used by {kind.upper()})"
-        v.append(Var(name, "input", "Real", unit, f"measured {doc}{note}", 0.0))
-    v.append(Var("dth_w_ref", "input", "Real", "rad/s", "desired wheel rate dth_w* (may vary in time)", 7.0))
-    deps = used + ("dth_w_ref",)
-    v.append(Var("tau", "output", "Real", "N.m", "motor torque command", depends_on=deps))
+    for s in sig.STATES:
+        note = "" if s.name in used else f" (not used by {kind.upper()})"
+        v.append(Var(s.name, "input", "Real", s.unit, f"measured {s.description}{note}", 0.0))
+    ref = sig.REFERENCE
+    v.append(Var(ref.name, "input", "Real", ref.unit, ref.description, 7.0))
+    deps = used + (ref.name,)
+    v.append(Var(sig.TORQUE.name, "output", "Real", sig.TORQUE.unit, sig.TORQUE.description, depends_on=deps))
     name, unit, doc = _DIAG[kind]
     v.append(Var(name, "output", "Real", unit, doc, depends_on=deps))
     return v

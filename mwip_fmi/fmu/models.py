@@ -13,6 +13,7 @@ from typing import Any
 from ..controllers import LQR, SMC1, SMC2, Controller, Measured
 from ..params import (DisturbanceParams, InitialState, LQRParams, PlantParams, SMC1Params,
                       SMC2Params, SPECS)
+from .. import signals as sig
 from ..plant import Plant, StepError
 from .interface import Var, variables
 
@@ -70,9 +71,8 @@ class PlantModel(Model):
 
     def _publish(self) -> None:
         p, v = self.plant, self.values
-        v["th_w"], v["th_b"], v["dth_w"], v["dth_b"] = p.q
-        m = p.measured()
-        v["th_w_meas"], v["th_b_meas"], v["dth_w_meas"], v["dth_b_meas"] = m
+        v.update(zip(sig.STATE_NAMES, p.q))
+        v.update(zip(sig.MEASURED_NAMES, p.measured()))
         v["distance"] = p.distance
         v["tau1"] = p.tau1_applied
         v["fallen"] = p.fallen
