@@ -6,7 +6,6 @@ no source changed (a hash stamp beside the FMUs); validation always runs.
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import sys
 import tempfile
@@ -89,6 +88,8 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
     """Build (if needed) and validate all FMUs into ``out/fmus``."""
     from pythonfmu.builder import FmuBuilder
 
+    from .output import atomic_file
+
     dest = fmu_dir(out)
     dest.mkdir(parents=True, exist_ok=True)
     stamp_file = dest / ".stamp"
@@ -105,9 +106,10 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
                                              project_files=project_files, canGetAndSetFMUstate=True,
                                              canSerializeFMUstate=True)
                 sys.modules.pop(script.stem, None)
-                # replace atomically: a process using the old FMU never reads a half-written zip
-                shutil.move(str(built), str(fmu_path(kind, out)) + ".part")
-                os.replace(str(fmu_path(kind, out)) + ".part", fmu_path(kind, out))
+                # replace atomically: a process using the old FMU never reads a half-written zip;
+                # the temporary name is unique, so concurrent builds do not clobber each other
+                with atomic_file(fmu_path(kind, out)) as part:
+                    shutil.copyfile(built, part)
         stamp_file.write_text(stamp)
     return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
 

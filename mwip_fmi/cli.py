@@ -34,8 +34,9 @@ def _build(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from .cosim import read_system, run
-    from .output import write_run
+    from .output import check_out_dir, write_run
 
+    check_out_dir(args.out, create=False)  # before the run, so no result is lost to an unwritable folder
     system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
     result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
                  set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None)
@@ -58,7 +59,7 @@ def _info(args: argparse.Namespace) -> int:
     from .cosim import read_system
     from .cosim.info import describe
 
-    print(describe(read_system(args.ssp, fmu_dir=args.fmu_dir) if args.fmu_dir else args.ssp))
+    print(describe(read_system(args.ssp, fmu_dir=args.fmu_dir, models_only=True) if args.fmu_dir else args.ssp))
     return 0
 
 
@@ -114,12 +115,20 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from .cosim.errors import CosimError, SSPError
+    from .output import OutputError
     from .params import ParameterError
 
     try:
         return args.func(args)
-    except (CosimError, SSPError, ParameterError) as e:
+    except (CosimError, SSPError, ParameterError, OutputError) as e:
         print(f"mwip-fmi {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"mwip-fmi {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(f"mwip-fmi {args.command}: error: out of memory (a run too long for this machine? "
+              "shorten --stop or use a larger --step)", file=sys.stderr)
         return 1
 
 

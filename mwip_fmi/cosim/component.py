@@ -7,7 +7,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from .errors import CosimError
+from .archive import model_description
+from .errors import CosimError, SSPError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 loaded_in_process = False  # set once any FMU binary was loaded (see mwip_fmi.cli.entry)
@@ -17,7 +18,7 @@ class FmuComponent:
     """Load, parameterise, step and query one FMI 2.0 co-simulation FMU by variable name."""
 
     def __init__(self, name: str, fmu: str | Path, start_time: float = 0.0) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import extract
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
         from fmpy.fmi1 import calloc, free
@@ -26,10 +27,12 @@ class FmuComponent:
         self.path = Path(fmu)
         if not self.path.exists():
             raise CosimError(f"component {name!r}: FMU {self.path} not found")
+        if not self.path.is_file():
+            raise CosimError(f"component {name!r}: FMU {self.path} is not a regular file")
         try:
-            self.md = read_model_description(str(self.path), validate=False)
-        except Exception as e:
-            raise CosimError(f"component {name!r}: cannot read {self.path.name}: {e}") from None
+            self.md = model_description(self.path, f"component {name!r}: {self.path.name}")
+        except SSPError as e:
+            raise CosimError(str(e)) from None
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
             raise CosimError(f"component {name!r}: {self.path.name} is not an FMI 2.0 co-simulation FMU")
         self.vars = {v.name: v for v in self.md.modelVariables}

@@ -193,21 +193,22 @@ def generate_sources(folder: Path) -> list[Path]:
 
 def pack(ssd: Path, fmu_dir: Path, dest: Path) -> Path:
     """``dest`` = SystemStructure.ssd + the FMUs and .ssv files it references."""
+    from ..output import atomic_file
+    from .archive import xml_parser
     from .ssp import read_system
 
-    tree = etree.parse(str(ssd))
+    tree = etree.parse(str(ssd), xml_parser())
     sources = {c.get("source") for c in tree.getroot().iter(_q("ssd", "Component"))}
     # every parameter set travels in every archive, so any can be bound with --ssv
     bindings = {f"resources/{p.name}" for p in (ssd.parent / "resources").glob("*.ssv")}
     bindings |= {b.get("source") for b in tree.getroot().iter(_q("ssd", "ParameterBinding"))}
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_suffix(".ssp.part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.write(ssd, "SystemStructure.ssd")
-        for src in sorted(sources):
-            z.write(fmu_dir / Path(src).name, src)
-        for src in sorted(bindings):
-            z.write(ssd.parent / src, src)
-    read_system(tmp).workdir.cleanup()  # schema and consistency check before it replaces dest
-    tmp.replace(dest)
+    with atomic_file(dest) as tmp:  # a unique, exclusively created name beside dest
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.write(ssd, "SystemStructure.ssd")
+            for src in sorted(sources):
+                z.write(fmu_dir / Path(src).name, src)
+            for src in sorted(bindings):
+                z.write(ssd.parent / src, src)
+        read_system(tmp).workdir.cleanup()  # schema and consistency check before it replaces dest
     return dest

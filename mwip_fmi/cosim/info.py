@@ -1,22 +1,43 @@
 """``mwip-fmi info``: what an SSP system contains, in words."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
+from .archive import model_description
+from .errors import SSPError
 from .ssp import SystemDescription, read_system
 
 
 def describe(path: str | Path | SystemDescription) -> str:
     """Components, connectors, connections, default experiment and every parameter with its
-    value, unit and where the value comes from (an .ssv file or the FMU's start value)."""
-    from fmpy import read_model_description
+    value, unit and where the value comes from (an .ssv file or the FMU's start value).
 
-    desc = path if isinstance(path, SystemDescription) else read_system(path)
+    Reads only the SSD, the .ssv files and the FMUs' model descriptions (no binaries are
+    extracted) and checks them as ``run`` does: connectors against the FMU, bound values'
+    types and units.
+    """
+    desc = path if isinstance(path, SystemDescription) else read_system(path, models_only=True)
+    try:
+        return _describe(desc)
+    finally:
+        if desc.workdir is not None and not isinstance(path, SystemDescription):
+            desc.workdir.cleanup()
+
+
+def _describe(desc: SystemDescription) -> str:
+    from .master import check_connectors
+    from .units import fmu_units, parameter_value
+
+    mds = {name: model_description(comp.source, f"{desc.label}: component {name!r}: {comp.source.name}")
+           for name, comp in desc.components.items()}
+    for name, md in mds.items():
+        check_connectors(desc, name, md, desc.components[name].source)
     lines = [f"system {desc.name} ({desc.ssd_path.name})",
              f"default experiment: start {desc.start_time:g} s, stop {desc.stop_time} s, step {desc.step_size} s",
              "", "components:"]
     for name, comp in desc.components.items():
-        md = read_model_description(str(comp.source), validate=False)
+        md = mds[name]
         lines.append(f"  {name}: {comp.source.name} (FMI {md.fmiVersion}, {len(md.modelVariables)} variables)"
                      f" - {md.description or ''}")
         for c in comp.connectors.values():
@@ -24,22 +45,26 @@ def describe(path: str | Path | SystemDescription) -> str:
     lines += ["", "connections:"] + [f"  {c}" for c in desc.connections]
     lines += ["", "parameters (value, unit, source):"]
     for name, comp in desc.components.items():
-        md = read_model_description(str(comp.source), validate=False)
+        md = mds[name]
+        fmu_vars, defs, where = {v.name: v for v in md.modelVariables}, fmu_units(md), f"{desc.label}: component {name!r}"
         bound = {}
         for ssv in comp.bindings:
             for p in desc.parameters_from(ssv):
-                bound[p.name] = (p.value, ssv.name)
+                bound[p.name] = (p, ssv.name)
         prefix = name + "."
         for ssv in desc.system_bindings:
             for p in desc.parameters_from(ssv):
                 if p.name.startswith(prefix):
-                    bound[p.name[len(prefix):]] = (p.value, f"{ssv.name} (system)")
+                    bound[p.name[len(prefix):]] = (replace(p, name=p.name[len(prefix):]), f"{ssv.name} (system)")
+        for pname, (p, source) in bound.items():
+            if pname not in fmu_vars:
+                raise SSPError(f"{where}: parameter {pname!r} bound from {source} does not exist in "
+                               f"{comp.source.name}")
+            bound[pname] = (parameter_value(p, fmu_vars[pname], defs, where), source)
         for v in md.modelVariables:
             if v.causality != "parameter":
                 continue
             value, source = bound.get(v.name, (v.start, "FMU start value"))
             unit = v.unit or v.declaredType and v.declaredType.unit or ""
             lines.append(f"  {name + '.' + v.name:<26} {value!s:<22} {unit:<14} {source}")
-    if desc.workdir is not None and not isinstance(path, SystemDescription):
-        desc.workdir.cleanup()
     return "\n".join(lines)

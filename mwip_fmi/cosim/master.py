@@ -24,9 +24,11 @@ from typing import Any, Callable
 import numpy as np
 
 from ..results import SimResult
+from .archive import model_description
 from .component import FmuComponent
 from .errors import CosimError, SSPError
 from .ssp import SystemDescription, read_system
+from .units import check_unit, fmu_units, parameter_value, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -113,7 +115,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     try:
         for name, cd in desc.components.items():
             comps[name] = FmuComponent(name, swaps.get(name, cd.source), start_time=t0)
-            _check_connectors(desc, name, comps[name], swapped=name in swaps)
+            check_connectors(desc, name, comps[name].md, comps[name].path, swapped=name in swaps)
             _apply_parameters(desc, name, comps[name], sets, settings, swapped=name in swaps)
         for c in comps.values():
             c.initialize()
@@ -143,29 +145,37 @@ def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
             desc.extra_bindings.setdefault(name, []).append(path)
 
 
-def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, swapped: bool) -> None:
-    where = (f"--swap {name}={comp.path}: the FMU does not match the connectors of component {name!r}"
+def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swapped: bool = False) -> None:
+    """The SSD's connectors of component ``name`` against the FMU's variables: existence,
+    causality, type and unit (``md``: the FMU's fmpy model description)."""
+    err = CosimError if swapped else SSPError
+    where = (f"--swap {name}={fmu}: the FMU does not match the connectors of component {name!r}"
              if swapped else f"{desc.label}: component {name!r}")
+    fmu_vars = {v.name: v for v in md.modelVariables}
+    defs = fmu_units(md)
     used = {c.end_connector for c in desc.connections if c.end_element == name} | \
            {c.start_connector for c in desc.connections if c.start_element == name}
     for cname, conn in desc.components[name].connectors.items():
-        if cname not in comp.vars:
+        if cname not in fmu_vars:
             if swapped and cname not in used:
                 continue
-            raise (CosimError if swapped else SSPError)(
-                f"{where}: connector {cname!r} does not exist in {comp.path.name}")
-        v = comp.vars[cname]
+            raise err(f"{where}: connector {cname!r} does not exist in {fmu.name}")
+        v = fmu_vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
-            raise (CosimError if swapped else SSPError)(
-                f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {comp.path.name}")
+            raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
         if conn.type != v.type:
-            raise (CosimError if swapped else SSPError)(
-                f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {comp.path.name}")
+            raise err(f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {fmu.name}")
+        if conn.type == "Real":
+            try:
+                check_unit(conn.unit, var_unit(v), f"{where}: connector {cname!r}", defs)
+            except SSPError as e:
+                raise err(f"{e} in {fmu.name}") from None
 
 
 def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, sets: dict[str, Any],
                       settings: dict[str, Any], swapped: bool) -> None:
     dropped = []
+    defs = fmu_units(comp.md)
     for pname, p in desc.parameters(name).items():
         if pname not in comp.vars:
             if swapped:  # the bindings were written for the FMU that was swapped out
@@ -173,13 +183,11 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
                 continue
             raise SSPError(f"{desc.label}: parameter {pname!r} bound to component {name!r} "
                            f"does not exist in {comp.path.name}")
-        comp.set(pname, p.value)
+        comp.set(pname, parameter_value(p, comp.vars[pname], defs, f"{desc.label}: component {name!r}"))
     if dropped:
         settings["dropped_parameters"][name] = dropped
     if swapped:
-        from fmpy import read_model_description
-
-        old = read_model_description(str(desc.components[name].source), validate=False)
+        old = model_description(desc.components[name].source, f"{desc.label}: component {name!r}")
         old_inputs = {v.name for v in old.modelVariables if v.causality == "input"}
         loose = [i for i in comp.inputs if i not in old_inputs]  # inputs the SSD never had to feed
         if loose:

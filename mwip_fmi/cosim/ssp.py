@@ -7,14 +7,19 @@ SSP 1.0 schemas that fmpy ships (the same check as ``fmpy.ssp.ssd.read_ssd(valid
 """
 from __future__ import annotations
 
+import io
+import math
+import os
+import stat
 import tempfile
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 from lxml import etree
 
+from .archive import MAX_TOTAL_BYTES, extract, open_zip, parse_xml, read_member
 from .errors import SSPError
 
 NS = {
@@ -60,6 +65,25 @@ class Parameter:
     type: str
     value: Any
     unit: str | None = None
+    unit_def: UnitDef | None = None  # from the .ssv's own ssv:Units, when it defines the unit
+    file: str = ""  # where it comes from, for messages
+    line: int | None = None
+
+
+UnitDef = tuple[tuple[int, ...], float, float]
+"""A unit as SI base-unit exponents (kg, m, s, A, K, mol, cd, rad), factor and offset."""
+BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def _unit_def(unit: etree._Element) -> UnitDef | None:
+    base = unit.find("ssc:BaseUnit", NS)
+    if base is None:
+        return None
+    try:
+        return (tuple(int(base.get(k, 0)) for k in BASE), float(base.get("factor", 1.0)),
+                float(base.get("offset", 0.0)))
+    except ValueError:
+        raise SSPError(f"unit {unit.get('name')!r} (line {unit.sourceline}) has a malformed BaseUnit") from None
 
 
 @dataclass
@@ -98,7 +122,7 @@ class SystemDescription:
         for ssv in self.system_bindings:
             for p in read_ssv(ssv):
                 if p.name.startswith(prefix):
-                    out[p.name[len(prefix):]] = Parameter(p.name[len(prefix):], p.type, p.value, p.unit)
+                    out[p.name[len(prefix):]] = replace(p, name=p.name[len(prefix):])
         for ssv in self.extra_bindings.get(component, []):
             for p in read_ssv(ssv):
                 out[p.name] = p
@@ -106,12 +130,7 @@ class SystemDescription:
 
 
 def _parse(path: Path, what: str) -> etree._Element:
-    try:
-        return etree.parse(str(path)).getroot()
-    except etree.XMLSyntaxError as e:
-        raise SSPError(f"{path.name}: malformed XML in {what}: {e}") from None
-    except OSError as e:
-        raise SSPError(f"{path}: cannot read {what}: {e}") from None
+    return parse_xml(path, path.name, what)
 
 
 def _validate(root: etree._Element, schema: str, path: Path) -> None:
@@ -126,47 +145,63 @@ def _validate(root: etree._Element, schema: str, path: Path) -> None:
         raise SSPError(f"{path.name} fails the SSP 1.0 schema ({schema}): {text}") from None
 
 
-def safe_extract(archive: Path, dest: Path) -> None:
-    """Extract ``archive`` into ``dest``, refusing members that would land outside it."""
-    dest = dest.resolve()
-    try:
-        zf = zipfile.ZipFile(archive)
-    except (zipfile.BadZipFile, OSError) as e:
-        raise SSPError(f"{archive}: not a readable SSP (zip) archive: {e}") from None
-    with zf:
-        for info in zf.infolist():
-            name = info.filename
-            target = (dest / name).resolve()
-            if PurePosixPath(name).is_absolute() or ".." in PurePosixPath(name).parts \
-                    or not target.is_relative_to(dest):
-                raise SSPError(f"{archive.name}: member {name!r} would be extracted outside the "
-                               "extraction folder; refusing the archive")
-            if (info.external_attr >> 16) & 0o170000 == 0o120000:
-                raise SSPError(f"{archive.name}: member {name!r} is a symbolic link; refusing the archive")
-        zf.extractall(dest)
+def safe_extract(archive: Path, dest: Path, models_only: bool = False) -> set[Path]:
+    """Check ``archive`` (limits, names, member types; see :mod:`.archive`), then extract it.
+
+    ``models_only``: an ``.fmu`` member becomes a folder holding only its
+    ``modelDescription.xml`` (what ``info`` needs; no binaries are written).  Returns
+    the paths of those folders.
+    """
+    label = archive.name
+    models: set[Path] = set()
+    with open_zip(archive, label) as zf:
+        fmus = {i.filename for i in zf.infolist() if models_only and i.filename.lower().endswith(".fmu")
+                and not i.is_dir()}
+        extract(zf, dest, label, skip=fmus.__contains__)
+        for name in sorted(fmus):
+            inner_label = f"{label}: {name}"
+            with open_zip(io.BytesIO(read_member(zf, name, label, MAX_TOTAL_BYTES)), inner_label) as inner:
+                md = read_member(inner, "modelDescription.xml", inner_label)
+            folder = dest.resolve() / name
+            folder.mkdir(parents=True)
+            (folder / "modelDescription.xml").write_bytes(md)
+            models.add(folder)
+    return models
 
 
-def read_system(path: str | Path, fmu_dir: str | Path | None = None) -> SystemDescription:
+def read_system(path: str | Path, fmu_dir: str | Path | None = None,
+                models_only: bool = False) -> SystemDescription:
     """Read a ``.ssp`` archive (extracted to a temporary folder) or an ``.ssd`` file.
 
     ``fmu_dir``: where to look for a component's FMU (by file name) when it is not
     where the SSD says, e.g. ``build/fmus`` for the sources in ``ssp/``.
+    Every source must resolve inside the archive (for an ``.ssd``: its folder, or
+    ``fmu_dir`` for FMUs) and be a regular file.  ``models_only`` extracts only the
+    model descriptions of the FMUs (for ``info``; such a description cannot be run).
     """
     path = Path(path)
     if not path.exists():
         raise SSPError(f"{path}: no such SSP or SSD file")
+    if not stat.S_ISREG(path.stat().st_mode):
+        raise SSPError(f"{path}: not a regular file (a folder, FIFO or device); give an .ssp or .ssd file")
     workdir = None
+    models: set[Path] = set()
     if path.suffix.lower() == ".ssp" or zipfile.is_zipfile(path):
         workdir = tempfile.TemporaryDirectory(prefix="mwip_ssp_")
-        safe_extract(path, Path(workdir.name))
+        try:
+            models = safe_extract(path, Path(workdir.name), models_only=models_only)
+        except SSPError:
+            workdir.cleanup()
+            raise
         ssd = Path(workdir.name) / "SystemStructure.ssd"
-        if not ssd.exists():
+        if not ssd.is_file():
             workdir.cleanup()
             raise SSPError(f"{path.name}: the archive has no SystemStructure.ssd at its root")
     else:
         ssd = path
     try:
-        system = _read_ssd(ssd, origin=path, fmu_dir=Path(fmu_dir) if fmu_dir else None)
+        roots = _Roots(ssd.parent.resolve(), Path(fmu_dir).resolve() if fmu_dir else None, models)
+        system = _read_ssd(ssd, origin=path, roots=roots)
     except SSPError as e:
         if workdir:
             workdir.cleanup()
@@ -178,7 +213,82 @@ def read_system(path: str | Path, fmu_dir: str | Path | None = None) -> SystemDe
     return system
 
 
-def _read_ssd(ssd: Path, origin: Path, fmu_dir: Path | None) -> SystemDescription:
+@dataclass
+class _Roots:
+    """Where sources may be: the archive's (or .ssd's) folder, and ``fmu_dir`` for FMUs."""
+
+    base: Path
+    fmu_dir: Path | None = None
+    models: set[Path] = field(default_factory=set)  # FMUs extracted as their model description only
+
+
+def resolve_source(src: str | None, roots: _Roots, label: str, what: str) -> Path | None:
+    """The file ``src`` names inside ``roots.base``; None when it does not exist.
+
+    Raises ``SSPError`` (naming ``what``) for an absolute or URI source, one that climbs out
+    of the archive (``../``, or a symbolic link in an .ssd's folder), or one that is not a
+    regular file (a folder, FIFO or device is never opened).
+    """
+    if not src:
+        raise SSPError(f"{label}: {what} has no source")
+    if PurePosixPath(src).is_absolute() or Path(src).is_absolute() or "://" in src or src.startswith("file:") \
+            or "\0" in src:
+        raise SSPError(f"{label}: {what}: source {src!r} is absolute or a URI; a source must be a path "
+                       "relative to the system structure description, inside the archive")
+    target = (roots.base / src).resolve()
+    if not target.is_relative_to(roots.base):
+        raise SSPError(f"{label}: {what}: source {src!r} resolves outside the archive "
+                       f"({'through ../ or a symbolic link' if '..' not in src else 'through ../'}); refusing it")
+    return _regular(target, src, label, what, roots)
+
+
+def _regular(target: Path, src: str, label: str, what: str, roots: _Roots) -> Path | None:
+    if target in roots.models:
+        return target
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        raise SSPError(f"{label}: {what}: source {src!r} cannot be read: {e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO, device or socket"
+        raise SSPError(f"{label}: {what}: source {src!r} is {kind}, not a regular file")
+    return target
+
+
+def _fmu_source(src: str | None, roots: _Roots, label: str, what: str, bare_ssd: bool) -> Path:
+    found = resolve_source(src, roots, label, what)
+    if found is None and roots.fmu_dir is not None:
+        name = PurePosixPath(src).name
+        target = (roots.fmu_dir / name).resolve()
+        if name in ("", ".", "..") or not target.is_relative_to(roots.fmu_dir):
+            raise SSPError(f"{label}: {what}: source {src!r} has no usable file name to look up in the FMU folder")
+        found = _regular(target, src, label, what, roots)
+    if found is None:
+        hint = "; give fmu_dir= (--fmu-dir) if the FMUs are elsewhere" if bare_ssd and not roots.fmu_dir else ""
+        raise SSPError(f"{label}: {what}: source {src!r} not found{hint}")
+    return found
+
+
+def _number(el: etree._Element, attr: str, label: str, default: float | None = None,
+            positive: bool = False) -> float | None:
+    """A finite number attribute, or an error naming the element, its line and the value."""
+    raw = el.get(attr)
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or (positive and value <= 0):
+        need = "a finite number > 0" if positive else "a finite number"
+        raise SSPError(f"{label}: {etree.QName(el).localname} {attr}={raw!r} (line {el.sourceline}) "
+                       f"must be {need}")
+    return value
+
+
+def _read_ssd(ssd: Path, origin: Path, roots: _Roots) -> SystemDescription:
     root = _parse(ssd, "the system structure description")
     label = origin.name if origin != ssd else ssd.name
     if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
@@ -187,28 +297,28 @@ def _read_ssd(ssd: Path, origin: Path, fmu_dir: Path | None) -> SystemDescriptio
     if root.get("version") != "1.0":
         raise SSPError(f"{label}: SSP version {root.get('version')!r} is not supported (need 1.0)")
     _validate(root, "SystemStructureDescription.xsd", ssd)
-    base = ssd.parent
     sys_el = root.find("ssd:System", NS)
     if sys_el.find("ssd:Elements/ssd:System", NS) is not None:
         raise SSPError(f"{label}: nested systems are not supported; flatten system {sys_el.get('name')!r}")
     components: dict[str, Component] = {}
     for el in sys_el.findall("ssd:Elements/ssd:Component", NS):
         name = el.get("name")
-        src = base / el.get("source")
-        if not src.exists() and fmu_dir is not None:
-            src = fmu_dir / PurePosixPath(el.get("source")).name
-        if not src.exists():
-            hint = "" if origin != ssd or fmu_dir else "; give fmu_dir= (--fmu-dir) if the FMUs are elsewhere"
-            raise SSPError(f"{label}: component {name!r} (line {el.sourceline}): source "
-                           f"{el.get('source')!r} not found{hint}")
-        comp = Component(name, src, bindings=_bindings(el, base, label))
+        what = f"component {name!r} (line {el.sourceline})"
+        if name in components:
+            raise SSPError(f"{label}: {what}: a component of that name already exists; names must be unique")
+        src = _fmu_source(el.get("source"), roots, label, what, bare_ssd=origin == ssd)
+        comp = Component(name, src, bindings=_bindings(el, roots, label))
         for c in el.findall("ssd:Connectors/ssd:Connector", NS):
+            if c.get("name") in comp.connectors:
+                raise SSPError(f"{label}: {what}: connector {c.get('name')!r} (line {c.sourceline}) is "
+                               "declared twice")
             typed = [t for t in c if etree.QName(t).localname in TYPES]
             ctype = etree.QName(typed[0]).localname if typed else "Real"
             unit = typed[0].get("unit") if typed else None
             comp.connectors[c.get("name")] = Connector(c.get("name"), c.get("kind"), ctype, unit)
         components[name] = comp
     connections = []
+    fed: dict[tuple[str, str], Connection] = {}
     for c in sys_el.findall("ssd:Connections/ssd:Connection", NS):
         conn = Connection(c.get("startElement", ""), c.get("startConnector"), c.get("endElement", ""),
                           c.get("endConnector"))
@@ -230,19 +340,25 @@ def _read_ssd(ssd: Path, origin: Path, fmu_dir: Path | None) -> SystemDescriptio
         if a.unit and b.unit and a.unit != b.unit:
             raise SSPError(f"{label}: connection {conn} (line {c.sourceline}) joins mismatched units "
                            f"{a.unit} and {b.unit}")
+        end = (conn.end_element, conn.end_connector)
+        if end in fed:
+            raise SSPError(f"{label}: connection {conn} (line {c.sourceline}) feeds input "
+                           f"{conn.end_element}.{conn.end_connector}, which {fed[end]} already feeds; "
+                           "an input takes one connection")
+        fed[end] = conn
         connections.append(conn)
     de = root.find("ssd:DefaultExperiment", NS)
     start, stop, step = 0.0, None, None
     if de is not None:
-        start = float(de.get("startTime", 0.0))
-        stop = float(de.get("stopTime")) if de.get("stopTime") is not None else None
-        step = _step_annotation(de)
-    step = _step_annotation(sys_el) or step
+        start = _number(de, "startTime", label, 0.0)
+        stop = _number(de, "stopTime", label)
+        step = _step_annotation(de, label)
+    step = _step_annotation(sys_el, label) or step
     return SystemDescription(root.get("name") or sys_el.get("name"), ssd, components, connections,
-                             _bindings(sys_el, base, label), start, stop, step)
+                             _bindings(sys_el, roots, label), start, stop, step)
 
 
-def _bindings(el: etree._Element, base: Path, label: str) -> list[Path]:
+def _bindings(el: etree._Element, roots: _Roots, label: str) -> list[Path]:
     out = []
     for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         src = b.get("source")
@@ -251,22 +367,23 @@ def _bindings(el: etree._Element, base: Path, label: str) -> list[Path]:
                            "use an .ssv file")
         if b.get("prefix"):
             raise SSPError(f"{label}: ParameterBinding prefix (line {b.sourceline}) is not supported")
-        path = base / src
-        if not path.exists():
-            raise SSPError(f"{label}: parameter binding (line {b.sourceline}) source {src!r} not found")
+        what = f"parameter binding (line {b.sourceline})"
+        path = resolve_source(src, roots, label, what)
+        if path is None or path in roots.models:
+            raise SSPError(f"{label}: {what} source {src!r} not found")
         read_ssv(path)  # fail early on a malformed parameter set
         out.append(path)
     return out
 
 
-def _step_annotation(el: etree._Element) -> float | None:
+def _step_annotation(el: etree._Element, label: str) -> float | None:
     for path, attr in (("ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/"
                         "oms:FixedStepMaster", "stepSize"),
                        ("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",
                         "baseStepSize")):
         found = el.find(path, NS)
         if found is not None and found.get(attr):
-            return float(found.get(attr))
+            return _number(found, attr, label, positive=True)
     return None
 
 
@@ -282,14 +399,23 @@ def read_ssv(path: Path) -> list[Parameter]:
     if root.tag != f"{{{NS['ssv']}}}ParameterSet":
         raise SSPError(f"{path.name}: root element is {etree.QName(root).localname!r}, not ssv:ParameterSet")
     _validate(root, "SystemStructureParameterValues.xsd", path)
-    params = []
+    units = {u.get("name"): _unit_def(u) for u in root.findall("ssv:Units/ssc:Unit", NS)}
+    params, seen = [], set()
     for p in root.findall("ssv:Parameters/ssv:Parameter", NS):
         typed = p[0]
         kind = etree.QName(typed).localname
+        if p.get("name") in seen:
+            raise SSPError(f"{path.name}: parameter {p.get('name')!r} (line {p.sourceline}) is given twice")
+        seen.add(p.get("name"))
         raw = typed.get("value")
-        value: Any = {"Real": float, "Integer": int, "Boolean": lambda v: v in ("true", "1"),
-                      "String": str}.get(kind, str)(raw)
-        params.append(Parameter(p.get("name"), kind, value, typed.get("unit")))
+        try:
+            value: Any = {"Real": float, "Integer": int, "Boolean": lambda v: v in ("true", "1"),
+                          "String": str}.get(kind, str)(raw)
+        except (TypeError, ValueError):
+            raise SSPError(f"{path.name}: parameter {p.get('name')!r} (line {p.sourceline}): "
+                           f"{kind} value {raw!r} is not valid") from None
+        unit = typed.get("unit")
+        params.append(Parameter(p.get("name"), kind, value, unit, units.get(unit), path.name, p.sourceline))
     _SSV_CACHE[key] = params
     return params
 

@@ -1,0 +1,92 @@
+"""Check and convert the units an SSP document gives against the FMU's own units.
+
+A unit is known from the FMU's UnitDefinitions, the ``.ssv``'s ``ssv:Units``, or the
+small table below (SI base-unit exponents, factor, offset as in FMI 2.0 / SSP 1.0).
+Values are converted when both units are known and have the same dimension
+(``deg`` -> ``rad``), and refused otherwise: a silently wrong unit is a wrong result.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..fmu.units import BASE_UNITS
+from .errors import SSPError
+from .ssp import BASE, Parameter, UnitDef
+
+_DEG = math.pi / 180.0
+KNOWN: dict[str, UnitDef] = {
+    **{u: (tuple(e.get(k, 0) for k in BASE), 1.0, 0.0) for u, e in BASE_UNITS.items()},
+    "deg": ((0, 0, 0, 0, 0, 0, 0, 1), _DEG, 0.0),
+    "deg/s": ((0, 0, -1, 0, 0, 0, 0, 1), _DEG, 0.0),
+    "rpm": ((0, 0, -1, 0, 0, 0, 0, 1), 2 * math.pi / 60.0, 0.0),
+    "g": ((1, 0, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
+    "mm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
+    "cm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-2, 0.0),
+    "ms": ((0, 0, 1, 0, 0, 0, 0, 0), 1e-3, 0.0),
+    "N": ((1, 1, -2, 0, 0, 0, 0, 0), 1.0, 0.0),
+}
+
+
+def fmu_units(md: Any) -> dict[str, UnitDef]:
+    """The UnitDefinitions of an fmpy ModelDescription."""
+    out = {}
+    for u in getattr(md, "unitDefinitions", None) or []:
+        b = u.baseUnit
+        if b is not None:
+            out[u.name] = (tuple(int(getattr(b, k, 0) or 0) for k in BASE), float(b.factor or 1.0),
+                           float(b.offset or 0.0))
+    return out
+
+
+def var_unit(v: Any) -> str | None:
+    """The unit of an fmpy ScalarVariable (its own or its declared type's)."""
+    return v.unit or (v.declaredType.unit if v.declaredType is not None else None) or None
+
+
+def _define(unit: str, *tables: dict[str, UnitDef]) -> UnitDef | None:
+    for t in tables:
+        if unit in t:
+            return t[unit]
+    return KNOWN.get(unit)
+
+
+def check_unit(given: str | None, expected: str | None, where: str, fmu_defs: dict[str, UnitDef]) -> None:
+    """A connector's declared unit must be the FMU variable's (no conversion on a connection)."""
+    norm = {None: None, "": None, "1": None}
+    if norm.get(given, given) != norm.get(expected, expected):
+        raise SSPError(f"{where}: declared unit {given!r} but the FMU's variable has "
+                       f"{'unit ' + repr(expected) if expected else 'no unit'}")
+
+
+def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: str) -> Any:
+    """``p.value`` in the FMU variable ``v``'s type and unit; ``SSPError`` when it cannot be."""
+    src = f"{where}: parameter {p.name!r}" + (f" ({p.file}, line {p.line})" if p.file else "")
+    numeric = {"Real", "Integer"}
+    if v.type in ("Integer", "Enumeration"):
+        if p.type != "Integer":
+            raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {v.type}")
+    elif v.type == "Real":
+        if p.type not in numeric:
+            raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is Real")
+    elif p.type != v.type:
+        raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {v.type}")
+    expected = var_unit(v) if v.type == "Real" else None
+    if p.unit in (None, "", expected) or (p.unit == "1" and expected is None):
+        same = _define(expected, fmu_defs) if expected else None
+        if p.unit and p.unit_def and same and p.unit_def != same:
+            raise SSPError(f"{src}: the .ssv defines unit {p.unit!r} differently from the FMU "
+                           f"({p.unit_def} vs {same} as base-unit exponents, factor, offset)")
+        return float(p.value) if v.type == "Real" else p.value
+    if v.type != "Real":
+        raise SSPError(f"{src} has unit {p.unit!r}, but the FMU's {v.type} variable has none")
+    ours = p.unit_def or _define(p.unit)
+    theirs = _define(expected, fmu_defs) if expected else KNOWN["1"]
+    if ours is None:
+        raise SSPError(f"{src} has unit {p.unit!r}, which is not defined (neither in the .ssv's Units "
+                       f"nor a known unit); the FMU expects {expected or 'no unit'}")
+    if theirs is None or ours[0] != theirs[0]:
+        raise SSPError(f"{src} has unit {p.unit!r}, which cannot be converted to the FMU's "
+                       f"{expected or 'dimensionless'} variable")
+    si = float(p.value) * ours[1] + ours[2]
+    return (si - theirs[2]) / theirs[1]
