@@ -39,6 +39,20 @@ def test_fmu_engine_equals_reference_engine():
         assert np.max(np.abs(a[name] - b[name])) <= 1e-9, name
 
 
+def test_engines_agree_exactly_on_a_run_that_falls():
+    """Issue 16.11: the fall row's time was t_k + h (2.4699999999999998) in the FMU engine and
+    t0 + (k + 1) h (2.47) in the reference, which moved the last-second window of the steady error
+    by one sample (-16.4295 vs -16.4352).  Both now put every row at t0 + k h."""
+    ensure_built()
+    sc = next(s for s in paper_scenarios() if s.key == "fig5_smc2_alpha_m5_deg_off")
+    a, b = run_scenario(sc, "fmu"), run_scenario(sc, "reference")
+    assert a.status == b.status == "fallen" and a.stop_time == b.stop_time == 2470 * sc.h
+    assert np.array_equal(a["time"], b["time"]) and np.array_equal(a["time"], np.arange(len(a["time"])) * sc.h)
+    for name in (n for n in b.names if n.startswith("plant.")):
+        assert np.max(np.abs(a[name] - b[name])) <= 1e-9, name
+    np.testing.assert_equal(vars(metrics(a)), vars(metrics(b)))  # NaN settling time equal to NaN
+
+
 def test_claims_are_computed_and_react_to_gains(runs):
     base = _by_claim(claims(runs, []))
     changed_runs = run_all([s for s in paper_scenarios({"smc1": {"lam2": 0.2}})], engine="reference", log=_quiet)

@@ -292,7 +292,7 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
         for name in names:
             ok, msg = nodes[name].comp.do_step(t, h)
             if not ok:
-                status, message = _stopped(nodes, name, msg, t + h, data, rows, columns)
+                status, message = _stopped(nodes, name, msg, t0 + (k + 1) * h, data, rows, columns)  # not t + h: no sums
                 rows += 1
                 break
         if status != "completed":
