@@ -3,6 +3,11 @@
 # Deliberately not linked with libpython: a generic FMI host is not (see mwip-fmi doctor).
 CC ?= cc
 PYTHON ?= python3
+# A relative PYTHON (make -C chost PYTHON=.venv/bin/python) is meant relative to where make was
+# started, not to chost/: make -C changes directory first but keeps the starting one in $(PWD).
+ifneq ($(and $(findstring /,$(PYTHON)),$(filter-out /%,$(PYTHON)),$(wildcard $(PWD)/$(PYTHON))),)
+override PYTHON := $(PWD)/$(PYTHON)
+endif
 FMI_INCLUDE ?= $(shell $(PYTHON) -c "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))" 2>/dev/null)
 CFLAGS ?= -O2 -Wall -Wextra -std=c99
 

@@ -304,7 +304,8 @@ COPIED = ("chost",)
 
 
 def fresh_folder(base: Path, root: Path = ROOT) -> Path:
-    """A new folder with the repository's files linked in (chost/ copied), and no out/."""
+    """A new folder with the repository's files linked in (chost/ copied), no out/, and .venv
+    standing for the environment the tests run in."""
     base.mkdir(parents=True, exist_ok=True)
     for entry in root.iterdir():
         if entry.name in (".git", ".venv", "out", "__pycache__") or entry.name.endswith(".egg-info"):
@@ -314,6 +315,7 @@ def fresh_folder(base: Path, root: Path = ROOT) -> Path:
             shutil.copytree(entry, target, ignore=shutil.ignore_patterns("mwip_host", "*.o"))
         else:
             target.symlink_to(entry, target_is_directory=entry.is_dir())
+    (base / ".venv").symlink_to(sys.prefix, target_is_directory=True)  # the docs' .venv: the one running
     return base
 
 
