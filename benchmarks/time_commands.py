@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""How long the documented long commands take here: wall and CPU time, with the machine and its load.
+
+    python benchmarks/time_commands.py [--only NAME ...] [--json benchmarks/results/commands.json]
+
+Runs each command once from the repository root (FMUs built first) and appends a record
+(wall s, CPU s of the command and its children, exit status, machine with load average) to the
+JSON file, keeping the last 10 per command. The docs quote the range over those records
+(docs/include.py), so a timing in the docs is always a measured one with its conditions.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from machine import machine, write_json  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+KEEP = 10
+COMMANDS = {
+    "build": ["{python}", "build_fmu.py"],
+    "reproduce": ["mwip-fmi", "reproduce", "--out", "{tmp}/reproduce"],
+    "tests": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+    "test_modelica": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_modelica.py"],
+    "test_docs": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_docs.py"],
+    "compare_modelica": ["mwip-fmi", "compare-modelica", "--out", "{tmp}/modelica"],
+}
+
+
+def _cpu_children() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def time_command(name: str, tmp: str) -> dict:
+    argv = [a.format(python=sys.executable, tmp=tmp) for a in COMMANDS[name]]
+    where = machine()
+    cpu0, t0 = _cpu_children(), time.perf_counter()
+    env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""),
+               MPLBACKEND="Agg")
+    p = subprocess.run(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
+    return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where,
+            "load_avg_end": list(os.getloadavg()), "stderr_tail": p.stderr[-500:] if p.returncode else ""}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", action="append", choices=list(COMMANDS), help="time only this command (repeatable)")
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "commands.json"), metavar="PATH")
+    args = ap.parse_args()
+    path = Path(args.json)
+    data = json.loads(path.read_text()) if path.exists() else {}
+    for name in args.only or list(COMMANDS):
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = time_command(name, tmp)
+        data.setdefault(name, []).append(rec)
+        data[name] = data[name][-KEEP:]
+        write_json(path, data)
+        load = rec["machine"]["load_avg"]
+        print(f"{name:<18} {rec['wall_s']:8.1f} s wall {rec['cpu_s']:8.1f} s CPU  exit {rec['exit']}  "
+              f"load {load[0]:.1f} at the start", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
