@@ -50,6 +50,10 @@ class Spec:
         hi = ")" if self.high is None else hi
         return f"{lo}{a}, {b}{hi}"
 
+    def _unit(self, text: str) -> str:
+        """``text`` followed by the unit; a dimensionless "1" is not printed ("beta1 = 1 1")."""
+        return text if self.unit in ("", "1") else f"{text} {self.unit}"
+
     def check(self, value: Any) -> Any:
         """Return ``value`` if valid, else raise :class:`ParameterError` naming it."""
         if self.kind == "Boolean":
@@ -62,14 +66,14 @@ class Spec:
             raise ParameterError(f"parameter {self.name} = {value!r} is not a number") from None
         if not math.isfinite(x):
             raise ParameterError(
-                f"parameter {self.name} = {value!r} is not finite; allowed range {self.range_text()} {self.unit}"
+                f"parameter {self.name} = {value!r} is not finite; allowed range {self._unit(self.range_text())}"
             )
         bad_low = self.low is not None and (x <= self.low if self.low_open else x < self.low)
         bad_high = self.high is not None and (x >= self.high if self.high_open else x > self.high)
         if bad_low or bad_high:
             raise ParameterError(
-                f"parameter {self.name} = {x:g} {self.unit} is out of range; "
-                f"allowed {self.range_text()} {self.unit}"
+                f"parameter {self.name} = {self._unit(f'{x:g}')} is out of range; "
+                f"allowed {self._unit(self.range_text())}"
             )
         if self.kind == "Integer":
             if x != int(x):

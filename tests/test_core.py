@@ -48,6 +48,11 @@ def test_compact_form_matches_direct_solve():
         assert cm.Mbar > 0
 
 
+ENERGY_REL_TOL = 1e-9
+"""RK4's local error at h = 1 ms is O(h^5): measured 2e-11 relative, so 1e-9 leaves a wide margin
+yet catches a wrong term."""
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.2])
 def test_energy_conserved_without_damping(alpha):
     """D_w = D_b = 0, tau = 0: RK4 at h = 1 ms keeps T + V to 1e-9 relative over 5 s."""
@@ -60,7 +65,7 @@ def test_energy_conserved_without_damping(alpha):
         drift = max(drift, abs(dynamics.energy(p, q) - e0))
     # measured: 1.5e-8 J on 813 J flat (2.8e-8 J at alpha = 0.2), 2e-11 / 3.5e-11 relative;
     # RK4's local error at h = 1 ms is O(h^5), so 1e-9 leaves a wide margin yet catches a wrong term
-    assert drift / abs(e0) < 1e-9
+    assert drift / abs(e0) < ENERGY_REL_TOL
     # and damping does dissipate
     pd = p.replace(D_w=3.3, D_b=0.1)
     q = (0.0, 0.3, 2.0, -0.5)
@@ -267,6 +272,15 @@ def test_invalid_plant_parameters_named(name, value):
 def test_invalid_other_parameters_named(cls, name, value):
     with pytest.raises(ParameterError, match=rf"parameter {name}"):
         cls(**{name: value})
+
+
+def test_a_dimensionless_value_is_printed_without_a_unit():
+    """Not 'beta1 = 1 1 is out of range; allowed [0, 1) 1' (issue 16)."""
+    with pytest.raises(ParameterError) as e:
+        SMC1Params(beta1=1.0)
+    assert str(e.value) == "parameter beta1 = 1 is out of range; allowed [0, 1)"
+    with pytest.raises(ParameterError, match=r"^parameter m_b = -1 kg is out of range; allowed \(0, inf\) kg$"):
+        PlantParams(m_b=-1.0)
 
 
 def test_every_field_has_a_spec_with_unit_and_description():

@@ -46,6 +46,13 @@ def test_cosim_equals_reference(system, ctrl, algorithm):
     assert max_abs_diff(res["plant.th_b_meas"], ref["plant.th_b_meas"]) <= 1e-9
 
 
+FMPY_SSP_BAND = (1e-5, 1e-2)
+"""rad: fmpy's SSP master differs from our Jacobi only through its first two torques (see below);
+the lower end shows that the difference is real, the upper one that it stays small."""
+LIBCOSIM_TOL = 1e-9
+"""libcosim runs our Jacobi loop: what remains is floating-point rounding (measured 1e-16 to 5e-12)."""
+
+
 def test_fmpy_simulate_ssp_runs_our_archive():
     """fmpy's own SSP master (Jacobi, parameter set passed explicitly). It starts every
     connector at 0.0, so its first two torques are 0 and tau(all-zero measurement)
@@ -56,7 +63,7 @@ def test_fmpy_simulate_ssp_runs_our_archive():
     theirs = run_fmpy_ssp(ssp_path("plant_smc1"), 3.0, 1e-3, quiet)
     idx = np.round(theirs["time"] / 1e-3).astype(int)
     diff = np.abs(theirs["plant.th_b"] - ours["plant.th_b"][idx])
-    assert 1e-5 < diff.max() < 1e-2
+    assert FMPY_SSP_BAND[0] < diff.max() < FMPY_SSP_BAND[1]
     # its first row holds the torque for the second step: tau of an all-zero measurement
     from mwip_fmi.controllers import Measured
 
@@ -74,9 +81,9 @@ def test_libcosim_runs_our_archive_and_applies_bindings():
                progress=False)
     idx = np.round(theirs["time"] / 1e-3).astype(int)
     for name in ("plant.th_b", "plant.dth_w"):
-        assert np.abs(theirs[name] - ours[name][idx]).max() <= 1e-9, name
+        assert np.abs(theirs[name] - ours[name][idx]).max() <= LIBCOSIM_TOL, name
     # tau is ~100 N m: rounding in the 1e-12 range
-    assert np.abs(theirs["controller.tau"] - ours["controller.tau"][idx]).max() <= 1e-9
+    assert np.abs(theirs["controller.tau"] - ours["controller.tau"][idx]).max() <= LIBCOSIM_TOL
     # and our default (with the initial exchange) differs only through the first torque
     gs = run(ssp_path("plant_smc2"), stop=3.0, algorithm="jacobi", set=QUIET, progress=False)
     assert gs["controller.tau"][0] != ours["controller.tau"][0]

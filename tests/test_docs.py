@@ -25,8 +25,14 @@ How to write docs that pass (the convention)
 * Fences without a language (or ``text``, ``console``) are output: shown, not checked.
 * Relative links ``[text](path)`` and code spans that name a repository path (``docs/X.md``,
   ``tests/test_x.py``, ``build/fmus/MwipPlant.fmu``) must exist.
+* A number measured by a program (a benchmark timing, a reading of the report, a bound a test
+  asserts) is not typed in: write ``<!-- value NAME -->...<!-- /value -->``, define NAME in
+  docs/include.py from the generated file (benchmarks/results/*.json, report/REPORT.md, a test
+  constant) and run ``python docs/include.py``; a stale value fails test_quoted_numbers_equal_their_generated_files.
 """
 from __future__ import annotations
+
+import importlib.util
 
 import pytest
 
@@ -138,3 +144,28 @@ def test_unknown_programs_and_bad_extras_are_reported():
     assert command_problems(cmd) == ["pyproject.toml has no extra 'modelic'"]
     [cmd] = split_commands("make -C chost everything")
     assert command_problems(cmd) == ["chost/Makefile has no target 'everything'"]
+
+
+# --------------------------------------------------------------------------------------
+# numbers quoted in the docs come from the files that measured them
+# --------------------------------------------------------------------------------------
+def _include():
+    spec = importlib.util.spec_from_file_location("docs_include", ROOT / "docs" / "include.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quoted_numbers_equal_their_generated_files():
+    inc = _include()
+    stale = [c for rel in inc.DOCS if (ROOT / rel).exists() for c in inc.include((ROOT / rel).read_text(), rel)[1]]
+    assert not stale, "run `python docs/include.py`:\n" + "\n".join(stale)
+
+
+def test_a_number_typed_by_hand_is_caught():
+    """The README's old '83-92 %' (issue 16.5; the report has runs up to 100 %) and an unknown name."""
+    inc = _include()
+    new, changed = inc.include("fails on <!-- value report.reaching -->83-92<!-- /value --> %", "X.md")
+    assert inc.VALUES["report.reaching"]() != "83-92" and len(changed) == 1 and "83-92" not in new
+    with pytest.raises(inc.IncludeError, match="unknown value 'report.nope'"):
+        inc.include("<!-- value report.nope -->1<!-- /value -->", "X.md")

@@ -45,7 +45,7 @@ def test_model_description_is_complete(kind):
     for v in md.modelVariables:
         assert v.description, v.name
         spec = specs[v.name]
-        if v.type == "Real" and spec.unit not in ("", "1"):
+        if v.type == "Real":  # every Real has its unit, a dimensionless gain "1" (issue 16.7)
             assert v.unit == spec.unit and v.unit in units, v.name
         if v.causality == "parameter" and v.name in SPECS and SPECS[v.name].low is not None \
                 and SPECS[v.name].kind != "Boolean":

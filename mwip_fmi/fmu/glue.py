@@ -116,7 +116,7 @@ def complete_model_description(root: Element, model: Model) -> Element:
             sv.set("initial", var.initial)
         typed = sv[0]
         if var.kind == "Real":
-            if var.unit and var.unit != "1":
+            if var.unit:  # "1" too: a dimensionless gain says so (UnitDefinition with no exponent)
                 typed.set("unit", var.unit)
                 if var.unit not in units:
                     units.append(var.unit)
