@@ -52,6 +52,8 @@ def _run(args: argparse.Namespace) -> int:
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
+    if result.status == "interrupted":
+        return 130  # the shell's code for SIGINT
     return 0 if result.ok else 2
 
 

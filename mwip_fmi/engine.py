@@ -50,6 +50,8 @@ def _fmu(sc: Scenario) -> SimResult:
     ssv = {"paper": [], "off": ["plant=resources/disturbances_off.ssv"],
            "bias": ["plant=resources/disturbances_bias.ssv"]}[sc.disturbances]
     raw = run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
+    if raw.status == "interrupted":  # Ctrl-C stopped the run between steps: stop the caller too
+        raise KeyboardInterrupt
     diag = "controller.e" if sc.controller == "lqr" else "controller.s"
     names = [n for n in raw.names if n.startswith("plant.")]
     cols = ["time"] + [n[len("plant."):] for n in names if n != "plant.tau"] + ["tau", "s", "dth_w_ref"]

@@ -19,7 +19,7 @@ CONTROLLER_SIGNALS = ("tau", "s", "dth_w_ref")
 class SimResult:
     """Result of one run: ``data`` has a ``time`` column and one per signal.
 
-    ``status`` is "completed", "fallen" or "error"; ``stop_time`` is the last
+    ``status`` is "completed", "fallen", "error" or "interrupted" (Ctrl-C); ``stop_time`` is the last
     recorded time and ``message`` says why a run stopped early.
     """
 

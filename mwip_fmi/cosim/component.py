@@ -56,6 +56,7 @@ class FmuComponent:
             raise CosimError(f"component {name!r}: cannot instantiate {self.path.name}: {e}{self.last_log()}") from None
         self._do_step = self.fmu._functions["fmi2DoStep"]
         self._alive = True
+        self.fatal = False  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
 
     def _log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         self.log.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
@@ -83,12 +84,11 @@ class FmuComponent:
     def set(self, name: str, value: Any) -> None:
         v = self.var(name)
         vr = [v.valueReference]
+        where = f"component {self.name!r}: {name}"
         if v.type == "Real":
-            self.fmu.setReal(vr, [float(value)])
+            self.fmu.setReal(vr, [_as_real(value, where)])
         elif v.type in ("Integer", "Enumeration"):
-            if float(value) != int(float(value)):
-                raise CosimError(f"component {self.name!r}: {name} = {value!r} must be an integer")
-            self.fmu.setInteger(vr, [int(float(value))])
+            self.fmu.setInteger(vr, [_as_int(value, where)])
         elif v.type == "Boolean":
             self.fmu.setBoolean(vr, [_as_bool(value, f"{self.name}.{name}")])
         else:
@@ -159,7 +159,7 @@ class FmuComponent:
             self.fmu.exitInitializationMode()
         except Exception as e:
             if "fatal" in str(e):
-                self._alive = False  # after fmi2Fatal no call is allowed, not even fmi2FreeInstance
+                self.fatal, self._alive = True, False  # after fmi2Fatal no call is allowed
             raise CosimError(f"component {self.name!r}: initialization failed{self.last_log(3)} ({e})") from None
         errors = [m for s, m in self.log[n_log:] if s in ("ERROR", "FATAL")]
         if errors:  # an FMU may report a failed initialisation in its log only
@@ -171,6 +171,8 @@ class FmuComponent:
         status = self._do_step(self.fmu.component, t, h, 1)
         if status <= 1:
             return True, ""
+        if status == 4:
+            self.fatal, self._alive = True, False
         msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
         return False, " | ".join(msgs)
 
@@ -196,3 +198,51 @@ def _as_bool(value: Any, name: str) -> bool:
     if isinstance(value, float) and math.isnan(value):
         raise CosimError(f"{name} = nan is not a Boolean")
     return bool(value)
+
+
+INT_MIN, INT_MAX = -2**31, 2**31 - 1
+"""fmi2Integer is a 32-bit C int: a larger value would wrap (4294967301 -> 5)."""
+
+
+def _as_real(value: Any, where: str) -> float:
+    if isinstance(value, bool):
+        return float(value)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise CosimError(f"{where} = {value!r} is not a number") from None
+
+
+def _as_int(value: Any, where: str) -> int:
+    """An exact integer in fmi2Integer's range; "7", 7 and 7.0 are fine, "7.5", nan and 1e30 are not."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            n = int(text)
+        except ValueError:
+            try:
+                x = float(text)
+            except ValueError:
+                raise CosimError(f"{where} = {value!r} is not an integer") from None
+            n = _integral(x, value, where)
+    elif isinstance(value, float):
+        n = _integral(value, value, where)
+    else:
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            raise CosimError(f"{where} = {value!r} is not an integer") from None
+        if n != value:
+            raise CosimError(f"{where} = {value!r} is not an integer")
+    if not INT_MIN <= n <= INT_MAX:
+        raise CosimError(f"{where} = {value!r} is outside the range of an FMI Integer "
+                         f"[{INT_MIN}, {INT_MAX}]")
+    return n
+
+
+def _integral(x: float, value: Any, where: str) -> int:
+    if not math.isfinite(x) or x != int(x):
+        raise CosimError(f"{where} = {value!r} is not an integer")
+    return int(x)

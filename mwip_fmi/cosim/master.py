@@ -16,7 +16,9 @@ exchange), so the first applied torque is consistent with the initial state.
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -27,7 +29,7 @@ from ..results import SimResult
 from .archive import model_description
 from .component import FmuComponent
 from .errors import CosimError, SSPError
-from .ssp import SystemDescription, read_system
+from .ssp import SystemDescription, read_ssv, read_system
 from .units import check_unit, fmu_units, parameter_value, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -46,19 +48,40 @@ class _Node:
     wired_names: list[str] = field(default_factory=list)
 
 
-def parse_assignments(items: list[str] | dict[str, Any] | None, what: str) -> dict[str, Any]:
-    """``["plant.alpha=0.1", ...]`` -> ``{"plant.alpha": "0.1"}`` with a clear error on bad syntax."""
+def parse_assignments(items: list[str] | tuple[str, ...] | dict[str, Any] | None, what: str,
+                      repeat: bool = False) -> dict[str, Any]:
+    """``["plant.alpha=0.1", ...]`` -> ``{"plant.alpha": "0.1"}`` with a clear error on bad syntax.
+
+    ``repeat``: a key may be given more than once; its values are kept in order as a list
+    (``--ssv plant=a.ssv --ssv plant=b.ssv``).  Otherwise a repeated key is an error, since
+    silently keeping the last one hides a mistake.
+    """
     if not items:
         return {}
     if isinstance(items, dict):
-        return dict(items)
-    out = {}
+        return {k: (list(v) if repeat and isinstance(v, (list, tuple)) else [v] if repeat else v)
+                for k, v in items.items()}
+    if isinstance(items, (str, bytes)):
+        raise CosimError(f"{what}: expected a list of NAME=VALUE strings or a dict, not the string {items!r}")
+    out: dict[str, Any] = {}
     for item in items:
+        if not isinstance(item, str):
+            raise CosimError(f"{what} {item!r}: expected a NAME=VALUE string")
         key, sep, value = item.partition("=")
         if not sep or not key.strip() or not value.strip():
             raise CosimError(f"{what} {item!r}: expected NAME=VALUE")
-        out[key.strip()] = value.strip()
+        key, value = key.strip(), value.strip()
+        if repeat:
+            out.setdefault(key, []).append(value)
+        elif key in out and out[key] != value:
+            raise CosimError(f"{what} {key} is given twice ({out[key]!r} and {value!r})")
+        else:
+            out[key] = value
     return out
+
+
+MAX_STEPS = 100_000_000
+"""Communication steps of one run (1e5 s at 1 ms): beyond that a run is surely a typo."""
 
 
 def run(system: str | Path | SystemDescription, *, start: float | None = None, stop: float | None = None,
@@ -81,11 +104,20 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     if algorithm not in ALGORITHMS:
         raise CosimError(f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
     desc = system if isinstance(system, SystemDescription) else read_system(system)
+    try:
+        return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress)
+    finally:  # an archive extracted here is removed however the run ends
+        if desc.workdir is not None and not isinstance(system, SystemDescription):
+            desc.workdir.cleanup()
+
+
+def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
+         set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None) -> SimResult:
     sets = parse_assignments(set, "--set")
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
-    t0 = desc.start_time if start is None else float(start)
-    t1 = desc.stop_time if stop is None else float(stop)
-    h = desc.step_size if step is None else float(step)
+    t0 = desc.start_time if start is None else _time(start, "start time")
+    t1 = desc.stop_time if stop is None else _time(stop, "stop time")
+    h = desc.step_size if step is None else _time(step, "communication step")
     if t1 is None:
         raise CosimError(f"{desc.label}: no stop time in the DefaultExperiment; pass stop=")
     if h is None:
@@ -94,11 +126,17 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         raise CosimError(f"communication step {h!r} must be finite and > 0")
     if not t1 > t0:
         raise CosimError(f"stop time {t1!r} must be greater than start time {t0!r}")
-    n_steps = int(round((t1 - t0) / h))
+    steps = (t1 - t0) / h
+    if not steps <= MAX_STEPS:
+        raise CosimError(f"(stop - start) / step = {steps:.4g} communication steps, more than the limit of "
+                         f"{MAX_STEPS:.0e}; shorten the run or use a larger step")
+    n_steps = int(round(steps))
+    if n_steps < 1 or t0 + n_steps * h == t0 + (n_steps - 1) * h:
+        raise CosimError(f"communication step {h!r} s is too small to advance time from {t0!r} s")
     if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
     desc.extra_bindings = {}  # a description reused for another run starts clean
-    _bind_extra(desc, parse_assignments(ssv, "--ssv"))
+    bound = _bind_extra(desc, parse_assignments(ssv, "--ssv", repeat=True))
     for name in swaps:
         if name not in desc.components:
             raise CosimError(f"--swap {name}=...: no component {name!r} in {desc.label}; "
@@ -111,7 +149,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     comps: dict[str, FmuComponent] = {}
     settings: dict[str, Any] = dict(system=str(desc.label), start=t0, stop=t1, step=h,
                                     algorithm=algorithm, sets=sets, swaps={k: str(v) for k, v in swaps.items()},
-                                    dropped_parameters={})
+                                    ssv=bound, dropped_parameters={})
+    stop_request = _InterruptFlag()
     try:
         for name, cd in desc.components.items():
             comps[name] = FmuComponent(name, swaps.get(name, cd.source), start_time=t0)
@@ -122,27 +161,92 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         nodes = _wire(desc, comps)
         order = _order(nodes) if algorithm == "gauss-seidel" else list(nodes)
         settings["initial_exchange"] = initial_exchange
-        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange)
+        stop_request.check()  # Ctrl-C before the first step: nothing recorded yet
+        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
+                     stop_request)
     finally:
         for c in comps.values():
             c.free()
-        if desc.workdir is not None and not isinstance(system, SystemDescription):
-            desc.workdir.cleanup()
+        stop_request.restore()  # only now: freeing runs FMU code too
 
 
-def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
-    from .ssp import read_ssv
+def _time(value: Any, what: str) -> float:
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise CosimError(f"{what} {value!r} is not a number") from None
+    if not math.isfinite(t):
+        raise CosimError(f"{what} {value!r} must be finite")
+    return t
 
-    for name, file in extra.items():
+
+def _bind_extra(desc: SystemDescription, extra: dict[str, list[str]]) -> dict[str, list[str]]:
+    """Bind the ``--ssv`` files, every one in the order given; returns what was bound (for the JSON)."""
+    bound: dict[str, list[str]] = {}
+    for name, files in extra.items():
         if name not in desc.components:
             raise CosimError(f"--ssv {name}=...: no component {name!r} in {desc.label}")
-        for f in str(file).split(","):
-            path = desc.ssd_path.parent / f
-            path = path if path.exists() else Path(f)
-            if not path.exists():
-                raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
+        for f in (x for value in files for x in str(value).split(",")):
+            path, shown = _find_ssv(desc, name, f.strip())
             read_ssv(path)
             desc.extra_bindings.setdefault(name, []).append(path)
+            bound.setdefault(name, []).append(shown)
+    return bound
+
+
+def _find_ssv(desc: SystemDescription, name: str, f: str) -> tuple[Path, str]:
+    """An ``--ssv`` file: a path inside the SSP (``resources/x.ssv``), a bare name that matches one
+    file of the SSP (``x.ssv``), or a file on disk.  Returns the path and how the JSON records it."""
+    base = desc.ssd_path.parent.resolve()
+    inside = (base / f).resolve()
+    in_archive = desc.workdir is not None
+    if inside.is_relative_to(base) and inside.is_file():
+        return inside, (f"{inside.relative_to(base).as_posix()} (in {desc.label})" if in_archive
+                        else str(inside))
+    matches = sorted(p for p in base.rglob(f) if p.is_file()) if in_archive and "/" not in f and f else []
+    disk = Path(f)
+    if len(matches) > 1:
+        raise CosimError(f"--ssv {name}={f}: ambiguous, {len(matches)} files of that name in {desc.label}: "
+                         + ", ".join(p.relative_to(base).as_posix() for p in matches))
+    if matches:
+        if disk.is_file():
+            raise CosimError(f"--ssv {name}={f}: ambiguous, both {matches[0].relative_to(base).as_posix()} in "
+                             f"{desc.label} and ./{f} on disk; give the full name")
+        return matches[0], f"{matches[0].relative_to(base).as_posix()} (in {desc.label})"
+    if disk.exists():
+        if not disk.is_file():
+            raise CosimError(f"--ssv {name}={f}: not a regular file")
+        return disk.resolve(), str(disk.resolve())
+    raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
+
+
+class _InterruptFlag:
+    """Ctrl-C during a run sets a flag instead of raising KeyboardInterrupt.
+
+    The signal arrives while Python code inside an FMU may be running; an exception there
+    would become fmi2Fatal (after which no FMU call is safe).  The loop checks the flag
+    between steps and stops with status "interrupted".  Only in the main thread, and only
+    when SIGINT has Python's default handler (a caller's own handler is left alone).
+    """
+
+    def __init__(self) -> None:
+        self.hit = False
+        self._old = None
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.hit = True
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
 
 
 def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swapped: bool = False) -> None:
@@ -238,7 +342,8 @@ def _order(nodes: dict[str, _Node]) -> list[str]:
         if not ready:
             rest = [n for n in nodes if n not in order]
             raise CosimError(f"algebraic loop between components {', '.join(rest)}: every one has "
-                             "direct feedthrough; use algorithm='jacobi'")
+                             "direct feedthrough; use algorithm='jacobi' (each then sees the others' "
+                             "outputs of the previous step)")
         order += ready
     return order
 
@@ -259,16 +364,23 @@ def _feed(nodes: dict[str, _Node], node: _Node) -> None:
 
 
 def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, h: float, n_steps: int,
-          settings: dict[str, Any], progress: bool | None, initial_exchange: bool) -> SimResult:
+          settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
+          stop_request: _InterruptFlag | None = None) -> SimResult:
     columns = ["time"]
     for name, node in nodes.items():
         columns += [f"{name}.{v}" for v in node.out_names] + [f"{name}.{v}" for v in node.in_names]
     data = np.full((n_steps + 2, len(columns)), np.nan)
-    gs = _order(nodes) if algorithm == "jacobi" else order
     for node in nodes.values():
         node.values = node.get_out()
     if initial_exchange:
-        _exchange(nodes, gs)
+        if algorithm == "jacobi":
+            try:
+                _exchange(nodes, _order(nodes))
+            except CosimError:  # an algebraic loop: Jacobi has no ordering, so exchange as it does
+                for node in nodes.values():
+                    _feed(nodes, node)
+        else:
+            _exchange(nodes, order)
     bar = _progress(n_steps, progress)
     status, message, rows = "completed", "", 0
     names = list(nodes)
@@ -288,6 +400,9 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
         data[rows] = row
         rows += 1
         if k == n_steps:
+            break
+        if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
+            status, message = "interrupted", f"interrupted (SIGINT) at t = {t:.9g} s; rows up to there are complete"
             break
         for name in names:
             ok, msg = nodes[name].comp.do_step(t, h)
@@ -311,6 +426,8 @@ def _stopped(nodes: dict[str, _Node], name: str, msg: str, t: float, data: np.nd
     node = nodes[name]
     data[row, 0] = t
     try:
+        if node.comp.fatal:  # after fmi2Fatal no call is allowed
+            raise CosimError(f"component {name!r} reported fmi2Fatal")
         values = node.get_out()
     except CosimError:
         values = [math.nan] * len(node.out_names)

@@ -52,7 +52,10 @@ def _define(unit: str, *tables: dict[str, UnitDef]) -> UnitDef | None:
 
 
 def check_unit(given: str | None, expected: str | None, where: str, fmu_defs: dict[str, UnitDef]) -> None:
-    """A connector's declared unit must be the FMU variable's (no conversion on a connection)."""
+    """A connector's declared unit must be the FMU variable's (no conversion on a connection);
+    a connector without a unit leaves it unspecified."""
+    if given is None:
+        return
     norm = {None: None, "": None, "1": None}
     if norm.get(given, given) != norm.get(expected, expected):
         raise SSPError(f"{where}: declared unit {given!r} but the FMU's variable has "

@@ -1,0 +1,178 @@
+"""Issue 10 (items 2, 6, 7, 8, 11, 13) and issue 16 (items 3, 4): bad input to ``run`` gets a
+clear error before anything runs, Ctrl-C stops a run between steps, ``--ssv`` binds every
+file given, in order, and the JSON says which."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers import QUIET, ensure_built, fmu_path, ssp_path
+from mwip_fmi.cli import main
+from mwip_fmi.cosim import CosimError, SSPError, run
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built():
+    ensure_built()
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(stop=math.inf), r"stop time inf must be finite"),
+    (dict(stop="abc"), r"stop time 'abc' is not a number"),
+    (dict(stop=1e9), r"1e\+12 communication steps, more than the limit of 1e\+08"),
+    (dict(step=1e-300), r"communication steps, more than the limit"),
+    (dict(start=1e16, stop=1e16 + 4, step=1.0), r"communication step 1\.0 s is too small to advance time"),
+    (dict(set=["plant.m_b=abc"]), r"component 'plant': m_b = 'abc' is not a number"),
+    (dict(set=["plant.seed=nan"]), r"component 'plant': seed = 'nan' is not an integer"),
+    (dict(set=["plant.seed=4294967301"]), r"seed = '4294967301' is outside the range of an FMI Integer"),
+    (dict(set=["plant.seed=1e30"]), r"seed = '1e30' is outside the range of an FMI Integer"),
+    (dict(set=["plant.seed=2.5"]), r"seed = '2\.5' is not an integer"),
+    (dict(set="plant.alpha=0.1"), r"--set: expected a list of NAME=VALUE strings or a dict, not the string"),
+    (dict(set=["plant.alpha=0.1", "plant.alpha=0.2"]), r"--set plant\.alpha is given twice"),
+    (dict(ssv="plant=slope_p5.ssv"), r"--ssv: expected a list"),
+    (dict(ssv=["plant=/"]), r"--ssv plant=/: not a regular file"),
+])
+def test_bad_run_input_is_named(kwargs, match):
+    with pytest.raises((CosimError, SSPError), match=match):
+        run(ssp_path("plant_smc2"), **{"stop": 0.01, **kwargs}, progress=False)
+
+
+def test_seed_in_range_still_runs():
+    res = run(ssp_path("plant_smc2"), stop=0.002, set={"plant.seed": "2147483647"}, progress=False)
+    assert res.ok
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--stop", "inf"], r"stop time inf must be finite"),
+    (["--stop", "1e5", "--step", "1e-6"], r"more than the limit"),
+    (["--set", "plant.m_b=abc"], r"m_b = 'abc' is not a number"),
+])
+def test_cli_bad_input_exits_1_without_traceback(tmp_path, capsys, argv, match):
+    out = tmp_path / "out"
+    assert main(["run", str(ssp_path("plant_smc2")), "--out", str(out), "--no-progress", *argv]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert __import__("re").search(match, err), err
+    assert not out.exists()
+
+
+def test_out_that_is_a_file_is_refused_before_the_run(tmp_path, capsys, monkeypatch):
+    (tmp_path / "file").write_text("x")
+    import mwip_fmi.cosim as cosim
+
+    monkeypatch.setattr(cosim, "run", lambda *a, **k: pytest.fail("the run started"))
+    for out in (tmp_path / "file", tmp_path / "file" / "sub"):
+        assert main(["run", str(ssp_path("plant_smc2")), "--out", str(out), "--no-progress"]) == 1
+        assert "--out" in capsys.readouterr().err
+    assert (tmp_path / "file").read_text() == "x"
+
+
+def test_ssv_repeated_applies_every_file_in_order_and_is_recorded(tmp_path):
+    # bare in-archive names (issue 16.3); a later file overrides an earlier one (16.4, 10.13)
+    res = run(ssp_path("plant_smc2"), stop=0.05, ssv=["plant=disturbances_off.ssv", "plant=slope_p5.ssv",
+                                                      "plant=resources/slope_m5.ssv"], progress=False)
+    ref = run(ssp_path("plant_smc2"), stop=0.05, set={**QUIET, "plant.alpha": repr(-math.radians(5))},
+              progress=False)
+    assert np.array_equal(res["plant.th_b"], ref["plant.th_b"])
+    assert res.settings["ssv"] == {"plant": [f"resources/{n}.ssv (in plant_smc2.ssp)"
+                                             for n in ("disturbances_off", "slope_p5", "slope_m5")]}
+    out = tmp_path / "out"
+    assert main(["run", str(ssp_path("plant_smc2")), "--stop", "0.01", "--out", str(out), "--no-progress",
+                 "--ssv", "plant=disturbances_off.ssv", "--ssv", "plant=slope_p5.ssv"]) == 0
+    assert json.loads((out / "plant_smc2.json").read_text())["settings"]["ssv"]["plant"] == [
+        "resources/disturbances_off.ssv (in plant_smc2.ssp)", "resources/slope_p5.ssv (in plant_smc2.ssp)"]
+
+
+def test_ssv_bare_name_ambiguous_with_a_file_on_disk(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "slope_p5.ssv").write_text("<x/>")
+    with pytest.raises(CosimError, match=r"--ssv plant=slope_p5\.ssv: ambiguous, both resources/slope_p5\.ssv"):
+        run(ssp_path("plant_smc2"), stop=0.01, ssv=["plant=slope_p5.ssv"], progress=False)
+
+
+def _loop_system(tmp_path: Path) -> Path:
+    """Two controllers feeding each other's th_b: an algebraic loop (both are direct feedthrough)."""
+    folder = tmp_path / "loop"
+    (folder / "resources").mkdir(parents=True)
+    shutil.copy(fmu_path("smc2"), folder / "resources" / "MwipSMC2.fmu")
+    comp = ('<ssd:Component name="{n}" type="application/x-fmu-sharedlibrary" source="resources/MwipSMC2.fmu">'
+            '<ssd:Connectors><ssd:Connector name="th_b" kind="input"><ssc:Real/></ssd:Connector>'
+            '<ssd:Connector name="s" kind="output"><ssc:Real/></ssd:Connector></ssd:Connectors></ssd:Component>')
+    conn = '<ssd:Connection startElement="{a}" startConnector="s" endElement="{b}" endConnector="th_b"/>'
+    (folder / "SystemStructure.ssd").write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n<ssd:SystemStructureDescription '
+        'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+        'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0" name="loop">'
+        f'<ssd:System name="loop"><ssd:Elements>{comp.format(n="a")}{comp.format(n="b")}</ssd:Elements>'
+        f'<ssd:Connections>{conn.format(a="a", b="b")}{conn.format(a="b", b="a")}</ssd:Connections></ssd:System>'
+        '<ssd:DefaultExperiment startTime="0" stopTime="0.005"/></ssd:SystemStructureDescription>')
+    return folder / "SystemStructure.ssd"
+
+
+def test_jacobi_accepts_an_algebraic_loop(tmp_path):
+    ssd = _loop_system(tmp_path)
+    with pytest.raises(CosimError, match=r"algebraic loop between components a, b.*use algorithm='jacobi'"):
+        run(ssd, step=1e-3, progress=False)
+    res = run(ssd, step=1e-3, algorithm="jacobi", progress=False)
+    assert len(res.data) == 6 and res.ok, res.message
+    # Jacobi: every input gets the other's output read at the same point, which that one
+    # computed from its inputs of the previous point
+    assert np.array_equal(res["a.th_b"], res["b.s"]) and np.array_equal(res["b.th_b"], res["a.s"])
+
+
+_SIGINT_CHILD = textwrap.dedent("""
+    import sys
+    from mwip_fmi.cosim import master
+    loop = master._loop
+    def announced(*a, **k):
+        print("loop", flush=True)  # the parent sends SIGINT once the stepping has begun
+        return loop(*a, **k)
+    master._loop = announced
+    from mwip_fmi.cli import entry
+    sys.argv = ["mwip-fmi"] + sys.argv[1:]
+    entry()
+""")
+
+
+def test_ctrl_c_stops_the_run_between_steps(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", _SIGINT_CHILD, "run", str(ssp_path("plant_lqr")),
+                             "--stop", "1000", "--out", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert proc.stdout.readline().strip() == "loop"
+    time.sleep(0.3)  # some steps (not needed: a stop right at the first row is as valid)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "fatal" not in (stdout + stderr).lower(), stderr
+    summary = json.loads((out / "plant_lqr.json").read_text())
+    assert summary["status"] == "interrupted" and "interrupted (SIGINT)" in summary["message"]
+    rows = (out / "plant_lqr.csv").read_text().splitlines()
+    assert 1 <= len(rows) - 1 == summary["points"] < 1_000_001
+    last = rows[-1].split(",")
+    assert all(math.isfinite(float(v)) for v in last)  # a complete row, not a half-stepped one
+    assert float(last[0]) == pytest.approx(summary["stop_time"])
+
+
+def test_ctrl_c_stops_reproduce_without_a_traceback(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-c", _SIGINT_CHILD, "reproduce", "--out", str(tmp_path / "r"),
+                             "--no-slopes", "--no-gifs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    while (line := proc.stdout.readline()) and line.strip() != "loop":
+        pass  # the report's own output before its first FMU run
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "mwip-fmi reproduce: interrupted" in stderr
