@@ -38,7 +38,8 @@ def _run(args: argparse.Namespace) -> int:
 
     system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
     result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
-                 set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None)
+                 set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None,
+                 record_every=args.record_every)
     paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
     ref = result.settings
     print(f"{Path(args.ssp).name}: {result.summary()}")
@@ -92,6 +93,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
     r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--record-every", type=int, default=1, metavar="K",
+                   help="keep every K-th communication point (and the last) in the results (default 1)")
     r.add_argument("--fmu-dir", help="where to find the FMUs of an .ssd whose sources are elsewhere "
                    "(e.g. ssp/plant_smc2.ssd with build/fmus)")
     r.set_defaults(func=_run)

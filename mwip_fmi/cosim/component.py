@@ -5,7 +5,7 @@ import ctypes
 import math
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from .errors import CosimError
 
@@ -127,6 +127,73 @@ class FmuComponent:
             return lambda: lib.getBoolean(vrs)
         return lambda: lib.getInteger(vrs)
 
+    # the master's fast path: bare C calls into a shared row of doubles -----------------
+    def fmi(self, function: str):
+        """The bare C function ``function`` of this FMU (e.g. ``"fmi2GetReal"``).
+
+        Every call of the master's loop goes through a function taken from here, so this is
+        the one place a test wraps to record the loop's FMI calls."""
+        return self.fmu._functions[function]
+
+    def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function writing the values of ``names`` to ``row[offset:offset + len(names)]``:
+        one fmi2GetReal straight into ``row`` for Real names (booleans/integers via their own
+        call, stored as 0/1 / floats)."""
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        kinds = {("Real" if self.var(n).type == "Real" else
+                  "Boolean" if self.var(n).type == "Boolean" else "Integer") for n in names}
+        if len(kinds) != 1:
+            raise CosimError(f"component {self.name!r}: reader_into needs names of one type, got {sorted(kinds)}")
+        kind = kinds.pop()
+        n = len(names)
+        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
+        raw, comp = self.fmi(f"fmi2Get{kind}"), self.fmu.component
+        if kind == "Real":
+            target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
+
+            def read() -> None:
+                if raw(comp, vr, n, target) > 1:
+                    raise CosimError(f"component {self.name!r}: fmi2GetReal failed{self.last_log()}")
+            return read
+        val = ((fmi2Boolean if kind == "Boolean" else fmi2Integer) * n)()
+
+        def read_other() -> None:
+            if raw(comp, vr, n, val) > 1:
+                raise CosimError(f"component {self.name!r}: fmi2Get{kind} failed{self.last_log()}")
+            for i in range(n):
+                row[offset + i] = float(val[i])
+        return read_other
+
+    def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
+        with one fmi2SetReal (no copy)."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        for k in names:
+            if self.var(k).type != "Real":
+                raise CosimError(f"component {self.name!r}: input {k} is not Real")
+        n = len(names)
+        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
+        source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
+        raw, comp = self.fmi("fmi2SetReal"), self.fmu.component
+
+        def write() -> None:
+            if raw(comp, vr, n, source) > 1:
+                raise CosimError(f"component {self.name!r}: fmi2SetReal of {', '.join(names)} failed"
+                                 f"{self.last_log()}")
+        return write
+
+    def stepper(self) -> Callable[[float, float], int]:
+        """fmi2DoStep(t, h) as a bare call returning the status (0 OK ... 4 fatal)."""
+        raw, comp = self.fmi("fmi2DoStep"), self.fmu.component
+        return lambda t, h: raw(comp, t, h, 1)
+
+    def step_failure(self, n_log: int, status: int) -> str:
+        """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""
+        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
+        return " | ".join(msgs)
+
     def setter(self, names: list[str]):
         """A fast function setting real inputs ``names`` from a list of floats."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
@@ -168,8 +235,7 @@ class FmuComponent:
         status = self._do_step(self.fmu.component, t, h, 1)
         if status <= 1:
             return True, ""
-        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
-        return False, " | ".join(msgs)
+        return False, self.step_failure(n_log, status)
 
     def free(self) -> None:
         if getattr(self, "_alive", False):

@@ -15,6 +15,7 @@ exchange), so the first applied torque is consistent with the initial state.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import sys
 from dataclasses import dataclass, field
@@ -33,15 +34,24 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 
 @dataclass
 class _Node:
+    """One component in the loop; its columns in the row are ``real_out, other_out, wired_in, other_in``."""
+
     comp: FmuComponent
-    out_names: list[str]
-    in_names: list[str]  # all inputs, recorded
-    get_out: Callable[[], list[float]]
-    get_in: Callable[[], list[float]]
-    wired: list[tuple[str, int]]  # for each connected real input: (source component, output index)
-    set_wired: Callable[[list[float]], None] | None
-    values: list[float]
-    wired_names: list[str] = field(default_factory=list)
+    real_out: list[str]  # Real outputs: one fmi2GetReal per step
+    other_out: list[str]  # Boolean/Integer outputs: read only for recorded rows
+    other_in: list[str]  # unconnected inputs: constant during the run, read once
+    wired_names: list[str] = field(default_factory=list)  # connected (Real) inputs
+    sources: list[tuple[str, str]] = field(default_factory=list)  # per connected input: (component, output)
+    pre: int = 0  # the first ``pre`` connected inputs are set before this node's outputs are read
+    col: int = 0  # this node's first column in the row
+
+    @property
+    def out_names(self) -> list[str]:
+        return self.real_out + self.other_out
+
+    @property
+    def columns(self) -> list[str]:
+        return self.real_out + self.other_out + self.wired_names + self.other_in
 
 
 def parse_assignments(items: list[str] | dict[str, Any] | None, what: str) -> dict[str, Any]:
@@ -63,7 +73,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         step: float | None = None, algorithm: str = "gauss-seidel",
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
         ssv: list[str] | None = None, initial_exchange: bool = True,
-        progress: bool | None = None) -> SimResult:
+        progress: bool | None = None, record_every: int = 1) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
@@ -72,12 +82,15 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     disk) after the SSD's own bindings.  Precedence: the component's SSD bindings < the
     system's < ``ssv`` < ``set``.
     ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
-    their start values (what libcosim does).  A run that
+    their start values (what libcosim does).  ``record_every=K`` keeps every K-th
+    communication point (and the last one); the loop itself is unchanged.  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
     ``status`` and ``message`` saying when and why.
     """
     if algorithm not in ALGORITHMS:
         raise CosimError(f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise CosimError(f"record_every (--record-every) = {record_every!r} must be an integer >= 1")
     desc = system if isinstance(system, SystemDescription) else read_system(system)
     sets = parse_assignments(set, "--set")
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
@@ -120,7 +133,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         nodes = _wire(desc, comps)
         order = _order(nodes) if algorithm == "gauss-seidel" else list(nodes)
         settings["initial_exchange"] = initial_exchange
-        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange)
+        settings["record_every"] = record_every
+        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
+                     record_every)
     finally:
         for c in comps.values():
             c.free()
@@ -198,20 +213,19 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
 def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, _Node]:
     nodes: dict[str, _Node] = {}
     for name, c in comps.items():
-        nodes[name] = _Node(c, list(c.outputs), list(c.inputs), c.getter(c.outputs), c.getter(c.inputs),
-                            [], None, [])
+        real = [v for v in c.outputs if c.vars[v].type == "Real"]
+        nodes[name] = _Node(c, real, [v for v in c.outputs if v not in real], [])
     for name, node in nodes.items():
-        ins = [x for x in desc.connections if x.end_element == name]
-        names = []
-        for x in ins:
+        for x in (x for x in desc.connections if x.end_element == name):
             src = nodes[x.start_element]
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
-            node.wired.append((x.start_element, src.out_names.index(x.start_connector)))
-            names.append(x.end_connector)
-        node.set_wired = node.comp.setter(names) if names else None
-        node.wired_names = names
+            if node.comp.var(x.end_connector).type != "Real":
+                raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
+            node.sources.append((x.start_element, x.start_connector))
+            node.wired_names.append(x.end_connector)
+        node.other_in = [v for v in node.comp.inputs if v not in node.wired_names]
     return nodes
 
 
@@ -220,8 +234,8 @@ def _order(nodes: dict[str, _Node]) -> list[str]:
     needs: dict[str, set[str]] = {}
     for name, node in nodes.items():
         direct = set()
-        for in_name, (src, _) in zip(node.wired_names, node.wired):
-            if any(in_name in deps for deps in node.comp.feedthrough.values()):
+        for in_name, (src, _) in zip(node.wired_names, node.sources):
+            if _direct(node, in_name):
                 direct.add(src)
         needs[name] = direct - {name}
     order: list[str] = []
@@ -235,57 +249,164 @@ def _order(nodes: dict[str, _Node]) -> list[str]:
     return order
 
 
-def _exchange(nodes: dict[str, _Node], names: list[str]) -> None:
-    """Gauss-Seidel sweep in ``names`` order, then hand the newest values to every input
-    (inputs of components earlier in the order are fed by outputs computed after them)."""
-    for name in names:
-        _feed(nodes, nodes[name])
-        nodes[name].values = nodes[name].get_out()
-    for node in nodes.values():
-        _feed(nodes, node)
+def _direct(node: _Node, in_name: str) -> bool:
+    """Does some output of ``node`` depend directly on its input ``in_name``?"""
+    return any(in_name in deps for deps in node.comp.feedthrough.values())
 
 
-def _feed(nodes: dict[str, _Node], node: _Node) -> None:
-    if node.set_wired is not None:
-        node.set_wired([nodes[src].values[i] for src, i in node.wired])
+def _layout(nodes: dict[str, _Node], order: list[str], algorithm: str) -> list[str]:
+    """Columns of the row; with Gauss-Seidel, the connected inputs a node's outputs depend on
+    and whose sources come earlier in ``order`` go first (``pre``): they are set before its
+    outputs are read, all other connected inputs once after the sweep."""
+    pos = {n: i for i, n in enumerate(order)}
+    columns, col = ["time"], 1
+    for name, node in nodes.items():
+        if algorithm == "gauss-seidel":
+            pairs = list(zip(node.wired_names, node.sources))
+            first = [p for p in pairs if pos[p[1][0]] < pos[name] and _direct(node, p[0])]
+            pairs = first + [p for p in pairs if p not in first]
+            node.wired_names, node.sources = [p[0] for p in pairs], [p[1] for p in pairs]
+            node.pre = len(first)
+        node.col = col
+        columns += [f"{name}.{v}" for v in node.columns]
+        col += len(node.columns)
+    return columns
+
+
+Op = tuple[list[tuple[int, int]], Callable[[], None]]  # (row copies dst <- src, then one FMI call)
+
+
+class _Plan:
+    """The loop's FMI calls, prepared once: each reads from or writes to one shared row of doubles."""
+
+    def __init__(self, nodes: dict[str, _Node], columns: list[str]) -> None:
+        self.nodes = nodes
+        self.row = (ctypes.c_double * len(columns))()
+        col = {c: i for i, c in enumerate(columns)}
+        self.get: dict[str, Callable[[], None]] = {}
+        self.get_other: dict[str, list[Callable[[], None]]] = {}
+        self.set_in: dict[str, dict[str, Op]] = {}
+        for name, n in nodes.items():
+            c, row = n.comp, self.row
+            if n.real_out:
+                self.get[name] = c.reader_into(n.real_out, row, n.col)
+            self.get_other[name] = self._readers(c, n.other_out, n.col + len(n.real_out))
+            w0 = n.col + len(n.out_names)
+            copies = [(w0 + i, col[f"{src}.{out}"]) for i, (src, out) in enumerate(n.sources)]
+            parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
+            self.set_in[name] = {k: (copies[a:b], c.writer_from(n.wired_names[a:b], row, w0 + a))
+                                 for k, (a, b) in parts.items() if b > a}
+            for read in self._readers(c, n.other_in, w0 + len(n.wired_names)):
+                read()  # nothing sets them during the run: read once
+
+    def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[Callable[[], None]]:
+        """One reader per run of consecutive names of the same FMI type."""
+        out: list[Callable[[], None]] = []
+        i = 0
+        while i < len(names):
+            j = i
+            while j < len(names) and c.var(names[j]).type == c.var(names[i]).type:
+                j += 1
+            out.append(c.reader_into(names[i:j], self.row, first + i))
+            i = j
+        return out
+
+    def exchange(self, order: list[str], algorithm: str, minimal: bool = True) -> list[Op]:
+        """The calls of one exchange.  Gauss-Seidel: in ``order``, set the inputs a node's
+        outputs depend on, read its outputs; then set the remaining inputs.  Jacobi: read
+        every output, then set every input.  ``minimal=False`` is the initial exchange at
+        t_0: a Gauss-Seidel sweep that feeds every node before reading it, then feeds all."""
+        ops: list[Op] = []
+        if algorithm == "jacobi":
+            ops += [([], self.get[n]) for n in order if n in self.get]
+            return ops + [self.set_in[n]["all"] for n in order if "all" in self.set_in[n]]
+        first, rest = ("pre", "post") if minimal else ("all", "all")
+        for n in order:
+            if first in self.set_in[n]:
+                ops.append(self.set_in[n][first])
+            if n in self.get:
+                ops.append(([], self.get[n]))
+        return ops + [self.set_in[n][rest] for n in self.nodes if rest in self.set_in[n]]
+
+
+def _run_ops(row: ctypes.Array, ops: list[Op]) -> None:
+    for copies, call in ops:
+        for dst, src in copies:
+            row[dst] = row[src]
+        call()
+
+
+class _Recorder:
+    """Recorded rows in one structured array, grown in chunks: memory follows what was
+    recorded (a run that stops early holds only its rows), never a second copy."""
+
+    CHUNK = 1024
+
+    def __init__(self, columns: list[str], expected: int) -> None:
+        self.expected = max(1, expected)
+        self.data = np.empty(min(self.expected, self.CHUNK), dtype=[(c, np.float64) for c in columns])
+        self.n = 0
+        self._mat = self.data.view(np.float64).reshape(len(self.data), len(columns))
+
+    def add(self, row: ctypes.Array) -> None:
+        if self.n == len(self.data):
+            self._resize(min(self.expected, self.n + max(self.CHUNK, self.n // 2))
+                         if self.n < self.expected else self.n + self.CHUNK)
+        self._mat[self.n] = row
+        self.n += 1
+
+    def _resize(self, rows: int) -> None:
+        width = self._mat.shape[1]
+        self._mat = None  # no view may outlive the reallocation
+        self.data.resize(rows, refcheck=False)
+        self._mat = self.data.view(np.float64).reshape(rows, width)
+
+    def last_time(self) -> float:
+        return float(self._mat[self.n - 1, 0])
+
+    def finish(self) -> np.ndarray:
+        if self.n < len(self.data):
+            self._resize(self.n)
+        self._mat = None
+        return self.data
 
 
 def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, h: float, n_steps: int,
-          settings: dict[str, Any], progress: bool | None, initial_exchange: bool) -> SimResult:
-    columns = ["time"]
-    for name, node in nodes.items():
-        columns += [f"{name}.{v}" for v in node.out_names] + [f"{name}.{v}" for v in node.in_names]
-    data = np.full((n_steps + 2, len(columns)), np.nan)
+          settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
+          record_every: int = 1) -> SimResult:
     gs = _order(nodes) if algorithm == "jacobi" else order
-    for node in nodes.values():
-        node.values = node.get_out()
+    columns = _layout(nodes, order, algorithm)
+    plan = _Plan(nodes, columns)
+    row = plan.row
+    for name in nodes:  # every output once, so that the first feeds have values
+        if name in plan.get:
+            plan.get[name]()
+        for read in plan.get_other[name]:
+            read()
     if initial_exchange:
-        _exchange(nodes, gs)
+        _run_ops(row, plan.exchange(gs, "gauss-seidel", minimal=False))
+    ops = plan.exchange(order, algorithm)
+    record_other = [read for name in nodes for read in plan.get_other[name]]
+    steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
+    rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
     bar = _progress(n_steps, progress)
-    status, message, rows = "completed", "", 0
-    names = list(nodes)
+    status, message = "completed", ""
     for k in range(n_steps + 1):
         t = t0 + k * h
-        if algorithm == "jacobi":
-            for node in nodes.values():
-                node.values = node.get_out()
-            for node in nodes.values():
-                _feed(nodes, node)
-        else:
-            _exchange(nodes, order)
-        row = [t]
-        for node in nodes.values():
-            row += node.values
-            row += node.get_in()
-        data[rows] = row
-        rows += 1
+        _run_ops(row, ops)
+        if k % record_every == 0 or k == n_steps:
+            for read in record_other:
+                read()
+            row[0] = t
+            rec.add(row)
         if k == n_steps:
             break
-        for name in names:
-            ok, msg = nodes[name].comp.do_step(t, h)
-            if not ok:
-                status, message = _stopped(nodes, name, msg, t + h, data, rows, columns)
-                rows += 1
+        for name, comp, step in steppers:
+            n_log = len(comp.log)
+            code = step(t, h)
+            if code > 1:
+                status, message = _stopped(plan, name, comp.step_failure(n_log, code), t, t + h)
+                rec.add(row)
                 break
         if status != "completed":
             break
@@ -293,31 +414,27 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
             bar.update(min(200, n_steps - bar.n))
     if bar is not None:
         bar.close()
-    result = SimResult(_structured(columns, data[:rows]), status, float(data[rows - 1, 0]), message, settings)
-    return result
+    stop_time = rec.last_time()
+    return SimResult(rec.finish(), status, stop_time, message, settings)
 
 
-def _stopped(nodes: dict[str, _Node], name: str, msg: str, t: float, data: np.ndarray, row: int,
-             columns: list[str]) -> tuple[str, str]:
-    """Record the failing component's outputs at the time it reached; say why it stopped."""
-    node = nodes[name]
-    data[row, 0] = t
+def _stopped(plan: _Plan, name: str, msg: str, t: float, t_next: float) -> tuple[str, str]:
+    """Fill the row with the failing component's outputs at the time it reached (the rest
+    NaN); say why it stopped."""
+    node, row = plan.nodes[name], plan.row
+    for i in range(len(row)):
+        row[i] = math.nan
+    row[0] = t_next
     try:
-        values = node.get_out()
+        for read in ([plan.get[name]] if name in plan.get else []) + plan.get_other[name]:
+            read()
     except CosimError:
-        values = [math.nan] * len(node.out_names)
-    start = columns.index(f"{name}.{node.out_names[0]}") if node.out_names else 0
-    data[row, start:start + len(values)] = values
-    fallen = "fallen" in node.out_names and values[node.out_names.index("fallen")] == 1.0
+        for i in range(len(node.out_names)):
+            row[node.col + i] = math.nan
+    names = node.out_names
+    fallen = "fallen" in names and row[node.col + names.index("fallen")] == 1.0
     status = "fallen" if fallen else "error"
-    return status, f"{msg} (in the step from t = {data[row - 1, 0]:.9g} s to {t:.9g} s; the run stopped there)"
-
-
-def _structured(columns: list[str], data: np.ndarray) -> np.ndarray:
-    arr = np.empty(len(data), dtype=np.dtype([(c, np.float64) for c in columns]))
-    for i, c in enumerate(columns):
-        arr[c] = data[:, i]
-    return arr
+    return status, f"{msg} (in the step from t = {t:.9g} s to {t_next:.9g} s; the run stopped there)"
 
 
 def _progress(n_steps: int, progress: bool | None):

@@ -1,0 +1,84 @@
+"""The master's fast path: the minimal FMI call sequence per step, the result storage."""
+import numpy as np
+import pytest
+
+from helpers import QUIET, ensure_built, ssp_path
+from mwip_fmi.cosim import CosimError, run
+from mwip_fmi.cosim.component import FmuComponent
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built():
+    ensure_built()
+
+
+def _counted(monkeypatch) -> list[tuple[str, str]]:
+    """Wrap every bare FMI function the master takes from a component; record (component, call)."""
+    calls: list[tuple[str, str]] = []
+    original = FmuComponent.fmi
+
+    def fmi(self, function):
+        raw = original(self, function)
+
+        def counted(*args):
+            calls.append((self.name, function))
+            return raw(*args)
+        return counted
+    monkeypatch.setattr(FmuComponent, "fmi", fmi)
+    return calls
+
+
+def _steps(calls: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
+    """The calls between consecutive doSteps of the last component (one communication step each)."""
+    ends = [i for i, c in enumerate(calls) if c == ("controller", "fmi2DoStep")]
+    return [calls[a + 1:b + 1] for a, b in zip(ends, ends[1:])]
+
+
+# What the coupling needs per step (plant outputs do not depend on tau; the controller's
+# do, directly): Gauss-Seidel reads the plant, feeds and reads the controller, feeds the
+# plant; Jacobi reads both, then feeds both.  Then both step.  The plant's Boolean output
+# `fallen` is read only for a recorded row (it feeds nothing).
+GS = [("plant", "fmi2GetReal"), ("controller", "fmi2SetReal"), ("controller", "fmi2GetReal"),
+      ("plant", "fmi2SetReal")]
+JACOBI = [("plant", "fmi2GetReal"), ("controller", "fmi2GetReal"), ("plant", "fmi2SetReal"),
+          ("controller", "fmi2SetReal")]
+RECORD = [("plant", "fmi2GetBoolean")]
+STEP = [("plant", "fmi2DoStep"), ("controller", "fmi2DoStep")]
+
+
+@pytest.mark.parametrize("algorithm,exchange", [("gauss-seidel", GS), ("jacobi", JACOBI)])
+def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange):
+    calls = _counted(monkeypatch)
+    res = run(ssp_path("plant_smc2"), stop=0.05, algorithm=algorithm, set=QUIET, progress=False)
+    steps = _steps(calls)
+    assert res.ok and len(steps) == 49  # 50 steps; the first has the initial exchange before it
+    for seq in steps:
+        assert seq == exchange + RECORD + STEP
+    # recording every 10th point: the coupling's six calls, the Boolean read on recorded rows only
+    calls.clear()
+    res = run(ssp_path("plant_smc2"), stop=0.05, algorithm=algorithm, set=QUIET, progress=False, record_every=10)
+    steps = _steps(calls)
+    assert len(res.data) == 6
+    for k, seq in enumerate(steps, start=1):
+        assert seq == exchange + (RECORD if k % 10 == 0 else []) + STEP, k
+
+
+def test_record_every_keeps_every_kth_point_and_the_last():
+    full = run(ssp_path("plant_smc1"), stop=0.5, set=QUIET, progress=False)
+    every = run(ssp_path("plant_smc1"), stop=0.5, set=QUIET, progress=False, record_every=7)
+    idx = list(range(0, 501, 7)) + [500]
+    assert every.data.dtype == full.data.dtype and every.settings["record_every"] == 7
+    assert np.array_equal(every.data, full.data[idx])  # the same loop, fewer rows kept
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(CosimError, match="record_every"):
+            run(ssp_path("plant_smc1"), stop=0.1, progress=False, record_every=bad)
+
+
+def test_results_are_one_structured_array_sized_to_the_rows():
+    """One float64 column per signal, no second copy: 8 bytes per column per row, and an early
+    stop (SMC2 falls at 3.894 s with the paper's noise) holds only its rows."""
+    res = run(ssp_path("plant_smc2"), stop=20.0, progress=False)
+    assert res.status == "fallen" and len(res.data) == 3895
+    assert res.data.base is None and res.data.flags.owndata
+    assert res.data.nbytes == len(res.data) * 8 * len(res.names)
+    assert np.isnan(res["controller.tau"][-1]) and res["time"][-1] == pytest.approx(3.894)
