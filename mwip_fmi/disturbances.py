@@ -30,6 +30,16 @@ from .params import DisturbanceParams, PlantParams
 TIME_EPS = 1e-9
 
 
+def sample_index(t: float, t0: float, period: float) -> int:
+    """Index of the noise sample held at time t: floor((t - t0) / period), robust to rounding."""
+    return math.floor((t - t0 + TIME_EPS) / period)
+
+
+def in_window(t, t_on, t_off):
+    """t_on <= t < t_off with the event tolerance; elementwise on arrays of windows."""
+    return (t_on <= t + TIME_EPS) & (t + TIME_EPS < t_off)
+
+
 class Disturbances:
     """The realisation of Table III for one run."""
 
@@ -44,15 +54,15 @@ class Disturbances:
         else:
             self.D_w, self.D_b = plant.D_w, plant.D_b
         self.tau1_amplitude = dist.tau1_mean + math.sqrt(dist.tau1_var) * float(z[2])
-        self._sd = (math.sqrt(dist.noise_var_th_b), math.sqrt(dist.noise_var_dth_w),
-                    math.sqrt(dist.noise_var_dth_b))
+        self._sd = np.array([math.sqrt(dist.noise_var_th_b), math.sqrt(dist.noise_var_dth_w),
+                             math.sqrt(dist.noise_var_dth_b)])
         self.noise_index = -1
         self.noise = (0.0, 0.0, 0.0)
 
     def tau1(self, t: float) -> float:
         """Disturbance torque on the body at time t (held over a step)."""
         p = self.params
-        if p.tau1_on and p.tau1_t_on <= t + TIME_EPS < p.tau1_t_off:
+        if p.tau1_on and in_window(t, p.tau1_t_on, p.tau1_t_off):
             return self.tau1_amplitude
         return 0.0
 
@@ -60,12 +70,20 @@ class Disturbances:
         """Noise on (th_b, dth_w, dth_b) at time t; draws the samples up to t's index."""
         if not self.params.noise_on:
             return (0.0, 0.0, 0.0)
-        k = math.floor((t - self.t0 + TIME_EPS) / self.params.noise_period)
+        k = sample_index(t, self.t0, self.params.noise_period)
         if k > self.noise_index:
-            z = self.rng.standard_normal((k - self.noise_index, 3))[-1]
-            self.noise = tuple(float(s * v) for s, v in zip(self._sd, z))  # type: ignore[assignment]
-            self.noise_index = k
+            self.noise = tuple(float(v) for v in self.noise_samples(k)[-1])  # type: ignore[assignment]
         return self.noise
+
+    def noise_samples(self, upto: int) -> np.ndarray:
+        """The noise triples of sample indices noise_index + 1 .. ``upto``, drawn now (rows).
+
+        The stream is the same whichever way the draws are grouped: the batch engine takes
+        many samples at once, a single run one at a time.
+        """
+        z = self.rng.standard_normal((upto - self.noise_index, 3)) * self._sd
+        self.noise_index = upto
+        return z
 
     def get_state(self) -> dict[str, Any]:
         """JSON-serialisable hidden state (RNG position and the held noise sample)."""

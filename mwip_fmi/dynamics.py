@@ -3,12 +3,16 @@
 State ``q = (th_w, th_b, dth_w, dth_b)``.  The paper's reduced state is
 ``x = (x1, x2, x3) = (th_b, dth_w, dth_b)``.  Everything here works on plain
 floats: the functions run inside the FMUs at every RK4 stage, where numpy's
-per-call overhead on 2x2 systems would dominate.
+per-call overhead on 2x2 systems would dominate.  The same functions also work
+elementwise on numpy arrays (one element per run), which is how the batch engine
+(:mod:`mwip_fmi.batch`) steps many runs together with the very same equations.
 """
 from __future__ import annotations
 
 import math
 from typing import NamedTuple
+
+import numpy as np
 
 from .params import PlantParams
 
@@ -25,15 +29,25 @@ class Compact(NamedTuple):
     Mbar: float
 
 
+def sin(x: float) -> float:
+    """math.sin on a float (fast), numpy's on an array of runs (batch engine)."""
+    return math.sin(x) if isinstance(x, float) else np.sin(x)
+
+
+def cos(x: float) -> float:
+    """math.cos on a float (fast), numpy's on an array of runs (batch engine)."""
+    return math.cos(x) if isinstance(x, float) else np.cos(x)
+
+
 def coupling(p: PlantParams, x1: float) -> float:
     """c = m12 cos(x1 + alpha), the off-diagonal mass-matrix entry of (1)."""
-    return p.m12 * math.cos(x1 + p.alpha)
+    return p.m12 * cos(x1 + p.alpha)
 
 
 def forces(p: PlantParams, x1: float, x2: float, x3: float) -> tuple[float, float]:
     """F2, F3: the non-input right-hand sides of (1) without tau1 (see MODEL.md)."""
-    F2 = -p.D_w * x2 + p.D_b * (x3 - x2) + p.m12 * x3 * x3 * math.sin(x1 + p.alpha) - p.Mt
-    F3 = -p.D_b * (x3 - x2) + p.G_b * math.sin(x1)
+    F2 = -p.D_w * x2 + p.D_b * (x3 - x2) + p.m12 * x3 * x3 * sin(x1 + p.alpha) - p.Mt
+    F3 = -p.D_b * (x3 - x2) + p.G_b * sin(x1)
     return F2, F3
 
 

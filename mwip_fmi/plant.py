@@ -9,6 +9,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .controllers.base import Measured
 from .disturbances import Disturbances
 from .dynamics import State, derivative, rk4_step
@@ -18,8 +20,21 @@ FALL_ANGLE = math.pi / 2
 """|th_b| at which the body has fallen (90 deg)."""
 
 
+def upright(q: State):
+    """Finite state with |th_b| < 90 deg (elementwise on arrays of runs)."""
+    if isinstance(q[1], float):
+        return all(math.isfinite(v) for v in q) and abs(q[1]) < FALL_ANGLE
+    return np.isfinite(q[0]) & np.isfinite(q[1]) & np.isfinite(q[2]) & np.isfinite(q[3]) & (np.abs(q[1]) < FALL_ANGLE)
+
+
 class StepError(ValueError):
     """A step that cannot be taken (bad step size or input); names the culprit."""
+
+
+def check_input(name: str, v: float) -> None:
+    """Refuse a non-finite input; the message names it."""
+    if not math.isfinite(v):
+        raise StepError(f"input {name} = {v!r} is not finite")
 
 
 @dataclass
@@ -70,9 +85,8 @@ class Plant:
         """Advance by ``h`` with ``tau`` (and an external body torque) held."""
         if not (math.isfinite(h) and h > 0):
             raise StepError(f"communication step size h = {h!r} must be finite and > 0")
-        for name, v in (("tau", tau), ("tau_ext", tau_ext)):
-            if not math.isfinite(v):
-                raise StepError(f"input {name} = {v!r} is not finite")
+        check_input("tau", tau)
+        check_input("tau_ext", tau_ext)
         if self.fallen:
             return StepReport(False, f"the body fell at t = {self.fall_time:.6g} s; no further steps")
         tau1 = self.dist.tau1(self.t) + tau_ext
@@ -106,7 +120,7 @@ class Plant:
         return tuple(float(v) for v in sol.y[:, -1])  # type: ignore[return-value]
 
     def _check_fall(self, t: float) -> bool:
-        if all(math.isfinite(v) for v in self.q) and abs(self.q[1]) < FALL_ANGLE:
+        if upright(self.q):
             return False
         self.fallen = True
         if math.isnan(self.fall_time):

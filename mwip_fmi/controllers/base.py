@@ -4,6 +4,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from ..dynamics import compact
 from ..params import PlantParams
 
@@ -50,8 +52,10 @@ class Controller(ABC):
 
 
 def sat(v: float) -> float:
-    """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v)."""
-    return 1.0 if v > 1.0 else -1.0 if v < -1.0 else v
+    """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v) (elementwise on arrays)."""
+    if isinstance(v, float):
+        return 1.0 if v > 1.0 else -1.0 if v < -1.0 else v
+    return np.clip(v, -1.0, 1.0)
 
 
 def smc_torque(nominal: PlantParams, x1: float, x2: float, x3: float, w: float, v: float,

@@ -1,0 +1,51 @@
+"""The batch engine equals the reference simulator run by run (1e-12), falls included."""
+import math
+
+import pytest
+
+from mwip_fmi.batch import simulate_batch
+from mwip_fmi.controllers import make_controller
+from mwip_fmi.outcome import FIELDS, of_result
+from mwip_fmi.params import ACTUAL, DisturbanceParams
+from mwip_fmi.reference import simulate
+
+# tau1 moved into the short horizon so that the disturbance torque is exercised too
+PAPER = DisturbanceParams(tau1_t_on=1.0, tau1_t_off=2.0)
+CASES = [(ACTUAL.replace(alpha=math.radians(a), m_b=m), d.replace(seed=s))
+         for s, (a, m, d) in enumerate([(0, 310.6, PAPER), (5, 310.6, PAPER), (-5, 200.0, PAPER), (25, 310.6, PAPER),
+                                        (0, 310.6, DisturbanceParams.OFF), (-5, 310.6, DisturbanceParams.OFF),
+                                        (40, 150.0, DisturbanceParams.OFF)])]
+
+
+def assert_rows_equal(a: dict, b: dict, tol: float = 1e-12) -> None:
+    for k in FIELDS:
+        x, y = a[k], b[k]
+        if isinstance(x, float) and not (math.isnan(x) and math.isnan(y)):
+            assert abs(x - y) <= tol * max(1.0, abs(y)), (k, x, y)
+        elif not isinstance(x, float):
+            assert x == y, (k, x, y)
+
+
+@pytest.mark.parametrize("name", ["smc1", "smc2", "lqr"])
+def test_batch_equals_reference_with_and_without_disturbances_on_slopes(name):
+    plants, dists = zip(*CASES)
+    rows = simulate_batch(make_controller(name), plants, dists, t_stop=4.0)
+    refs = [of_result(simulate(make_controller(name), plant=p, dist=d, t_stop=4.0)) for p, d in CASES]
+    assert {r["status"] for r in refs} == {"completed", "fallen"}  # both kinds of ending are compared
+    for row, ref in zip(rows, refs):
+        assert_rows_equal(row, ref)  # includes the fall time (stop_time) and the fall message
+
+
+def test_batch_bias_reading_and_substeps_equal_reference():
+    """Noise drawn once per run (another noise period) and 3 RK4 substeps per step."""
+    dists = [DisturbanceParams(noise_period=1e9, seed=s) for s in range(3)]
+    plants = [ACTUAL.replace(alpha=math.radians(a)) for a in (0.0, 5.0, 30.0)]
+    rows = simulate_batch(make_controller("smc2"), plants, dists, t_stop=3.0, substeps=3)
+    for row, p, d in zip(rows, plants, dists):
+        assert_rows_equal(row, of_result(simulate(make_controller("smc2"), plant=p, dist=d, t_stop=3.0, substeps=3)))
+
+
+def test_batch_refuses_mixed_noise_periods():
+    with pytest.raises(ValueError, match="share noise_period"):
+        simulate_batch(make_controller("smc1"), [ACTUAL] * 2,
+                       [DisturbanceParams(), DisturbanceParams(noise_period=0.002)], t_stop=1.0)
