@@ -16,6 +16,7 @@ import numpy as np
 from .monitor import SETTLE_PTP
 from .results import SimResult
 from .scenarios import REF
+from .signals import TIME, plant as col
 
 WINDOW = 5.0
 """Seconds of dth_w at the end of a run that the outcome depends on."""
@@ -39,7 +40,7 @@ def outcome(time: np.ndarray, dth_w: np.ndarray, peak_th_b: float, status: str, 
 
 def of_result(res: SimResult, ref: float = REF) -> dict[str, Any]:
     """:func:`outcome` of a run whose whole result is in memory (reference and FMU engines)."""
-    return outcome(res["time"], res["dth_w"], float(np.max(np.abs(res["th_b"]))), res.status, res.message, ref)
+    return outcome(res[TIME], res[col("dth_w")], float(np.max(np.abs(res[col("th_b")]))), res.status, res.message, ref)
 
 
 def failed(error: BaseException | str) -> dict[str, Any]:
