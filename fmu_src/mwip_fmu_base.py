@@ -8,6 +8,7 @@ no build-specific code, so sharing it between FMUs in one process is harmless.
 """
 import importlib
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -66,11 +67,34 @@ class MwipSlave(Fmi2Slave):
     def do_step(self, current_time, step_size):
         return self._glue.do_step(self, self._model, current_time, step_size)
 
+    def terminate(self):
+        self._glue.terminate(self, self._model)
+
+    # a returned Fmi2Status reaches the host with the native runtime; pythonfmu's ignores it
+    def set_real(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_boolean, vrs, values)
+
     def _get_fmu_state(self):
         return self._glue.get_state(self, self._model)
 
     def _set_fmu_state(self, state):
-        self._glue.set_state(self, self._model, state)
+        return self._glue.set_state(self, self._model, state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        """Never raises (pythonfmu makes any exception fmi2Fatal): bytes that are not a state
+        become a marker that ``_set_fmu_state`` refuses with a logged error."""
+        try:
+            obj = json.loads(bytes(state).decode("utf-8"))
+        except (ValueError, RecursionError, TypeError, MemoryError) as e:
+            return {"__unusable__": f"the serialized state is not valid ({type(e).__name__}: {str(e)[:200]})"}
+        return obj if isinstance(obj, dict) else {"__unusable__": "the serialized state is not a JSON object"}
 
     def to_xml(self, model_options=dict()):
         return self._glue.complete_model_description(super().to_xml(model_options), self._model)

@@ -94,8 +94,15 @@ class Plant:
         if self.integrator == "rk4":
             dt = h / self.substeps
             for i in range(self.substeps):
-                self.q = rk4_step(self.params, self.q, dt, tau, tau1)
                 t_sub = self.t + (i + 1) * dt
+                try:
+                    self.q = rk4_step(self.params, self.q, dt, tau, tau1)
+                except (ValueError, ArithmeticError):
+                    # a finite but huge input overflows inside a stage (sin(inf): "math domain
+                    # error"): the state is not finite, which is a fall; q keeps the last state
+                    self.fallen, self.fall_time, self.t = True, t_sub, t_sub
+                    return StepReport(False, f"the body fell (non-finite state: the step with tau = "
+                                             f"{tau:.6g} N m overflowed) at t = {t_sub:.6g} s")
                 if self._check_fall(t_sub):
                     self.t = t_sub
                     return StepReport(False, self._fall_message())

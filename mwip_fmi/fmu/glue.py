@@ -48,6 +48,7 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
             # would be silently ignored, so it is refused with a message instead
             slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; "
                       f"{value!r} ignored (it stays {model.values[name]!r})", Fmi2Status.error)
+            model.ignored += 1
             return
         model.values[name] = value
     return set_value
@@ -90,17 +91,56 @@ def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
 
 
 def get_state(slave: Any, model: Model) -> dict[str, Any]:
-    return {"model": model.get_state(), "invalid": model.invalid}
+    """fmi2GetFMUstate, in any state: before initialization only the values and time exist."""
+    if model.invalid == "not initialized":
+        return {"kind": model.kind, "values": dict(model.values), "time": model.time, "invalid": model.invalid}
+    return {"kind": model.kind, "model": model.get_state(), "invalid": model.invalid}
 
 
-def set_state(slave: Any, model: Model, state: dict[str, Any]) -> None:
-    """fmi2SetFMUstate: a state that does not fit this FMU leaves it refusing steps."""
-    try:
+def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
+    """fmi2SetFMUstate.  A state that does not fit this FMU (another FMU type, corrupt bytes) is
+    ignored with an error in the log: the instance keeps its own state and stays usable.
+    Returns the status for a runtime that passes it on (the native one; pythonfmu's ignores it)."""
+    why = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    if why is None and state.get("kind", model.kind) != model.kind:
+        why = f"it is a state of a {state['kind']!r} FMU, not of this {model.kind!r} one"
+    if why is None:
+        before = get_state(slave, model)
+        try:
+            _restore(model, state)
+            return None
+        except Exception as e:  # noqa: BLE001 - see the note above
+            why = f"{type(e).__name__}: {e}"
+            _restore(model, before)
+    slave.log(f"{slave.instance_name}: fmi2SetFMUstate ignored a state it cannot use ({why}); "
+              "the instance keeps its current state", Fmi2Status.error)
+    return Fmi2Status.warning
+
+
+def _restore(model: Model, state: dict[str, Any]) -> None:
+    if "model" in state:
         model.set_state(state["model"])
-        model.invalid = state["invalid"]
+    else:  # a state taken before initialization
+        model.values.update(state["values"])
+        model.time = float(state["time"])
+    model.invalid = state["invalid"]
+
+
+def terminate(slave: Any, model: Model) -> None:
+    """fmi2Terminate: every later step is refused (fmi2Discard with this message)."""
+    model.invalid = "the instance was terminated (fmi2Terminate)"
+
+
+def set_values(slave: Any, model: Model, set_many: Any, vrs: Any, values: Any) -> Fmi2Status | None:
+    """fmi2Set*: fmi2Warning when a value was ignored (and logged), for a runtime that passes a
+    status on; anything that would raise is logged as an error instead."""
+    n = model.ignored
+    try:
+        set_many(vrs, values)
     except Exception as e:  # noqa: BLE001 - see the note above
-        model.invalid = f"fmi2SetFMUstate got a state this FMU cannot use: {type(e).__name__}: {e}"
-        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        slave.log(f"{slave.instance_name}: fmi2Set* refused: {type(e).__name__}: {e}", Fmi2Status.error)
+        return Fmi2Status.error
+    return Fmi2Status.warning if model.ignored != n else None
 
 
 def complete_model_description(root: Element, model: Model) -> Element:

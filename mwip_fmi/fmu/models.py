@@ -34,14 +34,20 @@ class Model:
         self.inputs = [v.name for v in self.vars if v.causality == "input"]
         self.time = 0.0
         self.invalid = "not initialized"  # why steps are refused; "" once initialized
+        self.ignored = 0  # values set and ignored (logged), so that the setter can warn
 
     def _pick(self, cls):
         """Build a ParamSet from the parameter values (raises ParameterError naming the culprit)."""
         return cls(**{n: self.values[n] for n in cls.names()})
 
-    def check_step(self, h: float) -> None:
+    def check_step(self, h: float, t: float | None = None) -> None:
         if not (math.isfinite(h) and h > 0):
             raise StepRejected(f"communication step size {h!r} must be finite and > 0")
+        if t is not None and not math.isfinite(t):
+            raise StepRejected(f"communication point {t!r} is not finite")
+        if t is not None and t < self.time - 1e-9 * max(1.0, abs(self.time)):
+            raise StepRejected(f"communication point t = {t!r} s goes back in time (this instance is at "
+                               f"t = {self.time!r} s; restore an FMU state to go back)")
         for n in self.inputs:
             if not math.isfinite(self.values[n]):
                 raise StepRejected(f"input {n} = {self.values[n]!r} is not finite")
@@ -80,7 +86,7 @@ class PlantModel(Model):
     def step(self, t: float, h: float) -> None:
         if self.plant.fallen:
             raise StepRejected(f"the body fell at t = {self.plant.fall_time:.6g} s; no further steps")
-        self.check_step(h)
+        self.check_step(h, t)
         self.plant.t = t  # the master's communication point is the time base
         try:
             report = self.plant.step(h, self.values["tau"], self.values["tau_ext"])
@@ -130,11 +136,12 @@ class ControllerModel(Model):
         key = (*y, v["dth_w_ref"], self.time, *self.controller.memory().values())
         if key != self._key:
             tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
+            self.output_error = ""
             if all(math.isfinite(x) for x in key):
                 try:
                     tau, s = self.controller.output(self.time, y, v["dth_w_ref"])
-                except ValueError as e:  # e.g. no equilibrium (6) for this reference
-                    self.output_error = str(e)
+                except (ValueError, ArithmeticError) as e:  # no equilibrium (6); a huge input overflowing
+                    self.output_error = f"{type(e).__name__}: {e}"
             v["tau"], v[self.diag] = tau, s
             self._key = key
         return v["tau"], v[self.diag]
@@ -142,7 +149,8 @@ class ControllerModel(Model):
     output_error = ""
 
     def step(self, t: float, h: float) -> None:
-        self.check_step(h)
+        self.check_step(h, t)
+        self.evaluate()  # the output of the current inputs (and its error, if any)
         if self.output_error:
             raise StepRejected(f"the control law failed: {self.output_error}")
         self.controller.advance(h, self.values["dth_w_ref"])
