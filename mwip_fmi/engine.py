@@ -56,4 +56,7 @@ def _fmu(sc: Scenario) -> SimResult:
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
         [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
-    return run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
+    res = run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
+    if res.status == "interrupted":  # Ctrl-C stopped the run between steps: stop the caller too
+        raise KeyboardInterrupt
+    return res

@@ -9,6 +9,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .controllers.base import Measured
 from .disturbances import Disturbances
 from .dynamics import State, derivative, rk4_step
@@ -18,8 +20,21 @@ FALL_ANGLE = math.pi / 2
 """|th_b| at which the body has fallen (90 deg)."""
 
 
+def upright(q: State):
+    """Finite state with |th_b| < 90 deg (elementwise on arrays of runs)."""
+    if isinstance(q[1], float):
+        return all(math.isfinite(v) for v in q) and abs(q[1]) < FALL_ANGLE
+    return np.isfinite(q[0]) & np.isfinite(q[1]) & np.isfinite(q[2]) & np.isfinite(q[3]) & (np.abs(q[1]) < FALL_ANGLE)
+
+
 class StepError(ValueError):
     """A step that cannot be taken (bad step size or input); names the culprit."""
+
+
+def check_input(name: str, v: float) -> None:
+    """Refuse a non-finite input; the message names it."""
+    if not math.isfinite(v):
+        raise StepError(f"input {name} = {v!r} is not finite")
 
 
 @dataclass
@@ -70,9 +85,8 @@ class Plant:
         """Advance by ``h`` with ``tau`` (and an external body torque) held."""
         if not (math.isfinite(h) and h > 0):
             raise StepError(f"communication step size h = {h!r} must be finite and > 0")
-        for name, v in (("tau", tau), ("tau_ext", tau_ext)):
-            if not math.isfinite(v):
-                raise StepError(f"input {name} = {v!r} is not finite")
+        check_input("tau", tau)
+        check_input("tau_ext", tau_ext)
         if self.fallen:
             return StepReport(False, f"the body fell at t = {self.fall_time:.6g} s; no further steps")
         tau1 = self.dist.tau1(self.t) + tau_ext
@@ -80,8 +94,15 @@ class Plant:
         if self.integrator == "rk4":
             dt = h / self.substeps
             for i in range(self.substeps):
-                self.q = rk4_step(self.params, self.q, dt, tau, tau1)
                 t_sub = self.t + (i + 1) * dt
+                try:
+                    self.q = rk4_step(self.params, self.q, dt, tau, tau1)
+                except (ValueError, ArithmeticError):
+                    # a finite but huge input overflows inside a stage (sin(inf): "math domain
+                    # error"): the state is not finite, which is a fall; q keeps the last state
+                    self.fallen, self.fall_time, self.t = True, t_sub, t_sub
+                    return StepReport(False, f"the body fell (non-finite state: the step with tau = "
+                                             f"{tau:.6g} N m overflowed) at t = {t_sub:.6g} s")
                 if self._check_fall(t_sub):
                     self.t = t_sub
                     return StepReport(False, self._fall_message())
@@ -106,7 +127,7 @@ class Plant:
         return tuple(float(v) for v in sol.y[:, -1])  # type: ignore[return-value]
 
     def _check_fall(self, t: float) -> bool:
-        if all(math.isfinite(v) for v in self.q) and abs(self.q[1]) < FALL_ANGLE:
+        if upright(self.q):
             return False
         self.fallen = True
         if math.isnan(self.fall_time):

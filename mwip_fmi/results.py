@@ -18,7 +18,7 @@ class SimResult:
     Columns are named ``component.signal`` (``plant.th_b``, ``controller.tau``; see
     :mod:`mwip_fmi.signals`) by the reference simulator and the co-simulation master alike.
 
-    ``status`` is "completed", "fallen" or "error"; ``stop_time`` is the last
+    ``status`` is "completed", "fallen", "error" or "interrupted" (Ctrl-C); ``stop_time`` is the last
     recorded time and ``message`` says why a run stopped early.
     """
 
