@@ -46,10 +46,10 @@ def time_command(name: str, tmp: str) -> dict:
     cpu0, t0 = _cpu_children(), time.perf_counter()
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""),
                MPLBACKEND="Agg")
-    p = subprocess.run(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
     return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where,
-            "load_avg_end": list(os.getloadavg()), "stderr_tail": p.stderr[-500:] if p.returncode else ""}
+            "load_avg_end": list(os.getloadavg()), "output_tail": (p.stdout + p.stderr)[-1500:] if p.returncode else ""}
 
 
 def main() -> int:

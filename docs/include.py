@@ -151,6 +151,31 @@ def _cmd_time(name: str) -> str:
             f"load average {span(loads, '.1f')} at the start)")
 
 
+def _spec_table(names: list[str], with_nominal: bool = False) -> str:
+    """A Markdown table of parameter specs (mwip_fmi.params.SPECS, the one source)."""
+    from mwip_fmi.params import ACTUAL, NOMINAL, SPECS
+
+    def show(v) -> str:
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    def esc(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    head = ["name", "unit", *(["actual", "nominal (controllers)"] if with_nominal else ["default"]), "allowed", "meaning"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for n in names:
+        s = SPECS[n]
+        values = [show(getattr(ACTUAL, n)), show(getattr(NOMINAL, n))] if with_nominal else [show(s.default)]
+        lines.append("| " + " | ".join([f"`{n}`", s.unit, *values, s.range_text(), esc(s.description)]) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _fields(cls_name: str, exclude: tuple[str, ...] = ()) -> list[str]:
+    import mwip_fmi.params as P
+
+    return [n for n in getattr(P, cls_name).names() if n not in exclude]
+
+
 def _monitor(column: str, fmt: str, k: int = 0) -> str:
     return span([number(cell((key,), column), k) for key in runs_that_fall()], fmt)
 
@@ -203,6 +228,14 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.smc2_flat_bias": lambda: _readings("SMC2", "+0", "noise drawn once"),
     "report.smc1_up5_redrawn": lambda: _readings("SMC1 lam1 = 5", "+5", "noise redrawn"),
     "report.smc1_up5_bias": lambda: _readings("SMC1 lam1 = 5", "+5", "noise drawn once"),
+    # parameter tables of docs/MODEL.md, from mwip_fmi.params.SPECS
+    "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),
+    "table.disturbances": lambda: _spec_table(_fields("DisturbanceParams")),
+    "table.initial": lambda: _spec_table(_fields("InitialState") + ["substeps"]),
+    "table.controllers": lambda: _spec_table(_fields("SMC1Params") + [n for n in _fields("SMC2Params")
+                                             if n not in _fields("SMC1Params")] + _fields("LQRParams")),
+    # the sources themselves
+    "src.slave_lines": lambda: span([len(p.read_text().splitlines()) for p in ROOT.glob("fmu_src/mwip_*_fmu.py")], "d"),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),
@@ -226,7 +259,9 @@ def include(text: str, label: str = "") -> tuple[str, list[str]]:
         except (IncludeError, KeyError, StopIteration) as e:
             raise IncludeError(f"{label}: value {name}: {e}") from e
         if new != m.group("text"):
-            changed.append(f"{label}: {name}: {m.group('text')!r} -> {new!r}")
+            old = m.group("text")
+            changed.append(f"{label}: {name}: " + (f"{old!r} -> {new!r}" if len(old) + len(new) < 160
+                                                    else "differs from its source"))
         return f"<!-- value {name} -->{new}<!-- /value -->"
 
     return MARK.sub(repl, text), changed

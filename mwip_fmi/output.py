@@ -87,6 +87,6 @@ def write_run(result: SimResult, out: str | Path, name: str = "results", plot: b
         from .plots import plot_runs
 
         paths["png"], _ = plot_runs([(name, result)], out / f"{name}.png",
-                                 title=f"{result.settings.get('system', name)}: {result.summary()}"[:120],
+                                 title=f"{result.settings.get('system', name)}: {result.summary()}",
                                  reference=reference)
     return paths

@@ -23,6 +23,21 @@ def column(result: SimResult, signal: str) -> np.ndarray:
     return result[matches[0]]
 
 
+def _fit_title(fig, title: str, fontsize: float = 10.0) -> float:
+    """Put ``title`` on top, wrapped to the figure's width (a long run message was cut off on both
+    sides); returns the height fraction left for the axes."""
+    import textwrap
+
+    renderer = fig.canvas.get_renderer()
+    width = fig.get_window_extent(renderer).width
+    for chars in range(110, 20, -5):
+        text = fig.suptitle("\n".join(textwrap.wrap(title, chars)), fontsize=fontsize, y=0.995, va="top")
+        box = text.get_window_extent(renderer)
+        if box.width <= 0.98 * width:
+            break
+    return 1.0 - (box.height + 6.0) / fig.get_window_extent(renderer).height
+
+
 def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: str = "",
               reference: float | None = None) -> tuple[Path, int]:
     """Overlay ``runs`` (label, result) in four stacked panels; ``reference`` dashed on dth_w.
@@ -45,9 +60,8 @@ def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: st
         ax.grid(True, lw=0.3)
     axes[-1].set_xlabel("time (s)")
     axes[0].legend(fontsize=8, loc="best")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    top = _fit_title(fig, title) if title else 1.0
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -33,6 +33,7 @@ How to write docs that pass (the convention)
 from __future__ import annotations
 
 import importlib.util
+import re
 
 import pytest
 
@@ -169,3 +170,67 @@ def test_a_number_typed_by_hand_is_caught():
     assert inc.VALUES["report.reaching"]() != "83-92" and len(changed) == 1 and "83-92" not in new
     with pytest.raises(inc.IncludeError, match="unknown value 'report.nope'"):
         inc.include("<!-- value report.nope -->1<!-- /value -->", "X.md")
+
+
+# --------------------------------------------------------------------------------------
+# statements of the docs checked against the artefacts they describe
+# --------------------------------------------------------------------------------------
+def _ssd(name):
+    import zipfile
+
+    from lxml import etree
+
+    from mwip_fmi.build import ssp_path
+
+    with zipfile.ZipFile(ssp_path(name)) as z:
+        return etree.fromstring(z.read("SystemStructure.ssd"))
+
+
+SYSTEMS = ("plant_smc1", "plant_smc2", "plant_lqr")
+
+
+def test_import_guide_connection_table_is_what_every_ssp_wires():
+    """Issue 16.8: the table said `th_w_meas -> th_w (SMC2 only)`; every SSP wires it."""
+    ensure_built()
+    text = (ROOT / "docs" / "IMPORT_GUIDE.md").read_text()
+    table = text[text.index("| from (plant) | to (controller) |"):]
+    table = table[:table.index("\n\n")]
+    rows = {tuple(re.findall(r"`(\w+)`", line)[:2]) for line in table.splitlines()[2:]}
+    for name in SYSTEMS:
+        conns = {(c.get("startConnector"), c.get("endConnector")) for c in _ssd(name).iter("{*}Connection")
+                 if c.get("startElement") == "plant" and c.get("endElement") == "controller"}
+        assert rows == conns, name
+    assert "SMC2 only" not in table
+
+
+def test_quoted_annotation_nesting_is_the_archives():
+    """Issue 16.8: an XML nesting quoted in the docs (`<a><b><c .../>`) exists in every archive."""
+    ensure_built()
+    quoted = [m for f in FILES for m in re.findall(r"`(<(?:ssd|ssc|ssv|oms|osp):[^`]+)`", f.read_text())]
+    assert quoted, "the import guide quotes the OpenModelica annotation"
+    for q in quoted:
+        chain = re.findall(r"<([\w:]+)", q)
+        types = dict(re.findall(r"<([\w:]+) type=\"([^\"]+)\"", q))
+        for name in SYSTEMS:
+            root = _ssd(name)
+            first = chain[0].split(":")[-1]  # the quote may start anywhere; its children are direct ones
+            nodes = [e for e in root.iter("{*}" + first) if chain[0] not in types or e.get("type") == types[chain[0]]]
+            assert nodes, f"{name}: no {chain[0]} in {q!r}"
+            for tag in chain[1:]:
+                local = tag.split(":")[-1]
+                nodes = [c for n in nodes for c in n if isinstance(c.tag, str) and c.tag.endswith("}" + local)
+                         and (tag not in types or c.get("type") == types[tag])]
+                assert nodes, f"{name}: no {tag} in the quoted nesting {q!r}"
+
+
+def test_modelica_fall_gap_range_is_that_of_its_own_numbers():
+    """Issue 16.9: docs/modelica.md said '2.3 h to 6.9 h' next to fall times whose gaps start at 2.15 h."""
+    text = " ".join((ROOT / "docs" / "modelica.md").read_text().split())
+    gaps = []
+    for m in re.finditer(r"at ([\d.]+) s (?:\(Modelica\) )?and ([\d.]+) / ([\d.]+) / ([\d.]+) s(?: \(FMU, h = ([\d.]+) / ([\d.]+) / "
+                         r"([\d.]+) ms\))?", text):
+        modelica, fmu = float(m.group(1)), [float(m.group(k)) for k in (2, 3, 4)]
+        gaps += [(modelica - t) / h for t, h in zip(fmu, (2e-3, 1e-3, 0.5e-3))]
+    assert len(gaps) == 9, "three falls at three steps"
+    lo, hi = re.search(r"they are ([\d.]+) h to ([\d.]+) h", text).groups()
+    assert (lo, hi) == (f"{min(gaps):.2f}".rstrip("0"), f"{max(gaps):.1f}")
