@@ -1,0 +1,1 @@
+"""Robustness studies at scale: plans of runs, executors (local pool, Dask), a resumable store, maps."""
