@@ -65,7 +65,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def _generate(args: argparse.Namespace) -> int:
     from .build import SSP_SRC
-    from .cosim.generate import generate_sources
+    from .systems import generate_sources
 
     for p in generate_sources(Path(args.out) if args.out else SSP_SRC):
         print(p)

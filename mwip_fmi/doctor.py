@@ -82,9 +82,9 @@ class Report:
 
 def default_fmus() -> list[Path]:
     """The FMUs ``mwip-fmi build`` makes, when they exist."""
-    from .build import SLAVES, fmu_path
+    from .build import fmu_path, slaves
 
-    return [p for p in (fmu_path(k) for k in SLAVES) if p.exists()]
+    return [p for p in (fmu_path(k) for k in slaves()) if p.exists()]
 
 
 def _top_imports(source: str) -> set[str]:

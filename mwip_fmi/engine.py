@@ -9,15 +9,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from .controllers import LQR, SMC1, SMC2
-from .params import ACTUAL, NOMINAL, READINGS, DisturbanceParams, LQRParams, SMC1Params, SMC2Params
+from .controllers import REGISTRY
+from .params import ACTUAL, NOMINAL, READINGS, DisturbanceParams
 from .reference import simulate
 from .results import SimResult
 from .scenarios import REF, Scenario
 from .signals import plant as plant_column
 
 ENGINES = ("fmu", "reference")
-_GAINS = {"smc1": (SMC1, SMC1Params), "smc2": (SMC2, SMC2Params), "lqr": (LQR, LQRParams)}
 
 
 def dist(sc: Scenario) -> DisturbanceParams:
@@ -38,8 +37,8 @@ def _literal(value: Any) -> str:
 def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
     """Run ``sc``; the result has (at least) the columns of :func:`mwip_fmi.reference.columns`."""
     if engine == "reference":
-        ctrl_cls, gains_cls = _GAINS[sc.controller]
-        res = simulate(ctrl_cls(gains_cls(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
+        rec = REGISTRY[sc.controller]
+        res = simulate(rec.make(rec.params(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
                        dist=dist(sc), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
     elif engine == "fmu":
         res = _fmu(sc)
@@ -56,4 +55,4 @@ def _fmu(sc: Scenario) -> SimResult:
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
         [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
-    return run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
+    return run(ssp_path(REGISTRY[sc.controller].system), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)

@@ -31,6 +31,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from . import signals as sig
 from .engine import quiet
 from .params import DisturbanceParams
 
@@ -54,11 +55,11 @@ STOP = 20.0
 QUIET = quiet()
 """FMU settings that switch Table III off: the Modelica plant has no random quantities."""
 
-STATE_SIGNALS = ("plant.th_b", "plant.dth_w", "plant.dth_b", "plant.th_w")
-SIGNALS = STATE_SIGNALS + ("controller.tau",)
+STATE_SIGNALS = tuple(sig.plant(n) for n in sig.STATE_NAMES)
+SIGNALS = STATE_SIGNALS + (sig.controller(sig.TORQUE.name),)
 """Signals compared in the closed loop (FMU result column names = Modelica variable names)."""
-UNITS = {"plant.th_w": "rad", "plant.th_b": "rad", "plant.dth_w": "rad/s", "plant.dth_b": "rad/s",
-         "plant.distance": "m", "controller.tau": "N.m"}
+UNITS = {**{sig.plant(s.name): s.unit for s in (*sig.STATES, *sig.PLANT_EXTRA_OUTPUTS)},
+         sig.controller(sig.TORQUE.name): sig.TORQUE.unit}
 
 CLOSED_LOOP_BOUND_PER_H = {
     "plant.th_b": 4.0,        # rad/s   -> 4 mrad (0.23 deg) at h = 1 ms
@@ -268,7 +269,7 @@ def compile_all(root: Path = MODELICA_DIR, compiler: Compiler | None = None) -> 
 # open loop: plant FMU vs MWIP.Examples.OpenLoop
 # --------------------------------------------------------------------------------------
 OPEN_LOOP = "MWIP.Examples.OpenLoop"
-OPEN_LOOP_SIGNALS = ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "plant.distance")
+OPEN_LOOP_SIGNALS = STATE_SIGNALS + (sig.plant("distance"),)
 OPEN_LOOP_H = 1e-3
 """FMU step; the OpenLoop hold time 0.1 s is 100 steps, so its torque switches on the grid."""
 OPEN_LOOP_SUBSTEPS = 4

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .disturbances import Disturbances
+from .controllers import REGISTRY
 from .dynamics import compact
 from .engine import dist
-from .equilibria import Condition, theorem2_conditions, theorem4_conditions, x_hat_star
-from .params import ACTUAL, NOMINAL, PlantParams, SMC1Params, SMC2Params
+from .equilibria import Condition, x_hat_star
+from .params import ACTUAL, NOMINAL, PlantParams
 from .results import SimResult
 from .signals import STATE_NAMES, plant as col
 from .scenarios import REF, Scenario
@@ -87,14 +88,15 @@ def realized_plant(sc: Scenario) -> PlantParams:
 
 
 def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
-    """The assumption monitor for SMC1/SMC2 scenarios (None for the LQR)."""
-    if sc.controller == "lqr":
+    """The assumption monitor for sliding-mode scenarios (None for a controller without monitor hooks)."""
+    rec = REGISTRY[sc.controller]
+    hooks = rec.monitor
+    if hooks is None:
         return None
     p = realized_plant(sc)
     smc1 = sc.controller == "smc1"
-    g = SMC1Params(**sc.gains) if smc1 else SMC2Params(**sc.gains)
-    w = g.lam2 if smc1 else g.mu3
-    beta = g.beta1 if smc1 else g.beta2
+    g = rec.params(**sc.gains)
+    w, beta = getattr(g, hooks.weight), getattr(g, hooks.beta)
     t = res["time"]
     thw, x1, x2, x3 = (res[col(n)] for n in STATE_NAMES)
     n = len(t) - (1 if res.status != "completed" else 0)  # the fall row is past the physics
@@ -127,5 +129,5 @@ def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
         last = t >= t[-1] - 1.0
         eq = (float(np.mean(x1[last])), float(np.mean(x2[last])), 0.0)
         mon.equilibrium = eq
-        mon.surface = theorem2_conditions(p, g, eq) if smc1 else theorem4_conditions(p, g, eq)
+        mon.surface = hooks.surface(p, g, eq)
     return mon

@@ -141,19 +141,29 @@ _S: list[Spec] = [
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
 
 
-def _default(name: str, nominal: bool = False) -> Any:
-    s = SPECS[name]
+def _default(name: str, nominal: bool = False, specs: dict[str, Spec] = SPECS) -> Any:
+    s = specs[name]
     value = s.nominal if nominal and s.nominal is not None else s.default
     return dataclasses.field(default=value)
 
 
 class ParamSet:
-    """Frozen dataclass whose fields are validated against :data:`SPECS`."""
+    """Frozen dataclass whose fields are validated against :data:`SPECS`.
+
+    A parameter set defined outside this module (a controller of one's own) may bring its
+    own specs: ``specs = {**SPECS, **mine}`` as a class attribute.
+    """
+
+    specs: ClassVar[dict[str, Spec]] = SPECS
 
     def __post_init__(self) -> None:
         for f in fields(self):  # type: ignore[arg-type]
-            object.__setattr__(self, f.name, SPECS[f.name].check(getattr(self, f.name)))
+            object.__setattr__(self, f.name, self.specs[f.name].check(getattr(self, f.name)))
         self._check_relations()
+
+    @classmethod
+    def spec(cls, name: str) -> Spec:
+        return cls.specs[name]
 
     def _check_relations(self) -> None:
         """Cross-field checks; overridden where there are any."""

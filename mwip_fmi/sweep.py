@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Iterator
 
+from .controllers import REGISTRY
 from .params import SPECS, DisturbanceParams, ParameterError, PlantParams
 from .scenarios import Scenario
 
@@ -130,7 +131,7 @@ def _cli(args) -> int:
 
 def register_cli(sub) -> None:
     p = sub.add_parser("sweep", help="robustness study: seeds x parameter grid, in parallel")
-    p.add_argument("--controller", choices=("smc1", "smc2", "lqr"), default="smc2")
+    p.add_argument("--controller", choices=REGISTRY.kinds(), default="smc2")
     p.add_argument("--seeds", default="0:20", help="A:B for range(A, B), or one seed (default 0:20)")
     p.add_argument("--vary", action="append", metavar="NAME=V1,V2,...",
                    help="a plant or disturbance parameter grid, e.g. m_b=137.6,200,310.6")

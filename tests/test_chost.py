@@ -43,12 +43,12 @@ def _compiler() -> str | None:
 
 @pytest.fixture(scope="session")
 def built():
-    from mwip_fmi.build import SLAVES, build_fmus, build_ssps, fmu_path, ssp_path
+    from mwip_fmi.build import build_fmus, build_ssps, fmu_path, slaves, ssp_path
 
     infos = build_fmus()  # skips the build when nothing changed
     assert all(i.ok for i in infos), [i.problems for i in infos]
     assert all(i.ok for i in build_ssps())
-    return {k: fmu_path(k) for k in SLAVES}, ssp_path("plant_smc2")
+    return {k: fmu_path(k) for k in slaves()}, ssp_path("plant_smc2")
 
 
 @pytest.fixture(scope="session")

@@ -10,15 +10,15 @@ from fmpy.util import read_csv
 from helpers import QUIET, ensure_built, fmu_path, max_abs_diff, ssp_path
 from mwip_fmi.build import SSP_SRC
 from mwip_fmi.cli import main
-from mwip_fmi.controllers import SMC1, SMC2
-from mwip_fmi.cosim import CosimError, SSPError, read_system, run
+from mwip_fmi.controllers import REGISTRY, SMC1
+from mwip_fmi.cosim import ALGORITHMS, CosimError, SSPError, read_system, run
 from mwip_fmi.cosim.external import run_fmpy_ssp, run_libcosim
-from mwip_fmi.cosim.generate import generate_sources
 from mwip_fmi.cosim.info import describe
 from mwip_fmi.equilibria import closed_loop_equilibrium, x_bar_star_smc1
 from mwip_fmi.params import ACTUAL, NOMINAL, DisturbanceParams, SMC1Params
 from mwip_fmi.reference import simulate
 from mwip_fmi.signals import STATE_NAMES
+from mwip_fmi.systems import generate_sources
 
 STATES = STATE_NAMES
 
@@ -28,13 +28,16 @@ def built():
     ensure_built()
 
 
-@pytest.mark.parametrize("system,ctrl", [("plant_smc1", SMC1), ("plant_smc2", SMC2)])
-@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
-def test_cosim_equals_reference(system, ctrl, algorithm):
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_cosim_equals_reference(kind, algorithm):
     """Paper disturbances (seed 0), 5 s: the same core behind both, so equal to 1e-9 (measured 0.0).
-    SMC2 falls at 3.894 s under this reading of Table III; both must agree on that too."""
-    res = run(ssp_path(system), stop=5.0, algorithm=algorithm, progress=False)
-    ref = simulate(ctrl(), t_stop=5.0, algorithm=algorithm)
+    SMC2 falls at 3.894 s under this reading of Table III; both must agree on that too.
+    The SSP binds the record's first gain set; the reference uses the same values."""
+    rec = REGISTRY[kind]
+    gains = rec.params(**rec.gain_sets[0].values) if rec.gain_sets else rec.params()
+    res = run(ssp_path(rec.system), stop=5.0, algorithm=algorithm, progress=False)
+    ref = simulate(rec.make(gains), t_stop=5.0, algorithm=algorithm)
     assert res.status == ref.status and res.stop_time == pytest.approx(ref.stop_time, abs=1e-12)
     n = len(ref.data) - (1 if ref.status == "fallen" else 0)  # the fall row has no controller
     assert len(res.data) == len(ref.data)
@@ -42,7 +45,8 @@ def test_cosim_equals_reference(system, ctrl, algorithm):
         assert max_abs_diff(res[f"plant.{name}"], ref[f"plant.{name}"]) <= 1e-9, name
     assert set(ref.names) <= set(res.names)  # one column naming for both
     assert max_abs_diff(res["controller.tau"][:n], ref["controller.tau"][:n]) <= 1e-9
-    assert max_abs_diff(res["controller.s"][:n], ref["controller.s"][:n]) <= 1e-9
+    diag = f"controller.{rec.diagnostic.name}"
+    assert max_abs_diff(res[diag][:n], ref[diag][:n]) <= 1e-9
     assert max_abs_diff(res["plant.th_b_meas"], ref["plant.th_b_meas"]) <= 1e-9
 
 

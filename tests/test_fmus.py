@@ -11,8 +11,8 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from helpers import QUIET, ensure_built, fmu_path, max_abs_diff
-from mwip_fmi.build import SLAVES, bundled_core, core_id
-from mwip_fmi.controllers import LQR, SMC1, SMC2
+from mwip_fmi.build import bundled_core, core_id, slaves
+from mwip_fmi.controllers import REGISTRY, SMC2
 from mwip_fmi.cosim.component import FmuComponent
 from mwip_fmi.fmu.interface import variables
 from mwip_fmi.params import ACTUAL, DisturbanceParams, SPECS
@@ -20,7 +20,7 @@ from mwip_fmi.plant import Plant
 from mwip_fmi.reference import simulate
 from mwip_fmi.signals import MEASURED_NAMES, STATE_NAMES
 
-KINDS = list(SLAVES)
+KINDS = list(slaves())
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -59,7 +59,7 @@ def test_model_description_is_complete(kind):
         tau = next(u for u in md.outputs if u.variable.name == "tau")
         deps = {d.name for d in tau.dependencies}
         assert {"th_b", "dth_w", "dth_b", "dth_w_ref"} <= deps
-        assert ("th_w" in deps) == (kind == "smc2")
+        assert ("th_w" in deps) == ("th_w" in REGISTRY[kind].uses)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -116,13 +116,13 @@ class Loop:
         self.ctrl.free()
 
 
-@pytest.mark.parametrize("kind,ctrl", [("smc1", SMC1), ("smc2", SMC2), ("lqr", LQR)])
-def test_fmu_loop_reproduces_reference(kind, ctrl):
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+def test_fmu_loop_reproduces_reference(kind):
     """Same core, same hold, same operations: equal to 1e-9 (measured: 0.0), noise on."""
     loop = Loop(kind, {"seed": 7})
     rows = np.array(loop.run(0.0, 1e-3, 2000))
     loop.close()
-    ref = simulate(ctrl(), dist=DisturbanceParams(seed=7), t_stop=2.0)
+    ref = simulate(REGISTRY[kind].make(), dist=DisturbanceParams(seed=7), t_stop=2.0)
     for i, name in enumerate((*STATE_NAMES, "tau"), start=1):
         col = "controller.tau" if name == "tau" else f"plant.{name}"
         assert max_abs_diff(rows[:, i], ref[col]) <= 1e-9, name

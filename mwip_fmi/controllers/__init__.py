@@ -1,21 +1,36 @@
-"""Controllers: measured state (and time) -> motor torque tau."""
-from .base import ControlOutput, Controller, Measured, sat, smc_torque
-from .lqr import LQR, linearize, lqr
-from .smc1 import SMC1
-from .smc2 import SMC2
+"""Controllers: measured state (and time) -> motor torque tau, and their registry.
 
-__all__ = ["ControlOutput", "Controller", "Measured", "sat", "smc_torque", "LQR", "SMC1", "SMC2",
-           "linearize", "lqr", "make_controller"]
+Every module here that defines ``RECORD`` (a :class:`ControllerRecord`) is a controller
+kind: :data:`REGISTRY` collects them by scanning this package, so a new controller is a
+new module, and its class is exported from here like the others.
+"""
+import importlib
+import pkgutil
+
+from .base import ControlOutput, Controller, Measured, sat, smc_torque
+from .lqr import linearize, lqr
+from .registry import ControllerRecord, GainSet, MonitorHooks, Registry
+
+
+def discover() -> Registry:
+    """The records of every controller module of this package (also inside an FMU's bundled core)."""
+    records = []
+    for info in pkgutil.iter_modules(__path__):
+        module = importlib.import_module(f".{info.name}", __name__)
+        if isinstance(getattr(module, "RECORD", None), ControllerRecord):
+            records.append(module.RECORD)
+    return Registry(records)
+
+
+REGISTRY = discover()
+"""Every controller kind of the package: smc1, smc2, lqr, ..."""
+globals().update({r.cls.__name__: r.cls for r in REGISTRY})  # SMC1, SMC2, LQR, ...
+
+__all__ = ["ControlOutput", "Controller", "Measured", "sat", "smc_torque", "linearize", "lqr",
+           "make_controller", "ControllerRecord", "GainSet", "MonitorHooks", "Registry", "REGISTRY",
+           *(r.cls.__name__ for r in REGISTRY)]
 
 
 def make_controller(kind: str, gains=None, nominal=None) -> Controller:
-    """Controller by name ("smc1", "smc2", "lqr") with optional gains and nominal model."""
-    from ..params import NOMINAL
-
-    classes = {"smc1": SMC1, "smc2": SMC2, "lqr": LQR}
-    try:
-        cls = classes[kind.lower()]
-    except KeyError:
-        raise ValueError(f"unknown controller {kind!r}; choose one of {', '.join(classes)}") from None
-    args = [] if gains is None else [gains]
-    return cls(*args, nominal=nominal or NOMINAL)
+    """Controller by kind ("smc1", "smc2", "lqr", ...) with optional gains and nominal model."""
+    return REGISTRY[kind].make(gains, nominal)

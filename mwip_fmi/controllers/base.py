@@ -22,8 +22,8 @@ class ControlOutput(NamedTuple):
 class Controller(ABC):
     """A sampled controller: ``output`` is a pure function of time, measurement and memory."""
 
-    name: str = "controller"
-    diagnostic: str = "s"
+    name: str = "controller"  # the kind, set by its ControllerRecord
+    diagnostic: str = "s"  # the name of its second output, set by its ControllerRecord
 
     def __init__(self, nominal: PlantParams) -> None:
         if nominal.alpha != 0.0:
@@ -33,6 +33,9 @@ class Controller(ABC):
     @abstractmethod
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         """tau and the diagnostic at time ``t`` for measurement ``y``."""
+
+    def start(self, dth_w_ref: float) -> None:
+        """Called once when an FMU initialises (none by default; the LQR designs here)."""
 
     def advance(self, h: float, dth_w_ref: float) -> None:
         """Update the controller memory over one communication step (none by default)."""

@@ -6,7 +6,9 @@ import numpy as np
 from ..dynamics import compact
 from ..equilibria import holding_torque, x_hat_star
 from ..params import NOMINAL, LQRParams, PlantParams
+from ..signals import Signal
 from .base import ControlOutput, Controller, Measured
+from .registry import ControllerRecord, GainSet
 
 
 def reduced_derivative(p: PlantParams, x: np.ndarray, tau: float) -> np.ndarray:
@@ -42,9 +44,6 @@ class LQR(Controller):
     velocity error dth_w - dth_w*.
     """
 
-    name = "lqr"
-    diagnostic = "e"
-
     def __init__(self, weights: LQRParams = LQRParams(), nominal: PlantParams = NOMINAL) -> None:
         super().__init__(nominal)
         self.weights = weights
@@ -62,9 +61,22 @@ class LQR(Controller):
         self._xe = tuple(float(v) for v in self.x_eq)
         self._design_ref = dth_w_ref
 
+    def start(self, dth_w_ref: float) -> None:
+        """Design at initialization, so that a reference without equilibrium fails there."""
+        self.design(dth_w_ref)
+
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         if dth_w_ref != self._design_ref:
             self.design(dth_w_ref)
         k, xe = self._k, self._xe
         tau = self.tau_eq - (k[0] * (y.th_b - xe[0]) + k[1] * (y.dth_w - xe[1]) + k[2] * (y.dth_b - xe[2]))
         return ControlOutput(tau, y.dth_w - dth_w_ref)
+
+
+RECORD = ControllerRecord(
+    "lqr", LQR, LQRParams, "MwipLQR",
+    "LQR baseline on the linearised nominal MWIP (Huang et al. 2010, Section V)",
+    Signal("e", "rad/s", "velocity error dth_w - dth_w_ref"),
+    gain_sets=(GainSet("lqr_default", "LQR weights (the paper gives none; our documented defaults)",
+                       LQRParams().as_dict()),),
+    baseline=True, modelica="MWIP.Controllers.LQR", rank=3)

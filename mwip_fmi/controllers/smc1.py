@@ -1,9 +1,11 @@
 """First sliding-mode velocity controller, SMC1: eq. (5), (14), (15)."""
 from __future__ import annotations
 
-from ..equilibria import x_hat_star
+from ..equilibria import theorem2_conditions, x_hat_star
 from ..params import NOMINAL, PlantParams, SMC1Params
+from ..signals import Signal
 from .base import ControlOutput, Controller, Measured, smc_torque
+from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
 class SMC1(Controller):
@@ -11,8 +13,6 @@ class SMC1(Controller):
 
     Leaves the steady velocity error predicted by (21).
     """
-
-    name = "smc1"
 
     def __init__(self, gains: SMC1Params = SMC1Params(), nominal: PlantParams = NOMINAL) -> None:
         super().__init__(nominal)
@@ -30,3 +30,14 @@ class SMC1(Controller):
         tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.lam2, v=g.lam1 * y.dth_b,
                          s=s, beta=g.beta1, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
         return ControlOutput(tau, s)
+
+
+RECORD = ControllerRecord(
+    "smc1", SMC1, SMC1Params, "MwipSMC1",
+    "SMC1 sliding-mode velocity controller of Huang et al. (2010), eq. (5), (14), (15)",
+    Signal("s", "rad/s", "sliding variable s of eq. (5)"),
+    gain_sets=(GainSet("smc1_lam1_5", "SMC1 gains of Fig. 3: lam1 = 5, lam2 = 0.1", SMC1Params(lam1=5.0).as_dict()),
+               GainSet("smc1_lam1_15", "SMC1 gains of Fig. 3: lam1 = 15, lam2 = 0.1",
+                       SMC1Params(lam1=15.0).as_dict())),
+    monitor=MonitorHooks("lam2", "beta1", ("(12)", "(13)"), theorem2_conditions),
+    modelica="MWIP.Controllers.SMC1", rank=1)

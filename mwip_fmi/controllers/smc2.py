@@ -3,8 +3,11 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..equilibria import theorem4_conditions
 from ..params import NOMINAL, PlantParams, SMC2Params
+from ..signals import STATE_NAMES, Signal
 from .base import ControlOutput, Controller, Measured, smc_torque
+from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
 class SMC2(Controller):
@@ -14,8 +17,6 @@ class SMC2(Controller):
     that a time-varying reference is handled; for a constant one it equals dth_w* t.
     The z3 term acts as the integral part of a PID and removes the steady error.
     """
-
-    name = "smc2"
 
     def __init__(self, gains: SMC2Params = SMC2Params(), nominal: PlantParams = NOMINAL,
                  th_w_ref0: float = 0.0) -> None:
@@ -43,3 +44,14 @@ class SMC2(Controller):
 
     def set_memory(self, memory: dict[str, Any]) -> None:
         self.th_w_ref = float(memory["th_w_ref"])
+
+
+RECORD = ControllerRecord(
+    "smc2", SMC2, SMC2Params, "MwipSMC2",
+    "SMC2 sliding-mode velocity controller of Huang et al. (2010), eq. (32)-(38)",
+    Signal("s", "rad/s", "sliding variable s of eq. (32)"),
+    uses=STATE_NAMES,  # z3 = th_w - th_w_ref needs the wheel angle
+    gain_sets=(GainSet("smc2_paper", "SMC2 gains of Fig. 5: mu1 = 1.5, mu2 = 0.01, mu3 = 0.05",
+                       SMC2Params().as_dict()),),
+    monitor=MonitorHooks("mu3", "beta2", ("(35)", "(36)"), theorem4_conditions),
+    modelica="MWIP.Controllers.SMC2", rank=2)

@@ -14,19 +14,18 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 from ..params import ParameterError
-from .models import MODELS, Model, StepRejected
+from .models import Model, StepRejected, make_model
 from .units import base_units
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
-_CONTROLLER_OUTPUTS = ("tau", "s", "e")
 
 
 def bind(slave: Any, kind: str) -> Model:
     """Create the model for ``kind`` and register all its variables on ``slave``."""
-    model = MODELS[kind]()
-    controller = kind != "plant"
+    model = make_model(kind)
+    computed = getattr(model, "outputs", ())  # a controller's tau and diagnostic, computed on read
     for var in model.vars:
-        getter = _getter(model, var.name, controller and var.name in _CONTROLLER_OUTPUTS)
+        getter = _getter(model, var.name, var.name in computed)
         setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
         kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
                       variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
@@ -36,7 +35,7 @@ def bind(slave: Any, kind: str) -> Model:
 
 def _getter(model: Model, name: str, computed: bool):
     if computed:
-        i = 0 if name == "tau" else 1
+        i = model.outputs.index(name)
         return lambda: model.evaluate()[i]
     return lambda: model.values[name]
 

@@ -10,8 +10,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from .. import signals as sig
-from ..params import (NOMINAL, SPECS, DisturbanceParams, InitialState, LQRParams, PlantParams,
-                      SMC1Params, SMC2Params)
+from ..controllers import REGISTRY, Registry
+from ..params import NOMINAL, SPECS, DisturbanceParams, InitialState, PlantParams, Spec
+
+PLANT = sig.PLANT
+PLANT_MODEL = "MwipPlant"
+PLANT_TITLE = "MWIP plant of Huang et al. (2010), eq. (1): actual body, slope, Table III disturbances"
 
 
 @dataclass(frozen=True)
@@ -34,8 +38,8 @@ class Var:
         return "calculated" if self.causality == "output" else None
 
 
-def _param(name: str, start: Any, description: str | None = None) -> Var:
-    s = SPECS[name]
+def _param(name: str, start: Any, description: str | None = None, spec: Spec | None = None) -> Var:
+    s = spec or SPECS[name]
     doc = description or s.description
     lo = hi = None
     if s.kind != "Boolean" and (s.low is not None or s.high is not None):
@@ -69,22 +73,17 @@ def plant_variables() -> list[Var]:
     return v
 
 
-_GAINS = {"smc1": SMC1Params, "smc2": SMC2Params, "lqr": LQRParams}
-_DIAG = {"smc1": ("s", "rad/s", "sliding variable s of eq. (5)"),
-         "smc2": ("s", "rad/s", "sliding variable s of eq. (32)"),
-         "lqr": ("e", "rad/s", "velocity error dth_w - dth_w_ref")}
-
-
-def controller_variables(kind: str) -> list[Var]:
-    """Parameters, inputs and outputs of the controller FMU ``kind`` (smc1, smc2, lqr)."""
-    gains = _GAINS[kind]()
-    v = [_param(n, getattr(gains, n)) for n in type(gains).names()]
+def controller_variables(kind: str, registry: Registry | None = None) -> list[Var]:
+    """Parameters, inputs and outputs of the controller FMU ``kind`` (a record of the registry)."""
+    rec = (registry or REGISTRY)[kind]
+    gains = rec.params()
+    v = [_param(n, getattr(gains, n), spec=rec.params.spec(n)) for n in rec.params.names()]
     for name in PlantParams.names():
         if name != "alpha":  # the nominal model is flat ground by definition
             v.append(_param(name, getattr(NOMINAL, name), f"nominal {SPECS[name].description}"))
     # every controller has the same inputs, so one can replace another in an SSP (--swap);
-    # only SMC2 uses th_w, and the ModelStructure says which inputs each output depends on
-    used = MEASURED if kind == "smc2" else MEASURED[1:]
+    # the ModelStructure says which inputs each output depends on (rec.uses)
+    used = tuple(n for n in MEASURED if n in rec.uses)
     for s in sig.STATES:
         note = "" if s.name in used else f" (not used by {kind.upper()})"
         v.append(Var(s.name, "input", "Real", s.unit, f"measured {s.description}{note}", 0.0))
@@ -92,12 +91,27 @@ def controller_variables(kind: str) -> list[Var]:
     v.append(Var(ref.name, "input", "Real", ref.unit, ref.description, 7.0))
     deps = used + (ref.name,)
     v.append(Var(sig.TORQUE.name, "output", "Real", sig.TORQUE.unit, sig.TORQUE.description, depends_on=deps))
-    name, unit, doc = _DIAG[kind]
-    v.append(Var(name, "output", "Real", unit, doc, depends_on=deps))
+    d = rec.diagnostic
+    v.append(Var(d.name, "output", "Real", d.unit, d.description, depends_on=deps))
     return v
 
 
-def variables(kind: str) -> list[Var]:
-    """Variables of the FMU ``kind``: plant, smc1, smc2 or lqr."""
-    return plant_variables() if kind == "plant" else controller_variables(kind)
+def variables(kind: str, registry: Registry | None = None) -> list[Var]:
+    """Variables of the FMU ``kind``: ``plant`` or a controller kind of the registry."""
+    return plant_variables() if kind == PLANT else controller_variables(kind, registry)
 
+
+def model_name(kind: str, registry: Registry | None = None) -> str:
+    """The FMU's model identifier (file ``<name>.fmu``, slave class ``<name>``)."""
+    return PLANT_MODEL if kind == PLANT else (registry or REGISTRY)[kind].model_name
+
+
+def title(kind: str, registry: Registry | None = None) -> str:
+    """One line on what the FMU is (its modelDescription description)."""
+    return PLANT_TITLE if kind == PLANT else (registry or REGISTRY)[kind].title
+
+
+
+def kinds(registry: Registry | None = None) -> tuple[str, ...]:
+    """Every FMU kind: the plant, then each registered controller."""
+    return (PLANT, *(registry or REGISTRY).kinds())

@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..controllers import LQR, SMC1, SMC2, Controller, Measured
-from ..params import (DisturbanceParams, InitialState, LQRParams, PlantParams, SMC1Params,
-                      SMC2Params, SPECS)
 from .. import signals as sig
+from ..controllers import REGISTRY, Controller, ControllerRecord, Measured, Registry
+from ..params import SPECS, DisturbanceParams, InitialState, PlantParams
 from ..plant import Plant, StepError
-from .interface import Var, variables
+from .interface import PLANT, Var, variables
 
 
 class StepRejected(Exception):
@@ -25,8 +24,8 @@ class StepRejected(Exception):
 class Model:
     kind = ""
 
-    def __init__(self) -> None:
-        self.vars: list[Var] = variables(self.kind)
+    def __init__(self, registry: Registry | None = None) -> None:
+        self.vars: list[Var] = variables(self.kind, registry)
         # outputs are undefined until initialization; 0 / false until then
         self.values: dict[str, Any] = {
             v.name: v.start if v.start is not None else (False if v.kind == "Boolean" else 0.0)
@@ -59,7 +58,7 @@ class Model:
 class PlantModel(Model):
     """The plant FMU: inputs tau, tau_ext; outputs true and measured state."""
 
-    kind = "plant"
+    kind = PLANT
     plant: Plant
 
     def initialize(self, start_time: float) -> None:
@@ -101,51 +100,52 @@ class PlantModel(Model):
 
 
 class ControllerModel(Model):
-    """A controller FMU: tau is a direct feedthrough of the current inputs (sample and hold)."""
+    """A controller FMU of any registered kind: tau and the diagnostic are a direct
+    feedthrough of the current inputs (sample and hold)."""
 
     controller: Controller | None = None
-    controller_cls: type[Controller]
+    output_error = ""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.diag = self.controller_cls.diagnostic  # the output name of s (or e for the LQR)
+    def __init__(self, record: ControllerRecord, registry: Registry | None = None) -> None:
+        self.kind = record.kind
+        self.record = record
+        super().__init__(registry)
+        self.diag = record.diagnostic.name  # the name of its second output (s, e, ...)
+        self.outputs = (sig.TORQUE.name, self.diag)
         self._key: tuple | None = None
 
     def initialize(self, start_time: float) -> None:
         self.time = start_time
         nominal = PlantParams(**{n: self.values[n] for n in PlantParams.names() if n != "alpha"})
-        self.controller = self.make(nominal)
+        self.controller = self.record.make(self._pick(self.record.params), nominal)
+        self.controller.start(self.values[sig.REFERENCE.name])
         self._key = None
         self.evaluate()
-
-    def make(self, nominal: PlantParams) -> Controller:
-        raise NotImplementedError
 
     def evaluate(self) -> tuple[float, float]:
         """tau and the diagnostic for the current inputs and memory (cached)."""
         v = self.values
+        ref = v[sig.REFERENCE.name]
         if self.controller is None:
-            return v["tau"], v[self.diag]
-        y = Measured(v.get("th_w", 0.0), v["th_b"], v["dth_w"], v["dth_b"])
-        key = (*y, v["dth_w_ref"], self.time, *self.controller.memory().values())
+            return v[sig.TORQUE.name], v[self.diag]
+        y = Measured(*(v[n] for n in sig.STATE_NAMES))
+        key = (*y, ref, self.time, *self.controller.memory().values())
         if key != self._key:
             tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
             if all(math.isfinite(x) for x in key):
                 try:
-                    tau, s = self.controller.output(self.time, y, v["dth_w_ref"])
+                    tau, s = self.controller.output(self.time, y, ref)
                 except ValueError as e:  # e.g. no equilibrium (6) for this reference
                     self.output_error = str(e)
-            v["tau"], v[self.diag] = tau, s
+            v[sig.TORQUE.name], v[self.diag] = tau, s
             self._key = key
-        return v["tau"], v[self.diag]
-
-    output_error = ""
+        return v[sig.TORQUE.name], v[self.diag]
 
     def step(self, t: float, h: float) -> None:
         self.check_step(h)
         if self.output_error:
             raise StepRejected(f"the control law failed: {self.output_error}")
-        self.controller.advance(h, self.values["dth_w_ref"])
+        self.controller.advance(h, self.values[sig.REFERENCE.name])
         self.time = t + h
 
     def get_state(self) -> dict[str, Any]:
@@ -157,30 +157,8 @@ class ControllerModel(Model):
         self._key = None
 
 
-class SMC1Model(ControllerModel):
-    kind = "smc1"
-    controller_cls = SMC1
-
-    def make(self, nominal: PlantParams) -> Controller:
-        return SMC1(self._pick(SMC1Params), nominal)
-
-
-class SMC2Model(ControllerModel):
-    kind = "smc2"
-    controller_cls = SMC2
-
-    def make(self, nominal: PlantParams) -> Controller:
-        return SMC2(self._pick(SMC2Params), nominal)
-
-
-class LQRModel(ControllerModel):
-    kind = "lqr"
-    controller_cls = LQR
-
-    def make(self, nominal: PlantParams) -> Controller:
-        ctrl = LQR(self._pick(LQRParams), nominal)
-        ctrl.design(self.values["dth_w_ref"])
-        return ctrl
-
-
-MODELS = {m.kind: m for m in (PlantModel, SMC1Model, SMC2Model, LQRModel)}
+def make_model(kind: str, registry: Registry | None = None) -> Model:
+    """The step model of the FMU ``kind``: the plant or a registered controller."""
+    if kind == PLANT:
+        return PlantModel(registry)
+    return ControllerModel((registry or REGISTRY)[kind], registry)
