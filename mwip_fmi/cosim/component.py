@@ -5,7 +5,7 @@ import ctypes
 import math
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from .archive import model_description
 from .errors import CosimError, SSPError
@@ -56,6 +56,7 @@ class FmuComponent:
             raise CosimError(f"component {name!r}: cannot instantiate {self.path.name}: {e}{self.last_log()}") from None
         self._do_step = self.fmu._functions["fmi2DoStep"]
         self._alive = True
+        self.fatal = False  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
 
     def _log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         self.log.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
@@ -83,12 +84,11 @@ class FmuComponent:
     def set(self, name: str, value: Any) -> None:
         v = self.var(name)
         vr = [v.valueReference]
+        where = f"component {self.name!r}: {name}"
         if v.type == "Real":
-            self.fmu.setReal(vr, [float(value)])
+            self.fmu.setReal(vr, [_as_real(value, where)])
         elif v.type in ("Integer", "Enumeration"):
-            if float(value) != int(float(value)):
-                raise CosimError(f"component {self.name!r}: {name} = {value!r} must be an integer")
-            self.fmu.setInteger(vr, [int(float(value))])
+            self.fmu.setInteger(vr, [_as_int(value, where)])
         elif v.type == "Boolean":
             self.fmu.setBoolean(vr, [_as_bool(value, f"{self.name}.{name}")])
         else:
@@ -130,6 +130,73 @@ class FmuComponent:
             return lambda: lib.getBoolean(vrs)
         return lambda: lib.getInteger(vrs)
 
+    # the master's fast path: bare C calls into a shared row of doubles -----------------
+    def fmi(self, function: str):
+        """The bare C function ``function`` of this FMU (e.g. ``"fmi2GetReal"``).
+
+        Every call of the master's loop goes through a function taken from here, so this is
+        the one place a test wraps to record the loop's FMI calls."""
+        return self.fmu._functions[function]
+
+    def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function writing the values of ``names`` to ``row[offset:offset + len(names)]``:
+        one fmi2GetReal straight into ``row`` for Real names (booleans/integers via their own
+        call, stored as 0/1 / floats)."""
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        kinds = {("Real" if self.var(n).type == "Real" else
+                  "Boolean" if self.var(n).type == "Boolean" else "Integer") for n in names}
+        if len(kinds) != 1:
+            raise CosimError(f"component {self.name!r}: reader_into needs names of one type, got {sorted(kinds)}")
+        kind = kinds.pop()
+        n = len(names)
+        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
+        raw, comp = self.fmi(f"fmi2Get{kind}"), self.fmu.component
+        if kind == "Real":
+            target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
+
+            def read() -> None:
+                if raw(comp, vr, n, target) > 1:
+                    raise CosimError(f"component {self.name!r}: fmi2GetReal failed{self.last_log()}")
+            return read
+        val = ((fmi2Boolean if kind == "Boolean" else fmi2Integer) * n)()
+
+        def read_other() -> None:
+            if raw(comp, vr, n, val) > 1:
+                raise CosimError(f"component {self.name!r}: fmi2Get{kind} failed{self.last_log()}")
+            for i in range(n):
+                row[offset + i] = float(val[i])
+        return read_other
+
+    def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
+        with one fmi2SetReal (no copy)."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        for k in names:
+            if self.var(k).type != "Real":
+                raise CosimError(f"component {self.name!r}: input {k} is not Real")
+        n = len(names)
+        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
+        source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
+        raw, comp = self.fmi("fmi2SetReal"), self.fmu.component
+
+        def write() -> None:
+            if raw(comp, vr, n, source) > 1:
+                raise CosimError(f"component {self.name!r}: fmi2SetReal of {', '.join(names)} failed"
+                                 f"{self.last_log()}")
+        return write
+
+    def stepper(self) -> Callable[[float, float], int]:
+        """fmi2DoStep(t, h) as a bare call returning the status (0 OK ... 4 fatal)."""
+        raw, comp = self.fmi("fmi2DoStep"), self.fmu.component
+        return lambda t, h: raw(comp, t, h, 1)
+
+    def step_failure(self, n_log: int, status: int) -> str:
+        """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""
+        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
+        return " | ".join(msgs)
+
     def setter(self, names: list[str]):
         """A fast function setting real inputs ``names`` from a list of floats."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
@@ -159,7 +226,7 @@ class FmuComponent:
             self.fmu.exitInitializationMode()
         except Exception as e:
             if "fatal" in str(e):
-                self._alive = False  # after fmi2Fatal no call is allowed, not even fmi2FreeInstance
+                self.fatal, self._alive = True, False  # after fmi2Fatal no call is allowed
             raise CosimError(f"component {self.name!r}: initialization failed{self.last_log(3)} ({e})") from None
         errors = [m for s, m in self.log[n_log:] if s in ("ERROR", "FATAL")]
         if errors:  # an FMU may report a failed initialisation in its log only
@@ -171,8 +238,9 @@ class FmuComponent:
         status = self._do_step(self.fmu.component, t, h, 1)
         if status <= 1:
             return True, ""
-        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
-        return False, " | ".join(msgs)
+        if status == 4:
+            self.fatal, self._alive = True, False
+        return False, self.step_failure(n_log, status)
 
     def free(self) -> None:
         if getattr(self, "_alive", False):
@@ -196,3 +264,51 @@ def _as_bool(value: Any, name: str) -> bool:
     if isinstance(value, float) and math.isnan(value):
         raise CosimError(f"{name} = nan is not a Boolean")
     return bool(value)
+
+
+INT_MIN, INT_MAX = -2**31, 2**31 - 1
+"""fmi2Integer is a 32-bit C int: a larger value would wrap (4294967301 -> 5)."""
+
+
+def _as_real(value: Any, where: str) -> float:
+    if isinstance(value, bool):
+        return float(value)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise CosimError(f"{where} = {value!r} is not a number") from None
+
+
+def _as_int(value: Any, where: str) -> int:
+    """An exact integer in fmi2Integer's range; "7", 7 and 7.0 are fine, "7.5", nan and 1e30 are not."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            n = int(text)
+        except ValueError:
+            try:
+                x = float(text)
+            except ValueError:
+                raise CosimError(f"{where} = {value!r} is not an integer") from None
+            n = _integral(x, value, where)
+    elif isinstance(value, float):
+        n = _integral(value, value, where)
+    else:
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            raise CosimError(f"{where} = {value!r} is not an integer") from None
+        if n != value:
+            raise CosimError(f"{where} = {value!r} is not an integer")
+    if not INT_MIN <= n <= INT_MAX:
+        raise CosimError(f"{where} = {value!r} is outside the range of an FMI Integer "
+                         f"[{INT_MIN}, {INT_MAX}]")
+    return n
+
+
+def _integral(x: float, value: Any, where: str) -> int:
+    if not math.isfinite(x) or x != int(x):
+        raise CosimError(f"{where} = {value!r} is not an integer")
+    return int(x)

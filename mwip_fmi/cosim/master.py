@@ -15,8 +15,11 @@ exchange), so the first applied torque is consistent with the initial state.
 """
 from __future__ import annotations
 
+import ctypes
 import math
+import signal
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -27,7 +30,7 @@ from ..results import SimResult
 from .archive import model_description
 from .component import FmuComponent
 from .errors import CosimError, SSPError
-from .ssp import SystemDescription, read_system
+from .ssp import SystemDescription, read_ssv, read_system
 from .units import check_unit, fmu_units, parameter_value, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -35,37 +38,67 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 
 @dataclass
 class _Node:
+    """One component in the loop; its columns in the row are ``real_out, other_out, wired_in, other_in``."""
+
     comp: FmuComponent
-    out_names: list[str]
-    in_names: list[str]  # all inputs, recorded
-    get_out: Callable[[], list[float]]
-    get_in: Callable[[], list[float]]
-    wired: list[tuple[str, int]]  # for each connected real input: (source component, output index)
-    set_wired: Callable[[list[float]], None] | None
-    values: list[float]
-    wired_names: list[str] = field(default_factory=list)
+    real_out: list[str]  # Real outputs: one fmi2GetReal per step
+    other_out: list[str]  # Boolean/Integer outputs: read only for recorded rows
+    other_in: list[str]  # unconnected inputs: constant during the run, read once
+    wired_names: list[str] = field(default_factory=list)  # connected (Real) inputs
+    sources: list[tuple[str, str]] = field(default_factory=list)  # per connected input: (component, output)
+    pre: int = 0  # the first ``pre`` connected inputs are set before this node's outputs are read
+    col: int = 0  # this node's first column in the row
+
+    @property
+    def out_names(self) -> list[str]:
+        return self.real_out + self.other_out
+
+    @property
+    def columns(self) -> list[str]:
+        return self.real_out + self.other_out + self.wired_names + self.other_in
 
 
-def parse_assignments(items: list[str] | dict[str, Any] | None, what: str) -> dict[str, Any]:
-    """``["plant.alpha=0.1", ...]`` -> ``{"plant.alpha": "0.1"}`` with a clear error on bad syntax."""
+def parse_assignments(items: list[str] | tuple[str, ...] | dict[str, Any] | None, what: str,
+                      repeat: bool = False) -> dict[str, Any]:
+    """``["plant.alpha=0.1", ...]`` -> ``{"plant.alpha": "0.1"}`` with a clear error on bad syntax.
+
+    ``repeat``: a key may be given more than once; its values are kept in order as a list
+    (``--ssv plant=a.ssv --ssv plant=b.ssv``).  Otherwise a repeated key is an error, since
+    silently keeping the last one hides a mistake.
+    """
     if not items:
         return {}
     if isinstance(items, dict):
-        return dict(items)
-    out = {}
+        return {k: (list(v) if repeat and isinstance(v, (list, tuple)) else [v] if repeat else v)
+                for k, v in items.items()}
+    if isinstance(items, (str, bytes)):
+        raise CosimError(f"{what}: expected a list of NAME=VALUE strings or a dict, not the string {items!r}")
+    out: dict[str, Any] = {}
     for item in items:
+        if not isinstance(item, str):
+            raise CosimError(f"{what} {item!r}: expected a NAME=VALUE string")
         key, sep, value = item.partition("=")
         if not sep or not key.strip() or not value.strip():
             raise CosimError(f"{what} {item!r}: expected NAME=VALUE")
-        out[key.strip()] = value.strip()
+        key, value = key.strip(), value.strip()
+        if repeat:
+            out.setdefault(key, []).append(value)
+        elif key in out and out[key] != value:
+            raise CosimError(f"{what} {key} is given twice ({out[key]!r} and {value!r})")
+        else:
+            out[key] = value
     return out
+
+
+MAX_STEPS = 100_000_000
+"""Communication steps of one run (1e5 s at 1 ms): beyond that a run is surely a typo."""
 
 
 def run(system: str | Path | SystemDescription, *, start: float | None = None, stop: float | None = None,
         step: float | None = None, algorithm: str = "gauss-seidel",
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
         ssv: list[str] | None = None, initial_exchange: bool = True,
-        progress: bool | None = None) -> SimResult:
+        progress: bool | None = None, record_every: int = 1) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
@@ -74,18 +107,31 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     disk) after the SSD's own bindings.  Precedence: the component's SSD bindings < the
     system's < ``ssv`` < ``set``.
     ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
-    their start values (what libcosim does).  A run that
+    their start values (what libcosim does).  ``record_every=K`` keeps every K-th
+    communication point (and the last one); the loop itself is unchanged.  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
     ``status`` and ``message`` saying when and why.
     """
     if algorithm not in ALGORITHMS:
         raise CosimError(f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise CosimError(f"record_every (--record-every) = {record_every!r} must be an integer >= 1")
     desc = system if isinstance(system, SystemDescription) else read_system(system)
+    try:
+        return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every)
+    finally:  # an archive extracted here is removed however the run ends
+        if desc.workdir is not None and not isinstance(system, SystemDescription):
+            desc.workdir.cleanup()
+
+
+def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
+         set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None,
+         record_every: int) -> SimResult:
     sets = parse_assignments(set, "--set")
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
-    t0 = desc.start_time if start is None else float(start)
-    t1 = desc.stop_time if stop is None else float(stop)
-    h = desc.step_size if step is None else float(step)
+    t0 = desc.start_time if start is None else _time(start, "start time")
+    t1 = desc.stop_time if stop is None else _time(stop, "stop time")
+    h = desc.step_size if step is None else _time(step, "communication step")
     if t1 is None:
         raise CosimError(f"{desc.label}: no stop time in the DefaultExperiment; pass stop=")
     if h is None:
@@ -94,11 +140,17 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         raise CosimError(f"communication step {h!r} must be finite and > 0")
     if not t1 > t0:
         raise CosimError(f"stop time {t1!r} must be greater than start time {t0!r}")
-    n_steps = int(round((t1 - t0) / h))
+    steps = (t1 - t0) / h
+    if not steps <= MAX_STEPS:
+        raise CosimError(f"(stop - start) / step = {steps:.4g} communication steps, more than the limit of "
+                         f"{MAX_STEPS:.0e}; shorten the run or use a larger step")
+    n_steps = int(round(steps))
+    if n_steps < 1 or t0 + n_steps * h == t0 + (n_steps - 1) * h:
+        raise CosimError(f"communication step {h!r} s is too small to advance time from {t0!r} s")
     if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
     desc.extra_bindings = {}  # a description reused for another run starts clean
-    _bind_extra(desc, parse_assignments(ssv, "--ssv"))
+    bound = _bind_extra(desc, parse_assignments(ssv, "--ssv", repeat=True))
     for name in swaps:
         if name not in desc.components:
             raise CosimError(f"--swap {name}=...: no component {name!r} in {desc.label}; "
@@ -111,7 +163,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     comps: dict[str, FmuComponent] = {}
     settings: dict[str, Any] = dict(system=str(desc.label), start=t0, stop=t1, step=h,
                                     algorithm=algorithm, sets=sets, swaps={k: str(v) for k, v in swaps.items()},
-                                    dropped_parameters={})
+                                    ssv=bound, dropped_parameters={})
+    stop_request = _InterruptFlag()
     try:
         for name, cd in desc.components.items():
             comps[name] = FmuComponent(name, swaps.get(name, cd.source), start_time=t0)
@@ -122,27 +175,93 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         nodes = _wire(desc, comps)
         order = _order(nodes) if algorithm == "gauss-seidel" else list(nodes)
         settings["initial_exchange"] = initial_exchange
-        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange)
+        settings["record_every"] = record_every
+        stop_request.check()  # Ctrl-C before the first step: nothing recorded yet
+        return _loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
+                     record_every, stop_request)
     finally:
         for c in comps.values():
             c.free()
-        if desc.workdir is not None and not isinstance(system, SystemDescription):
-            desc.workdir.cleanup()
+        stop_request.restore()  # only now: freeing runs FMU code too
 
 
-def _bind_extra(desc: SystemDescription, extra: dict[str, Any]) -> None:
-    from .ssp import read_ssv
+def _time(value: Any, what: str) -> float:
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise CosimError(f"{what} {value!r} is not a number") from None
+    if not math.isfinite(t):
+        raise CosimError(f"{what} {value!r} must be finite")
+    return t
 
-    for name, file in extra.items():
+
+def _bind_extra(desc: SystemDescription, extra: dict[str, list[str]]) -> dict[str, list[str]]:
+    """Bind the ``--ssv`` files, every one in the order given; returns what was bound (for the JSON)."""
+    bound: dict[str, list[str]] = {}
+    for name, files in extra.items():
         if name not in desc.components:
             raise CosimError(f"--ssv {name}=...: no component {name!r} in {desc.label}")
-        for f in str(file).split(","):
-            path = desc.ssd_path.parent / f
-            path = path if path.exists() else Path(f)
-            if not path.exists():
-                raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
+        for f in (x for value in files for x in str(value).split(",")):
+            path, shown = _find_ssv(desc, name, f.strip())
             read_ssv(path)
             desc.extra_bindings.setdefault(name, []).append(path)
+            bound.setdefault(name, []).append(shown)
+    return bound
+
+
+def _find_ssv(desc: SystemDescription, name: str, f: str) -> tuple[Path, str]:
+    """An ``--ssv`` file: a path inside the SSP (``resources/x.ssv``), a bare name that matches one
+    file of the SSP (``x.ssv``), or a file on disk.  Returns the path and how the JSON records it."""
+    base = desc.ssd_path.parent.resolve()
+    inside = (base / f).resolve()
+    in_archive = desc.workdir is not None
+    if inside.is_relative_to(base) and inside.is_file():
+        return inside, (f"{inside.relative_to(base).as_posix()} (in {desc.label})" if in_archive
+                        else str(inside))
+    matches = sorted(p for p in base.rglob(f) if p.is_file()) if in_archive and "/" not in f and f else []
+    disk = Path(f)
+    if len(matches) > 1:
+        raise CosimError(f"--ssv {name}={f}: ambiguous, {len(matches)} files of that name in {desc.label}: "
+                         + ", ".join(p.relative_to(base).as_posix() for p in matches))
+    if matches:
+        if disk.is_file():
+            raise CosimError(f"--ssv {name}={f}: ambiguous, both {matches[0].relative_to(base).as_posix()} in "
+                             f"{desc.label} and ./{f} on disk; give the full name")
+        return matches[0], f"{matches[0].relative_to(base).as_posix()} (in {desc.label})"
+    if disk.exists():
+        if not disk.is_file():
+            raise CosimError(f"--ssv {name}={f}: not a regular file")
+        return disk.resolve(), str(disk.resolve())
+    raise CosimError(f"--ssv {name}={f}: no such parameter set (neither in the SSP nor on disk)")
+
+
+class _InterruptFlag:
+    """Ctrl-C during a run sets a flag instead of raising KeyboardInterrupt.
+
+    The signal arrives while Python code inside an FMU may be running; an exception there
+    would become fmi2Fatal (after which no FMU call is safe).  The loop checks the flag
+    between steps and stops with status "interrupted".  Only in the main thread, and only
+    when SIGINT has Python's default handler (a caller's own handler is left alone).
+    """
+
+    def __init__(self) -> None:
+        self.hit = False
+        self._old = None
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.hit = True
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
 
 
 def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swapped: bool = False) -> None:
@@ -206,20 +325,19 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
 def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, _Node]:
     nodes: dict[str, _Node] = {}
     for name, c in comps.items():
-        nodes[name] = _Node(c, list(c.outputs), list(c.inputs), c.getter(c.outputs), c.getter(c.inputs),
-                            [], None, [])
+        real = [v for v in c.outputs if c.vars[v].type == "Real"]
+        nodes[name] = _Node(c, real, [v for v in c.outputs if v not in real], [])
     for name, node in nodes.items():
-        ins = [x for x in desc.connections if x.end_element == name]
-        names = []
-        for x in ins:
+        for x in (x for x in desc.connections if x.end_element == name):
             src = nodes[x.start_element]
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
-            node.wired.append((x.start_element, src.out_names.index(x.start_connector)))
-            names.append(x.end_connector)
-        node.set_wired = node.comp.setter(names) if names else None
-        node.wired_names = names
+            if node.comp.var(x.end_connector).type != "Real":
+                raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
+            node.sources.append((x.start_element, x.start_connector))
+            node.wired_names.append(x.end_connector)
+        node.other_in = [v for v in node.comp.inputs if v not in node.wired_names]
     return nodes
 
 
@@ -228,8 +346,8 @@ def _order(nodes: dict[str, _Node]) -> list[str]:
     needs: dict[str, set[str]] = {}
     for name, node in nodes.items():
         direct = set()
-        for in_name, (src, _) in zip(node.wired_names, node.wired):
-            if any(in_name in deps for deps in node.comp.feedthrough.values()):
+        for in_name, (src, _) in zip(node.wired_names, node.sources):
+            if _direct(node, in_name):
                 direct.add(src)
         needs[name] = direct - {name}
     order: list[str] = []
@@ -238,62 +356,186 @@ def _order(nodes: dict[str, _Node]) -> list[str]:
         if not ready:
             rest = [n for n in nodes if n not in order]
             raise CosimError(f"algebraic loop between components {', '.join(rest)}: every one has "
-                             "direct feedthrough; use algorithm='jacobi'")
+                             "direct feedthrough; use algorithm='jacobi' (each then sees the others' "
+                             "outputs of the previous step)")
         order += ready
     return order
 
 
-def _exchange(nodes: dict[str, _Node], names: list[str]) -> None:
-    """Gauss-Seidel sweep in ``names`` order, then hand the newest values to every input
-    (inputs of components earlier in the order are fed by outputs computed after them)."""
-    for name in names:
-        _feed(nodes, nodes[name])
-        nodes[name].values = nodes[name].get_out()
-    for node in nodes.values():
-        _feed(nodes, node)
+def _direct(node: _Node, in_name: str) -> bool:
+    """Does some output of ``node`` depend directly on its input ``in_name``?"""
+    return any(in_name in deps for deps in node.comp.feedthrough.values())
 
 
-def _feed(nodes: dict[str, _Node], node: _Node) -> None:
-    if node.set_wired is not None:
-        node.set_wired([nodes[src].values[i] for src, i in node.wired])
+def _layout(nodes: dict[str, _Node], order: list[str], algorithm: str) -> list[str]:
+    """Columns of the row; with Gauss-Seidel, the connected inputs a node's outputs depend on
+    and whose sources come earlier in ``order`` go first (``pre``): they are set before its
+    outputs are read, all other connected inputs once after the sweep."""
+    pos = {n: i for i, n in enumerate(order)}
+    columns, col = ["time"], 1
+    for name, node in nodes.items():
+        if algorithm == "gauss-seidel":
+            pairs = list(zip(node.wired_names, node.sources))
+            first = [p for p in pairs if pos[p[1][0]] < pos[name] and _direct(node, p[0])]
+            pairs = first + [p for p in pairs if p not in first]
+            node.wired_names, node.sources = [p[0] for p in pairs], [p[1] for p in pairs]
+            node.pre = len(first)
+        node.col = col
+        columns += [f"{name}.{v}" for v in node.columns]
+        col += len(node.columns)
+    return columns
+
+
+Op = tuple[list[tuple[int, int]], Callable[[], None]]  # (row copies dst <- src, then one FMI call)
+
+
+class _Plan:
+    """The loop's FMI calls, prepared once: each reads from or writes to one shared row of doubles."""
+
+    def __init__(self, nodes: dict[str, _Node], columns: list[str]) -> None:
+        self.nodes = nodes
+        self.row = (ctypes.c_double * len(columns))()
+        col = {c: i for i, c in enumerate(columns)}
+        self.get: dict[str, Callable[[], None]] = {}
+        self.get_other: dict[str, list[Callable[[], None]]] = {}
+        self.set_in: dict[str, dict[str, Op]] = {}
+        for name, n in nodes.items():
+            c, row = n.comp, self.row
+            if n.real_out:
+                self.get[name] = c.reader_into(n.real_out, row, n.col)
+            self.get_other[name] = self._readers(c, n.other_out, n.col + len(n.real_out))
+            w0 = n.col + len(n.out_names)
+            copies = [(w0 + i, col[f"{src}.{out}"]) for i, (src, out) in enumerate(n.sources)]
+            parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
+            self.set_in[name] = {k: (copies[a:b], c.writer_from(n.wired_names[a:b], row, w0 + a))
+                                 for k, (a, b) in parts.items() if b > a}
+            for read in self._readers(c, n.other_in, w0 + len(n.wired_names)):
+                read()  # nothing sets them during the run: read once
+
+    def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[Callable[[], None]]:
+        """One reader per run of consecutive names of the same FMI type."""
+        out: list[Callable[[], None]] = []
+        i = 0
+        while i < len(names):
+            j = i
+            while j < len(names) and c.var(names[j]).type == c.var(names[i]).type:
+                j += 1
+            out.append(c.reader_into(names[i:j], self.row, first + i))
+            i = j
+        return out
+
+    def exchange(self, order: list[str], algorithm: str, minimal: bool = True) -> list[Op]:
+        """The calls of one exchange.  Gauss-Seidel: in ``order``, set the inputs a node's
+        outputs depend on, read its outputs; then set the remaining inputs.  Jacobi: read
+        every output, then set every input.  ``minimal=False`` is the initial exchange at
+        t_0: a Gauss-Seidel sweep that feeds every node before reading it, then feeds all."""
+        ops: list[Op] = []
+        if algorithm == "jacobi":
+            ops += [([], self.get[n]) for n in order if n in self.get]
+            return ops + [self.set_in[n]["all"] for n in order if "all" in self.set_in[n]]
+        first, rest = ("pre", "post") if minimal else ("all", "all")
+        for n in order:
+            if first in self.set_in[n]:
+                ops.append(self.set_in[n][first])
+            if n in self.get:
+                ops.append(([], self.get[n]))
+        return ops + [self.set_in[n][rest] for n in self.nodes if rest in self.set_in[n]]
+
+
+def _run_ops(row: ctypes.Array, ops: list[Op]) -> None:
+    for copies, call in ops:
+        for dst, src in copies:
+            row[dst] = row[src]
+        call()
+
+
+class _Recorder:
+    """Recorded rows in one structured array, grown in chunks: memory follows what was
+    recorded (a run that stops early holds only its rows), never a second copy."""
+
+    CHUNK = 1024
+
+    def __init__(self, columns: list[str], expected: int) -> None:
+        self.expected = max(1, expected)
+        self.data = np.empty(min(self.expected, self.CHUNK), dtype=[(c, np.float64) for c in columns])
+        self.n = 0
+        self._mat = self.data.view(np.float64).reshape(len(self.data), len(columns))
+
+    def add(self, row: ctypes.Array) -> None:
+        if self.n == len(self.data):
+            self._resize(min(self.expected, self.n + max(self.CHUNK, self.n // 2))
+                         if self.n < self.expected else self.n + self.CHUNK)
+        self._mat[self.n] = row
+        self.n += 1
+
+    def _resize(self, rows: int) -> None:
+        width = self._mat.shape[1]
+        self._mat = None  # no view may outlive the reallocation
+        self.data.resize(rows, refcheck=False)
+        self._mat = self.data.view(np.float64).reshape(rows, width)
+
+    def last_time(self) -> float:
+        return float(self._mat[self.n - 1, 0])
+
+    def finish(self) -> np.ndarray:
+        if self.n < len(self.data):
+            self._resize(self.n)
+        self._mat = None
+        return self.data
 
 
 def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, h: float, n_steps: int,
-          settings: dict[str, Any], progress: bool | None, initial_exchange: bool) -> SimResult:
-    columns = ["time"]
-    for name, node in nodes.items():
-        columns += [f"{name}.{v}" for v in node.out_names] + [f"{name}.{v}" for v in node.in_names]
-    data = np.full((n_steps + 2, len(columns)), np.nan)
-    gs = _order(nodes) if algorithm == "jacobi" else order
-    for node in nodes.values():
-        node.values = node.get_out()
+          settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
+          record_every: int = 1, stop_request: _InterruptFlag | None = None) -> SimResult:
+    columns = _layout(nodes, order, algorithm)
+    plan = _Plan(nodes, columns)
+    row = plan.row
+    for name in nodes:  # every output once, so that the first feeds have values
+        if name in plan.get:
+            plan.get[name]()
+        for read in plan.get_other[name]:
+            read()
     if initial_exchange:
-        _exchange(nodes, gs)
+        try:
+            gs = _order(nodes) if algorithm == "jacobi" else order
+        except CosimError:  # an algebraic loop: Jacobi has no ordering, so exchange as it does
+            gs, how = list(nodes), "jacobi"
+        else:
+            how = "gauss-seidel"
+        _run_ops(row, plan.exchange(gs, how, minimal=False))
+    ops = plan.exchange(order, algorithm)
+    record_other = [read for name in nodes for read in plan.get_other[name]]
+    steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
+    rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
     bar = _progress(n_steps, progress)
-    status, message, rows = "completed", "", 0
-    names = list(nodes)
+    status, message = "completed", ""
     for k in range(n_steps + 1):
         t = t0 + k * h
-        if algorithm == "jacobi":
-            for node in nodes.values():
-                node.values = node.get_out()
-            for node in nodes.values():
-                _feed(nodes, node)
-        else:
-            _exchange(nodes, order)
-        row = [t]
-        for node in nodes.values():
-            row += node.values
-            row += node.get_in()
-        data[rows] = row
-        rows += 1
+        _run_ops(row, ops)
+        if k % record_every == 0 or k == n_steps:
+            for read in record_other:
+                read()
+            row[0] = t
+            rec.add(row)
         if k == n_steps:
             break
-        for name in names:
-            ok, msg = nodes[name].comp.do_step(t, h)
-            if not ok:
-                status, message = _stopped(nodes, name, msg, t + h, data, rows, columns)
-                rows += 1
+        if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
+            status, message = "interrupted", f"interrupted (SIGINT) at t = {t:.9g} s; rows up to there are complete"
+            if k % record_every:  # the last completed point is always kept
+                for read in record_other:
+                    read()
+                row[0] = t
+                rec.add(row)
+            break
+        for name, comp, step in steppers:
+            n_log = len(comp.log)
+            code = step(t, h)
+            if code > 1:
+                if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
+                    comp.fatal, comp._alive = True, False
+                status, message = _stopped(plan, name, comp.step_failure(n_log, code), t,
+                                           t0 + (k + 1) * h)  # not t + h: no accumulated sums
+                rec.add(row)
                 break
         if status != "completed":
             break
@@ -301,31 +543,29 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
             bar.update(min(200, n_steps - bar.n))
     if bar is not None:
         bar.close()
-    result = SimResult(_structured(columns, data[:rows]), status, float(data[rows - 1, 0]), message, settings)
-    return result
+    stop_time = rec.last_time()
+    return SimResult(rec.finish(), status, stop_time, message, settings)
 
 
-def _stopped(nodes: dict[str, _Node], name: str, msg: str, t: float, data: np.ndarray, row: int,
-             columns: list[str]) -> tuple[str, str]:
-    """Record the failing component's outputs at the time it reached; say why it stopped."""
-    node = nodes[name]
-    data[row, 0] = t
+def _stopped(plan: _Plan, name: str, msg: str, t: float, t_next: float) -> tuple[str, str]:
+    """Fill the row with the failing component's outputs at the time it reached (the rest
+    NaN); say why it stopped."""
+    node, row = plan.nodes[name], plan.row
+    for i in range(len(row)):
+        row[i] = math.nan
+    row[0] = t_next
     try:
-        values = node.get_out()
+        if node.comp.fatal:
+            raise CosimError(f"component {name!r} reported fmi2Fatal")
+        for read in ([plan.get[name]] if name in plan.get else []) + plan.get_other[name]:
+            read()
     except CosimError:
-        values = [math.nan] * len(node.out_names)
-    start = columns.index(f"{name}.{node.out_names[0]}") if node.out_names else 0
-    data[row, start:start + len(values)] = values
-    fallen = "fallen" in node.out_names and values[node.out_names.index("fallen")] == 1.0
+        for i in range(len(node.out_names)):
+            row[node.col + i] = math.nan
+    names = node.out_names
+    fallen = "fallen" in names and row[node.col + names.index("fallen")] == 1.0
     status = "fallen" if fallen else "error"
-    return status, f"{msg} (in the step from t = {data[row - 1, 0]:.9g} s to {t:.9g} s; the run stopped there)"
-
-
-def _structured(columns: list[str], data: np.ndarray) -> np.ndarray:
-    arr = np.empty(len(data), dtype=np.dtype([(c, np.float64) for c in columns]))
-    for i, c in enumerate(columns):
-        arr[c] = data[:, i]
-    return arr
+    return status, f"{msg} (in the step from t = {t:.9g} s to {t_next:.9g} s; the run stopped there)"
 
 
 def _progress(n_steps: int, progress: bool | None):
