@@ -18,10 +18,10 @@ SEED_SPEC = SPECS["seed"]
 
 
 def controllers() -> tuple[str, ...]:
-    """The controllers a study can run (every one the engine knows)."""
-    from ..engine import _GAINS
+    """The controllers a study can run: every registered one."""
+    from ..controllers import REGISTRY
 
-    return tuple(_GAINS)
+    return REGISTRY.kinds()
 
 
 @dataclass(frozen=True)
@@ -174,7 +174,8 @@ def _single(plan: Plan, i: int) -> dict[str, Any]:
 def _batch(plan: Plan, indices: Iterable[int]) -> dict[int, dict[str, Any]]:
     """Batch engine: the valid runs of the chunk stepped together, per noise period."""
     from ..batch import simulate_batch
-    from ..engine import _GAINS, dist
+    from ..controllers import REGISTRY
+    from ..engine import dist
     from ..outcome import failed
     from ..params import ACTUAL, NOMINAL
 
@@ -188,11 +189,11 @@ def _batch(plan: Plan, indices: Iterable[int]) -> dict[int, dict[str, Any]]:
             out[i] = failed(e)
             continue
         groups.setdefault(d.noise_period, []).append((i, p, d))
-    ctrl_cls, gains_cls = _GAINS[plan.controller]
+    rec = REGISTRY[plan.controller]
     for runs in groups.values():
         ids, plants, dists = zip(*runs)
         try:  # a fresh controller per group: its memory (SMC2's th_w_ref) starts at 0
-            rows = simulate_batch(ctrl_cls(gains_cls(**plan.gains), NOMINAL), plants, dists, t_stop=plan.t_stop)
+            rows = simulate_batch(rec.make(rec.params(**plan.gains), NOMINAL), plants, dists, t_stop=plan.t_stop)
         except Exception as e:  # noqa: BLE001
             rows = [failed(e)] * len(ids)
         out.update(zip(ids, rows))
