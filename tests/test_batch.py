@@ -4,7 +4,7 @@ import math
 import pytest
 
 from mwip_fmi.batch import simulate_batch
-from mwip_fmi.controllers import make_controller
+from mwip_fmi.controllers import REGISTRY, make_controller
 from mwip_fmi.outcome import FIELDS, of_result
 from mwip_fmi.params import ACTUAL, DisturbanceParams
 from mwip_fmi.reference import simulate
@@ -26,7 +26,7 @@ def assert_rows_equal(a: dict, b: dict, tol: float = 1e-12) -> None:
             assert x == y, (k, x, y)
 
 
-@pytest.mark.parametrize("name", ["smc1", "smc2", "lqr"])
+@pytest.mark.parametrize("name", REGISTRY.kinds())  # every registered controller
 def test_batch_equals_reference_with_and_without_disturbances_on_slopes(name):
     plants, dists = zip(*CASES)
     rows = simulate_batch(make_controller(name), plants, dists, t_stop=4.0)
