@@ -176,6 +176,13 @@ def _fields(cls_name: str, exclude: tuple[str, ...] = ()) -> list[str]:
     return [n for n in getattr(P, cls_name).names() if n not in exclude]
 
 
+def _slave_lines() -> str:
+    """Lines of the slave scripts the build generates (mwip_fmi.build.slave_script)."""
+    from mwip_fmi.build import slave_script, slaves
+
+    return span([len(slave_script(kind).splitlines()) for kind in slaves()], "d")
+
+
 def _monitor(column: str, fmt: str, k: int = 0) -> str:
     return span([number(cell((key,), column), k) for key in runs_that_fall()], fmt)
 
@@ -235,7 +242,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "table.controllers": lambda: _spec_table(_fields("SMC1Params") + [n for n in _fields("SMC2Params")
                                              if n not in _fields("SMC1Params")] + _fields("LQRParams")),
     # the sources themselves
-    "src.slave_lines": lambda: span([len(p.read_text().splitlines()) for p in ROOT.glob("fmu_src/mwip_*_fmu.py")], "d"),
+    "src.slave_lines": lambda: _slave_lines(),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),
