@@ -27,12 +27,18 @@ ROOT = Path(__file__).resolve().parents[1]
 KEEP = 10
 COMMANDS = {
     "build": ["{python}", "build_fmu.py"],
+    "build_force": ["{python}", "build_fmu.py", "--force"],
     "reproduce": ["mwip-fmi", "reproduce", "--out", "{tmp}/reproduce"],
     "tests": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider"],
     "test_modelica": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_modelica.py"],
     "test_docs": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_docs.py"],
     "compare_modelica": ["mwip-fmi", "compare-modelica", "--out", "{tmp}/modelica"],
+    # SMC1 on flat ground stays up in every seed: 40 full 20 s runs (runs that fall early are cheaper)
+    "sweep_smc1_reference": ["mwip-fmi", "sweep", "--controller", "smc1", "--seeds", "0:40", "--engine", "reference",
+                             "--jobs", "2", "--no-progress", "--out", "{tmp}/sweep"],
 }
+RUNS = {"sweep_smc1_reference": 40}
+"""Runs a command makes, for a runs-per-second figure."""
 
 
 def _cpu_children() -> float:
@@ -48,7 +54,7 @@ def time_command(name: str, tmp: str) -> dict:
                MPLBACKEND="Agg")
     p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
-    return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where,
+    return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where, "runs": RUNS.get(name),
             "load_avg_end": list(os.getloadavg()), "output_tail": (p.stdout + p.stderr)[-1500:] if p.returncode else ""}
 
 

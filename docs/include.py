@@ -8,6 +8,8 @@ NAME is one of ``VALUES`` below, computed from a generated file:
 * ``benchmarks/results/commands.json``: ``python benchmarks/time_commands.py`` (wall and CPU
   time of the long commands, each record with its machine and load);
 * ``report/REPORT.md``: ``mwip-fmi reproduce --out report``;
+* ``docs/results/modelica_differences.csv``: ``mwip-fmi compare-modelica --out DIR``, then copy
+  the CSV here;
 * a bound a test asserts: a top-level constant of a test module (read, not imported).
 
 ``python docs/include.py`` rewrites every marked value in the docs; ``--check`` (run by
@@ -142,13 +144,16 @@ def _minutes_or_seconds(seconds: list[float]) -> str:
     return span(seconds, ".0f") + " s"
 
 
+def _conditions_of(name: str) -> str:
+    recs = _cmd(name)
+    return (f"{len(recs)} run{'s' if len(recs) > 1 else ''}, {recs[-1]['machine']['cores']} cores, load average "
+            f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
+
+
 def _cmd_time(name: str) -> str:
     recs = _cmd(name)
-    loads = [r["machine"]["load_avg"][0] for r in recs]
     return (f"{_minutes_or_seconds([r['wall_s'] for r in recs])} wall, "
-            f"{_minutes_or_seconds([r['cpu_s'] for r in recs])} CPU "
-            f"({len(recs)} run{'s' if len(recs) > 1 else ''}, {recs[-1]['machine']['cores']} cores, "
-            f"load average {span(loads, '.1f')} at the start)")
+            f"{_minutes_or_seconds([r['cpu_s'] for r in recs])} CPU ({_conditions_of(name)})")
 
 
 def _spec_table(names: list[str], with_nominal: bool = False) -> str:
@@ -174,6 +179,69 @@ def _fields(cls_name: str, exclude: tuple[str, ...] = ()) -> list[str]:
     import mwip_fmi.params as P
 
     return [n for n in getattr(P, cls_name).names() if n not in exclude]
+
+
+@cache
+def _modelica_rows() -> list[dict[str, str]]:
+    import csv
+
+    path = ROOT / "docs" / "results" / "modelica_differences.csv"
+    if not path.exists():
+        raise IncludeError("docs/results/modelica_differences.csv does not exist (mwip-fmi compare-modelica writes it)")
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+STATES = ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b")
+
+
+def _modelica(comparison: str, signal: str | None = None, h: float | None = None,
+              rtol: float | None = None, key: str = "max_abs_diff") -> list[float]:
+    rows = [r for r in _modelica_rows() if r["comparison"] == comparison and (signal is None or r["signal"] == signal)
+            and (h is None or float(r["h_s"]) == h) and (rtol is None or float(r["rtol"]) == rtol) and r[key]]
+    if not rows:
+        raise IncludeError(f"modelica_differences.csv has no {key} for {comparison} {signal} h={h} rtol={rtol}")
+    return [float(r[key]) for r in rows]
+
+
+def _e(x: float) -> str:
+    """3 significant digits: 1.17e-3, 0.0252, 12.7."""
+    if 0.01 <= abs(x) < 1000:
+        return f"{x:.3g}"
+    mantissa, exponent = f"{x:.2e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _open_loop_table() -> str:
+    signals = ["plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "plant.distance"]
+    units = {r["signal"]: r["unit"] for r in _modelica_rows()}
+    lines = ["| rtol = atol | " + " | ".join(f"{s.split('.')[1]} ({units[s]})" for s in signals) + " |",
+             "|---|" + "---|" * len(signals)]
+    for rtol in sorted({float(r["rtol"]) for r in _modelica_rows() if r["comparison"] == "open_loop"}, reverse=True):
+        lines.append(f"| {sci(rtol)} | " + " | ".join(_e(_modelica("open_loop", s, rtol=rtol)[0]) for s in signals) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _closed_loop_table() -> str:
+    from mwip_fmi.modelica import SCENARIOS
+
+    signals = ["plant.th_b", "plant.dth_w", "plant.dth_b", "plant.th_w", "controller.tau"]
+    units = {r["signal"]: r["unit"] for r in _modelica_rows()}
+    lines = ["| scenario | window (s) | h (ms) | " + " | ".join(f"{s.split('.')[1]} ({units[s]})" for s in signals) + " |",
+             "|---|---|---|" + "---|" * len(signals)]
+    for key, sc in SCENARIOS.items():
+        rows = [r for r in _modelica_rows() if r["comparison"] == key]
+        if not rows:
+            continue
+        for i, h in enumerate(sorted({float(r["h_s"]) for r in rows}, reverse=True)):
+            first = f"| {sc.title} | {float(rows[0]['window_s']):g} |" if i == 0 else "| | |"
+            lines.append(f"{first} {h * 1e3:g} | " + " | ".join(_e(_modelica(key, s, h=h)[0]) for s in signals) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _ratios(signals: tuple[str, ...]) -> str:
+    closed = {r["comparison"] for r in _modelica_rows()} - {"open_loop"}
+    return span([x for c in closed for s in signals for x in _modelica(c, s, key="ratio_to_h_over_2")], ".2f")
 
 
 def _slave_lines() -> str:
@@ -207,11 +275,13 @@ VALUES: dict[str, Callable[[], str]] = {
     "bench.rss_target": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_target_mb']:g} MB",
     # benchmarks/time_commands.py
     "time.reproduce": lambda: _cmd_time("reproduce"),
-    "time.build": lambda: _cmd_time("build"),
+    "time.build_force": lambda: _cmd_time("build_force"),
     "time.tests": lambda: _cmd_time("tests"),
     "time.test_modelica": lambda: _cmd_time("test_modelica"),
     "time.test_docs": lambda: _cmd_time("test_docs"),
     "time.compare_modelica": lambda: _cmd_time("compare_modelica"),
+    "time.sweep_rate": lambda: span([r["runs"] / r["wall_s"] for r in _cmd("sweep_smc1_reference")], ".1f"),
+    "time.sweep_conditions": lambda: _conditions_of("sweep_smc1_reference"),
     # report/REPORT.md (mwip-fmi reproduce)
     "report.smc1_err_5": lambda: f"{number(cell(('steady_smc1_lam1_5_100_s_off',), 'steady error')):+.3f}",
     "report.smc1_err_15": lambda: f"{number(cell(('steady_smc1_lam1_15_100_s_off',), 'steady error')):+.3f}",
@@ -241,6 +311,15 @@ VALUES: dict[str, Callable[[], str]] = {
     "table.initial": lambda: _spec_table(_fields("InitialState") + ["substeps"]),
     "table.controllers": lambda: _spec_table(_fields("SMC1Params") + [n for n in _fields("SMC2Params")
                                              if n not in _fields("SMC1Params")] + _fields("LQRParams")),
+    # docs/results/modelica_differences.csv (mwip-fmi compare-modelica)
+    "modelica.open_1e-8": lambda: _e(max(_modelica("open_loop", rtol=1e-8))),
+    "modelica.open_1e-12": lambda: _e(max(_modelica("open_loop", rtol=1e-12))),
+    "modelica.smc1_th_b": lambda: _e(_modelica("smc1_lam1_5_flat", "plant.th_b", h=1e-3)[0]),
+    "modelica.smc2_th_b": lambda: _e(_modelica("smc2_flat", "plant.th_b", h=1e-3)[0]),
+    "modelica.ratio_states": lambda: _ratios(STATES),
+    "modelica.ratio_tau": lambda: _ratios(("controller.tau",)),
+    "modelica.open_table": _open_loop_table,
+    "modelica.closed_table": _closed_loop_table,
     # the sources themselves
     "src.slave_lines": lambda: _slave_lines(),
     # bounds the tests assert

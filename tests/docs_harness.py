@@ -64,6 +64,7 @@ class Command:
     text: str = ""
 
 
+_REDIRECT = re.compile(r"(?<!\S)(?:\d?>>?|&>|<)(?:&\d|\s*[^\s;&|]+)")
 _BRACKETS = re.compile(r"(?:(?<=\s)|^)\[([^\[\]\"']*)\]")
 
 
@@ -100,6 +101,7 @@ def split_commands(source: str, first_line: int = 1) -> list[Command]:
         code, comment = _split_comment(text)
         m = re.search(r"\bexits? (\d+)\b", comment)
         expect = int(m.group(1)) if m else 0
+        code = _REDIRECT.sub(" ", code)  # `> out/x.txt`, `2>&1`: not arguments of the command
         for variant in _synopsis_variants(code):
             lex = shlex.shlex(variant, posix=True, punctuation_chars=";&|")
             lex.whitespace_split = True
@@ -348,6 +350,7 @@ def run_block(source: str, first_line: int, folder: Path, label: str) -> list[st
         expect = int(m.group(1)) if m else 0
         script.append(f"{code}\nrc=$?; if [ $rc -ne {expect} ]; then "
                       f"echo '{label}:{line}: exit status '$rc', the docs say {expect}: '{shlex.quote(code.strip())} >&2; exit 97; fi")
+    before = {p.name for p in folder.iterdir()}
     try:
         p = subprocess.run(["bash", "-c", "\n".join(script)], cwd=folder, capture_output=True, text=True,
                            timeout=RUN_TIMEOUT_S, env=_env())
@@ -357,7 +360,9 @@ def run_block(source: str, first_line: int, folder: Path, label: str) -> list[st
     if p.returncode:
         tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-12:])
         return [f"{label}:{first_line}: the block failed:\n{tail}"]
-    return []
+    litter = sorted({q.name for q in folder.iterdir()} - before - {"out"})
+    return [f"{label}:{first_line}: the block writes {', '.join(litter)} into the repository root; "
+            "write under out/"] if litter else []
 
 
 # --------------------------------------------------------------------------------------

@@ -21,7 +21,8 @@ How to write docs that pass (the convention)
     a program written as ``<your host> ...`` is a placeholder.
 * ``<!-- docs-test: run -->`` on the line before a shell block RUNS it, as one bash script, in a
   fresh temporary folder like the Python one. Each command must exit 0, or with the status N its
-  trailing comment states (``# ... exits 2``). Mark only blocks that take a few seconds.
+  trailing comment states (``# ... exits 2``), and it may write only under out/. Mark only blocks
+  that take a few seconds.
 * Fences without a language (or ``text``, ``console``) are output: shown, not checked.
 * Relative links ``[text](path)`` and code spans that name a repository path (``docs/X.md``,
   ``tests/test_x.py``, ``build/fmus/MwipPlant.fmu``) must exist.
@@ -62,6 +63,7 @@ def test_commands_are_split_as_a_shell_would():
     assert [c.words for c in cmds] == [["a", "x"], ["b", "y", "z"], ["c", "--e", "fmu", "--n"], ["c", "--e", "ref", "--n"]]
     assert [c.expect for c in cmds] == [2, 2, 0, 0] and cmds[0].line == 1 and cmds[2].line == 4
     assert split_commands('pip install -e ".[modelica]"')[0].words == ["pip", "install", "-e", ".[modelica]"]
+    assert split_commands("mwip-fmi info x.ssp > out/i.txt 2>&1")[0].words == ["mwip-fmi", "info", "x.ssp"]
 
 
 # --------------------------------------------------------------------------------------
@@ -136,6 +138,15 @@ def test_harness_fails_on_a_raising_snippet_and_a_failing_marked_command(tmp_pat
     failed = [p for p in problems if "the block failed" in p]
     assert len(failed) == 1 and "BROKEN.md:14: exit status 1, the docs say 0" in failed[0], problems
     assert any("no_such.ssp" in p and "does not exist" in p for p in problems)  # also caught statically
+
+
+def test_harness_fails_on_a_block_that_writes_into_the_repository_root(tmp_path):
+    """The C-host example wrote smc2.csv into the repository root (issue 16): outputs go under out/."""
+    ensure_built()
+    root = fresh_folder(tmp_path / "repo")
+    text = f"{RUN_MARK}\n```bash\nmwip-fmi info build/ssp/plant_lqr.ssp > info.txt\n```\n"
+    problems = DocCheck(_readme_copy(root, text), root=root, workdir=tmp_path / "work").check()
+    assert problems == ["BROKEN.md:3: the block writes info.txt into the repository root; write under out/"], problems
 
 
 def test_unknown_programs_and_bad_extras_are_reported():
