@@ -54,7 +54,8 @@ def check_out_dir(out: str | Path, create: bool = True) -> Path:
 def atomic_file(dest: Path) -> Iterator[Path]:
     """A fresh temporary file beside ``dest`` (created exclusively, so a planted symlink or
     another process's file is never followed), renamed onto ``dest`` when the block succeeds."""
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".part")
+    # the suffix keeps dest's, for writers that pick the format from it (matplotlib)
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".part" + dest.suffix)
     os.close(fd)
     umask = os.umask(0o022)
     os.umask(umask)
@@ -86,7 +87,8 @@ def write_run(result: SimResult, out: str | Path, name: str = "results", plot: b
     if plot:
         from .plots import plot_runs
 
-        paths["png"], _ = plot_runs([(name, result)], out / f"{name}.png",
-                                 title=f"{result.settings.get('system', name)}: {result.summary()}"[:120],
-                                 reference=reference)
+        with atomic_file(out / f"{name}.png") as tmp:
+            plot_runs([(name, result)], tmp, title=f"{result.settings.get('system', name)}: {result.summary()}"[:120],
+                      reference=reference)
+        paths["png"] = out / f"{name}.png"
     return paths

@@ -176,3 +176,45 @@ def test_ctrl_c_stops_reproduce_without_a_traceback(tmp_path):
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "mwip-fmi reproduce: interrupted" in stderr
+
+
+def test_no_fmu_call_after_fmi2fatal(monkeypatch):
+    """A component whose step returns fmi2Fatal is never called again, not even to free it."""
+    from fmpy.fmi2 import FMU2Slave
+
+    from mwip_fmi.cosim.component import FmuComponent
+
+    calls: list[tuple[str, str]] = []
+    for fn in ("terminate", "freeInstance", "getReal", "getBoolean", "getInteger"):
+        orig = getattr(FMU2Slave, fn)
+        monkeypatch.setattr(FMU2Slave, fn, lambda self, *a, _f=orig, _n=fn: (calls.append((self.instanceName, _n)),
+                                                                            _f(self, *a))[1])
+    fmi = FmuComponent.fmi
+
+    def recorded(self, function):  # the loop's bare C calls
+        raw = fmi(self, function)
+        return lambda *a: (calls.append((self.name, function)), raw(*a))[1]
+    monkeypatch.setattr(FmuComponent, "fmi", recorded)
+    stepper = FmuComponent.stepper
+
+    def fatal_controller(self):
+        real = stepper(self)
+        if self.name != "controller":
+            return real
+        steps = [0]
+
+        def step(t, h):  # two good steps, then "fatal" (the real FMU is fine, so not freeing it is safe)
+            steps[0] += 1
+            if steps[0] > 2:
+                calls.append(("controller", "FATAL"))
+                return 4
+            return real(t, h)
+        return step
+    monkeypatch.setattr(FmuComponent, "stepper", fatal_controller)
+    res = run(ssp_path("plant_smc2"), stop=0.01, progress=False)
+    assert res.status == "error" and len(res.data) == 4
+    after = calls[calls.index(("controller", "FATAL")) + 1:]
+    assert ("plant", "freeInstance") in after
+    assert [c for c in calls[:calls.index(("controller", "FATAL"))] if c[0] == "controller"]  # it was recorded
+    assert not [c for c in after if c[0] == "controller"], after
+    assert all(math.isnan(v) for v in res.data[-1][["controller.tau", "controller.s"]].tolist())

@@ -142,6 +142,14 @@ def _corpus(tmp: Path, secret: Path) -> dict[str, tuple[Path, str]]:
         "string_for_real": (_with(base, add=_one("resources/slope_0.ssv", base["resources/slope_0.ssv"].replace(
             b'<ssv:Real value="0.0" unit="rad"/>', b'<ssv:String value="flat"/>'))),
             r"parameter 'alpha' \(slope_0\.ssv, line \d+\) is given as String, but the FMU's variable is Real"),
+        "real_for_integer": (_with(base, add=_one("resources/disturbances_paper.ssv", re.sub(
+            rb'(name="seed">\s*)<ssv:Integer value="(\d+)"/>', rb'\1<ssv:Real value="\2.5"/>',
+            base["resources/disturbances_paper.ssv"]))),
+            r"parameter 'seed' \(disturbances_paper\.ssv, line \d+\) is given as Real, but the FMU's variable is Integer"),
+        "enumeration_for_integer": (_with(base, add=_one("resources/disturbances_paper.ssv", re.sub(
+            rb'(name="seed">\s*)<ssv:Integer value="(\d+)"/>', rb'\1<ssv:Enumeration value="two"/>',
+            base["resources/disturbances_paper.ssv"]))),
+            r"parameter 'seed' \(disturbances_paper\.ssv, line \d+\) is given as Enumeration, but the FMU's variable is Integer"),
         "stop_inf": (_with(base, ssd=lambda s: s.replace('stopTime="20.0"', 'stopTime="INF"')),
                      r"DefaultExperiment stopTime='INF' \(line \d+\) must be a finite number"),
         "step_abc": (_with(base, ssd=lambda s: s.replace('stepSize="0.001"', 'stepSize="abc"')),
@@ -291,16 +299,19 @@ def test_output_temp_files_never_follow_a_planted_symlink(tmp_path):
     victim.write_text("keep me")
     for name in (".r.csv.part", ".r.json.part"):  # the names used before: predictable
         (out / name).symlink_to(victim)
-    res = SimResult(to_structured(["time", "x"], [[0.0, 1.0]]), settings={})
-    write_run(res, out, name="r")
-    assert victim.read_text() == "keep me"
-    assert (out / "r.csv").read_text().startswith("time,x")
+    (out / "r.png").symlink_to(victim)  # matplotlib would write through it
+    res = SimResult(to_structured(["time", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"],
+                                  [[0.0, 0.1, 0.0, 0.0, 1.0], [1e-3, 0.1, 0.0, 0.0, 1.0]]), settings={})
+    write_run(res, out, name="r", plot=True)
+    assert victim.read_text() == "keep me" and not (out / "r.png").is_symlink()
+    assert (out / "r.csv").read_text().startswith("time,plant.th_b")
     with pytest.raises(RuntimeError), atomic_file(out / "z.bin") as part:  # a failed write leaves nothing
         part.write_text("half")
         raise RuntimeError
     with atomic_file(out / "z.bin") as a, atomic_file(out / "z.bin") as b:  # two builds at once
         assert a != b
-    assert sorted(p.name for p in out.iterdir()) == [".r.csv.part", ".r.json.part", "r.csv", "r.json", "z.bin"]
+    assert sorted(p.name for p in out.iterdir()) == [".r.csv.part", ".r.json.part", "r.csv", "r.json", "r.png",
+                                                     "z.bin"]
 
 
 def test_ssv_units_are_converted_when_known(tmp_path):
