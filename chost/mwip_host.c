@@ -16,6 +16,9 @@
  *   --step H            communication step (default: the plant's DefaultExperiment)
  *   --set plant.NAME=VALUE | controller.NAME=VALUE   (repeatable) parameter or input
  *   --out FILE          CSV file (default: stdout)
+ *   --repeat N          run N times in this process, each time loading the libraries,
+ *                       instantiating, simulating, freeing and unloading them (dlclose),
+ *                       as a tool does for a second simulation; run k > 1 writes FILE.k
  *   --verbose           echo every FMU log message to stderr
  *
  * Coupling (the project's naming convention, mwip_fmi/fmu/interface.py): every Real
@@ -26,8 +29,12 @@
  * discarded a step (e.g. the body fell: the CSV holds the rows up to that step);
  * 4 the FMU cannot run because the Python runtime is missing (run `mwip-fmi doctor`).
  *
- * Build: see chost/Makefile (cc -I<fmpy>/c-code mwip_host.c -ldl). It must not be
- * linked with libpython: a generic host is not, and the test checks that message.
+ * Build: see chost/Makefile (cc -I<fmpy>/c-code mwip_host.c -ldl). It is not linked
+ * with libpython: a generic host is not.  The FMUs' native runtime finds Python by
+ * itself; for FMUs that carry pythonfmu's binary instead, the host says what is missing.
+ *
+ * At the end it terminates and frees every instance and dlcloses every library, and
+ * leaves with a normal exit, like a simulation tool.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -202,8 +209,6 @@ static void on_exit_during_call(void)
                         "could not start: see its message above).\n%s",
                 g_in_call, DOCTOR_HINT);
     cleanup_all();
-    if (g_in_call)
-        _exit(EXIT_PYTHON); /* the FMU libraries' destructors are not safe to run now */
 }
 
 /* ------------------------------------------------------------------------------------ */
@@ -564,7 +569,8 @@ static int instantiate(Fmu *f)
     g_in_call = NULL;
     if (!f->c) {
         int py = log_mentions(f, mark, "ModuleNotFoundError") || log_mentions(f, mark, "ImportError") ||
-                 log_mentions(f, mark, "No module named");
+                 log_mentions(f, mark, "No module named") || log_mentions(f, mark, "no usable Python") ||
+                 log_mentions(f, mark, "needs the Python module");
         fprintf(stderr, "mwip_host: %s: fmi2Instantiate of %s failed\n", f->role, f->model_id);
         print_log_since(f, mark);
         return python_advice(py, "the embedded Python interpreter cannot import what the FMU needs.",
@@ -656,13 +662,15 @@ typedef struct {
     int nsets;
     int has_start, has_stop, has_step, verbose;
     double start, stop, step;
+    long repeat;
 } Options;
 
 static void usage(FILE *fp)
 {
     fprintf(fp,
             "usage: mwip_host [--start T] [--stop T] [--step H] [--set plant.NAME=VALUE]...\n"
-            "                 [--set controller.NAME=VALUE]... [--out FILE.csv] [--verbose] PLANT CONTROLLER\n"
+            "                 [--set controller.NAME=VALUE]... [--out FILE.csv] [--repeat N] [--verbose]\n"
+            "                 PLANT CONTROLLER\n"
             "PLANT and CONTROLLER are extracted FMU folders or .fmu files.\n");
 }
 
@@ -681,6 +689,7 @@ static int parse_args(int argc, char **argv, Options *o)
 {
     int i, npos = 0;
     memset(o, 0, sizeof *o);
+    o->repeat = 1;
     o->sets = xmalloc((size_t)argc * sizeof *o->sets);
     for (i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -691,7 +700,7 @@ static int parse_args(int argc, char **argv, Options *o)
         } else if (!strcmp(a, "--verbose") || !strcmp(a, "-v")) {
             o->verbose = 1;
         } else if (!strcmp(a, "--start") || !strcmp(a, "--stop") || !strcmp(a, "--step") || !strcmp(a, "--out") ||
-                   !strcmp(a, "--set")) {
+                   !strcmp(a, "--set") || !strcmp(a, "--repeat")) {
             if (!has_value) {
                 fprintf(stderr, "mwip_host: %s needs a value\n", a);
                 return 0;
@@ -699,6 +708,14 @@ static int parse_args(int argc, char **argv, Options *o)
             i++;
             if (!strcmp(a, "--out"))
                 o->out = argv[i];
+            else if (!strcmp(a, "--repeat")) {
+                char *end;
+                o->repeat = strtol(argv[i], &end, 10);
+                if (end == argv[i] || *end || o->repeat < 1 || o->repeat > 1000) {
+                    fprintf(stderr, "mwip_host: --repeat %s: expected a whole number from 1 to 1000\n", argv[i]);
+                    return 0;
+                }
+            }
             else if (!strcmp(a, "--set"))
                 o->sets[o->nsets++] = argv[i];
             else if (!strcmp(a, "--start")) {
@@ -739,34 +756,52 @@ static void cleanup_all(void)
     cleanup_fmu_dir(&fmus[1]);
 }
 
+/* Terminate and free the instances (controller first), then unload the libraries, as a
+ * tool does at the end of a simulation run. */
 static void release(void)
 {
     int i;
-    /* Terminate and free in reverse order. The libraries are not dlclose'd: unloading a
-     * pythonfmu library finalizes the embedded interpreter, and numpy/scipy do not
-     * survive a finalize followed by a new start in the same process. */
     for (i = 1; i >= 0; i--) {
-        if (fmus[i].c) {
-            fmus[i].terminate(fmus[i].c);
-            fmus[i].free_instance(fmus[i].c);
-            fmus[i].c = NULL;
+        Fmu *f = &fmus[i];
+        if (f->c) {
+            f->terminate(f->c);
+            f->free_instance(f->c);
+            f->c = NULL;
         }
-        cleanup_fmu_dir(&fmus[i]);
+    }
+    for (i = 1; i >= 0; i--) {
+        Fmu *f = &fmus[i];
+        if (f->lib && dlclose(f->lib) != 0)
+            fprintf(stderr, "mwip_host: %s: dlclose failed: %s\n", f->role, dlerror());
+        f->lib = NULL;
     }
 }
 
-/* Free everything and end the process with _exit, not exit: at a normal exit pythonfmu
- * 0.7's library destructor (finalizePythonInterpreter) runs after the C++ static
- * destructors of the same library and touches the freed interpreter state (valgrind: use
- * after free), which corrupts the heap and aborts the process after a completed run with
- * the LQR FMU. Output is flushed and the instances are freed, so skipping the library
- * destructors loses nothing. */
+static void free_fmu(Fmu *f)
+{
+    int i;
+    for (i = 0; i < f->nvars; i++)
+        free(f->vars[i].name);
+    free(f->vars);
+    for (i = 0; i < f->nlog; i++)
+        free(f->log[i].text);
+    free(f->log);
+    free(f->xml);
+    f->vars = NULL, f->log = NULL, f->xml = NULL;
+    f->nvars = f->nlog = f->caplog = 0;
+}
+
+/* Free everything and leave with a normal exit (its atexit handler removes the
+ * temporary folders). */
 static void quit(int rc)
 {
     release();
+    cleanup_all();
+    free_fmu(&fmus[0]);
+    free_fmu(&fmus[1]);
     fflush(stdout);
     fflush(stderr);
-    _exit(rc);
+    exit(rc);
 }
 
 int main(int argc, char **argv)
@@ -777,9 +812,9 @@ int main(int argc, char **argv)
     static const char *rec_names[4] = {"th_w", "th_b", "dth_w", "dth_b"};
     double meas[8], rec[4], tau, t0, t1, h;
     long long k, n_steps;
-    int i, n_in = 0, rc = 0, mark;
+    int i, n_in = 0, rc = 0, mark, run;
     FILE *out = stdout;
-    char what[128];
+    char what[128], out_path[PATH_MAX + 16] = "";
 
     if (!parse_args(argc, argv, &o)) {
         usage(stderr);
@@ -873,91 +908,99 @@ int main(int argc, char **argv)
         }
     }
 
-    /* Each FMU: load, instantiate, setupExperiment(t0), parameters -- then both are
-     * initialised, in the order of mwip_fmi.cosim.master. */
-    for (i = 0; i < 2; i++) {
-        Fmu *f = &fmus[i];
-        int j;
-        size_t plen = strlen(f->role);
-        if ((rc = load_library(f)) || (rc = instantiate(f))) {
-            quit(rc);
-        }
-        mark = f->nlog;
-        if ((rc = check(f, f->setup_experiment(f->c, fmi2False, 0.0, t0, fmi2False, 0.0), mark, "fmi2SetupExperiment"))) {
-            quit(rc);
-        }
-        for (j = 0; j < o.nsets; j++) {
-            const char *s = o.sets[j];
-            if (strncmp(s, f->role, plen) == 0 && s[plen] == '.') {
-                char name[256];
-                const char *eq = strchr(s, '=');
-                snprintf(name, sizeof name, "%.*s", (int)(eq - s - plen - 1), s + plen + 1);
-                if ((rc = set_value(f, name, eq + 1))) {
-                    quit(rc);
+    for (run = 1; run <= o.repeat && rc == 0; run++) {
+        /* Each FMU: load, instantiate, setupExperiment(t0), parameters -- then both are
+         * initialised, in the order of mwip_fmi.cosim.master. */
+        for (i = 0; i < 2; i++) {
+            Fmu *f = &fmus[i];
+            int j;
+            size_t plen = strlen(f->role);
+            if ((rc = load_library(f)) || (rc = instantiate(f))) {
+                quit(rc);
+            }
+            mark = f->nlog;
+            if ((rc = check(f, f->setup_experiment(f->c, fmi2False, 0.0, t0, fmi2False, 0.0), mark, "fmi2SetupExperiment"))) {
+                quit(rc);
+            }
+            for (j = 0; j < o.nsets; j++) {
+                const char *s = o.sets[j];
+                if (strncmp(s, f->role, plen) == 0 && s[plen] == '.') {
+                    char name[256];
+                    const char *eq = strchr(s, '=');
+                    snprintf(name, sizeof name, "%.*s", (int)(eq - s - plen - 1), s + plen + 1);
+                    if ((rc = set_value(f, name, eq + 1))) {
+                        quit(rc);
+                    }
                 }
             }
         }
-    }
-    for (i = 0; i < 2; i++) {
-        Fmu *f = &fmus[i];
-        mark = f->nlog;
-        if ((rc = check(f, f->enter_init(f->c), mark, "fmi2EnterInitializationMode")) ||
-            (rc = check(f, f->exit_init(f->c), mark, "fmi2ExitInitializationMode"))) {
-            quit(rc == EXIT_DISCARD ? EXIT_FMI : rc);
-        }
-    }
-
-    if (o.out && strcmp(o.out, "-")) {
-        out = fopen(o.out, "w");
-        if (!out) {
-            fprintf(stderr, "mwip_host: cannot write %s: %s\n", o.out, strerror(errno));
-            quit(EXIT_USAGE);
-        }
-    }
-    fprintf(out, "time,plant.th_w,plant.th_b,plant.dth_w,plant.dth_b,controller.tau\n");
-
-/* One Gauss-Seidel exchange: plant measurements -> controller inputs, controller tau ->
- * plant tau (the controller's tau is a direct feedthrough of its inputs). */
-#define EXCHANGE()                                                                                         \
-    do {                                                                                                   \
-        mark = plant->nlog;                                                                                \
-        if ((rc = check(plant, plant->get_real(plant->c, meas_vr, (size_t)n_in, meas), mark, "fmi2GetReal"))) \
-            goto done;                                                                                     \
-        mark = ctrl->nlog;                                                                                 \
-        if ((rc = check(ctrl, ctrl->set_real(ctrl->c, in_vr, (size_t)n_in, meas), mark, "fmi2SetReal")) ||  \
-            (rc = check(ctrl, ctrl->get_real(ctrl->c, &tau_c_vr, 1, &tau), mark, "fmi2GetReal")))          \
-            goto done;                                                                                     \
-        mark = plant->nlog;                                                                                \
-        if ((rc = check(plant, plant->set_real(plant->c, &tau_p_vr, 1, &tau), mark, "fmi2SetReal")))       \
-            goto done;                                                                                     \
-    } while (0)
-
-    EXCHANGE(); /* at t0 before the loop, as the fmpy master does */
-    for (k = 0; k <= n_steps; k++) {
-        double t = t0 + (double)k * h; /* not accumulated: the same t_k as the fmpy master */
-        EXCHANGE();
-        mark = plant->nlog;
-        if ((rc = check(plant, plant->get_real(plant->c, rec_vr, 4, rec), mark, "fmi2GetReal")))
-            goto done;
-        fprintf(out, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, rec[0], rec[1], rec[2], rec[3], tau);
-        if (k == n_steps)
-            break;
         for (i = 0; i < 2; i++) {
             Fmu *f = &fmus[i];
             mark = f->nlog;
-            snprintf(what, sizeof what, "fmi2DoStep(t = %.9g s, h = %.9g s)", t, h);
-            if ((rc = check(f, f->do_step(f->c, t, h, fmi2True), mark, what)))
-                goto done;
+            if ((rc = check(f, f->enter_init(f->c), mark, "fmi2EnterInitializationMode")) ||
+                (rc = check(f, f->exit_init(f->c), mark, "fmi2ExitInitializationMode"))) {
+                quit(rc == EXIT_DISCARD ? EXIT_FMI : rc);
+            }
         }
-    }
+
+        out = stdout;
+        if (o.out && strcmp(o.out, "-")) {
+            if (run == 1)
+                snprintf(out_path, sizeof out_path, "%s", o.out);
+            else
+                snprintf(out_path, sizeof out_path, "%s.%d", o.out, run);
+            out = fopen(out_path, "w");
+            if (!out) {
+                fprintf(stderr, "mwip_host: cannot write %s: %s\n", out_path, strerror(errno));
+                quit(EXIT_USAGE);
+            }
+        }
+        fprintf(out, "time,plant.th_w,plant.th_b,plant.dth_w,plant.dth_b,controller.tau\n");
+
+    /* One Gauss-Seidel exchange: plant measurements -> controller inputs, controller tau ->
+     * plant tau (the controller's tau is a direct feedthrough of its inputs). */
+#define EXCHANGE()                                                                                         \
+        do {                                                                                                   \
+            mark = plant->nlog;                                                                                \
+            if ((rc = check(plant, plant->get_real(plant->c, meas_vr, (size_t)n_in, meas), mark, "fmi2GetReal"))) \
+                goto done;                                                                                     \
+            mark = ctrl->nlog;                                                                                 \
+            if ((rc = check(ctrl, ctrl->set_real(ctrl->c, in_vr, (size_t)n_in, meas), mark, "fmi2SetReal")) ||  \
+                (rc = check(ctrl, ctrl->get_real(ctrl->c, &tau_c_vr, 1, &tau), mark, "fmi2GetReal")))          \
+                goto done;                                                                                     \
+            mark = plant->nlog;                                                                                \
+            if ((rc = check(plant, plant->set_real(plant->c, &tau_p_vr, 1, &tau), mark, "fmi2SetReal")))       \
+                goto done;                                                                                     \
+        } while (0)
+
+        EXCHANGE(); /* at t0 before the loop, as the fmpy master does */
+        for (k = 0; k <= n_steps; k++) {
+            double t = t0 + (double)k * h; /* not accumulated: the same t_k as the fmpy master */
+            EXCHANGE();
+            mark = plant->nlog;
+            if ((rc = check(plant, plant->get_real(plant->c, rec_vr, 4, rec), mark, "fmi2GetReal")))
+                goto done;
+            fprintf(out, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, rec[0], rec[1], rec[2], rec[3], tau);
+            if (k == n_steps)
+                break;
+            for (i = 0; i < 2; i++) {
+                Fmu *f = &fmus[i];
+                mark = f->nlog;
+                snprintf(what, sizeof what, "fmi2DoStep(t = %.9g s, h = %.9g s)", t, h);
+                if ((rc = check(f, f->do_step(f->c, t, h, fmi2True), mark, what)))
+                    goto done;
+            }
+        }
 done:
-    if (rc == EXIT_DISCARD)
-        fprintf(stderr, "mwip_host: the run stopped there; %s holds the rows up to that step\n",
-                out == stdout ? "the CSV" : o.out);
-    if (out != stdout)
-        fclose(out);
-    else
-        fflush(out);
+        if (rc == EXIT_DISCARD)
+            fprintf(stderr, "mwip_host: the run stopped there; %s holds the rows up to that step\n",
+                    out == stdout ? "the CSV" : out_path);
+        if (out != stdout)
+            fclose(out);
+        else
+            fflush(out);
+        release(); /* free the instances and unload the libraries after every run */
+    }
     quit(rc);
     return rc; /* not reached */
 }

@@ -61,7 +61,8 @@ class MwipSlave(Fmi2Slave):
         self._start_time = start_time
 
     def exit_initialization_mode(self):
-        self._glue.initialize(self, self._model, self._start_time)
+        # an Fmi2Status.error return is fmi2Error with the native runtime (pythonfmu's ignores it)
+        return self._glue.initialize(self, self._model, self._start_time)
 
     def do_step(self, current_time, step_size):
         return self._glue.do_step(self, self._model, current_time, step_size)

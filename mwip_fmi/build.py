@@ -1,7 +1,9 @@
-"""Build every FMU with pythonfmu, bundle the core, validate with fmpy.
+"""Build every FMU with pythonfmu, bundle the core, put in the native runtime, validate with fmpy.
 
 Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped when
-no source changed (a hash stamp beside the FMUs); validation always runs.
+no source changed (a hash stamp beside the FMUs); validation always runs.  The linux64
+binary is this project's runtime (:mod:`mwip_fmi.runtime`), compiled here with the
+system C compiler; without one the FMUs keep pythonfmu's binary, with a warning.
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from . import runtime
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(__file__).resolve().parent
@@ -43,6 +47,7 @@ class FmuInfo(_Checked):
     n_variables: int
     size: int
     problems: list[str]
+    binary: str = ""  # which linux64 binary it carries (runtime.binary_kind)
 
 
 def core_id() -> str:
@@ -62,6 +67,8 @@ def _stamp() -> str:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     h.update(pythonfmu.__version__.encode())
+    # a new runtime, or a compiler that appeared or went away, means a rebuild
+    h.update(f"{runtime.runtime_id()} {runtime.compiler()} {sys.executable}".encode())
     return h.hexdigest()
 
 
@@ -99,17 +106,32 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
             project_files = _stage_core(Path(tmp) / "core")
+            native = runtime.build(Path(tmp) / "runtime")
+            if native.path is None:
+                print(f"mwip-fmi build: warning: the native runtime was not built ({native.note}); the FMUs "
+                      "carry pythonfmu's linux64 binary, which C hosts can load only with libpython preloaded "
+                      "(see `mwip-fmi doctor`)", file=sys.stderr)
+            requires = runtime_requires()
             for kind in SLAVES:
                 script = FMU_SRC / f"mwip_{kind}_fmu.py"
                 built = FmuBuilder.build_FMU(script, dest=Path(tmp) / fmu_path(kind, out).name,
                                              project_files=project_files, canGetAndSetFMUstate=True,
                                              canSerializeFMUstate=True)
                 sys.modules.pop(script.stem, None)
+                if native.path is not None:
+                    runtime.install(Path(built), native.path, SLAVES[kind], runtime.record(SLAVES[kind], requires))
                 # replace atomically: a process using the old FMU never reads a half-written zip
                 shutil.move(str(built), str(fmu_path(kind, out)) + ".part")
                 os.replace(str(fmu_path(kind, out)) + ".part", fmu_path(kind, out))
         stamp_file.write_text(stamp)
     return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
+
+
+def runtime_requires() -> list[str]:
+    """The modules the bundled sources import at module level (what an FMU cannot start without)."""
+    from .doctor import source_imports
+
+    return source_imports(module_level=True)
 
 
 SSP_SRC = ROOT / "ssp"
@@ -177,13 +199,19 @@ def inspect_fmu(kind: str, path: Path) -> FmuInfo:
 
     problems = validate_fmu(str(path))
     md = read_model_description(str(path), validate=False)
-    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems)
+    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems,
+                   runtime.binary_kind(path))
+
+
+def binary_label(kind: str) -> str:
+    """Short name of an FMU's linux64 binary for tables."""
+    return "mwip-fmi runtime" if runtime.is_native(kind) else kind.split(" (")[0]
 
 
 def table(infos: list[FmuInfo]) -> str:
-    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}", binary_label(i.binary),
              "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
-    return _table(("FMU", "FMI", "variables", "size (kB)", "validation"), rows, infos)
+    return _table(("FMU", "FMI", "variables", "size (kB)", "linux64 binary", "validation"), rows, infos)
 
 
 def bundled_core(path: Path) -> str:

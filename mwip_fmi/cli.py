@@ -126,9 +126,10 @@ def main(argv: list[str] | None = None) -> int:
 def hard_exit(code: int) -> None:
     """Leave the process without running shared-library destructors.
 
-    pythonfmu 0.7's library destructor can read freed memory when the process ends
-    (seen under valgrind; "free(): corrupted unsorted chunks"), turning a finished run
-    into a crash report.  Everything is written and flushed before this point.
+    Only for FMUs that carry pythonfmu 0.7's own binary (a build without a C compiler):
+    its library destructor can read freed memory when the process ends (seen under
+    valgrind; "free(): corrupted unsorted chunks"), turning a finished run into a crash
+    report.  The native runtime has no destructor.  Everything is written and flushed first.
     """
     sys.stdout.flush()
     sys.stderr.flush()
@@ -140,7 +141,7 @@ def entry() -> None:
     code = main()
     from .cosim import component
 
-    if component.loaded_in_process:
+    if component.pythonfmu_binary_loaded:
         hard_exit(code)
     sys.exit(code)
 

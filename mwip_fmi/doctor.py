@@ -87,9 +87,14 @@ def default_fmus() -> list[Path]:
     return [p for p in (fmu_path(k) for k in SLAVES) if p.exists()]
 
 
-def _top_imports(source: str) -> set[str]:
+def _top_imports(source: str, module_level: bool = False) -> set[str]:
+    """Top-level package names imported by ``source``; with ``module_level`` only the imports
+    run when the module is imported (not those inside functions, which are optional)."""
     names: set[str] = set()
-    for node in ast.walk(ast.parse(source)):
+    tree = ast.parse(source)
+    nodes = [n for top in tree.body if not isinstance(top, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+             for n in ast.walk(top)] if module_level else ast.walk(tree)
+    for node in nodes:
         if isinstance(node, ast.Import):
             names.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
@@ -140,14 +145,14 @@ def inspect_fmu(path: Path) -> FmuFacts:
     return FmuFacts(path, root.get("generationTool", "?"), platforms, _external(imports, bundled), needs)
 
 
-def source_imports() -> list[str]:
+def source_imports(module_level: bool = False) -> list[str]:
     """Imports of the sources the build bundles (when no built FMU is at hand)."""
     from .build import CORE_FILES, FMU_SRC, PACKAGE
 
     names: set[str] = set()
     files = [PACKAGE / rel for rel in CORE_FILES] + sorted(FMU_SRC.glob("*.py"))
     for f in files:
-        names |= _top_imports(f.read_text(encoding="utf-8"))
+        names |= _top_imports(f.read_text(encoding="utf-8"), module_level)
     bundled = {"pythonfmu", "mwip_fmi"} | {f.stem for f in FMU_SRC.glob("*.py")}
     return _external(names, bundled)
 

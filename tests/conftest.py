@@ -14,12 +14,13 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
-    """End the test process without shared-library destructors once FMUs were loaded:
-    pythonfmu 0.7's destructor can corrupt the heap at exit (see mwip_fmi.cli.hard_exit),
-    which would turn a finished, reported test run into a crash."""
+    """End the test process without shared-library destructors if an FMU with pythonfmu's
+    own binary was loaded (a build without a C compiler): pythonfmu 0.7's destructor can
+    corrupt the heap at exit (see mwip_fmi.cli.hard_exit).  With the native runtime the
+    session ends normally, which also checks that unloading is safe."""
     from mwip_fmi.cosim import component
 
-    if component.loaded_in_process:
+    if component.pythonfmu_binary_loaded:
         from mwip_fmi.cli import hard_exit
 
         hard_exit(_STATUS["code"])

@@ -1,10 +1,10 @@
-"""The FMUs in a C host (chost/mwip_host.c) with what ``mwip-fmi doctor`` prints.
+"""The FMUs in a C host (chost/mwip_host.c), with no Python settings in its environment.
 
-A C program has no Python in it, unlike fmpy: without the doctor's settings it must
-fail with a message pointing to ``mwip-fmi doctor``; with them it must reproduce the
-fmpy master.  The agreement asked for is 1e-9, and it is reachable (here it is exact)
+A C program has no Python in it, unlike fmpy: the FMUs' native runtime loads and starts
+the Python recorded at build time by itself, and the host must reproduce the fmpy
+master.  The agreement asked for is 1e-9, and it is reachable (here it is exact)
 because nothing differs numerically between the two hosts: the same FMU binaries run
-the same bundled Python sources with the same numpy/scipy, the C host makes the same
+the same bundled Python sources with the same numpy, the C host makes the same
 sequence of set/get/doStep calls as the Gauss-Seidel master with the same doubles
 (t_k = t0 + k*h in IEEE double in both, values crossing the FMI API unchanged).
 """
@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "chost" / "mwip_host.c"
 QUIET = {"plant.damping_random": "false", "plant.noise_on": "false", "plant.tau1_on": "false"}
 COLUMNS = ["time", "plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"]
-PY_VARS = ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")
+PY_VARS = ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH", "VIRTUAL_ENV", "MWIP_FMI_PYTHON", "PYTHONMALLOC")
 EXIT_DISCARD, EXIT_PYTHON = 3, 4  # mwip_host's exit codes for a discarded step and a missing Python
 
 
@@ -81,11 +81,13 @@ def folders(built, tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-def _bare_env() -> dict[str, str]:
-    """This process's environment without any Python runtime settings for the host."""
-    env = dict(os.environ)
-    for k in PY_VARS:
-        env.pop(k, None)
+def _bare_env(**extra: str) -> dict[str, str]:
+    """This process's environment without any Python runtime settings for the host, and a
+    PATH without this virtual environment (as a tool started from a desktop has)."""
+    env = {k: v for k, v in os.environ.items() if k not in PY_VARS}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and not Path(p, "activate").exists()) or "/usr/bin:/bin"
+    env.update(extra)
     return env
 
 
@@ -134,18 +136,30 @@ def test_doctor_names_libpython_and_the_packages(doctor_env):
             / "os.py").exists()
 
 
-def test_without_the_doctor_settings_the_host_says_what_to_do(host, folders, tmp_path):
-    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "0.01", out=tmp_path / "x.csv")
+def test_a_missing_python_is_explained(host, folders, tmp_path):
+    """MWIP_FMI_PYTHON names a Python that is not there: fmi2Instantiate fails (no crash) and
+    the log says what was tried; the host adds the doctor hint and its Python exit code."""
+    env = _bare_env(MWIP_FMI_PYTHON=str(tmp_path / "no-such-python"))
+    r = _run_host(host, folders["plant"], folders["smc2"], env, "--stop", "0.01", out=tmp_path / "x.csv")
     assert r.returncode == EXIT_PYTHON, r.stderr
-    assert "undefined symbol" in r.stderr  # the loader's own reason is passed on
-    assert "the Python runtime (libpython) is not loaded in this process" in r.stderr
+    assert "no usable Python was found; tried: (1) MWIP_FMI_PYTHON=" in r.stderr
+    assert "no-such-python: cannot run it" in r.stderr
     assert "Run `mwip-fmi doctor`" in r.stderr
 
 
-def test_c_host_matches_the_fmpy_master_for_20_s(host, built, folders, doctor_env, tmp_path):
+def test_run_free_unload_reload_run_is_identical(host, folders, tmp_path):
+    """As a tool's second simulation: load, instantiate, 2 s, free, dlclose; again; exit 0."""
+    csv = tmp_path / "run.csv"
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "2", "--repeat", "2", out=csv)
+    assert r.returncode == 0, r.stderr
+    first, second = csv.read_text(), Path(f"{csv}.2").read_text()
+    assert first == second and len(first.splitlines()) == 2002
+
+
+def test_c_host_matches_the_fmpy_master_for_20_s(host, built, folders, tmp_path):
     _, ssp = built
     csv = tmp_path / "smc2.csv"
-    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "20", *_sets(QUIET), out=csv)
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "20", *_sets(QUIET), out=csv)
     assert r.returncode == 0, r.stderr
     c = _read_csv(csv)
     ref = cosim.run(ssp, stop=20.0, set=QUIET, progress=False)
@@ -156,11 +170,11 @@ def test_c_host_matches_the_fmpy_master_for_20_s(host, built, folders, doctor_en
     assert abs(c["plant.dth_w"][-1] - 7.0) < 0.05  # and it is the SMC2 run: tracking 7 rad/s
 
 
-def test_seeded_noisy_run_agrees_up_to_the_fall(host, built, folders, doctor_env, tmp_path):
+def test_seeded_noisy_run_agrees_up_to_the_fall(host, built, folders, tmp_path):
     """The paper's disturbances (seed 0): SMC2 falls at ~3.9 s in both hosts, at the same step."""
     _, ssp = built
     csv = tmp_path / "noisy.csv"
-    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "20", out=csv)
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "20", out=csv)
     assert r.returncode == EXIT_DISCARD, r.stderr
     assert "fell" in r.stderr and "fmi2Discard" in r.stderr  # the FMU's own log message is quoted
     c = _read_csv(csv)
@@ -173,22 +187,23 @@ def test_seeded_noisy_run_agrees_up_to_the_fall(host, built, folders, doctor_env
     assert max(diffs.values()) <= 1e-9, diffs
 
 
-def test_fmi_errors_are_reported_with_the_fmu_message(host, folders, doctor_env, tmp_path):
-    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--stop", "0.01", "--set", "plant.m_b=-1",
+def test_fmi_errors_are_reported_with_the_fmu_message(host, folders, tmp_path):
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "0.01", "--set", "plant.m_b=-1",
                   out=tmp_path / "x.csv")
-    assert r.returncode != 0
+    assert r.returncode == 1, r.stderr  # fmi2ExitInitializationMode returned fmi2Error
+    assert "fmi2ExitInitializationMode returned fmi2Error" in r.stderr
     assert "m_b = -1 kg is out of range" in r.stderr and "plant (MwipPlant) says" in r.stderr
-    r = _run_host(host, folders["plant"], folders["smc2"], doctor_env, "--set", "controller.nope=1")
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--set", "controller.nope=1")
     assert r.returncode == 2 and "MwipSMC2 has no variable nope" in r.stderr
 
 
-def test_lqr_from_the_fmu_archive_runs_and_exits_cleanly(host, built, folders, doctor_env, tmp_path):
-    """The .fmu itself (the host unzips it) and a clean exit: pythonfmu 0.7 corrupts the
-    heap in its library destructor at a normal process exit after the LQR FMU ran."""
+def test_lqr_from_the_fmu_archive_runs_and_exits_cleanly(host, built, folders, tmp_path):
+    """The .fmu itself (the host unzips it) and a clean exit after free and dlclose
+    (pythonfmu 0.7's binary corrupted the heap at this point)."""
     fmus, _ = built
     controller = fmus["lqr"] if shutil.which("unzip") else folders["lqr"]
     csv = tmp_path / "lqr.csv"
-    r = _run_host(host, folders["plant"], controller, doctor_env, "--stop", "0.5", out=csv)
+    r = _run_host(host, folders["plant"], controller, _bare_env(), "--stop", "0.5", out=csv)
     assert r.returncode == 0, r.stderr
     assert len(_read_csv(csv)["time"]) == 501
 

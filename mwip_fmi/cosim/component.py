@@ -10,7 +10,9 @@ from typing import Any
 from .errors import CosimError
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-loaded_in_process = False  # set once any FMU binary was loaded (see mwip_fmi.cli.entry)
+# set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
+# is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
+pythonfmu_binary_loaded = False
 
 
 class FmuComponent:
@@ -37,8 +39,10 @@ class FmuComponent:
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
-        global loaded_in_process
-        loaded_in_process = True
+        from .. import runtime
+
+        global pythonfmu_binary_loaded
+        pythonfmu_binary_loaded |= not runtime.is_native(runtime.binary_kind(self.path))
         self.unzipdir = extract(str(self.path))
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)

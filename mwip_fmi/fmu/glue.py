@@ -59,8 +59,9 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
 # (fmi2Discard); an instance that failed to initialise refuses every step.
 
 
-def initialize(slave: Any, model: Model, start_time: float) -> None:
-    """exitInitializationMode: validate parameters and build the core objects."""
+def initialize(slave: Any, model: Model, start_time: float) -> Fmi2Status | None:
+    """exitInitializationMode: validate parameters and build the core objects; Fmi2Status.error
+    (after logging why) when that fails."""
     try:
         model.initialize(start_time)
         model.invalid = ""
@@ -70,6 +71,8 @@ def initialize(slave: Any, model: Model, start_time: float) -> None:
         model.invalid = f"initialization failed: {type(e).__name__}: {e}"
     if model.invalid:
         slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        return Fmi2Status.error
+    return None
 
 
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:

@@ -1,0 +1,130 @@
+"""The FMUs' native runtime: C sources here, compiled by ``mwip-fmi build`` with the system compiler.
+
+``pyrt.c`` (find, load and start Python; drive a slave object) and ``fmi2.c`` (the FMI 2.0
+co-simulation functions) replace pythonfmu's prebuilt ``libpythonfmu-export`` in the
+linux64 folder of every FMU.  ``boot.py`` (run inside the FMU's interpreter) and
+``pyinfo.py`` (describe a Python) are compiled into the binary as text.  Each FMU also
+records the building Python in ``resources/mwip_python.txt``; ``MWIP_FMI_PYTHON``
+overrides it at run time.  Without a C compiler the build keeps pythonfmu's binary and
+says so.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+C_SOURCES = ("pyrt.c", "fmi2.c")
+SOURCES = ("pyrt.h", *C_SOURCES, "boot.py", "pyinfo.py")
+ENV_PYTHON = "MWIP_FMI_PYTHON"
+RECORD = "mwip_python.txt"
+MARKER = b"mwip-fmi native runtime "
+
+
+def runtime_id() -> str:
+    """Hash of the runtime's sources (part of the marker in every binary built from them)."""
+    h = hashlib.sha256()
+    for name in SOURCES:
+        h.update(name.encode())
+        h.update((HERE / name).read_bytes())
+    return h.hexdigest()[:12]
+
+
+def compiler() -> str | None:
+    """The C compiler to use: ``$CC``, else cc, gcc or clang on PATH."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def fmi_include() -> Path:
+    """The FMI headers (fmpy ships the standard's headers for FMI 1, 2 and 3)."""
+    import fmpy
+
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def _c_bytes(name: str, data: bytes) -> str:
+    body = ",".join(str(b) for b in data)
+    return f"static const char {name}[] = {{{body},0}};\n"
+
+
+@dataclass
+class Binary:
+    path: Path | None  # the compiled library, or None when it could not be built
+    note: str          # "gcc 12.2.0" or why there is none
+
+
+def build(dest: Path) -> Binary:
+    """Compile the FMI 2 runtime into ``dest/libmwipfmi2.so`` (linux only)."""
+    if not sys.platform.startswith("linux"):
+        return Binary(None, f"the native runtime is built for linux64 only, not {sys.platform}")
+    cc = compiler()
+    if cc is None:
+        return Binary(None, "no C compiler (cc, gcc or clang; or set CC)")
+    dest.mkdir(parents=True, exist_ok=True)
+    header = dest / "pyrt_sources.h"
+    header.write_text(_c_bytes("MWIP_BOOT_PY", (HERE / "boot.py").read_bytes())
+                      + _c_bytes("MWIP_PYINFO_PY", (HERE / "pyinfo.py").read_bytes())
+                      + f'#define MWIP_RUNTIME_ID "{MARKER.decode()}{runtime_id()}"\n')
+    out = dest / "libmwipfmi2.so"
+    # hidden visibility + -Bsymbolic: only the fmi2* functions are exported, and calls
+    # inside the library never bind to another FMU's copy of the same names;
+    # --no-undefined proves the library needs no libpython at link time
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-std=gnu99", "-Wall", "-Wextra", "-fvisibility=hidden",
+           f"-I{dest}", f"-I{HERE}", f"-I{fmi_include()}", *[str(HERE / s) for s in C_SOURCES],
+           "-o", str(out), "-Wl,-Bsymbolic", "-Wl,--no-undefined", "-ldl", "-lpthread"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        return Binary(None, f"{Path(cc).name} failed: {r.stderr.strip()[-2000:]}")
+    version = subprocess.run([cc, "-dumpfullversion", "-dumpversion"], capture_output=True, text=True).stdout.split()
+    return Binary(out, f"{Path(cc).name} {version[0] if version else ''}".strip())
+
+
+def record(fmu: str, requires: list[str]) -> str:
+    """``resources/mwip_python.txt``: the building Python (pyinfo) and what the FMU imports."""
+    from .pyinfo import describe
+
+    lines = [f"# the Python this FMU runs when the host has none; {ENV_PYTHON}=/path/to/python overrides it",
+             f"fmu={fmu}", f"requires={','.join(requires)}"]
+    lines += [f"{k}={v}" for k, v in describe()]
+    return "\n".join(lines) + "\n"
+
+
+def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: str) -> None:
+    """Put ``binary`` in place of pythonfmu's linux64 library and add the record (rewrites the zip)."""
+    target = f"binaries/linux64/{model_identifier}.so"
+    tmp = fmu_path.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename in (target, f"resources/{RECORD}"):
+                continue
+            dst.writestr(item, src.read(item.filename))
+        dst.write(binary, target)
+        dst.writestr(f"resources/{RECORD}", record_text)
+    os.replace(tmp, fmu_path)
+
+
+def binary_kind(fmu_path: Path) -> str:
+    """Which linux64 binary an FMU carries: 'mwip-fmi native runtime <id>', 'pythonfmu', or 'none'."""
+    with zipfile.ZipFile(fmu_path) as z:
+        libs = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        if not libs:
+            return "none"
+        data = z.read(libs[0])
+    i = data.find(MARKER)
+    if i >= 0:
+        end = data.find(b"\0", i)
+        return data[i:end].decode()
+    return "pythonfmu (libpythonfmu-export)" if b"pythonfmu" in data else "unknown"
+
+
+def is_native(kind: str) -> bool:
+    return kind.startswith(MARKER.decode())

@@ -1,0 +1,96 @@
+"""Python side of the FMUs' native runtime: executed by ``pyrt.c`` inside the FMU's interpreter.
+
+Standard library only, and no import of this project: it runs in whatever Python the
+host has (fmpy's, or the one the runtime started) before the FMU's own sources are on
+``sys.path``.  The C side compiles this text once per loaded library into a fresh
+namespace (never a module in ``sys.modules``), so two FMU binaries from different
+builds never share it, and it calls only the functions below.
+
+It does what pythonfmu's C++ loader does (resources on ``sys.path``, import the module
+named in ``slavemodule.txt``, find the ``Fmi2Slave`` subclass, instantiate it), plus the
+checks that make a failure explainable: the modules the FMU needs are imported first,
+and a missing one is named together with the Python that was used.
+"""
+import os
+import re
+import sys
+import traceback
+
+_CLASS_RE = re.compile(r"^class (\w+)\(\s*(\w+)\s*\)\s*:", re.MULTILINE)
+
+
+def add_site_dirs(dirs):
+    """Make an interpreter the runtime started see the recorded environment's packages."""
+    import site
+
+    for d in dirs:
+        if os.path.isdir(d) and d not in sys.path:
+            site.addsitedir(d)
+
+
+def python_description(library):
+    """'Python 3.11.7 (/usr/bin/python3, library /usr/lib/.../libpython3.11.so.1.0)'."""
+    version = sys.version.split()[0]
+    where = sys.executable or "no executable"
+    return f"Python {version} ({where}, library {library})"
+
+
+def check_modules(names, fmu, library, hint):
+    """Import every module the FMU needs; a missing one raises ImportError naming it and the Python."""
+    for name in names:
+        try:
+            __import__(name)
+        except Exception as e:  # a broken install may raise anything, not only ImportError
+            raise ImportError(f"{fmu} needs the Python module '{name}', which {python_description(library)} "
+                              f"cannot import ({type(e).__name__}: {e}). {hint}") from None
+
+
+def _slave_class(module, path, base_name, base_module):
+    """The slave class: declared as ``class X(Fmi2Slave):`` (pythonfmu's own rule), else the
+    most derived concrete subclass of ``base_module.base_name`` defined in the module."""
+    import inspect
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError:
+        text = ""
+    for name, parent in _CLASS_RE.findall(text):
+        if parent == base_name and inspect.isclass(getattr(module, name, None)):
+            return getattr(module, name)
+    base = getattr(sys.modules.get(base_module), base_name, None)
+    candidates = [k for k in vars(module).values() if inspect.isclass(k) and base is not None
+                  and issubclass(k, base) and k.__module__ == module.__name__ and not inspect.isabstract(k)]
+    if not candidates:
+        raise TypeError(f"{path} defines no {base_name} subclass")
+    return max(candidates, key=lambda k: len(k.__mro__))
+
+
+def instantiate(resources, instance_name, visible, base_name="Fmi2Slave", base_module="pythonfmu"):
+    """Import the slave module bundled in ``resources`` and create one slave object."""
+    import importlib
+
+    if resources not in sys.path:
+        sys.path.insert(0, resources)
+    with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
+        module_name = f.readline().strip()
+    module = importlib.import_module(module_name)
+    klass = _slave_class(module, os.path.join(resources, module_name + ".py"), base_name, base_module)
+    return klass(instance_name=instance_name, resources=resources, visible=bool(visible))
+
+
+def describe_error(exc_type, exc, tb):
+    """One text for the host's log: the exception, then the innermost frames."""
+    lines = traceback.format_exception_only(exc_type, exc)
+    text = "".join(lines).strip()
+    frames = traceback.extract_tb(tb)[-3:] if tb is not None else []
+    if frames and not issubclass(exc_type, ImportError):
+        text += "\n" + "".join(traceback.format_list(frames)).rstrip()
+    return text
+
+
+def drain(queue):
+    """The slave's queued log messages as (status, category, text) tuples; empties the queue."""
+    out = [(int(m.status), str(m.category or ""), str(m.msg)) for m in queue]
+    del queue[:]
+    return out
