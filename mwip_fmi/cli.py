@@ -34,11 +34,13 @@ def _build(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from .cosim import read_system, run
-    from .output import write_run
+    from .output import check_out_dir, write_run
 
+    check_out_dir(args.out, create=False)  # before the run, so no result is lost to an unwritable folder
     system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
     result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
-                 set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None)
+                 set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None,
+                 record_every=args.record_every)
     paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
     ref = result.settings
     print(f"{Path(args.ssp).name}: {result.summary()}")
@@ -51,6 +53,8 @@ def _run(args: argparse.Namespace) -> int:
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
+    if result.status == "interrupted":
+        return 130  # the shell's code for SIGINT
     return 0 if result.ok else 2
 
 
@@ -58,13 +62,13 @@ def _info(args: argparse.Namespace) -> int:
     from .cosim import read_system
     from .cosim.info import describe
 
-    print(describe(read_system(args.ssp, fmu_dir=args.fmu_dir) if args.fmu_dir else args.ssp))
+    print(describe(read_system(args.ssp, fmu_dir=args.fmu_dir, models_only=True) if args.fmu_dir else args.ssp))
     return 0
 
 
 def _generate(args: argparse.Namespace) -> int:
     from .build import SSP_SRC
-    from .cosim.generate import generate_sources
+    from .systems import generate_sources
 
     for p in generate_sources(Path(args.out) if args.out else SSP_SRC):
         print(p)
@@ -92,6 +96,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
     r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--record-every", type=int, default=1, metavar="K",
+                   help="keep every K-th communication point (and the last) in the results (default 1)")
     r.add_argument("--fmu-dir", help="where to find the FMUs of an .ssd whose sources are elsewhere "
                    "(e.g. ssp/plant_smc2.ssd with build/fmus)")
     r.set_defaults(func=_run)
@@ -114,12 +120,20 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from .cosim.errors import CosimError, SSPError
+    from .output import OutputError
     from .params import ParameterError
 
     try:
         return args.func(args)
-    except (CosimError, SSPError, ParameterError) as e:
+    except (CosimError, SSPError, ParameterError, OutputError) as e:
         print(f"mwip-fmi {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"mwip-fmi {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(f"mwip-fmi {args.command}: error: out of memory (a run too long for this machine? "
+              "shorten --stop or use a larger --step)", file=sys.stderr)
         return 1
 
 

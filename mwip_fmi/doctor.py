@@ -82,9 +82,9 @@ class Report:
 
 def default_fmus() -> list[Path]:
     """The FMUs ``mwip-fmi build`` makes, when they exist."""
-    from .build import SLAVES, fmu_path
+    from .build import fmu_path, slaves
 
-    return [p for p in (fmu_path(k) for k in SLAVES) if p.exists()]
+    return [p for p in (fmu_path(k) for k in slaves()) if p.exists()]
 
 
 def _top_imports(source: str, module_level: bool = False) -> set[str]:
@@ -147,10 +147,10 @@ def inspect_fmu(path: Path) -> FmuFacts:
 
 def source_imports(module_level: bool = False) -> list[str]:
     """Imports of the sources the build bundles (when no built FMU is at hand)."""
-    from .build import CORE_FILES, FMU_SRC, PACKAGE
+    from .build import FMU_SRC, PACKAGE, core_files
 
     names: set[str] = set()
-    files = [PACKAGE / rel for rel in CORE_FILES] + sorted(FMU_SRC.glob("*.py"))
+    files = [PACKAGE / rel for rel in core_files()] + sorted(FMU_SRC.glob("*.py"))
     for f in files:
         names |= _top_imports(f.read_text(encoding="utf-8"), module_level)
     bundled = {"pythonfmu", "mwip_fmi"} | {f.stem for f in FMU_SRC.glob("*.py")}

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from mwip_fmi import runtime
-from mwip_fmi.build import SLAVES
+from mwip_fmi.build import slaves
 from test_chost import _bare_env, built  # noqa: F401 - the session's build fixture
 
 HOSTS_DIR = Path(os.environ.get("FMI_HOSTS_DIR", Path.home() / ".cache" / "fmi-hosts")) / "bin"
@@ -38,7 +38,7 @@ def test_every_fmu_carries_the_native_runtime(built):  # noqa: F811
     assert all(runtime.is_native(v) and v.endswith(runtime.runtime_id()) for v in kinds.values()), kinds
 
 
-@pytest.mark.parametrize("kind", list(SLAVES))
+@pytest.mark.parametrize("kind", list(slaves()))
 def test_compliance_checker_cosimulation_5_s(built, kind, tmp_path):  # noqa: F811
     """fmuCheck -k cs, 5 s at h = 1 ms: exit 0 and 0 errors (the plant alone falls over at
     0.89 s, which the FMU reports as fmi2Discard: that is the FMU's answer, not an error)."""

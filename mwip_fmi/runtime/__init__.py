@@ -104,9 +104,10 @@ def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: st
     tmp = fmu_path.with_suffix(".tmp")
     with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
-            if item.filename in (target, f"resources/{RECORD}"):
+            name = item.filename
+            if (name.startswith("binaries/linux64/") and name.endswith(".so")) or name == f"resources/{RECORD}":
                 continue
-            dst.writestr(item, src.read(item.filename))
+            dst.writestr(item, src.read(name))
         dst.write(binary, target)
         dst.writestr(f"resources/{RECORD}", record_text)
     os.replace(tmp, fmu_path)
