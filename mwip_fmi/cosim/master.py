@@ -533,7 +533,8 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
             if code > 1:
                 if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
                     comp.fatal, comp._alive = True, False
-                status, message = _stopped(plan, name, comp.step_failure(n_log, code), t, t + h)
+                status, message = _stopped(plan, name, comp.step_failure(n_log, code), t,
+                                           t0 + (k + 1) * h)  # not t + h: no accumulated sums
                 rec.add(row)
                 break
         if status != "completed":
