@@ -257,15 +257,17 @@ def test_hostile_corpus_exits_1_naming_the_element(tmp_path):
             bad.append(f"{key}: exit {rc}: {err.strip()[-600:]}")
     assert not bad, "\n".join(bad)
     assert not (tmp_path / "out").exists()  # nothing written: every case fails before writing
-    assert list(tmpdir.iterdir()) == [] and list(work.iterdir()) == []  # nothing left or planted
+    # nothing left or planted (but the native runtime's start lock, see mwip_fmi/runtime/pyrt.c)
+    assert [p for p in tmpdir.iterdir() if not p.name.startswith("mwip-fmi-python-start")] == []
+    assert list(work.iterdir()) == []
     assert not (tmp_path / "evil.txt").exists() and not (tmp_path / "corpus" / "evil.txt").exists()
 
 
 def test_total_size_limit_is_checked_before_extracting(tmp_path, monkeypatch):
     from mwip_fmi.cosim import archive
 
-    monkeypatch.setattr(archive, "MAX_TOTAL_BYTES", 2**20)  # the real limit (512 MiB) is too big to build here
-    with pytest.raises(SSPError, match=r"members add up to more than 1048576 bytes uncompressed"):
+    monkeypatch.setattr(archive, "MAX_TOTAL_BYTES", 2**16)  # the real limit (512 MiB) is too big to build here
+    with pytest.raises(SSPError, match=r"members add up to more than 65536 bytes uncompressed"):
         read_system(ssp_path("plant_smc2"))
 
 
