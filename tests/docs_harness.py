@@ -64,7 +64,7 @@ class Command:
     text: str = ""
 
 
-_REDIRECT = re.compile(r"(?<!\S)(?:\d?>>?|&>|<)(?:&\d|\s*[^\s;&|]+)")
+_REDIRECT = re.compile(r"(?<!\S)(?:(?:\d?>>?|&>)(?:&\d|\s*[^\s;&|]+)|<\s+[^\s;&|]+)")  # not `<placeholder>`
 _BRACKETS = re.compile(r"(?:(?<=\s)|^)\[([^\[\]\"']*)\]")
 
 
