@@ -1,18 +1,12 @@
-"""Shared base of the mwip-fmi pythonfmu slaves: load the bundled core, delegate to it.
+"""Shared base of the mwip-fmi pythonfmu (FMI 2.0) slaves: load the bundled core, delegate to it.
 
-The core is copied into ``resources/<core id>/`` by ``build_fmu.py``; the id carries a
-hash of its sources, so FMUs built from the same core share one module in a process,
-while FMUs from different builds never run each other's code (pythonfmu #228) nor an
-``mwip_fmi`` package the host may have installed.  This module holds no physics and
-no build-specific code, so sharing it between FMUs in one process is harmless.
+This module holds no physics and no build-specific code (the core is loaded by
+:mod:`mwip_fmu_common`), so sharing it between FMUs in one process is harmless.
 """
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
-
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
+
+from mwip_fmu_common import Delegate, load_core
 
 
 _PINNED = []
@@ -29,20 +23,7 @@ def pin_module_globals(namespace):
     _PINNED.append(namespace)
 
 
-def load_core(resources):
-    """The core package bundled in the FMU's ``resources`` folder."""
-    folder = Path(resources)
-    name = (folder / "mwip_core_id.txt").read_text().strip()
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            name, folder / name / "__init__.py", submodule_search_locations=[str(folder / name)])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return importlib.import_module(name + ".fmu.glue")
-
-
-class MwipSlave(Fmi2Slave):
+class MwipSlave(Delegate, Fmi2Slave):
     """Forwards every FMI call to the core's ``fmu.glue`` for the FMU ``kind``."""
 
     kind = ""
@@ -59,18 +40,3 @@ class MwipSlave(Fmi2Slave):
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start_time = start_time
-
-    def exit_initialization_mode(self):
-        self._glue.initialize(self, self._model, self._start_time)
-
-    def do_step(self, current_time, step_size):
-        return self._glue.do_step(self, self._model, current_time, step_size)
-
-    def _get_fmu_state(self):
-        return self._glue.get_state(self, self._model)
-
-    def _set_fmu_state(self, state):
-        self._glue.set_state(self, self._model, state)
-
-    def to_xml(self, model_options=dict()):
-        return self._glue.complete_model_description(super().to_xml(model_options), self._model)

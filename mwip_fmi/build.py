@@ -1,10 +1,14 @@
-"""Build every FMU with pythonfmu, bundle the core, validate with fmpy.
+"""Build every FMU with pythonfmu (FMI 2.0) and pythonfmu3 (FMI 3.0), bundle the core,
+validate with fmpy.
 
 Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped when
-no source changed (a hash stamp beside the FMUs); validation always runs.
+no source changed (a hash stamp beside the FMUs); validation always runs.  Both
+versions come from the same core and interface tables; the FMI 3.0 slave scripts are
+generated from the FMI 2.0 ones, so every model in :data:`SLAVES` gets both.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
 import shutil
@@ -23,8 +27,9 @@ DEFAULT_OUT = ROOT / "build"
 CORE_FILES = ("__init__.py", "params.py", "dynamics.py", "equilibria.py", "disturbances.py",
               "plant.py", "controllers/__init__.py", "controllers/base.py", "controllers/smc1.py",
               "controllers/smc2.py", "controllers/lqr.py", "fmu/__init__.py", "fmu/interface.py",
-              "fmu/units.py", "fmu/models.py", "fmu/glue.py")
+              "fmu/units.py", "fmu/models.py", "fmu/glue.py", "fmu/glue3.py")
 SLAVES = {"plant": "MwipPlant", "smc1": "MwipSMC1", "smc2": "MwipSMC2", "lqr": "MwipLQR"}
+FMI_VERSIONS = ("2.0", "3.0")
 
 
 class _Checked:
@@ -56,22 +61,31 @@ def core_id() -> str:
 
 def _stamp() -> str:
     import pythonfmu
+    import pythonfmu3
 
     h = hashlib.sha256(core_id().encode())
     for f in sorted(FMU_SRC.glob("*.py")) + [Path(__file__)]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     h.update(pythonfmu.__version__.encode())
+    h.update(pythonfmu3.__version__.encode())
     return h.hexdigest()
 
 
-def fmu_dir(out: Path = DEFAULT_OUT) -> Path:
-    return Path(out) / "fmus"
+def fmu_dir(out: Path = DEFAULT_OUT, fmi: str = "2.0") -> Path:
+    """The FMI 2.0 FMUs are in ``out/fmus``, the FMI 3.0 ones in ``out/fmus/fmi3``."""
+    _check_version(fmi)
+    return Path(out) / "fmus" if fmi == "2.0" else Path(out) / "fmus" / "fmi3"
 
 
-def fmu_path(kind: str, out: Path = DEFAULT_OUT) -> Path:
-    """Where ``build`` puts the FMU of ``kind`` (plant, smc1, smc2, lqr)."""
-    return fmu_dir(out) / f"{SLAVES[kind]}.fmu"
+def fmu_path(kind: str, out: Path = DEFAULT_OUT, fmi: str = "2.0") -> Path:
+    """Where ``build`` puts the FMI ``fmi`` FMU of ``kind`` (plant, smc1, smc2, lqr)."""
+    return fmu_dir(out, fmi) / f"{SLAVES[kind]}.fmu"
+
+
+def _check_version(fmi: str) -> None:
+    if fmi not in FMI_VERSIONS:
+        raise ValueError(f"FMI version {fmi!r} is not one of {', '.join(FMI_VERSIONS)}")
 
 
 def _stage_core(stage: Path) -> list[Path]:
@@ -82,42 +96,82 @@ def _stage_core(stage: Path) -> list[Path]:
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(PACKAGE / rel, dst)
     (stage / "mwip_core_id.txt").write_text(cid + "\n")
-    return [stage / cid, stage / "mwip_core_id.txt", FMU_SRC / "mwip_fmu_base.py"]
+    return [stage / cid, stage / "mwip_core_id.txt", FMU_SRC / "mwip_fmu_common.py"]
+
+
+def fmi3_script(kind: str, folder: Path) -> Path:
+    """Write the pythonfmu3 slave script of ``kind`` into ``folder``: the class name and
+    description of the FMI 2.0 slave in ``fmu_src/``, over the FMI 3.0 base."""
+    script = FMU_SRC / f"mwip_{kind}_fmu.py"
+    tree = ast.parse(script.read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == SLAVES[kind])
+    description = next(ast.literal_eval(a.value) for a in cls.body if isinstance(a, ast.Assign)
+                       and any(getattr(t, "id", "") == "description" for t in a.targets))
+    path = Path(folder) / f"mwip_{kind}_fmu3.py"
+    path.write_text(
+        f'"""pythonfmu3 slave (written by mwip_fmi.build from {script.name}): {description}"""\n'
+        "# pythonfmu3 finds the slave class by a regex on the name of its base class,\n"
+        "# so the shared base is imported as Fmi3Slave.\n"
+        "from mwip_fmu3_base import MwipSlave3 as Fmi3Slave\n\n\n"
+        f"class {cls.name}(Fmi3Slave):\n    kind = {kind!r}\n    description = {description!r}\n")
+    return path
+
+
+def _build_one(fmi: str, kind: str, stage: Path, project_files: list[Path], out: Path) -> None:
+    if fmi == "2.0":
+        from pythonfmu.builder import FmuBuilder
+
+        script = FMU_SRC / f"mwip_{kind}_fmu.py"
+        files, flags = [*project_files, FMU_SRC / "mwip_fmu_base.py"], dict(
+            canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+    else:
+        from pythonfmu3.builder import FmuBuilder
+
+        script = fmi3_script(kind, stage)
+        files, flags = [*project_files, FMU_SRC / "mwip_fmu3_base.py"], dict(
+            canGetAndSetFMUState=True, canSerializeFMUState=True,
+            canHandleVariableCommunicationStepSize=True)
+    target = fmu_path(kind, out, fmi)
+    built = FmuBuilder.build_FMU(script, dest=stage / fmi / target.name, project_files=files, **flags)
+    # the builder imported the slave, its base and the core from a folder that is gone now
+    cid = core_id()
+    for name in [m for m in sys.modules if m == cid or m.startswith(cid + ".")]:
+        del sys.modules[name]
+    for name in (script.stem, "mwip_fmu_base", "mwip_fmu3_base", "mwip_fmu_common"):
+        sys.modules.pop(name, None)
+    # replace atomically: a process using the old FMU never reads a half-written zip
+    shutil.move(str(built), str(target) + ".part")
+    os.replace(str(target) + ".part", target)
 
 
 def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
-    """Build (if needed) and validate all FMUs into ``out/fmus``."""
-    from pythonfmu.builder import FmuBuilder
-
-    dest = fmu_dir(out)
-    dest.mkdir(parents=True, exist_ok=True)
-    stamp_file = dest / ".stamp"
+    """Build (if needed) and validate all FMUs: FMI 2.0 into ``out/fmus``, FMI 3.0 into
+    ``out/fmus/fmi3``; the FMI 2.0 ones first."""
+    for fmi in FMI_VERSIONS:
+        fmu_dir(out, fmi).mkdir(parents=True, exist_ok=True)
+    stamp_file = fmu_dir(out) / ".stamp"
     stamp = _stamp()
+    targets = [(fmi, kind) for fmi in FMI_VERSIONS for kind in SLAVES]
     fresh = (not force and stamp_file.exists() and stamp_file.read_text() == stamp
-             and all(fmu_path(k, out).exists() for k in SLAVES))
+             and all(fmu_path(k, out, fmi).exists() for fmi, k in targets))
     if not fresh:
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
             project_files = _stage_core(Path(tmp) / "core")
-            for kind in SLAVES:
-                script = FMU_SRC / f"mwip_{kind}_fmu.py"
-                built = FmuBuilder.build_FMU(script, dest=Path(tmp) / fmu_path(kind, out).name,
-                                             project_files=project_files, canGetAndSetFMUstate=True,
-                                             canSerializeFMUstate=True)
-                sys.modules.pop(script.stem, None)
-                # replace atomically: a process using the old FMU never reads a half-written zip
-                shutil.move(str(built), str(fmu_path(kind, out)) + ".part")
-                os.replace(str(fmu_path(kind, out)) + ".part", fmu_path(kind, out))
+            for fmi, kind in targets:
+                _build_one(fmi, kind, Path(tmp), project_files, out)
         stamp_file.write_text(stamp)
-    return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
+    return [inspect_fmu(kind, fmu_path(kind, out, fmi)) for fmi, kind in targets]
 
 
 SSP_SRC = ROOT / "ssp"
 
 
-def ssp_path(system: str, out: Path = DEFAULT_OUT) -> Path:
-    """Where ``build`` puts the SSP archive of ``system`` (plant_smc1, plant_smc2, plant_lqr)."""
-    return Path(out) / "ssp" / f"{system}.ssp"
+def ssp_path(system: str, out: Path = DEFAULT_OUT, fmi: str = "2.0") -> Path:
+    """Where ``build`` puts the SSP archive of ``system`` (plant_smc1, plant_smc2, plant_lqr)
+    with the FMI ``fmi`` FMUs: ``<system>.ssp`` for FMI 2.0, ``<system>_fmi3.ssp`` for 3.0."""
+    _check_version(fmi)
+    return Path(out) / "ssp" / (f"{system}.ssp" if fmi == "2.0" else f"{system}_fmi3.ssp")
 
 
 @dataclass
@@ -127,10 +181,13 @@ class SspInfo(_Checked):
     n_connections: int
     size: int
     problems: list[str]
+    fmi_version: str = "2.0"
 
 
 def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
-    """Regenerate ``ssp/`` from the core, pack each system with the FMUs, validate it."""
+    """Regenerate ``ssp/`` from the core, pack each system with the FMUs of each FMI
+    version (the same SSD: SSP 1.0 connectors are typed Real for FMI 3.0 Float64 too),
+    validate it."""
     from fmpy.ssp.ssd import read_ssd
 
     from .cosim.errors import SSPError
@@ -139,26 +196,28 @@ def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
 
     generate_sources(SSP_SRC)
     infos = []
-    for system in SYSTEMS:
-        path = ssp_path(system, out)
-        problems: list[str] = []
-        n_comp = n_conn = 0
-        try:
-            pack(SSP_SRC / f"{system}.ssd", fmu_dir(out), path)
-            read_ssd(str(path), validate=True)  # fmpy's own schema check
-            desc = read_system(path)
-            n_comp, n_conn = len(desc.components), len(desc.connections)
-            desc.workdir.cleanup()
-        except (SSPError, Exception) as e:  # report every problem in the table, never half-silently
-            problems.append(str(e))
-        infos.append(SspInfo(path, n_comp, n_conn, path.stat().st_size if path.exists() else 0, problems))
+    for fmi in FMI_VERSIONS:
+        for system in SYSTEMS:
+            path = ssp_path(system, out, fmi)
+            problems: list[str] = []
+            n_comp = n_conn = 0
+            try:
+                pack(SSP_SRC / f"{system}.ssd", fmu_dir(out, fmi), path)
+                read_ssd(str(path), validate=True)  # fmpy's own schema check
+                desc = read_system(path)
+                n_comp, n_conn = len(desc.components), len(desc.connections)
+                desc.workdir.cleanup()
+            except (SSPError, Exception) as e:  # report every problem in the table, never half-silently
+                problems.append(str(e))
+            infos.append(SspInfo(path, n_comp, n_conn, path.stat().st_size if path.exists() else 0, problems,
+                                 fmi))
     return infos
 
 
 def ssp_table(infos: list[SspInfo]) -> str:
-    rows = [(i.path.name, str(i.n_components), str(i.n_connections), f"{i.size / 1024:.0f}",
+    rows = [(i.path.name, i.fmi_version, str(i.n_components), str(i.n_connections), f"{i.size / 1024:.0f}",
              "OK (schema + consistency)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
-    return _table(("SSP", "components", "connections", "size (kB)", "validation"), rows, infos)
+    return _table(("SSP", "FMI", "components", "connections", "size (kB)", "validation"), rows, infos)
 
 
 def _table(header: tuple[str, ...], rows: list[tuple[str, ...]], infos: list) -> str:
@@ -181,7 +240,7 @@ def inspect_fmu(kind: str, path: Path) -> FmuInfo:
 
 
 def table(infos: list[FmuInfo]) -> str:
-    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+    rows = [(str(Path(i.path.parent.name if i.fmi_version != "2.0" else "") / i.path.name), i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
              "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
     return _table(("FMU", "FMI", "variables", "size (kB)", "validation"), rows, infos)
 

@@ -290,10 +290,17 @@ for k in range(1000):
 print(json.dumps({"rows": out}))
 """
 
+# the same loop over the FMI 3.0 FMUs (pythonfmu3 embeds itself, like pythonfmu)
+FRESH_HOST3 = (FRESH_HOST.replace("from fmpy.fmi2 import FMU2Slave", "from fmpy.fmi3 import FMU3Slave")
+               .replace("FMU2Slave(", "FMU3Slave(").replace("f.instantiate(); f.setupExperiment(startTime=0.0)",
+                                                            "f.instantiate()")
+               .replace("getReal(", "getFloat64(").replace("setReal(", "setFloat64("))
+
 
 @pytest.mark.slow
 def test_fmus_run_in_fresh_venv_without_mwip_fmi(tmp_path):
-    """A new virtual environment with only numpy, scipy and fmpy (from the package index)."""
+    """A new virtual environment with only numpy, scipy and fmpy (from the package index),
+    for the FMI 2.0 and the FMI 3.0 FMUs."""
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / ("Scripts/python.exe" if sys.platform == "win32" else "bin/python")
@@ -308,6 +315,13 @@ def test_fmus_run_in_fresh_venv_without_mwip_fmi(tmp_path):
     ref = simulate(SMC2(), t_stop=1.0)  # paper disturbances, seed 0: the FMU defaults
     assert max_abs_diff(rows[:, 1], ref["th_b"]) <= 1e-9
     assert max_abs_diff(rows[:, 3], ref["tau"]) <= 1e-9
+    script.write_text(FRESH_HOST3)
+    proc = subprocess.run([str(py), str(script), str(fmu_path("plant", fmi="3.0")),
+                           str(fmu_path("smc2", fmi="3.0"))], capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows3 = np.array(json.loads(proc.stdout.strip().splitlines()[-1])["rows"])
+    assert np.array_equal(rows3, rows)  # FMI 3.0 = FMI 2.0 bit for bit
 
 
 def test_fixed_parameter_change_after_initialization_is_refused():

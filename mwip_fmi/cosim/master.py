@@ -158,7 +158,7 @@ def _check_connectors(desc: SystemDescription, name: str, comp: FmuComponent, sw
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise (CosimError if swapped else SSPError)(
                 f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {comp.path.name}")
-        if conn.type != v.type:
+        if conn.type != comp.types[cname]:
             raise (CosimError if swapped else SSPError)(
                 f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {comp.path.name}")
 

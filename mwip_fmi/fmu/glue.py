@@ -2,7 +2,9 @@
 
 Also completes pythonfmu's modelDescription: units, UnitDefinitions, min/max and a
 full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfmu
-0.7 does not write.
+0.7 does not write.  The life-cycle functions (``initialize``, ``do_step``, state) do
+not depend on the FMI version; :mod:`glue3` reuses them for the FMI 3.0 slaves, so
+pythonfmu is imported only inside :func:`bind`.
 """
 from __future__ import annotations
 
@@ -10,28 +12,46 @@ import math
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
+from enum import IntEnum
 
 from ..params import ParameterError
 from .models import MODELS, Model, StepRejected
 from .units import base_units
 
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CONTROLLER_OUTPUTS = ("tau", "s", "e")
+
+
+class Status(IntEnum):
+    """FMI status codes (the same numbers and names in FMI 2.0 and 3.0); pythonfmu's and
+    pythonfmu3's ``log`` read only ``int(status)`` and ``status.name``."""
+
+    ok = 0
+    warning = 1
+    discard = 2
+    error = 3
+    fatal = 4
 
 
 def bind(slave: Any, kind: str) -> Model:
     """Create the model for ``kind`` and register all its variables on ``slave``."""
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+
+    types = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
     model = MODELS[kind]()
-    controller = kind != "plant"
+    for var, getter, setter in accessors(slave, model):
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
+                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
+        slave.register_variable(types[var.kind](var.name, **kwargs), nested=False)
+    return model
+
+
+def accessors(slave: Any, model: Model):
+    """(variable, getter, setter or None) for every variable of ``model``, in order."""
+    controller = model.kind != "plant"
     for var in model.vars:
         getter = _getter(model, var.name, controller and var.name in _CONTROLLER_OUTPUTS)
         setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
-        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
-                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
-        slave.register_variable(_TYPES[var.kind](var.name, **kwargs), nested=False)
-    return model
+        yield var, getter, setter
 
 
 def _getter(model: Model, name: str, computed: bool):
@@ -47,7 +67,7 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
             # fixed parameters shape the core objects built at initialisation: a later change
             # would be silently ignored, so it is refused with a message instead
             slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; "
-                      f"{value!r} ignored (it stays {model.values[name]!r})", Fmi2Status.error)
+                      f"{value!r} ignored (it stays {model.values[name]!r})", Status.error)
             return
         model.values[name] = value
     return set_value
@@ -69,22 +89,22 @@ def initialize(slave: Any, model: Model, start_time: float) -> None:
     except Exception as e:  # noqa: BLE001 - see the note above
         model.invalid = f"initialization failed: {type(e).__name__}: {e}"
     if model.invalid:
-        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
 
 
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
     """doStep: True on success; on a rejected step, log why and return False (fmi2Discard)."""
     if model.invalid:
-        slave.log(f"{slave.instance_name}: step refused, {model.invalid}", Fmi2Status.discard)
+        slave.log(f"{slave.instance_name}: step refused, {model.invalid}", Status.discard)
         return False
     try:
         model.step(t, h)
     except StepRejected as e:
-        slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Fmi2Status.discard)
+        slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Status.discard)
         return False
     except Exception as e:  # noqa: BLE001 - see the note above
         model.invalid = f"internal error at t = {t:.9g} s: {type(e).__name__}: {e}"
-        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
         return False
     return True
 
@@ -94,13 +114,13 @@ def get_state(slave: Any, model: Model) -> dict[str, Any]:
 
 
 def set_state(slave: Any, model: Model, state: dict[str, Any]) -> None:
-    """fmi2SetFMUstate: a state that does not fit this FMU leaves it refusing steps."""
+    """Set FMU state: a state that does not fit this FMU leaves it refusing steps."""
     try:
         model.set_state(state["model"])
         model.invalid = state["invalid"]
     except Exception as e:  # noqa: BLE001 - see the note above
-        model.invalid = f"fmi2SetFMUstate got a state this FMU cannot use: {type(e).__name__}: {e}"
-        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
+        model.invalid = f"setting the FMU state failed, the state does not fit this FMU: {type(e).__name__}: {e}"
+        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
 
 
 def complete_model_description(root: Element, model: Model) -> Element:

@@ -13,6 +13,10 @@ from ..params import (NOMINAL, SPECS, DisturbanceParams, InitialState, LQRParams
                       SMC1Params, SMC2Params)
 
 
+DEFAULT_EXPERIMENT = (0.0, 20.0, 1e-3)
+"""start time, stop time and communication step (s) of the FMUs' DefaultExperiment."""
+
+
 @dataclass(frozen=True)
 class Var:
     """One FMU variable: FMI attributes plus the unit and range from the specs."""

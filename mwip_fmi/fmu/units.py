@@ -4,6 +4,8 @@ FMI 2.0 UnitDefinitions give each unit as exponents of kg, m, s, A, K, mol, cd, 
 """
 from __future__ import annotations
 
+import math
+
 _N_M = {"kg": 1, "m": 2, "s": -2}
 
 BASE_UNITS: dict[str, dict[str, int]] = {
@@ -35,3 +37,10 @@ def base_units(unit: str) -> dict[str, int]:
         return BASE_UNITS[unit]
     except KeyError:
         raise KeyError(f"unit {unit!r} has no base-unit definition in mwip_fmi.fmu.units") from None
+
+
+DISPLAY_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("deg", 180.0 / math.pi),
+    "rad/s": ("deg/s", 180.0 / math.pi),
+}
+"""FMI 3.0 display unit of a unit: (name, factor), display value = factor * value."""

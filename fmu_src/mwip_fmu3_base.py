@@ -1,0 +1,26 @@
+"""Shared base of the mwip-fmi pythonfmu3 (FMI 3.0) slaves: load the bundled core, delegate to it.
+
+The FMI 3.0 twin of :mod:`mwip_fmu_base`: the same core, models and interface tables,
+bound by the core's ``fmu.glue3``.  The build writes one slave script per FMU
+(``mwip_<kind>_fmu3.py``, a subclass naming its ``kind``), so every model the build
+iterates gets an FMI 3.0 variant.  No physics and no build-specific code here.
+"""
+from pythonfmu3 import Fmi3Slave
+
+from mwip_fmu_common import Delegate, load_core
+
+
+class MwipSlave3(Delegate, Fmi3Slave):
+    """Forwards every FMI call to the core's ``fmu.glue3`` for the FMU ``kind``."""
+
+    kind = ""
+    description = ""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        # Fmi3SlaveBase.__init__ resets these to None, so they are set per instance
+        self.author, self.license, self.version = "mwip-fmi", "MIT", "0.1.0"
+        self.description = type(self).description
+        self._glue = load_core(self.resources, "glue3")
+        self._model = self._glue.bind(self, self.kind)
+        self._start_time = 0.0  # pythonfmu3 0.3.4 does not pass it on: see glue3.do_step

@@ -1,0 +1,252 @@
+"""The FMI 3.0 FMUs: standards-clean, the FMI 2.0 interface, the same numbers, mixed systems."""
+import math
+import os
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+from helpers import QUIET, ensure_built, fmu_path, ssp_path
+from mwip_fmi.build import SLAVES, bundled_core, core_id
+from mwip_fmi.controllers import LQR, SMC1, SMC2
+from mwip_fmi.cosim import CosimError, run
+from mwip_fmi.cosim.component import FmuComponent
+from mwip_fmi.cosim.info import describe
+from mwip_fmi.fmu.glue3 import TYPES
+from mwip_fmi.params import DisturbanceParams
+from mwip_fmi.reference import simulate
+
+KINDS = list(SLAVES)
+CONTROLLERS = {"smc1": SMC1, "smc2": SMC2, "lqr": LQR}
+# Table III with the tau1 pulse moved into the short runs, so every disturbance acts
+DISTURBED = {"plant.tau1_t_on": "0.5", "plant.tau1_t_off": "0.7", "plant.seed": "11"}
+FMUSIM = Path(os.environ.get("HOME", "~")).expanduser() / ".cache" / "fmi-hosts" / "bin" / "fmusim"
+
+
+def fmu3(kind: str) -> Path:
+    return fmu_path(kind, fmi="3.0")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built():
+    ensure_built()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fmi3_fmu_validates_with_zero_problems(kind):
+    assert validate_fmu(str(fmu3(kind))) == []
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fmi3_interface_equals_fmi2(kind):
+    """Same names, value references, causalities, variabilities, descriptions, units,
+    start values (as doubles), ranges, dependencies and default experiment."""
+    md2, md3 = (read_model_description(str(p)) for p in (fmu_path(kind), fmu3(kind)))
+    assert (md2.fmiVersion, md3.fmiVersion) == ("2.0", "3.0")
+    assert (md3.modelName, md3.description, md3.author, md3.version) == \
+        (md2.modelName, md2.description, md2.author, md2.version)
+    cs = md3.coSimulation
+    assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate and cs.canHandleVariableCommunicationStepSize
+    e2, e3 = md2.defaultExperiment, md3.defaultExperiment
+    for attr in ("startTime", "stopTime", "stepSize"):
+        assert float(getattr(e3, attr)) == float(getattr(e2, attr)), attr
+    time = [v for v in md3.modelVariables if v.causality == "independent"]
+    assert [(v.name, v.unit) for v in time] == [("time", "s")]  # FMI 3.0 requires one
+    v2 = {v.name: v for v in md2.modelVariables}
+    v3 = {v.name: v for v in md3.modelVariables if v.causality != "independent"}
+    assert list(v3) == list(v2)
+    display = {u.name: [d.name for d in u.displayUnits] for u in md3.unitDefinitions}
+    for name, a in v2.items():
+        b = v3[name]
+        assert b.type == TYPES[a.type], name
+        for attr in ("valueReference", "causality", "variability", "initial", "description", "unit"):
+            assert getattr(b, attr) == getattr(a, attr), (name, attr)
+        for attr in ("start", "min", "max"):
+            x, y = getattr(a, attr), getattr(b, attr)
+            assert (x is None) == (y is None), (name, attr)
+            if x is not None and a.type != "Boolean":
+                assert float(y) == float(x), (name, attr)
+            elif x is not None:
+                assert y == x, (name, attr)
+        if a.unit in ("rad", "rad/s"):  # angles are shown in degrees
+            assert b.displayUnit == {"rad": "deg", "rad/s": "deg/s"}[a.unit] and b.displayUnit in display[a.unit]
+    deps = [(u.variable.name, [d.name for d in u.dependencies]) for u in md2.outputs]
+    assert [(u.variable.name, [d.name for d in u.dependencies]) for u in md3.outputs] == deps
+
+
+def test_fmi3_fmu_carries_its_own_core_and_pythonfmu3():
+    for kind in KINDS:
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            names = z.namelist()
+        assert bundled_core(fmu3(kind)) == core_id() and f"resources/{core_id()}/fmu/glue3.py" in names
+        assert f"resources/mwip_{kind}_fmu3.py" in names and "resources/pythonfmu3/fmi3slave.py" in names
+        assert not any(n.startswith(("resources/mwip_fmi/", "resources/pythonfmu/")) for n in names)
+
+
+def _run(system: str, fmi: str, swap: dict[str, str] | None = None, **kw):
+    swaps = [f"{comp}={fmu_path(kind, fmi=v)}" for comp, (kind, v) in (swap or {}).items()]
+    return run(ssp_path(system, fmi=fmi), swap=swaps, progress=False, **kw)
+
+
+def _equal(a, b) -> None:
+    assert a.status == b.status and a.stop_time == b.stop_time
+    assert a.data.dtype.names == b.data.dtype.names
+    for name in a.data.dtype.names:  # bit for bit, NaN where NaN
+        np.testing.assert_array_equal(a.data[name], b.data[name], err_msg=name)
+
+
+@pytest.mark.parametrize("disturbed", [True, False], ids=["table3", "quiet"])
+@pytest.mark.parametrize("kind", list(CONTROLLERS))
+def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed):
+    """The same core behind both versions and the same calls from the master: bit for bit,
+    also with an FMI 3.0 plant and an FMI 2.0 controller and the other way round."""
+    system = f"plant_{kind}"
+    sets = DISTURBED if disturbed else QUIET
+    stop = 1.0
+    fmi2 = _run(system, "2.0", set=sets, stop=stop)
+    _equal(_run(system, "3.0", set=sets, stop=stop), fmi2)
+    _equal(_run(system, "2.0", {"plant": ("plant", "3.0")}, set=sets, stop=stop), fmi2)
+    _equal(_run(system, "3.0", {"plant": ("plant", "2.0")}, set=sets, stop=stop), fmi2)
+    dist = DisturbanceParams(tau1_t_on=0.5, tau1_t_off=0.7, seed=11) if disturbed else \
+        DisturbanceParams(damping_random=False, noise_on=False, tau1_on=False)
+    ref = simulate(CONTROLLERS[kind](), dist=dist, t_stop=stop)
+    assert fmi2.status == ref.status == "completed"
+    for name in ("th_w", "th_b", "dth_w", "dth_b", "th_b_meas"):  # measured: 0.0
+        np.testing.assert_array_equal(fmi2[f"plant.{name}"], ref[name], err_msg=name)
+    np.testing.assert_array_equal(fmi2["controller.tau"], ref["tau"])
+    if disturbed:  # the pulse acted and the noise is on
+        assert np.any(fmi2["plant.tau1"] != 0.0) and np.any(fmi2["plant.th_b_meas"] != fmi2["plant.th_b"])
+
+
+def test_fmi3_start_time_is_honoured():
+    """pythonfmu3 0.3.4 drops fmi3EnterInitializationMode's startTime; the glue re-bases the
+    model at the first step, so a run from t = 1 s equals the FMI 2.0 one (and the reference)."""
+    fmi2 = _run("plant_smc1", "2.0", start=1.0, stop=1.3)
+    _equal(_run("plant_smc1", "3.0", start=1.0, stop=1.3), fmi2)
+    ref = simulate(SMC1(), t_start=1.0, t_stop=1.3)
+    np.testing.assert_array_equal(fmi2["plant.th_b_meas"], ref["th_b_meas"])
+
+
+def _loop(comps, t0: float, n: int) -> list[tuple]:
+    plant, ctrl = comps
+    y = plant.getter(["th_w_meas", "th_b_meas", "dth_w_meas", "dth_b_meas"])
+    feed, tau, apply = ctrl.setter(["th_w", "th_b", "dth_w", "dth_b"]), ctrl.getter(["tau"]), plant.setter(["tau"])
+    states = plant.getter(["th_w", "th_b", "dth_w", "dth_b"])
+    rows = []
+    for k in range(n):
+        t = t0 + k * 1e-3
+        feed(y())
+        u = tau()
+        apply(u)
+        rows.append((t, *states(), u[0]))
+        assert plant.do_step(t, 1e-3)[0] and ctrl.do_step(t, 1e-3)[0]
+    return rows
+
+
+def _pair(seed: int) -> list[FmuComponent]:
+    comps = [FmuComponent("plant", fmu3("plant")), FmuComponent("controller", fmu3("smc2"))]
+    for k, v in {"seed": seed, "noise_var_th_b": 1e-5, "noise_var_dth_w": 1e-5, "noise_var_dth_b": 1e-5}.items():
+        comps[0].set(k, v)
+    for c in comps:
+        c.initialize()
+    return comps
+
+
+def test_fmi3_state_save_restore_and_serialize():
+    """Noise (RNG) and SMC2's reference integral are hidden state: restoring replays exactly,
+    also through the serialized bytes into fresh instances built with another seed."""
+    comps = _pair(3)
+    _loop(comps, 0.0, 500)
+    saved = [c.get_state() for c in comps]
+    blobs = [c.serialize(s) for c, s in zip(comps, saved)]
+    first = _loop(comps, 0.5, 500)
+    for c, s in zip(comps, saved):
+        c.set_state(s)
+    assert _loop(comps, 0.5, 500) == first
+    for c in comps:
+        c.free()
+    fresh = _pair(999)
+    for c, b in zip(fresh, blobs):
+        c.set_state(c.deserialize(b))
+    assert _loop(fresh, 0.5, 500) == first
+    for c in fresh:
+        c.free()
+
+
+def test_fmi3_bad_input_is_discarded_or_refused_by_name_never_fatal():
+    plant = FmuComponent("p", fmu3("plant"))
+    plant.set("noise_on", False)
+    plant.initialize()
+    plant.setter(["tau"])([math.nan])
+    ok, msg = plant.do_step(0.0, 1e-3)
+    assert not ok and "input tau = nan is not finite" in msg and plant.log[-1][0] == "DISCARD"
+    ok, msg = plant.do_step(0.0, 0.0)
+    assert not ok and "step size" in msg
+    plant.setter(["tau"])([0.0])  # still usable
+    assert plant.do_step(0.0, 1e-3)[0]
+    plant.set("m_b", 100.0)
+    assert plant.log[-1][0] == "ERROR" and "parameter m_b is fixed after initialization" in plant.log[-1][1]
+    assert plant.getter(["m_b"])() == [310.6]
+    bad = FmuComponent("q", fmu3("smc2"))
+    bad.set("beta2", 1.0)
+    with pytest.raises(CosimError, match="invalid parameter: parameter beta2 = 1"):
+        bad.initialize()
+    ok, msg = bad.do_step(0.0, 1e-3)
+    assert not ok and "parameter beta2" in msg
+    assert all(s != "FATAL" for c in (plant, bad) for s, _ in c.log)
+    for c in (plant, bad):
+        c.free()
+
+
+def test_fmi3_archives_and_info_show_the_version():
+    text = describe(ssp_path("plant_smc2", fmi="3.0"))
+    assert "MwipPlant.fmu (FMI 3.0" in text and "MwipSMC2.fmu (FMI 3.0" in text
+    assert "FMI 2.0" not in text
+    assert "MwipPlant.fmu (FMI 2.0" in describe(ssp_path("plant_smc2"))
+
+
+def test_model_exchange_only_fmu_is_refused_with_its_version(tmp_path):
+    bad = tmp_path / "Me.fmu"
+    with zipfile.ZipFile(fmu3("smc1")) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b"<CoSimulation ", b"<ModelExchange ")
+            dst.writestr(item, data)
+    with pytest.raises(CosimError, match="is not an FMI 2.0 or 3.0 co-simulation FMU"):
+        FmuComponent("c", bad)
+
+
+def _host_env() -> dict[str, str]:
+    from mwip_fmi.doctor import diagnose, host_environment
+
+    return {**os.environ, **host_environment(diagnose())}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fmusim_runs_fmi3_fmu_standalone_like_fmpy(kind, tmp_path):
+    """The Reference-FMUs' fmusim (FMI 3.0 C API) against fmpy's simulate_fmu, 0.2 s:
+    equal to 1e-12 (fmusim's CSV has 16 significant digits)."""
+    exe = shutil.which("fmusim") or (str(FMUSIM) if FMUSIM.exists() else None)
+    if exe is None:
+        pytest.skip("fmusim not found (build it with ../shared/tools/fmi-hosts/build.sh)")
+    out = tmp_path / "out.csv"
+    r = subprocess.run([exe, "--interface-type", "cs", "--stop-time", "0.2", "--output-interval", "0.001",
+                        "--output-file", str(out), str(fmu3(kind))],
+                       capture_output=True, text=True, timeout=300, env=_host_env(), cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    theirs = np.genfromtxt(out, delimiter=",", names=True)
+    ours = simulate_fmu(str(fmu3(kind)), stop_time=0.2, output_interval=1e-3)
+    assert len(theirs) == len(ours) == 201
+    names = [n for n in ours.dtype.names if n != "time"]
+    assert names == [n for n in theirs.dtype.names if n != "time"]
+    np.testing.assert_allclose(theirs["time"], ours["time"], rtol=0, atol=1e-12)
+    for n in names:
+        np.testing.assert_allclose(theirs[n], ours[n].astype(float), rtol=0, atol=1e-12, err_msg=n)
+    if kind == "plant":  # tau = 0: the body tips over, the noise acts
+        assert ours["th_b"][-1] < ours["th_b"][0] and np.any(ours["th_b_meas"] != ours["th_b"])
