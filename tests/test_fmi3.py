@@ -117,8 +117,8 @@ def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed)
     ref = simulate(CONTROLLERS[kind](), dist=dist, t_stop=stop)
     assert fmi2.status == ref.status == "completed"
     for name in ("th_w", "th_b", "dth_w", "dth_b", "th_b_meas"):  # measured: 0.0
-        np.testing.assert_array_equal(fmi2[f"plant.{name}"], ref[name], err_msg=name)
-    np.testing.assert_array_equal(fmi2["controller.tau"], ref["tau"])
+        np.testing.assert_array_equal(fmi2[f"plant.{name}"], ref[f"plant.{name}"], err_msg=name)
+    np.testing.assert_array_equal(fmi2["controller.tau"], ref["controller.tau"])
     if disturbed:  # the pulse acted and the noise is on
         assert np.any(fmi2["plant.tau1"] != 0.0) and np.any(fmi2["plant.th_b_meas"] != fmi2["plant.th_b"])
 
@@ -129,7 +129,7 @@ def test_fmi3_start_time_is_honoured():
     fmi2 = _run("plant_smc1", "2.0", start=1.0, stop=1.3)
     _equal(_run("plant_smc1", "3.0", start=1.0, stop=1.3), fmi2)
     ref = simulate(SMC1(), t_start=1.0, t_stop=1.3)
-    np.testing.assert_array_equal(fmi2["plant.th_b_meas"], ref["th_b_meas"])
+    np.testing.assert_array_equal(fmi2["plant.th_b_meas"], ref["plant.th_b_meas"])
 
 
 def _loop(comps, t0: float, n: int) -> list[tuple]:

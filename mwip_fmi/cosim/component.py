@@ -1,9 +1,10 @@
 """One FMU instance in a co-simulation: fmpy's ``FMU2Slave`` or ``FMU3Slave`` with names,
 types and a log.
 
-Everything that differs between FMI 2.0 and FMI 3.0 is in :class:`_Fmi` (one table per
-version, chosen from the model description, like fmpy's ``instantiate_fmu``); the rest
-of the master sees one interface, so systems may mix FMI 2.0 and 3.0 components.
+Everything that differs between FMI 2.0 and FMI 3.0 is chosen once from the model
+description (like fmpy's ``instantiate_fmu``): the :class:`Fmi` table of C functions and
+:meth:`FmuComponent._instantiate`.  The master sees one interface, so a system may mix
+FMI 2.0 and FMI 3.0 components.
 """
 from __future__ import annotations
 
@@ -12,70 +13,73 @@ import math
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
-from .errors import CosimError
+from .archive import model_description
+from .errors import CosimError, SSPError
+from .units import ssp_type
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 loaded_in_process = False  # set once any FMU binary was loaded (see mwip_fmi.cli.entry)
 
-SSP_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
-             "Enumeration": "Enumeration", "Float64": "Real", "Float32": "Real", "Int8": "Integer",
-             "UInt8": "Integer", "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
-             "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer", "Binary": "Binary"}
-"""SSP 1.0 connector type of each FMI 2.0 / 3.0 variable type."""
-
 
 @dataclass(frozen=True)
-class _Fmi:
-    """The calls the master makes, per FMI version (fmpy method and C function names)."""
+class Fmi:
+    """What the master calls, per FMI version: the C functions for each SSP type and fmpy's
+    method names (FMI 3.0 getters/setters take the number of values as one more argument)."""
 
     version: str
-    get_real: str  # C function: (instance, vrs, nvr, values[, nvalues]) -> status
-    set_real: str
+    get: dict[str, str]  # SSP type -> C getter
+    set: dict[str, str]
     do_step: str
-    get_integer: str  # fmpy methods for the FMI 2.0 Integer / FMI 3.0 Int32 variables
-    set_integer: str
-    set_real_py: str
-    get_state: str  # fmpy methods for FMU states: get, set, serialize, deserialize
-    set_state: str
-    serialize: str
-    deserialize: str
+    c_types: dict[str, Any]  # SSP type -> ctypes value type
+    py_set: dict[str, str]  # SSP type -> fmpy setter
+    state: tuple[str, str, str, str]  # fmpy: get, set, serialize, deserialize the FMU state
 
     @property
     def fmi3(self) -> bool:
         return self.version == "3.0"
 
 
-_FMI = {"2.0": _Fmi("2.0", "fmi2GetReal", "fmi2SetReal", "fmi2DoStep", "getInteger", "setInteger", "setReal",
-                    "getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate"),
-        "3.0": _Fmi("3.0", "fmi3GetFloat64", "fmi3SetFloat64", "fmi3DoStep", "getInt32", "setInt32",
-                    "setFloat64", "getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState")}
-_INTEGER_TYPES = ("Integer", "Enumeration", "Int32")
+FMI = {
+    "2.0": Fmi("2.0", {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"},
+               {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}, "fmi2DoStep",
+               {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int},
+               {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean"},
+               ("getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate")),
+    "3.0": Fmi("3.0", {"Real": "fmi3GetFloat64", "Integer": "fmi3GetInt32", "Boolean": "fmi3GetBoolean"},
+               {"Real": "fmi3SetFloat64", "Integer": "fmi3SetInt32", "Boolean": "fmi3SetBoolean"}, "fmi3DoStep",
+               {"Real": ctypes.c_double, "Integer": ctypes.c_int32, "Boolean": ctypes.c_bool},
+               {"Real": "setFloat64", "Integer": "setInt32", "Boolean": "setBoolean"},
+               ("getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState")),
+}
+_SUPPORTED = {"2.0": ("Real", "Integer", "Enumeration", "Boolean"), "3.0": ("Float64", "Int32", "Boolean")}
 
 
 class FmuComponent:
     """Load, parameterise, step and query one FMI 2.0 or 3.0 co-simulation FMU by variable name."""
 
     def __init__(self, name: str, fmu: str | Path, start_time: float = 0.0) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import extract
 
         self.name = name
         self.path = Path(fmu)
         if not self.path.exists():
             raise CosimError(f"component {name!r}: FMU {self.path} not found")
+        if not self.path.is_file():
+            raise CosimError(f"component {name!r}: FMU {self.path} is not a regular file")
         try:
-            self.md = read_model_description(str(self.path), validate=False)
-        except Exception as e:
-            raise CosimError(f"component {name!r}: cannot read {self.path.name}: {e}") from None
-        if self.md.fmiVersion not in _FMI or self.md.coSimulation is None:
+            self.md = model_description(self.path, f"component {name!r}: {self.path.name}")
+        except SSPError as e:
+            raise CosimError(str(e)) from None
+        if self.md.fmiVersion not in FMI or self.md.coSimulation is None:
             raise CosimError(f"component {name!r}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
                              f"(FMI {self.md.fmiVersion})")
-        self.fmi = _FMI[self.md.fmiVersion]
-        self.fmi_version = self.fmi.version
+        self.api = FMI[self.md.fmiVersion]
+        self.fmi_version = self.api.version
         self.start_time = start_time
         self.vars = {v.name: v for v in self.md.modelVariables}
-        self.types = {v.name: SSP_TYPES.get(v.type, v.type) for v in self.md.modelVariables}
+        self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.feedthrough = self._feedthrough()
@@ -87,21 +91,21 @@ class FmuComponent:
             self.fmu = self._instantiate()
         except Exception as e:
             raise CosimError(f"component {name!r}: cannot instantiate {self.path.name}: {e}{self.last_log()}") from None
-        self._do_step = self.fmu._functions[self.fmi.do_step]
+        self._step = self.stepper()
         self._alive = True
+        self.fatal = False  # after fmiXFatal no FMU call is allowed, not even fmiXFreeInstance
 
     def _instantiate(self):
-        """Instantiate (and for FMI 2.0 set up the experiment); the only version switch
-        outside the :class:`_Fmi` tables."""
+        """fmpy's slave for this FMI version, instantiated (FMI 2.0: experiment set up; FMI 3.0
+        gets the start time at fmi3EnterInitializationMode)."""
         args = dict(guid=self.md.guid, unzipDirectory=self.unzipdir,
                     modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        if self.fmi.fmi3:
+        if self.api.fmi3:
             from fmpy.fmi3 import FMU3Slave
 
             fmu = FMU3Slave(**args)
             fmu.instantiate(loggingOn=True, logMessage=lambda env, status, category, message:
                             self._log(env, None, status, category, message))
-            self._step_flags = tuple(ctypes.c_bool() for _ in range(3)) + (ctypes.c_double(),)
             return fmu
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -142,23 +146,20 @@ class FmuComponent:
     def set(self, name: str, value: Any) -> None:
         v = self.var(name)
         vr = [v.valueReference]
-        if self.types[name] == "Real":
-            getattr(self.fmu, self.fmi.set_real_py)(vr, [float(value)])
-        elif v.type in _INTEGER_TYPES:
-            if float(value) != int(float(value)):
-                raise CosimError(f"component {self.name!r}: {name} = {value!r} must be an integer")
-            getattr(self.fmu, self.fmi.set_integer)(vr, [int(float(value))])
-        elif v.type == "Boolean":
-            self.fmu.setBoolean(vr, [_as_bool(value, f"{self.name}.{name}")])
-        else:
+        where = f"component {self.name!r}: {name}"
+        if v.type not in _SUPPORTED[self.api.version]:
             raise CosimError(f"component {self.name!r}: variable {name} of type {v.type} is not supported")
+        kind = "Integer" if self.types[name] == "Enumeration" else self.types[name]
+        value = {"Real": _as_real, "Integer": _as_int}.get(kind, lambda x, w: _as_bool(x, f"{self.name}.{name}"))(
+            value, where)
+        getattr(self.fmu, self.api.py_set[kind])(vr, [value])
 
     def getter(self, names: list[str]):
         """A fast function returning the values of ``names`` (floats; booleans as 0/1)."""
         groups: dict[str, tuple[list[int], list[int]]] = {}
         for i, n in enumerate(names):
             v = self.var(n)
-            kind = self.types[n] if self.types[n] in ("Real", "Boolean") else "Integer"
+            kind = self._kind(n)
             groups.setdefault(kind, ([], []))[0].append(i)
             groups[kind][1].append(v.valueReference)
         calls = [(idx, self._reader(kind, vrs)) for kind, (idx, vrs) in groups.items()]
@@ -172,59 +173,155 @@ class FmuComponent:
             return out
         return get
 
+    def _kind(self, name: str) -> str:
+        """Real, Integer or Boolean: how the master reads and writes ``name``."""
+        t = self.types[self.var(name).name]
+        return t if t in ("Real", "Boolean") else "Integer"
+
+    def _call(self, kind: str, getter: bool, vrs: list[int], values: ctypes.Array | Any) -> Callable[[], int]:
+        """A bare get/set C call of ``kind`` for ``vrs`` on the buffer ``values``."""
+        fname = (self.api.get if getter else self.api.set)[kind]
+        raw, comp, n = self.fmi(fname), self.fmu.component, len(vrs)
+        vr = (ctypes.c_uint * n)(*vrs)
+        args = (comp, vr, n, values, n) if self.api.fmi3 else (comp, vr, n, values)
+        return lambda: raw(*args)
+
     def _reader(self, kind: str, vrs: list[int]):
         n = len(vrs)
-        lib = self.fmu
-        if kind == "Real":
-            vr_arr, val = (ctypes.c_uint * n)(*vrs), (ctypes.c_double * n)()
-            fname = self.fmi.get_real
-            raw = lib._functions[fname]  # the bare C function: no per-call wrapping
-            args = (lib.component, vr_arr, n, val) + ((n,) if self.fmi.fmi3 else ())
+        val = (self.api.c_types[kind] * n)()
+        call = self._call(kind, True, vrs, val)  # the bare C function: no per-call wrapping
+        fname = self.api.get[kind]
 
-            def read():
-                if raw(*args) > 1:
+        def read():
+            if call() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
+            return val
+        return read
+
+    # the master's fast path: bare C calls into a shared row of doubles -----------------
+    def fmi(self, function: str):
+        """The bare C function ``function`` of this FMU (e.g. ``"fmi2GetReal"``, ``"fmi3DoStep"``).
+
+        Every call of the master's loop goes through a function taken from here, so this is
+        the one place a test wraps to record the loop's FMI calls."""
+        return self.fmu._functions[function]
+
+    def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function writing the values of ``names`` to ``row[offset:offset + len(names)]``:
+        one get call straight into ``row`` for Real names (booleans/integers via their own
+        call, stored as 0/1 / floats)."""
+        kinds = {self._kind(n) for n in names}
+        if len(kinds) != 1:
+            raise CosimError(f"component {self.name!r}: reader_into needs names of one type, got {sorted(kinds)}")
+        kind = kinds.pop()
+        n = len(names)
+        vrs = [self.vars[k].valueReference for k in names]
+        fname = self.api.get[kind]
+        if kind == "Real":
+            target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
+                                 ctypes.POINTER(ctypes.c_double))
+            call = self._call(kind, True, vrs, target)
+
+            def read() -> None:
+                if call() > 1:
                     raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
-                return val
             return read
-        if kind == "Boolean":
-            return lambda: lib.getBoolean(vrs)
-        get_integer = getattr(lib, self.fmi.get_integer)
-        return lambda: get_integer(vrs)
+        val = (self.api.c_types[kind] * n)()
+        call_other = self._call(kind, True, vrs, val)
+
+        def read_other() -> None:
+            if call_other() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
+            for i in range(n):
+                row[offset + i] = float(val[i])
+        return read_other
+
+    def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
+        """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
+        with one set call (no copy)."""
+        self._check_real(names)
+        source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
+                             ctypes.POINTER(ctypes.c_double))
+        call = self._call("Real", False, [self.vars[k].valueReference for k in names], source)
+        fname = self.api.set["Real"]
+
+        def write() -> None:
+            if call() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
+                                 f"{self.last_log()}")
+        return write
+
+    def _check_real(self, names: list[str]) -> None:
+        for k in names:
+            if self._kind(k) != "Real":
+                raise CosimError(f"component {self.name!r}: input {k} is not Real")
+
+    def stepper(self) -> Callable[[float, float], int]:
+        """doStep(t, h) as a bare call returning the status (0 OK ... 4 fatal).  An FMI 3.0
+        FMU that asks to terminate the simulation gets status 2 (discard), with a log entry."""
+        raw, comp = self.fmi(self.api.do_step), self.fmu.component
+        if not self.api.fmi3:
+            return lambda t, h: raw(comp, t, h, 1)
+        flags = [ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()]
+        event, terminate, early, last = (ctypes.byref(f) for f in flags)
+
+        def step(t: float, h: float) -> int:
+            status = raw(comp, t, h, True, event, terminate, early, last)
+            if status <= 1 and flags[1].value:
+                self.log.append(("DISCARD", f"{self.name}: the FMU asked to terminate the simulation "
+                                            f"at t = {flags[3].value:.9g} s"))
+                return 2
+            return status
+        return step
+
+    def step_failure(self, n_log: int, status: int) -> str:
+        """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""
+        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
+        return " | ".join(msgs)
 
     def setter(self, names: list[str]):
         """A fast function setting real inputs ``names`` from a list of floats."""
-        for n in names:
-            self.var(n)
-            if self.types[n] != "Real":
-                raise CosimError(f"component {self.name!r}: input {n} is not Real")
+        self._check_real(names)
         n = len(names)
-        vr_arr = (ctypes.c_uint * n)(*[self.vars[k].valueReference for k in names])
         val = (ctypes.c_double * n)()
-        lib = self.fmu
-        fname = self.fmi.set_real
-        raw = lib._functions[fname]
-        args = (lib.component, vr_arr, n, val) + ((n,) if self.fmi.fmi3 else ())
+        call = self._call("Real", False, [self.vars[k].valueReference for k in names], val)
+        fname = self.api.set["Real"]
 
         def put(values: list[float]) -> None:
             for i, x in enumerate(values):
                 val[i] = x
-            if raw(*args) > 1:
+            if call() > 1:
                 raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
                                  f"{self.last_log()}")
         return put
+
+    # FMU state ------------------------------------------------------------------------
+    def get_state(self) -> Any:
+        """The FMU's state (an opaque handle for :meth:`set_state` and :meth:`serialize`)."""
+        return getattr(self.fmu, self.api.state[0])()
+
+    def set_state(self, state: Any) -> None:
+        getattr(self.fmu, self.api.state[1])(state)
+
+    def serialize(self, state: Any) -> bytes:
+        return bytes(getattr(self.fmu, self.api.state[2])(state))
+
+    def deserialize(self, blob: bytes) -> Any:
+        """A state handle from :meth:`serialize`'s bytes (also of another instance)."""
+        return getattr(self.fmu, self.api.state[3])(blob)
 
     # life cycle -------------------------------------------------------------------------
     def initialize(self) -> None:
         n_log = len(self.log)
         try:
-            if self.fmi.fmi3:
+            if self.api.fmi3:
                 self.fmu.enterInitializationMode(startTime=self.start_time)
             else:
                 self.fmu.enterInitializationMode()
             self.fmu.exitInitializationMode()
         except Exception as e:
             if "fatal" in str(e):
-                self._alive = False  # after fmi2Fatal no call is allowed, not even fmi2FreeInstance
+                self.fatal, self._alive = True, False  # after fmi2Fatal no call is allowed
             raise CosimError(f"component {self.name!r}: initialization failed{self.last_log(3)} ({e})") from None
         errors = [m for s, m in self.log[n_log:] if s in ("ERROR", "FATAL")]
         if errors:  # an FMU may report a failed initialisation in its log only
@@ -233,33 +330,12 @@ class FmuComponent:
     def do_step(self, t: float, h: float) -> tuple[bool, str]:
         """Step; returns (ok, message from the FMU's log when not ok)."""
         n_log = len(self.log)
-        if self.fmi.fmi3:
-            event, terminate, early, last = self._step_flags
-            status = self._do_step(self.fmu.component, t, h, True, ctypes.byref(event), ctypes.byref(terminate),
-                                   ctypes.byref(early), ctypes.byref(last))
-            if status <= 1 and terminate.value:
-                return False, " | ".join(m for _, m in self.log[n_log:]) or "the FMU asked to terminate the simulation"
-        else:
-            status = self._do_step(self.fmu.component, t, h, 1)
+        status = self._step(t, h)
         if status <= 1:
             return True, ""
-        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
-        return False, " | ".join(msgs)
-
-    # FMU state ------------------------------------------------------------------------
-    def get_state(self) -> Any:
-        """The FMU's state (an opaque handle, for :meth:`set_state` and :meth:`serialize`)."""
-        return getattr(self.fmu, self.fmi.get_state)()
-
-    def set_state(self, state: Any) -> None:
-        getattr(self.fmu, self.fmi.set_state)(state)
-
-    def serialize(self, state: Any) -> bytes:
-        return bytes(getattr(self.fmu, self.fmi.serialize)(state))
-
-    def deserialize(self, blob: bytes) -> Any:
-        """A state handle from :meth:`serialize`'s bytes (also from another instance)."""
-        return getattr(self.fmu, self.fmi.deserialize)(blob)
+        if status == 4:
+            self.fatal, self._alive = True, False
+        return False, self.step_failure(n_log, status)
 
     def free(self) -> None:
         if getattr(self, "_alive", False):
@@ -283,3 +359,51 @@ def _as_bool(value: Any, name: str) -> bool:
     if isinstance(value, float) and math.isnan(value):
         raise CosimError(f"{name} = nan is not a Boolean")
     return bool(value)
+
+
+INT_MIN, INT_MAX = -2**31, 2**31 - 1
+"""fmi2Integer is a 32-bit C int: a larger value would wrap (4294967301 -> 5)."""
+
+
+def _as_real(value: Any, where: str) -> float:
+    if isinstance(value, bool):
+        return float(value)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise CosimError(f"{where} = {value!r} is not a number") from None
+
+
+def _as_int(value: Any, where: str) -> int:
+    """An exact integer in fmi2Integer's range; "7", 7 and 7.0 are fine, "7.5", nan and 1e30 are not."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            n = int(text)
+        except ValueError:
+            try:
+                x = float(text)
+            except ValueError:
+                raise CosimError(f"{where} = {value!r} is not an integer") from None
+            n = _integral(x, value, where)
+    elif isinstance(value, float):
+        n = _integral(value, value, where)
+    else:
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            raise CosimError(f"{where} = {value!r} is not an integer") from None
+        if n != value:
+            raise CosimError(f"{where} = {value!r} is not an integer")
+    if not INT_MIN <= n <= INT_MAX:
+        raise CosimError(f"{where} = {value!r} is outside the range of an FMI Integer "
+                         f"[{INT_MIN}, {INT_MAX}]")
+    return n
+
+
+def _integral(x: float, value: Any, where: str) -> int:
+    if not math.isfinite(x) or x != int(x):
+        raise CosimError(f"{where} = {value!r} is not an integer")
+    return int(x)
