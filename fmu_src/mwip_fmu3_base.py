@@ -2,8 +2,8 @@
 
 The FMI 3.0 twin of :mod:`mwip_fmu_base`: the same core, models and interface tables,
 bound by the core's ``fmu.glue3``.  The build writes one slave script per FMU
-(``mwip_<kind>_fmu3.py``, a subclass naming its ``kind``), so every model the build
-iterates gets an FMI 3.0 variant.  No physics and no build-specific code here.
+(``mwip_<kind>_fmu3.py``, a subclass naming its ``kind``) for every kind it builds, so
+each registered controller gets an FMI 3.0 variant.  No physics and no build-specific code.
 """
 from pythonfmu3 import Fmi3Slave
 
@@ -24,3 +24,13 @@ class MwipSlave3(Delegate, Fmi3Slave):
         self._glue = load_core(self.resources, "glue3")
         self._model = self._glue.bind(self, self.kind)
         self._start_time = 0.0  # pythonfmu3 0.3.4 does not pass it on: see glue3.do_step
+
+    # pythonfmu3 0.3.4's library ignores a returned status; the message is logged either way
+    def set_float64(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_float64, vrs, values)
+
+    def set_int32(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_int32, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_boolean, vrs, values)

@@ -40,3 +40,13 @@ class MwipSlave(Delegate, Fmi2Slave):
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start_time = start_time
+
+    # a returned Fmi2Status reaches the host with the native runtime; pythonfmu's ignores it
+    def set_real(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        return self._glue.set_values(self, self._model, super().set_boolean, vrs, values)

@@ -7,9 +7,9 @@ while FMUs from different builds never run each other's code (pythonfmu #228) no
 """
 import importlib
 import importlib.util
+import json
 import sys
 from pathlib import Path
-
 
 GLUES = ("glue", "glue3")  # the FMI 2.0 and FMI 3.0 bindings in the core's fmu package
 
@@ -42,11 +42,24 @@ class Delegate:
     def do_step(self, current_time, step_size):
         return self._glue.do_step(self, self._model, current_time, step_size)
 
+    def terminate(self):
+        self._glue.terminate(self, self._model)
+
     def _get_fmu_state(self):
         return self._glue.get_state(self, self._model)
 
     def _set_fmu_state(self, state):
-        self._glue.set_state(self, self._model, state)
+        return self._glue.set_state(self, self._model, state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        """Never raises (pythonfmu and pythonfmu3 make any exception fatal): bytes that are not
+        a state become a marker that ``_set_fmu_state`` refuses with a logged error."""
+        try:
+            obj = json.loads(bytes(state).decode("utf-8"))
+        except (ValueError, RecursionError, TypeError, MemoryError) as e:
+            return {"__unusable__": f"the serialized state is not valid ({type(e).__name__}: {str(e)[:200]})"}
+        return obj if isinstance(obj, dict) else {"__unusable__": "the serialized state is not a JSON object"}
 
     def to_xml(self, model_options=dict()):
         return self._glue.complete_model_description(super().to_xml(model_options), self._model)

@@ -12,7 +12,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from helpers import QUIET, ensure_built, fmu_path, ssp_path
-from mwip_fmi.build import SLAVES, bundled_core, core_id
+from mwip_fmi.build import bundled_core, core_id, slaves
 from mwip_fmi.controllers import LQR, SMC1, SMC2
 from mwip_fmi.cosim import CosimError, run
 from mwip_fmi.cosim.component import FmuComponent
@@ -21,7 +21,7 @@ from mwip_fmi.fmu.glue3 import TYPES
 from mwip_fmi.params import DisturbanceParams
 from mwip_fmi.reference import simulate
 
-KINDS = list(SLAVES)
+KINDS = list(slaves())
 CONTROLLERS = {"smc1": SMC1, "smc2": SMC2, "lqr": LQR}
 # Table III with the tau1 pulse moved into the short runs, so every disturbance acts
 DISTURBED = {"plant.tau1_t_on": "0.5", "plant.tau1_t_off": "0.7", "plant.seed": "11"}

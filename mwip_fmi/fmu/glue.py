@@ -2,7 +2,7 @@
 
 Also completes pythonfmu's modelDescription: units, UnitDefinitions, min/max and a
 full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfmu
-0.7 does not write.  The life-cycle functions (``initialize``, ``do_step``, state) do
+0.7 does not write.  The life-cycle functions (``initialize``, ``do_step``, state, ...) do
 not depend on the FMI version; :mod:`glue3` reuses them for the FMI 3.0 slaves, so
 pythonfmu is imported only inside :func:`bind`.
 """
@@ -15,14 +15,12 @@ from xml.etree.ElementTree import Element, SubElement
 from enum import IntEnum
 
 from ..params import ParameterError
-from .models import MODELS, Model, StepRejected
+from .models import Model, StepRejected, make_model
 from .units import base_units
 
-_CONTROLLER_OUTPUTS = ("tau", "s", "e")
 
-
-class Status(IntEnum):
-    """FMI status codes (the same numbers and names in FMI 2.0 and 3.0); pythonfmu's and
+class Fmi2Status(IntEnum):
+    """FMI status codes, the same numbers and names in FMI 2.0 and 3.0: pythonfmu's and
     pythonfmu3's ``log`` read only ``int(status)`` and ``status.name``."""
 
     ok = 0
@@ -37,7 +35,7 @@ def bind(slave: Any, kind: str) -> Model:
     from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 
     types = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
-    model = MODELS[kind]()
+    model = make_model(kind)
     for var, getter, setter in accessors(slave, model):
         kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
                       variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
@@ -47,16 +45,16 @@ def bind(slave: Any, kind: str) -> Model:
 
 def accessors(slave: Any, model: Model):
     """(variable, getter, setter or None) for every variable of ``model``, in order."""
-    controller = model.kind != "plant"
+    computed = getattr(model, "outputs", ())  # a controller's tau and diagnostic, computed on read
     for var in model.vars:
-        getter = _getter(model, var.name, controller and var.name in _CONTROLLER_OUTPUTS)
+        getter = _getter(model, var.name, var.name in computed)
         setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
         yield var, getter, setter
 
 
 def _getter(model: Model, name: str, computed: bool):
     if computed:
-        i = 0 if name == "tau" else 1
+        i = model.outputs.index(name)
         return lambda: model.evaluate()[i]
     return lambda: model.values[name]
 
@@ -67,7 +65,8 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
             # fixed parameters shape the core objects built at initialisation: a later change
             # would be silently ignored, so it is refused with a message instead
             slave.log(f"{slave.instance_name}: parameter {name} is fixed after initialization; "
-                      f"{value!r} ignored (it stays {model.values[name]!r})", Status.error)
+                      f"{value!r} ignored (it stays {model.values[name]!r})", Fmi2Status.error)
+            model.ignored += 1
             return
         model.values[name] = value
     return set_value
@@ -89,38 +88,77 @@ def initialize(slave: Any, model: Model, start_time: float) -> None:
     except Exception as e:  # noqa: BLE001 - see the note above
         model.invalid = f"initialization failed: {type(e).__name__}: {e}"
     if model.invalid:
-        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
+        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
 
 
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
     """doStep: True on success; on a rejected step, log why and return False (fmi2Discard)."""
     if model.invalid:
-        slave.log(f"{slave.instance_name}: step refused, {model.invalid}", Status.discard)
+        slave.log(f"{slave.instance_name}: step refused, {model.invalid}", Fmi2Status.discard)
         return False
     try:
         model.step(t, h)
     except StepRejected as e:
-        slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Status.discard)
+        slave.log(f"{slave.instance_name} at t = {t:.9g} s: {e}", Fmi2Status.discard)
         return False
     except Exception as e:  # noqa: BLE001 - see the note above
         model.invalid = f"internal error at t = {t:.9g} s: {type(e).__name__}: {e}"
-        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
+        slave.log(f"{slave.instance_name}: {model.invalid}", Fmi2Status.error)
         return False
     return True
 
 
 def get_state(slave: Any, model: Model) -> dict[str, Any]:
-    return {"model": model.get_state(), "invalid": model.invalid}
+    """fmi2GetFMUstate, in any state: before initialization only the values and time exist."""
+    if model.invalid == "not initialized":
+        return {"kind": model.kind, "values": dict(model.values), "time": model.time, "invalid": model.invalid}
+    return {"kind": model.kind, "model": model.get_state(), "invalid": model.invalid}
 
 
-def set_state(slave: Any, model: Model, state: dict[str, Any]) -> None:
-    """Set FMU state: a state that does not fit this FMU leaves it refusing steps."""
-    try:
+def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
+    """fmi2SetFMUstate.  A state that does not fit this FMU (another FMU type, corrupt bytes) is
+    ignored with an error in the log: the instance keeps its own state and stays usable.
+    Returns the status for a runtime that passes it on (the native one; pythonfmu's ignores it)."""
+    why = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    if why is None and state.get("kind", model.kind) != model.kind:
+        why = f"it is a state of a {state['kind']!r} FMU, not of this {model.kind!r} one"
+    if why is None:
+        before = get_state(slave, model)
+        try:
+            _restore(model, state)
+            return None
+        except Exception as e:  # noqa: BLE001 - see the note above
+            why = f"{type(e).__name__}: {e}"
+            _restore(model, before)
+    slave.log(f"{slave.instance_name}: fmi2SetFMUstate ignored a state it cannot use ({why}); "
+              "the instance keeps its current state", Fmi2Status.error)
+    return Fmi2Status.warning
+
+
+def _restore(model: Model, state: dict[str, Any]) -> None:
+    if "model" in state:
         model.set_state(state["model"])
-        model.invalid = state["invalid"]
+    else:  # a state taken before initialization
+        model.values.update(state["values"])
+        model.time = float(state["time"])
+    model.invalid = state["invalid"]
+
+
+def terminate(slave: Any, model: Model) -> None:
+    """fmi2Terminate: every later step is refused (fmi2Discard with this message)."""
+    model.invalid = "the instance was terminated (fmi2Terminate)"
+
+
+def set_values(slave: Any, model: Model, set_many: Any, vrs: Any, values: Any) -> Fmi2Status | None:
+    """fmi2Set*: fmi2Warning when a value was ignored (and logged), for a runtime that passes a
+    status on; anything that would raise is logged as an error instead."""
+    n = model.ignored
+    try:
+        set_many(vrs, values)
     except Exception as e:  # noqa: BLE001 - see the note above
-        model.invalid = f"setting the FMU state failed, the state does not fit this FMU: {type(e).__name__}: {e}"
-        slave.log(f"{slave.instance_name}: {model.invalid}", Status.error)
+        slave.log(f"{slave.instance_name}: fmi2Set* refused: {type(e).__name__}: {e}", Fmi2Status.error)
+        return Fmi2Status.error
+    return Fmi2Status.warning if model.ignored != n else None
 
 
 def complete_model_description(root: Element, model: Model) -> Element:
@@ -136,7 +174,7 @@ def complete_model_description(root: Element, model: Model) -> Element:
             sv.set("initial", var.initial)
         typed = sv[0]
         if var.kind == "Real":
-            if var.unit and var.unit != "1":
+            if var.unit:  # "1" too: a dimensionless gain says so (UnitDefinition with no exponent)
                 typed.set("unit", var.unit)
                 if var.unit not in units:
                     units.append(var.unit)

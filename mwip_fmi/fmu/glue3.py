@@ -13,9 +13,9 @@ from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from . import glue
-from .glue import get_state  # noqa: F401 - the slaves call it from here
+from .glue import get_state, set_values, terminate  # noqa: F401 - the slaves call them from here
 from .interface import DEFAULT_EXPERIMENT
-from .models import MODELS, Model
+from .models import Model, make_model
 from .units import DISPLAY_UNITS, base_units
 
 TIME = "time"
@@ -28,7 +28,7 @@ def bind(slave: Any, kind: str) -> Model:
     """Create the model for ``kind`` and register all its variables on ``slave``."""
     import pythonfmu3 as pf
 
-    model = MODELS[kind]()
+    model = make_model(kind)
     for var, getter, setter in glue.accessors(slave, model):
         kwargs = dict(causality=getattr(pf.Fmi3Causality, var.causality), description=var.description,
                       variability=getattr(pf.Fmi3Variability, var.variability), getter=getter, setter=setter)
@@ -48,10 +48,12 @@ def initialize(slave: Any, model: Model, start_time: float) -> None:
     slave.rebase_on_first_step = True
 
 
-def set_state(slave: Any, model: Model, state: dict[str, Any]) -> None:
+def set_state(slave: Any, model: Model, state: Any) -> glue.Fmi2Status | None:
     """A restored state carries its own time: no re-basing after it."""
-    glue.set_state(slave, model, state)
-    slave.rebase_on_first_step = False
+    status = glue.set_state(slave, model, state)
+    if status is None:
+        slave.rebase_on_first_step = False
+    return status
 
 
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
@@ -84,7 +86,7 @@ def complete_model_description(root: Element, model: Model) -> Element:
             el.set("initial", var.initial)
         if var.start is not None and var.kind == "Real":
             el.set("start", repr(float(var.start)))  # 17 digits: the double itself
-        if var.kind == "Real" and var.unit and var.unit != "1":
+        if var.kind == "Real" and var.unit:  # "1" too, as in the FMI 2.0 FMUs
             el.set("unit", var.unit)
             if var.unit in DISPLAY_UNITS:
                 el.set("displayUnit", DISPLAY_UNITS[var.unit][0])
