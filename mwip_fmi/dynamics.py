@@ -10,7 +10,7 @@ elementwise on numpy arrays (one element per run), which is how the batch engine
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -67,6 +67,22 @@ def compact(p: PlantParams, x1: float, x2: float, x3: float) -> Compact:
     )
 
 
+def float_compact(p: PlantParams) -> Callable[[float, float, float], Compact]:
+    """``compact(p, x1, x2, x3)`` on plain floats with ``p``'s constants bound once (a
+    controller's hot path): the same operations in the same order, so bit-identical."""
+    m11, m12, m22, G_b, Mt = p.m11, p.m12, p.m22, p.G_b, p.Mt
+    D_w, D_b, alpha = p.D_w, p.D_b, p.alpha
+    m11m22 = m11 * m22
+    sin, cos = math.sin, math.cos
+
+    def cm(x1: float, x2: float, x3: float) -> Compact:
+        c = m12 * cos(x1 + alpha)  # coupling()
+        F2 = -D_w * x2 + D_b * (x3 - x2) + m12 * x3 * x3 * sin(x1 + alpha) - Mt  # forces()
+        F3 = -D_b * (x3 - x2) + G_b * sin(x1)
+        return Compact(c * F2 - m11 * F3, c * F3 - m22 * F2, m11 + c, m22 + c, m11m22 - c * c)
+    return cm
+
+
 def accelerations(p: PlantParams, q: State, tau: float, tau1: float = 0.0) -> tuple[float, float]:
     """(th_w'', th_b'') from eq. (1): the 2x2 mass matrix solved by Cramer's rule.
 
@@ -98,6 +114,45 @@ def rk4_step(p: PlantParams, q: State, h: float, tau: float, tau1: float = 0.0,
         k4 = derivative(p, _axpy(q, dt, k3), tau, tau1)
         q = tuple(q[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4))
     return q  # type: ignore[return-value]
+
+
+def float_rk4(p: PlantParams) -> Callable[[State, float, float, float], State]:
+    """``rk4_step(p, q, dt, tau, tau1)`` for one substep on plain floats, with ``p``'s
+    constants bound once (the scalar plant's hot path; build it again when ``p`` changes).
+
+    The same operations in the same order as :func:`rk4_step` over
+    :func:`accelerations` (the results are bit-identical, tested), without its 20 calls,
+    tuple building and attribute look-ups per step.  A stage's first two derivatives are
+    its state's rates, so only the accelerations are computed.
+    """
+    m11, m12, m22, G_b, Mt = p.m11, p.m12, p.m22, p.G_b, p.Mt
+    D_w, D_b, alpha = p.D_w, p.D_b, p.alpha
+    m11m22 = m11 * m22
+    sin, cos = math.sin, math.cos
+
+    def acc(x1: float, x2: float, x3: float, tau: float, tau1: float) -> tuple[float, float]:
+        c = m12 * cos(x1 + alpha)  # coupling()
+        F2 = -D_w * x2 + D_b * (x3 - x2) + m12 * x3 * x3 * sin(x1 + alpha) - Mt  # forces()
+        F3 = -D_b * (x3 - x2) + G_b * sin(x1)
+        rhs1 = tau + F2
+        rhs2 = -tau + F3 + tau1
+        det = m11m22 - c * c
+        return (m22 * rhs1 - c * rhs2) / det, (m11 * rhs2 - c * rhs1) / det
+
+    def step(q: State, dt: float, tau: float, tau1: float) -> State:
+        th_w, x1, x2, x3 = q
+        hd = 0.5 * dt
+        a1, b1 = acc(x1, x2, x3, tau, tau1)  # k1 = (x2, x3, a1, b1)
+        y1, y2, y3 = x1 + hd * x3, x2 + hd * a1, x3 + hd * b1
+        a2, b2 = acc(y1, y2, y3, tau, tau1)  # k2 = (y2, y3, a2, b2)
+        z1, z2, z3 = x1 + hd * y3, x2 + hd * a2, x3 + hd * b2
+        a3, b3 = acc(z1, z2, z3, tau, tau1)  # k3 = (z2, z3, a3, b3)
+        w1, w2, w3 = x1 + dt * z3, x2 + dt * a3, x3 + dt * b3
+        a4, b4 = acc(w1, w2, w3, tau, tau1)  # k4 = (w2, w3, a4, b4)
+        f = dt / 6.0
+        return (th_w + f * (x2 + 2.0 * y2 + 2.0 * z2 + w2), x1 + f * (x3 + 2.0 * y3 + 2.0 * z3 + w3),
+                x2 + f * (a1 + 2.0 * a2 + 2.0 * a3 + a4), x3 + f * (b1 + 2.0 * b2 + 2.0 * b3 + b4))
+    return step
 
 
 def _axpy(q: State, a: float, k: State) -> State:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, ClassVar, Iterator
 
 __all__ = [
@@ -180,7 +181,10 @@ class ParamSet:
 
 @dataclass(frozen=True)
 class PlantParams(ParamSet):
-    """Physical parameters of the MWIP, eq. (1)-(2); defaults are the actual system."""
+    """Physical parameters of the MWIP, eq. (1)-(2); defaults are the actual system.
+
+    The derived m11, m12, m22, G_b, Mt are computed once per parameter set (on first use).
+    """
 
     m_w: float = _default("m_w")
     I_w: float = _default("I_w")
@@ -193,27 +197,27 @@ class PlantParams(ParamSet):
     D_b: float = _default("D_b")
     alpha: float = _default("alpha")
 
-    @property
+    @cached_property
     def m11(self) -> float:
         """m11 = (m_b + m_w) r^2 + I_w, eq. (2)."""
         return (self.m_b + self.m_w) * self.r**2 + self.I_w
 
-    @property
+    @cached_property
     def m12(self) -> float:
         """m12 = m_b l r, eq. (2)."""
         return self.m_b * self.l * self.r
 
-    @property
+    @cached_property
     def m22(self) -> float:
         """m22 = m_b l^2 + I_b, eq. (2)."""
         return self.m_b * self.l**2 + self.I_b
 
-    @property
+    @cached_property
     def G_b(self) -> float:
         """G_b = m_b g l, eq. (2)."""
         return self.m_b * self.g * self.l
 
-    @property
+    @cached_property
     def Mt(self) -> float:
         """Mt = (m_b + m_w) r g sin(alpha), eq. (2)."""
         return (self.m_b + self.m_w) * self.r * self.g * math.sin(self.alpha)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .controllers.base import Measured
 from .disturbances import Disturbances
-from .dynamics import State, derivative, rk4_step
+from .dynamics import State, derivative, float_rk4
 from .params import ACTUAL, DisturbanceParams, InitialState, PlantParams
 
 FALL_ANGLE = math.pi / 2
@@ -59,7 +59,7 @@ class Plant:
             raise StepError(f"substeps = {substeps!r} must be an integer >= 1")
         self.nominal_params = params
         self.dist = Disturbances(dist, params, t0)
-        self.params = params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b)
+        self._set_params(params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b))
         self.substeps = substeps
         self.integrator = integrator
         self.t = float(t0)
@@ -94,7 +94,7 @@ class Plant:
         if self.integrator == "rk4":
             dt = h / self.substeps
             for i in range(self.substeps):
-                self.q = rk4_step(self.params, self.q, dt, tau, tau1)
+                self.q = self._rk4(self.q, dt, tau, tau1)
                 t_sub = self.t + (i + 1) * dt
                 if self._check_fall(t_sub):
                     self.t = t_sub
@@ -148,4 +148,9 @@ class Plant:
         real = s["realized"]
         self.dist.D_w, self.dist.D_b = float(real["D_w"]), float(real["D_b"])
         self.dist.tau1_amplitude = float(real["tau1_amplitude"])
-        self.params = self.params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b)
+        self._set_params(self.params.replace(D_w=self.dist.D_w, D_b=self.dist.D_b))
+
+    def _set_params(self, params: PlantParams) -> None:
+        """The parameters in use (with the realised damping) and the RK4 step bound to them."""
+        self.params = params
+        self._rk4 = float_rk4(params)

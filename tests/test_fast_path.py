@@ -82,3 +82,20 @@ def test_results_are_one_structured_array_sized_to_the_rows():
     assert res.data.base is None and res.data.flags.owndata
     assert res.data.nbytes == len(res.data) * 8 * len(res.names)
     assert np.isnan(res["controller.tau"][-1]) and res["time"][-1] == pytest.approx(3.894)
+
+
+def test_float_kernels_are_bit_identical_to_the_generic_core():
+    """The scalar plant's RK4 and the controllers' (8)-(10) with the constants bound once do the
+    same float operations as rk4_step/compact: equal to the last bit, at random states."""
+    from mwip_fmi.dynamics import compact, float_compact, float_rk4, rk4_step
+    from mwip_fmi.params import ACTUAL
+
+    rng = np.random.default_rng(14)
+    for _ in range(300):
+        p = ACTUAL.replace(m_b=float(rng.uniform(50, 400)), alpha=float(rng.uniform(-0.5, 0.5)),
+                           D_w=float(rng.uniform(0, 5)), D_b=float(rng.uniform(0, 1)))
+        q = tuple(float(v) for v in rng.normal(0, 1, 4))
+        tau, tau1 = (float(v) for v in rng.normal(0, 50, 2))
+        dt = float(rng.uniform(1e-4, 1e-2))
+        assert float_rk4(p)(q, dt, tau, tau1) == rk4_step(p, q, dt, tau, tau1)
+        assert float_compact(p)(*q[1:]) == compact(p, *q[1:])

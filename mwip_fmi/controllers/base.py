@@ -6,7 +6,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..dynamics import compact
+from ..dynamics import Compact, compact, float_compact
 from ..params import PlantParams
 from ..signals import STATE_NAMES
 
@@ -31,6 +31,13 @@ class Controller(ABC):
         if nominal.alpha != 0.0:
             raise ValueError("the controllers' nominal model assumes flat ground (alpha = 0)")
         self.nominal = nominal
+        self._float_compact = float_compact(nominal)
+
+    def compact(self, x1: float, x2: float, x3: float) -> Compact:
+        """a^, b^, M1^, M2^, Mbar^ of the nominal model, eq. (8)-(10) (floats or arrays of runs)."""
+        if isinstance(x1, float):
+            return self._float_compact(x1, x2, x3)
+        return compact(self.nominal, x1, x2, x3)
 
     @abstractmethod
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
@@ -53,15 +60,15 @@ def sat(v: float) -> float:
     return np.clip(v, -1.0, 1.0)
 
 
-def smc_torque(nominal: PlantParams, x1: float, x2: float, x3: float, w: float, v: float,
-               s: float, beta: float, eta: float, F_gain: float, phi: float) -> float:
+def smc_torque(cm: Compact, w: float, v: float, s: float, beta: float, eta: float, F_gain: float,
+               phi: float) -> float:
     """The sliding-mode law shared by (15) and (38).
 
     With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
     f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
-    tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^).
+    tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^), with ``cm`` the nominal
+    model's (8)-(10) at the measured state (:meth:`Controller.compact`).
     """
-    cm = compact(nominal, x1, x2, x3)
     f = (cm.a + w * cm.b) / cm.Mbar
     k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
     return (cm.a + w * cm.b - cm.Mbar * v + cm.Mbar * k * sat(s / phi)) / (w * cm.M2 - cm.M1)

@@ -27,6 +27,6 @@ class SMC1(Controller):
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         g = self.gains
         s = self.sliding_variable(y, dth_w_ref)
-        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.lam2, v=g.lam1 * y.dth_b,
+        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=g.lam2, v=g.lam1 * y.dth_b,
                          s=s, beta=g.beta1, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
         return ControlOutput(tau, s)

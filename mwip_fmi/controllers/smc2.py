@@ -31,7 +31,7 @@ class SMC2(Controller):
         g = self.gains
         z1, z2, z3, z4 = self.z(y, dth_w_ref)
         s = g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4
-        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.mu3, v=g.mu1 * z2 + g.mu2 * z4,
+        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=g.mu3, v=g.mu1 * z2 + g.mu2 * z4,
                          s=s, beta=g.beta2, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
         return ControlOutput(tau, s)
 
