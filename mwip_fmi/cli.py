@@ -53,6 +53,8 @@ def _run(args: argparse.Namespace) -> int:
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
+    if result.status == "interrupted":
+        return 130  # the shell's code for SIGINT
     return 0 if result.ok else 2
 
 
@@ -66,7 +68,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def _generate(args: argparse.Namespace) -> int:
     from .build import SSP_SRC
-    from .cosim.generate import generate_sources
+    from .systems import generate_sources
 
     for p in generate_sources(Path(args.out) if args.out else SSP_SRC):
         print(p)
@@ -138,9 +140,10 @@ def main(argv: list[str] | None = None) -> int:
 def hard_exit(code: int) -> None:
     """Leave the process without running shared-library destructors.
 
-    pythonfmu 0.7's library destructor can read freed memory when the process ends
-    (seen under valgrind; "free(): corrupted unsorted chunks"), turning a finished run
-    into a crash report.  Everything is written and flushed before this point.
+    Only for FMUs that carry pythonfmu 0.7's own binary (a build without a C compiler):
+    its library destructor can read freed memory when the process ends (seen under
+    valgrind; "free(): corrupted unsorted chunks"), turning a finished run into a crash
+    report.  The native runtime has no destructor.  Everything is written and flushed first.
     """
     sys.stdout.flush()
     sys.stderr.flush()
@@ -152,7 +155,7 @@ def entry() -> None:
     code = main()
     from .cosim import component
 
-    if component.loaded_in_process:
+    if component.pythonfmu_binary_loaded:
         hard_exit(code)
     sys.exit(code)
 

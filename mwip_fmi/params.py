@@ -51,6 +51,10 @@ class Spec:
         hi = ")" if self.high is None else hi
         return f"{lo}{a}, {b}{hi}"
 
+    def _unit(self, text: str) -> str:
+        """``text`` followed by the unit; a dimensionless "1" is not printed ("beta1 = 1 1")."""
+        return text if self.unit in ("", "1") else f"{text} {self.unit}"
+
     def check(self, value: Any) -> Any:
         """Return ``value`` if valid, else raise :class:`ParameterError` naming it."""
         if self.kind == "Boolean":
@@ -63,14 +67,14 @@ class Spec:
             raise ParameterError(f"parameter {self.name} = {value!r} is not a number") from None
         if not math.isfinite(x):
             raise ParameterError(
-                f"parameter {self.name} = {value!r} is not finite; allowed range {self.range_text()} {self.unit}"
+                f"parameter {self.name} = {value!r} is not finite; allowed range {self._unit(self.range_text())}"
             )
         bad_low = self.low is not None and (x <= self.low if self.low_open else x < self.low)
         bad_high = self.high is not None and (x >= self.high if self.high_open else x > self.high)
         if bad_low or bad_high:
             raise ParameterError(
-                f"parameter {self.name} = {x:g} {self.unit} is out of range; "
-                f"allowed {self.range_text()} {self.unit}"
+                f"parameter {self.name} = {self._unit(f'{x:g}')} is out of range; "
+                f"allowed {self._unit(self.range_text())}"
             )
         if self.kind == "Integer":
             if x != int(x):
@@ -142,19 +146,29 @@ _S: list[Spec] = [
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
 
 
-def _default(name: str, nominal: bool = False) -> Any:
-    s = SPECS[name]
+def _default(name: str, nominal: bool = False, specs: dict[str, Spec] = SPECS) -> Any:
+    s = specs[name]
     value = s.nominal if nominal and s.nominal is not None else s.default
     return dataclasses.field(default=value)
 
 
 class ParamSet:
-    """Frozen dataclass whose fields are validated against :data:`SPECS`."""
+    """Frozen dataclass whose fields are validated against :data:`SPECS`.
+
+    A parameter set defined outside this module (a controller of one's own) may bring its
+    own specs: ``specs = {**SPECS, **mine}`` as a class attribute.
+    """
+
+    specs: ClassVar[dict[str, Spec]] = SPECS
 
     def __post_init__(self) -> None:
         for f in fields(self):  # type: ignore[arg-type]
-            object.__setattr__(self, f.name, SPECS[f.name].check(getattr(self, f.name)))
+            object.__setattr__(self, f.name, self.specs[f.name].check(getattr(self, f.name)))
         self._check_relations()
+
+    @classmethod
+    def spec(cls, name: str) -> Spec:
+        return cls.specs[name]
 
     def _check_relations(self) -> None:
         """Cross-field checks; overridden where there are any."""

@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..controllers import LQR, SMC1, SMC2, Controller, Measured
-from ..params import (DisturbanceParams, InitialState, LQRParams, PlantParams, SMC1Params,
-                      SMC2Params, SPECS)
 from .. import signals as sig
+from ..controllers import REGISTRY, Controller, ControllerRecord, Measured, Registry
+from ..params import SPECS, DisturbanceParams, InitialState, PlantParams
 from ..plant import Plant, StepError
-from .interface import Var, variables
+from .interface import PLANT, Var, variables
 
 
 class StepRejected(Exception):
@@ -25,8 +24,8 @@ class StepRejected(Exception):
 class Model:
     kind = ""
 
-    def __init__(self) -> None:
-        self.vars: list[Var] = variables(self.kind)
+    def __init__(self, registry: Registry | None = None) -> None:
+        self.vars: list[Var] = variables(self.kind, registry)
         # outputs are undefined until initialization; 0 / false until then
         self.values: dict[str, Any] = {
             v.name: v.start if v.start is not None else (False if v.kind == "Boolean" else 0.0)
@@ -34,14 +33,20 @@ class Model:
         self.inputs = [v.name for v in self.vars if v.causality == "input"]
         self.time = 0.0
         self.invalid = "not initialized"  # why steps are refused; "" once initialized
+        self.ignored = 0  # values set and ignored (logged), so that the setter can warn
 
     def _pick(self, cls):
         """Build a ParamSet from the parameter values (raises ParameterError naming the culprit)."""
         return cls(**{n: self.values[n] for n in cls.names()})
 
-    def check_step(self, h: float) -> None:
+    def check_step(self, h: float, t: float | None = None) -> None:
         if not (math.isfinite(h) and h > 0):
             raise StepRejected(f"communication step size {h!r} must be finite and > 0")
+        if t is not None and not math.isfinite(t):
+            raise StepRejected(f"communication point {t!r} is not finite")
+        if t is not None and t < self.time - 1e-9 * max(1.0, abs(self.time)):
+            raise StepRejected(f"communication point t = {t!r} s goes back in time (this instance is at "
+                               f"t = {self.time!r} s; restore an FMU state to go back)")
         for n in self.inputs:
             if not math.isfinite(self.values[n]):
                 raise StepRejected(f"input {n} = {self.values[n]!r} is not finite")
@@ -59,7 +64,7 @@ class Model:
 class PlantModel(Model):
     """The plant FMU: inputs tau, tau_ext; outputs true and measured state."""
 
-    kind = "plant"
+    kind = PLANT
     plant: Plant
 
     def initialize(self, start_time: float) -> None:
@@ -80,7 +85,7 @@ class PlantModel(Model):
     def step(self, t: float, h: float) -> None:
         if self.plant.fallen:
             raise StepRejected(f"the body fell at t = {self.plant.fall_time:.6g} s; no further steps")
-        self.check_step(h)
+        self.check_step(h, t)
         self.plant.t = t  # the master's communication point is the time base
         try:
             report = self.plant.step(h, self.values["tau"], self.values["tau_ext"])
@@ -101,51 +106,54 @@ class PlantModel(Model):
 
 
 class ControllerModel(Model):
-    """A controller FMU: tau is a direct feedthrough of the current inputs (sample and hold)."""
+    """A controller FMU of any registered kind: tau and the diagnostic are a direct
+    feedthrough of the current inputs (sample and hold)."""
 
     controller: Controller | None = None
-    controller_cls: type[Controller]
+    output_error = ""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.diag = self.controller_cls.diagnostic  # the output name of s (or e for the LQR)
+    def __init__(self, record: ControllerRecord, registry: Registry | None = None) -> None:
+        self.kind = record.kind
+        self.record = record
+        super().__init__(registry)
+        self.diag = record.diagnostic.name  # the name of its second output (s, e, ...)
+        self.outputs = (sig.TORQUE.name, self.diag)
         self._key: tuple | None = None
 
     def initialize(self, start_time: float) -> None:
         self.time = start_time
         nominal = PlantParams(**{n: self.values[n] for n in PlantParams.names() if n != "alpha"})
-        self.controller = self.make(nominal)
+        self.controller = self.record.make(self._pick(self.record.params), nominal)
+        self.controller.start(self.values[sig.REFERENCE.name])
         self._key = None
         self.evaluate()
-
-    def make(self, nominal: PlantParams) -> Controller:
-        raise NotImplementedError
 
     def evaluate(self) -> tuple[float, float]:
         """tau and the diagnostic for the current inputs and memory (cached)."""
         v = self.values
+        ref = v[sig.REFERENCE.name]
         if self.controller is None:
-            return v["tau"], v[self.diag]
-        y = Measured(v.get("th_w", 0.0), v["th_b"], v["dth_w"], v["dth_b"])
-        key = (*y, v["dth_w_ref"], self.time, *self.controller.memory().values())
+            return v[sig.TORQUE.name], v[self.diag]
+        y = Measured(*(v[n] for n in sig.STATE_NAMES))
+        key = (*y, ref, self.time, *self.controller.memory().values())
         if key != self._key:
             tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
+            self.output_error = ""
             if all(math.isfinite(x) for x in key):
                 try:
-                    tau, s = self.controller.output(self.time, y, v["dth_w_ref"])
-                except ValueError as e:  # e.g. no equilibrium (6) for this reference
-                    self.output_error = str(e)
-            v["tau"], v[self.diag] = tau, s
+                    tau, s = self.controller.output(self.time, y, ref)
+                except (ValueError, ArithmeticError) as e:  # no equilibrium (6); a huge input overflowing
+                    self.output_error = f"{type(e).__name__}: {e}"
+            v[sig.TORQUE.name], v[self.diag] = tau, s
             self._key = key
-        return v["tau"], v[self.diag]
-
-    output_error = ""
+        return v[sig.TORQUE.name], v[self.diag]
 
     def step(self, t: float, h: float) -> None:
-        self.check_step(h)
+        self.check_step(h, t)
+        self.evaluate()  # the output of the current inputs (and its error, if any)
         if self.output_error:
             raise StepRejected(f"the control law failed: {self.output_error}")
-        self.controller.advance(h, self.values["dth_w_ref"])
+        self.controller.advance(h, self.values[sig.REFERENCE.name])
         self.time = t + h
 
     def get_state(self) -> dict[str, Any]:
@@ -157,30 +165,8 @@ class ControllerModel(Model):
         self._key = None
 
 
-class SMC1Model(ControllerModel):
-    kind = "smc1"
-    controller_cls = SMC1
-
-    def make(self, nominal: PlantParams) -> Controller:
-        return SMC1(self._pick(SMC1Params), nominal)
-
-
-class SMC2Model(ControllerModel):
-    kind = "smc2"
-    controller_cls = SMC2
-
-    def make(self, nominal: PlantParams) -> Controller:
-        return SMC2(self._pick(SMC2Params), nominal)
-
-
-class LQRModel(ControllerModel):
-    kind = "lqr"
-    controller_cls = LQR
-
-    def make(self, nominal: PlantParams) -> Controller:
-        ctrl = LQR(self._pick(LQRParams), nominal)
-        ctrl.design(self.values["dth_w_ref"])
-        return ctrl
-
-
-MODELS = {m.kind: m for m in (PlantModel, SMC1Model, SMC2Model, LQRModel)}
+def make_model(kind: str, registry: Registry | None = None) -> Model:
+    """The step model of the FMU ``kind``: the plant or a registered controller."""
+    if kind == PLANT:
+        return PlantModel(registry)
+    return ControllerModel((registry or REGISTRY)[kind], registry)
