@@ -37,7 +37,9 @@ class Delegate:
     ``Fmi2Slave`` / ``Fmi3Slave``; needs ``_glue``, ``_model`` and ``_start_time``)."""
 
     def exit_initialization_mode(self):
-        self._glue.initialize(self, self._model, self._start_time)
+        # an error status becomes fmiXError with the native runtime (pythonfmu's and pythonfmu3's
+        # libraries ignore it; the message is logged either way)
+        return self._glue.initialize(self, self._model, self._start_time)
 
     def do_step(self, current_time, step_size):
         return self._glue.do_step(self, self._model, current_time, step_size)

@@ -1,10 +1,13 @@
-"""Build every FMU with pythonfmu (FMI 2.0) and pythonfmu3 (FMI 3.0), bundle the core,
-validate with fmpy.
+"""Build every FMU with pythonfmu (FMI 2.0) and pythonfmu3 (FMI 3.0), bundle the core, put in
+the native runtime, validate with fmpy.
 
 Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped when
 no source changed (a hash stamp beside the FMUs); validation always runs.  Both
 versions come from the same core and interface tables, and every kind the build
-iterates (the plant and each registered controller) gets both.
+iterates (the plant and each registered controller) gets both.  The linux64 binary of
+the FMI 2.0 FMUs is this project's runtime (:mod:`mwip_fmi.runtime`), compiled here with
+the system C compiler; without one they keep pythonfmu's binary, with a warning.  The
+FMI 3.0 FMUs carry pythonfmu3's binary.
 """
 from __future__ import annotations
 
@@ -20,6 +23,8 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from .controllers import Registry
+
+from . import runtime
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(__file__).resolve().parent
@@ -50,6 +55,7 @@ class FmuInfo(_Checked):
     n_variables: int
     size: int
     problems: list[str]
+    binary: str = ""  # which linux64 binary it carries (runtime.binary_kind)
 
 
 def core_files(roots: tuple[str, ...] = CORE_ROOTS, package: Path = PACKAGE) -> tuple[str, ...]:
@@ -181,6 +187,8 @@ def _stamp(registry: "Registry | None" = None) -> str:
             h.update(slave_script(kind, registry, fmi).encode())
     h.update(pythonfmu.__version__.encode())
     h.update(pythonfmu3.__version__.encode())
+    # a new runtime, or a compiler that appeared or went away, means a rebuild
+    h.update(f"{runtime.runtime_id()} {runtime.compiler()} {sys.executable}".encode())
     return h.hexdigest()
 
 
@@ -218,6 +226,8 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
     FMI 2.0 into ``out/fmus`` and as FMI 3.0 into ``out/fmus/fmi3`` (the FMI 2.0 ones first).
 
     ``registry`` (default: the package's) may hold controllers defined outside the package."""
+    from .output import atomic_file
+
     kinds = slaves(registry)
     targets = [(fmi, kind) for fmi in FMI_VERSIONS for kind in kinds]
     for fmi in FMI_VERSIONS:
@@ -230,20 +240,32 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
             project_files = _stage_core(Path(tmp) / "core", registry)
+            native = runtime.build(Path(tmp) / "runtime")
+            if native.path is None:
+                print(f"mwip-fmi build: warning: the native runtime was not built ({native.note}); the FMUs "
+                      "carry pythonfmu's linux64 binary, which C hosts can load only with libpython preloaded "
+                      "(see `mwip-fmi doctor`)", file=sys.stderr)
+            requires = runtime_requires()
             scripts = Path(tmp) / "slaves"
             scripts.mkdir()
             common = shutil.copy2(FMU_SRC / "mwip_fmu_common.py", scripts)
             for fmi, kind in targets:
                 base = shutil.copy2(FMU_SRC / SLAVE_BASES[fmi], scripts)  # importable beside the scripts
-                _build_one(fmi, kind, scripts, [*project_files, Path(common), Path(base)], out, registry)
+                built = _build_one(fmi, kind, scripts, [*project_files, Path(common), Path(base)], registry)
+                if fmi == "2.0" and native.path is not None:
+                    model = fmu_path(kind, out, registry).stem
+                    runtime.install(built, native.path, model, runtime.record(model, requires))
+                # replace atomically: a process using the old FMU never reads a half-written zip;
+                # the temporary name is unique, so concurrent builds do not clobber each other
+                with atomic_file(fmu_path(kind, out, registry, fmi)) as part:
+                    shutil.copyfile(built, part)
         stamp_file.write_text(stamp)
     return [inspect_fmu(kind, fmu_path(kind, out, registry, fmi)) for fmi, kind in targets]
 
 
-def _build_one(fmi: str, kind: str, scripts: Path, project_files: list[Path], out: Path,
-               registry: "Registry | None") -> None:
-    from .output import atomic_file
-
+def _build_one(fmi: str, kind: str, scripts: Path, project_files: list[Path],
+               registry: "Registry | None") -> Path:
+    """Write the slave script of ``kind`` for FMI ``fmi`` and build it; the FMU's path."""
     if fmi == "2.0":
         from pythonfmu.builder import FmuBuilder
 
@@ -254,10 +276,8 @@ def _build_one(fmi: str, kind: str, scripts: Path, project_files: list[Path], ou
         flags = dict(canGetAndSetFMUState=True, canSerializeFMUState=True, canHandleVariableCommunicationStepSize=True)
     script = scripts / SCRIPTS[fmi][0].format(kind=kind)
     script.write_text(slave_script(kind, registry, fmi))
-    target = fmu_path(kind, out, registry, fmi)
     try:
-        built = FmuBuilder.build_FMU(script, dest=scripts.parent / fmi / target.name, project_files=project_files,
-                                     **flags)
+        built = FmuBuilder.build_FMU(script, dest=scripts.parent / fmi, project_files=project_files, **flags)
     finally:
         # the builder imported the slave, its bases and the core from folders that are gone now
         cid = core_id(registry)
@@ -267,10 +287,14 @@ def _build_one(fmi: str, kind: str, scripts: Path, project_files: list[Path], ou
             sys.modules.pop(name, None)
         while str(scripts) in sys.path:  # pythonfmu leaves the script folder on sys.path
             sys.path.remove(str(scripts))
-    # replace atomically: a process using the old FMU never reads a half-written zip;
-    # the temporary name is unique, so concurrent builds do not clobber each other
-    with atomic_file(target) as part:
-        shutil.copyfile(built, part)
+    return Path(built)
+
+
+def runtime_requires() -> list[str]:
+    """The modules the bundled sources import at module level (what an FMU cannot start without)."""
+    from .doctor import source_imports
+
+    return source_imports(module_level=True)
 
 
 SSP_SRC = ROOT / "ssp"
@@ -347,13 +371,20 @@ def inspect_fmu(kind: str, path: Path) -> FmuInfo:
 
     problems = validate_fmu(str(path))
     md = read_model_description(str(path), validate=False)
-    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems)
+    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems,
+                   runtime.binary_kind(path))
+
+
+def binary_label(kind: str) -> str:
+    """Short name of an FMU's linux64 binary for tables."""
+    return "mwip-fmi runtime" if runtime.is_native(kind) else kind.split(" (")[0]
 
 
 def table(infos: list[FmuInfo]) -> str:
-    rows = [(str(Path(i.path.parent.name if i.fmi_version != "2.0" else "") / i.path.name), i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+    rows = [(str(Path(i.path.parent.name if i.fmi_version != "2.0" else "") / i.path.name), i.fmi_version,
+             str(i.n_variables), f"{i.size / 1024:.0f}", binary_label(i.binary),
              "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
-    return _table(("FMU", "FMI", "variables", "size (kB)", "validation"), rows, infos)
+    return _table(("FMU", "FMI", "variables", "size (kB)", "linux64 binary", "validation"), rows, infos)
 
 
 def bundled_core(path: Path) -> str:

@@ -42,10 +42,10 @@ def bind(slave: Any, kind: str) -> Model:
     return model
 
 
-def initialize(slave: Any, model: Model, start_time: float) -> None:
+def initialize(slave: Any, model: Model, start_time: float) -> glue.Fmi2Status | None:
     """exitInitializationMode (see :func:`do_step` for the start time)."""
-    glue.initialize(slave, model, start_time)
     slave.rebase_on_first_step = True
+    return glue.initialize(slave, model, start_time)
 
 
 def set_state(slave: Any, model: Model, state: Any) -> glue.Fmi2Status | None:
