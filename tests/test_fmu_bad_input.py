@@ -79,6 +79,13 @@ def test_step_after_terminate_is_refused():
     c.free()
 
 
+def _native() -> bool:
+    """The FMUs carry the native runtime (which passes the slave's status on)."""
+    from mwip_fmi import runtime
+
+    return runtime.is_native(runtime.binary_kind(fmu_path("plant")))
+
+
 def _deserialize(c: FmuComponent, blob: bytes):
     return c.fmu.deSerializeFMUstate(blob)
 
@@ -106,7 +113,8 @@ def test_corrupt_serialized_state_is_refused_and_the_instance_goes_on(blob):
         good = bytes(c.fmu.serializeFMUstate(c.fmu.getFMUstate()))
         blob = good[: len(good) // 2]
     before = c.getter(["th_b", "dth_w"])()
-    c.fmu.setFMUstate(_deserialize(c, blob))
+    status = c.fmi("fmi2SetFMUstate")(c.fmu.component, _deserialize(c, blob))
+    assert status == (3 if _native() else 0)  # fmi2Error (pythonfmu's binary returns fmi2OK whatever)
     assert c.log[-1][0] == "ERROR" and "fmi2SetFMUstate ignored a state it cannot use" in c.log[-1][1]
     assert c.getter(["th_b", "dth_w"])() == before  # its own state is kept
     assert c.do_step(1e-3, 1e-3)[0]
@@ -120,7 +128,8 @@ def test_state_of_another_fmu_type_is_ignored():
     ctrl.free()
     c = _plant()
     assert c.do_step(0.0, 1e-3)[0]
-    c.fmu.setFMUstate(_deserialize(c, blob))
+    status = c.fmi("fmi2SetFMUstate")(c.fmu.component, _deserialize(c, blob))
+    assert status == (1 if _native() else 0)  # fmi2Warning: ignored, with the reason in the log
     assert "it is a state of a 'smc1' FMU, not of this 'plant' one" in c.log[-1][1]
     assert c.do_step(1e-3, 1e-3)[0]
     c.free()
@@ -132,7 +141,33 @@ def test_ignored_set_returns_warning():
     status = c.fmi("fmi2SetReal")(c.fmu.component, vr, 1, (ctypes.c_double * 1)(100.0))
     assert "parameter m_b is fixed after initialization" in c.log[-1][1]
     c.free()
-    if status == 0:
-        pytest.skip("pythonfmu's runtime returns fmi2OK whatever the slave returns; the native "
+    if not _native():
+        pytest.skip("pythonfmu's binary returns fmi2OK whatever the slave returns; the native "
                     "runtime (issue 9) passes the slave's fmi2Warning on")
     assert status == 1
+
+
+def test_instantiate_checks_the_guid():
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = str(fmu_path("plant"))
+    if not _native():
+        pytest.skip("the FMU carries pythonfmu's binary (no C compiler at build time), which ignores the GUID")
+    md = read_model_description(path, validate=False)
+    messages = []
+
+    def logger(env, name, status, category, message):
+        messages.append(message.decode())
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    f = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=extract(path),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
+    with pytest.raises(Exception, match="instantiate"):
+        f.instantiate(callbacks=callbacks)
+    assert any(f"GUID {{00000000-0000-0000-0000-000000000000}} does not match MwipPlant's {md.guid}" in m
+               for m in messages), messages
+    f.guid = md.guid  # the right one still works
+    f.instantiate(callbacks=callbacks)
+    f.freeInstance()

@@ -100,10 +100,13 @@ def get_state(slave: Any, model: Model) -> dict[str, Any]:
 
 
 def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
-    """fmi2SetFMUstate.  A state that does not fit this FMU (another FMU type, corrupt bytes) is
-    ignored with an error in the log: the instance keeps its own state and stays usable.
-    Returns the status for a runtime that passes it on (the native one; pythonfmu's ignores it)."""
-    why = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    """fmi2SetFMUstate.  A state that does not fit this FMU is ignored with an error in the log:
+    the instance keeps its own state and stays usable.  Returns the status for a runtime that
+    passes it on (the native one; pythonfmu's ignores it): fmi2Error for bytes that were not a
+    state (see ``_fmu_state_from_bytes`` in the slaves' base), fmi2Warning for a well-formed
+    state this FMU cannot use (another FMU type)."""
+    corrupt = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    why = corrupt
     if why is None and state.get("kind", model.kind) != model.kind:
         why = f"it is a state of a {state['kind']!r} FMU, not of this {model.kind!r} one"
     if why is None:
@@ -116,7 +119,7 @@ def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
             _restore(model, before)
     slave.log(f"{slave.instance_name}: fmi2SetFMUstate ignored a state it cannot use ({why}); "
               "the instance keeps its current state", Fmi2Status.error)
-    return Fmi2Status.warning
+    return Fmi2Status.error if corrupt else Fmi2Status.warning
 
 
 def _restore(model: Model, state: dict[str, Any]) -> None:

@@ -8,6 +8,7 @@
  * fmi2FreeInstance is always safe.
  */
 #define _GNU_SOURCE
+#include <ctype.h>
 #include <limits.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -147,6 +148,41 @@ const char *fmi2GetVersion(void)
     return fmi2Version;
 }
 
+/* 0 when guid is the GUID of the modelDescription.xml beside the resources folder; -1 with a
+ * message otherwise (a host that read another FMU's description, or a mixed-up extraction). */
+static int check_guid(Instance *x, const char *guid)
+{
+    char path[PATH_MAX + 64], head[16384], *at, *end;
+    size_t n;
+    FILE *fp;
+    snprintf(path, sizeof path, "%s/../modelDescription.xml", x->s.resources);
+    fp = fopen(path, "rb");
+    if (!fp) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: cannot read %s to check the GUID", x->s.instance_name,
+                     path);
+        return -1;
+    }
+    n = fread(head, 1, sizeof head - 1, fp);
+    fclose(fp);
+    head[n] = 0;
+    for (at = strstr(head, "guid=\""); at && at > head && !isspace((unsigned char)at[-1]);)
+        at = strstr(at + 1, "guid=\"");
+    if (at == head)
+        at = NULL;
+    end = at ? strchr(at + 6, '"') : NULL;
+    if (!end) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: no guid attribute in %s", x->s.instance_name, path);
+        return -1;
+    }
+    *end = 0;
+    if (!guid || strcmp(guid, at + 6) != 0) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: GUID %s does not match %s's %s", x->s.instance_name,
+                     guid ? guid : "(none)", x->s.fmu, at + 6);
+        return -1;
+    }
+    return 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
@@ -156,7 +192,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     char *fmu;
     PyGILState_STATE g;
     int rc;
-    (void)fmuGUID; /* the FMU carries one model description; a host checks the GUID it read there */
     if (!x)
         return NULL;
     x->magic = MAGIC;
@@ -181,6 +216,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                      x->s.instance_name, fmuResourceLocation ? fmuResourceLocation : "(none)");
         goto fail;
     }
+    if (check_guid(x, fmuGUID))
+        goto fail;
     if (pyrt_acquire(x->s.resources, err, sizeof err)) {
         pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: %s cannot run: %s", x->s.instance_name, x->s.fmu,
                      err);
