@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -103,6 +104,9 @@ def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: st
     target = f"binaries/linux64/{model_identifier}.so"
     tmp = fmu_path.with_suffix(".tmp")
     with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        # the runtime checks fmi2Instantiate's GUID against this one (fmi2.c, check_guid)
+        guid = re.search(rb'\sguid="([^"]*)"', src.read("modelDescription.xml"))
+        record_text += f"guid={guid.group(1).decode()}\n" if guid else ""
         for item in src.infolist():
             name = item.filename
             if (name.startswith("binaries/linux64/") and name.endswith(".so")) or name == f"resources/{RECORD}":

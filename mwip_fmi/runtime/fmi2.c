@@ -8,7 +8,6 @@
  * fmi2FreeInstance is always safe.
  */
 #define _GNU_SOURCE
-#include <ctype.h>
 #include <limits.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -148,39 +147,21 @@ const char *fmi2GetVersion(void)
     return fmi2Version;
 }
 
-/* 0 when guid is the GUID of the modelDescription.xml beside the resources folder; -1 with a
- * message otherwise (a host that read another FMU's description, or a mixed-up extraction). */
+/* 0 when guid is the FMU's GUID (recorded from its modelDescription.xml at build time, since
+ * a host need not extract the description); -1 with a message otherwise (a host that read
+ * another FMU's description, or a mixed-up extraction). */
 static int check_guid(Instance *x, const char *guid)
 {
-    char path[PATH_MAX + 64], head[16384], *at, *end;
-    size_t n;
-    FILE *fp;
-    snprintf(path, sizeof path, "%s/../modelDescription.xml", x->s.resources);
-    fp = fopen(path, "rb");
-    if (!fp) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: cannot read %s to check the GUID", x->s.instance_name,
-                     path);
-        return -1;
-    }
-    n = fread(head, 1, sizeof head - 1, fp);
-    fclose(fp);
-    head[n] = 0;
-    for (at = strstr(head, "guid=\""); at && at > head && !isspace((unsigned char)at[-1]);)
-        at = strstr(at + 1, "guid=\"");
-    if (at == head)
-        at = NULL;
-    end = at ? strchr(at + 6, '"') : NULL;
-    if (!end) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: no guid attribute in %s", x->s.instance_name, path);
-        return -1;
-    }
-    *end = 0;
-    if (!guid || strcmp(guid, at + 6) != 0) {
+    char *want = pyrt_recorded(x->s.resources, "guid");
+    int ok = want && guid && strcmp(guid, want) == 0;
+    if (!want)
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: no GUID recorded in resources/mwip_python.txt",
+                     x->s.instance_name);
+    else if (!ok)
         pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: GUID %s does not match %s's %s", x->s.instance_name,
-                     guid ? guid : "(none)", x->s.fmu, at + 6);
-        return -1;
-    }
-    return 0;
+                     guid ? guid : "(none)", x->s.fmu, want);
+    free(want);
+    return ok ? 0 : -1;
 }
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
