@@ -2,7 +2,9 @@
 
 Also completes pythonfmu's modelDescription: units, UnitDefinitions, min/max and a
 full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfmu
-0.7 does not write.
+0.7 does not write.  The life-cycle functions (``initialize``, ``do_step``, state, ...) do
+not depend on the FMI version; :mod:`glue3` reuses them for the FMI 3.0 slaves, so
+pythonfmu is imported only inside :func:`bind`.
 """
 from __future__ import annotations
 
@@ -10,27 +12,44 @@ import math
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
+from enum import IntEnum
 
 from ..params import ParameterError
 from .models import Model, StepRejected, make_model
 from .units import base_units
 
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+class Fmi2Status(IntEnum):
+    """FMI status codes, the same numbers and names in FMI 2.0 and 3.0: pythonfmu's and
+    pythonfmu3's ``log`` read only ``int(status)`` and ``status.name``."""
+
+    ok = 0
+    warning = 1
+    discard = 2
+    error = 3
+    fatal = 4
 
 
 def bind(slave: Any, kind: str) -> Model:
     """Create the model for ``kind`` and register all its variables on ``slave``."""
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+
+    types = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
     model = make_model(kind)
+    for var, getter, setter in accessors(slave, model):
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
+                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
+        slave.register_variable(types[var.kind](var.name, **kwargs), nested=False)
+    return model
+
+
+def accessors(slave: Any, model: Model):
+    """(variable, getter, setter or None) for every variable of ``model``, in order."""
     computed = getattr(model, "outputs", ())  # a controller's tau and diagnostic, computed on read
     for var in model.vars:
         getter = _getter(model, var.name, var.name in computed)
         setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
-        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
-                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
-        slave.register_variable(_TYPES[var.kind](var.name, **kwargs), nested=False)
-    return model
+        yield var, getter, setter
 
 
 def _getter(model: Model, name: str, computed: bool):
@@ -100,10 +119,13 @@ def get_state(slave: Any, model: Model) -> dict[str, Any]:
 
 
 def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
-    """fmi2SetFMUstate.  A state that does not fit this FMU (another FMU type, corrupt bytes) is
-    ignored with an error in the log: the instance keeps its own state and stays usable.
-    Returns the status for a runtime that passes it on (the native one; pythonfmu's ignores it)."""
-    why = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    """fmi2SetFMUstate.  A state that does not fit this FMU is ignored with an error in the log:
+    the instance keeps its own state and stays usable.  Returns the status for a runtime that
+    passes it on (the native one; pythonfmu's ignores it): fmi2Error for bytes that were not a
+    state (see ``_fmu_state_from_bytes`` in the slaves' base), fmi2Warning for a well-formed
+    state this FMU cannot use (another FMU type)."""
+    corrupt = state.get("__unusable__") if isinstance(state, dict) else "it is not a dictionary"
+    why = corrupt
     if why is None and state.get("kind", model.kind) != model.kind:
         why = f"it is a state of a {state['kind']!r} FMU, not of this {model.kind!r} one"
     if why is None:
@@ -116,7 +138,7 @@ def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
             _restore(model, before)
     slave.log(f"{slave.instance_name}: fmi2SetFMUstate ignored a state it cannot use ({why}); "
               "the instance keeps its current state", Fmi2Status.error)
-    return Fmi2Status.warning
+    return Fmi2Status.error if corrupt else Fmi2Status.warning
 
 
 def _restore(model: Model, state: dict[str, Any]) -> None:

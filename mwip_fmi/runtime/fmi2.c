@@ -147,6 +147,23 @@ const char *fmi2GetVersion(void)
     return fmi2Version;
 }
 
+/* 0 when guid is the FMU's GUID (recorded from its modelDescription.xml at build time, since
+ * a host need not extract the description); -1 with a message otherwise (a host that read
+ * another FMU's description, or a mixed-up extraction). */
+static int check_guid(Instance *x, const char *guid)
+{
+    char *want = pyrt_recorded(x->s.resources, "guid");
+    int ok = want && guid && strcmp(guid, want) == 0;
+    if (!want)
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: no GUID recorded in resources/mwip_python.txt",
+                     x->s.instance_name);
+    else if (!ok)
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: GUID %s does not match %s's %s", x->s.instance_name,
+                     guid ? guid : "(none)", x->s.fmu, want);
+    free(want);
+    return ok ? 0 : -1;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
@@ -156,7 +173,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     char *fmu;
     PyGILState_STATE g;
     int rc;
-    (void)fmuGUID; /* the FMU carries one model description; a host checks the GUID it read there */
     if (!x)
         return NULL;
     x->magic = MAGIC;
@@ -181,6 +197,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                      x->s.instance_name, fmuResourceLocation ? fmuResourceLocation : "(none)");
         goto fail;
     }
+    if (check_guid(x, fmuGUID))
+        goto fail;
     if (pyrt_acquire(x->s.resources, err, sizeof err)) {
         pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2Instantiate: %s cannot run: %s", x->s.instance_name, x->s.fmu,
                      err);
