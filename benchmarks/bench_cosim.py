@@ -5,13 +5,14 @@
 
 Targets (2-core machine): a 20 s closed loop at h = 1 ms (20 000 exchanges) through the
 FMUs in <= 3 s wall time and <= 150 MB peak RSS growth; the in-process reference in
-<= 1 s. Exits 1 if a target is missed. ``--json`` also writes every repeat's time, the best and
-the median, the targets and the machine with its load (benchmarks/machine.py); the docs quote
-that file (docs/include.py).
+<= 1 s. Exits 1 if a target is missed. ``--json`` also appends a record (every repeat's time, the best
+and the median, the targets, the machine with its load: benchmarks/machine.py) to a JSON file
+that keeps the last 10; the docs quote the range over them (docs/include.py).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import statistics
 import sys
@@ -22,6 +23,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from machine import machine, write_json  # noqa: E402
 
 TARGETS = {"fmu_cosim_20s": 3.0, "reference_20s": 1.0}
+KEEP = 10
+"""records kept in the --json file: the docs quote the range over them"""
 RSS_TARGET_MB = 150.0
 
 
@@ -70,13 +73,16 @@ def main() -> int:
           f"{'ok' if rss <= RSS_TARGET_MB else 'MISSED'}")
     ok &= rss <= RSS_TARGET_MB
     if args.json:
-        write_json(args.json, {
+        record = {
             "machine": where, "repeat": args.repeat, "ok": bool(ok),
             "rss_growth_mb": rss, "rss_target_mb": RSS_TARGET_MB,
             "results": {name: {"runs_s": times, "best_s": min(times), "median_s": statistics.median(times),
                                "target_s": TARGETS[name], "ok": min(times) <= TARGETS[name]}
-                        for name, times in runs.items()}})
-        print(f"wrote {args.json}")
+                        for name, times in runs.items()}}
+        path = Path(args.json)
+        records = json.loads(path.read_text()).get("records", []) if path.exists() else []
+        write_json(path, {"records": (records + [record])[-KEEP:]})
+        print(f"wrote {args.json} ({min(len(records) + 1, KEEP)} records)")
     sys.stdout.flush()
     from mwip_fmi.cli import hard_exit
 

@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import resource
+import signal
 import subprocess
 import sys
 import tempfile
@@ -52,7 +53,9 @@ def time_command(name: str, tmp: str) -> dict:
     cpu0, t0 = _cpu_children(), time.perf_counter()
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""),
                MPLBACKEND="Agg")
-    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
+    # SIGINT as in a terminal: a background shell starts jobs with it ignored, which the Ctrl-C tests notice
+    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
     return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where, "runs": RUNS.get(name),
             "load_avg_end": list(os.getloadavg()), "output_tail": (p.stdout + p.stderr)[-1500:] if p.returncode else ""}

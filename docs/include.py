@@ -28,7 +28,8 @@ from typing import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ("README.md", "docs/IMPORT_GUIDE.md", "docs/modelica.md", "docs/MODEL.md", "modelica/README.md")
-MARK = re.compile(r"<!-- value (?P<name>[\w.-]+) -->(?P<text>.*?)<!-- /value -->", re.S)
+MARK = re.compile(r"<!-- value (?P<name>[a-z0-9_]+\.[\w.-]+) -->(?P<text>.*?)<!-- /value -->", re.S)
+"""A marked value; NAME is ``group.name`` in lower case, so that `<!-- value NAME -->` in prose is no mark."""
 
 
 class IncludeError(Exception):
@@ -127,8 +128,28 @@ def conditions(m: dict) -> str:
     return f"{m['cores']} cores ({m['cpu']}), load average {load[0]:.1f} at the start, {m['date'][:10]}"
 
 
-def _bench(name: str, key: str) -> float:
-    return _json("benchmarks/results/bench_cosim.json")["results"][name][key]
+def _bench_records() -> list[dict]:
+    records = _json("benchmarks/results/bench_cosim.json").get("records", [])
+    if not records:
+        raise IncludeError("benchmarks/results/bench_cosim.json has no records")
+    return records
+
+
+def _bench(name: str, key: str, fmt: str, unit: str = " s") -> str:
+    """The range of ``key`` of result ``name`` over the recorded benchmark runs."""
+    return span([r["results"][name][key] for r in _bench_records()], fmt) + unit
+
+
+def _bench_verdict(name: str) -> str:
+    hits = [r["results"][name]["ok"] for r in _bench_records()]
+    return "met" if all(hits) else "MISSED" if not any(hits) else f"met in {sum(hits)} of {len(hits)} runs"
+
+
+def _bench_conditions() -> str:
+    recs = _bench_records()
+    m = recs[-1]["machine"]
+    return (f"{len(recs)} run{'s' if len(recs) > 1 else ''} on {m['cores']} cores ({m['cpu']}), load average "
+            f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
 
 
 def _cmd(name: str) -> list[dict]:
@@ -151,6 +172,8 @@ def _conditions_of(name: str) -> str:
 
 
 def _cmd_time(name: str) -> str:
+    if not any(r["exit"] == 0 for r in _json("benchmarks/results/commands.json").get(name, [])):
+        return f"not measured yet (`python benchmarks/time_commands.py --only {name}`)"
     recs = _cmd(name)
     return (f"{_minutes_or_seconds([r['wall_s'] for r in recs])} wall, "
             f"{_minutes_or_seconds([r['cpu_s'] for r in recs])} CPU ({_conditions_of(name)})")
@@ -261,18 +284,18 @@ def _readings(controller: str, slope: str, column: str) -> str:
 
 VALUES: dict[str, Callable[[], str]] = {
     # benchmarks/bench_cosim.py --json
-    "bench.machine": lambda: conditions(_json("benchmarks/results/bench_cosim.json")["machine"]),
-    "bench.repeat": lambda: str(_json("benchmarks/results/bench_cosim.json")["repeat"]),
-    "bench.fmu_best": lambda: f"{_bench('fmu_cosim_20s', 'best_s'):.2f} s",
-    "bench.fmu_median": lambda: f"{_bench('fmu_cosim_20s', 'median_s'):.2f} s",
-    "bench.fmu_target": lambda: f"{_bench('fmu_cosim_20s', 'target_s'):g} s",
-    "bench.fmu_verdict": lambda: "met" if _bench("fmu_cosim_20s", "ok") else "MISSED",
-    "bench.fmu_steps": lambda: f"{20000 / _bench('fmu_cosim_20s', 'best_s'):,.0f}",
-    "bench.ref_best": lambda: f"{_bench('reference_20s', 'best_s'):.2f} s",
-    "bench.ref_target": lambda: f"{_bench('reference_20s', 'target_s'):g} s",
-    "bench.ref_verdict": lambda: "met" if _bench("reference_20s", "ok") else "MISSED",
-    "bench.rss": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_growth_mb']:.1f} MB",
-    "bench.rss_target": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_target_mb']:g} MB",
+    "bench.machine": _bench_conditions,
+    "bench.repeat": lambda: span([r["repeat"] for r in _bench_records()], "d"),
+    "bench.fmu_best": lambda: _bench("fmu_cosim_20s", "best_s", ".2f"),
+    "bench.fmu_median": lambda: _bench("fmu_cosim_20s", "median_s", ".2f"),
+    "bench.fmu_target": lambda: f"{_bench_records()[-1]['results']['fmu_cosim_20s']['target_s']:g} s",
+    "bench.fmu_verdict": lambda: _bench_verdict("fmu_cosim_20s"),
+    "bench.fmu_steps": lambda: span([20000 / r["results"]["fmu_cosim_20s"]["best_s"] for r in _bench_records()], ",.0f"),
+    "bench.ref_best": lambda: _bench("reference_20s", "best_s", ".2f"),
+    "bench.ref_target": lambda: f"{_bench_records()[-1]['results']['reference_20s']['target_s']:g} s",
+    "bench.ref_verdict": lambda: _bench_verdict("reference_20s"),
+    "bench.rss": lambda: span([r["rss_growth_mb"] for r in _bench_records()], ".1f") + " MB",
+    "bench.rss_target": lambda: f"{_bench_records()[-1]['rss_target_mb']:g} MB",
     # benchmarks/time_commands.py
     "time.reproduce": lambda: _cmd_time("reproduce"),
     "time.build_force": lambda: _cmd_time("build_force"),
