@@ -23,7 +23,11 @@ class MwipSlave3(Delegate, Fmi3Slave):
         self.description = type(self).description
         self._glue = load_core(self.resources, "glue3")
         self._model = self._glue.bind(self, self.kind)
-        self._start_time = 0.0  # pythonfmu3 0.3.4 does not pass it on: see glue3.do_step
+        self._start_time = 0.0  # pythonfmu3 0.3.4's library does not pass it on: see glue3.do_step
+
+    def setup_experiment(self, start_time):
+        """Called by the native runtime's fmi3EnterInitializationMode with its startTime."""
+        self._start_time = start_time
 
     # pythonfmu3 0.3.4's library ignores a returned status; the message is logged either way
     def set_float64(self, vrs, values):

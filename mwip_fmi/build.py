@@ -7,7 +7,7 @@ versions come from the same core and interface tables, and every kind the build
 iterates (the plant and each registered controller) gets both.  The linux64 binary of
 the FMI 2.0 FMUs is this project's runtime (:mod:`mwip_fmi.runtime`), compiled here with
 the system C compiler; without one they keep pythonfmu's binary, with a warning.  The
-FMI 3.0 FMUs carry pythonfmu3's binary.
+FMI 3.0 FMUs get the same runtime's FMI 3.0 layer in place of pythonfmu3's binary.
 """
 from __future__ import annotations
 
@@ -240,11 +240,13 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
             project_files = _stage_core(Path(tmp) / "core", registry)
-            native = runtime.build(Path(tmp) / "runtime")
-            if native.path is None:
-                print(f"mwip-fmi build: warning: the native runtime was not built ({native.note}); the FMUs "
-                      "carry pythonfmu's linux64 binary, which C hosts can load only with libpython preloaded "
-                      "(see `mwip-fmi doctor`)", file=sys.stderr)
+            natives = {fmi: runtime.build(Path(tmp) / f"runtime{fmi[0]}", fmi) for fmi in FMI_VERSIONS}
+            for fmi, native in natives.items():
+                if native.path is None:
+                    print(f"mwip-fmi build: warning: the native FMI {fmi} runtime was not built ({native.note}); "
+                          f"the FMI {fmi} FMUs carry {'pythonfmu' if fmi == '2.0' else 'pythonfmu3'}'s Linux "
+                          "binary, which C hosts can load only with libpython preloaded (see `mwip-fmi doctor`)",
+                          file=sys.stderr)
             requires = runtime_requires()
             scripts = Path(tmp) / "slaves"
             scripts.mkdir()
@@ -252,9 +254,9 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
             for fmi, kind in targets:
                 base = shutil.copy2(FMU_SRC / SLAVE_BASES[fmi], scripts)  # importable beside the scripts
                 built = _build_one(fmi, kind, scripts, [*project_files, Path(common), Path(base)], registry)
-                if fmi == "2.0" and native.path is not None:
+                if natives[fmi].path is not None:
                     model = fmu_path(kind, out, registry).stem
-                    runtime.install(built, native.path, model, runtime.record(model, requires))
+                    runtime.install(built, natives[fmi].path, model, runtime.record(model, requires), fmi)
                 # replace atomically: a process using the old FMU never reads a half-written zip;
                 # the temporary name is unique, so concurrent builds do not clobber each other
                 with atomic_file(fmu_path(kind, out, registry, fmi)) as part:

@@ -124,8 +124,9 @@ def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed)
 
 
 def test_fmi3_start_time_is_honoured():
-    """pythonfmu3 0.3.4 drops fmi3EnterInitializationMode's startTime; the glue re-bases the
-    model at the first step, so a run from t = 1 s equals the FMI 2.0 one (and the reference)."""
+    """The native runtime passes fmi3EnterInitializationMode's startTime on (pythonfmu3 0.3.4's
+    library drops it, and the glue then re-bases the model at the first step): a run from
+    t = 1 s equals the FMI 2.0 one and the reference."""
     fmi2 = _run("plant_smc1", "2.0", start=1.0, stop=1.3)
     _equal(_run("plant_smc1", "3.0", start=1.0, stop=1.3), fmi2)
     ref = simulate(SMC1(), t_start=1.0, t_stop=1.3)
@@ -222,23 +223,40 @@ def test_model_exchange_only_fmu_is_refused_with_its_version(tmp_path):
         FmuComponent("c", bad)
 
 
-def _host_env() -> dict[str, str]:
+def _host_env(fmu: Path) -> dict[str, str]:
+    """No preparation for an FMU with the native runtime (nothing of Python in the
+    environment); the doctor's settings for pythonfmu3's binary (a build without a compiler)."""
+    from mwip_fmi import runtime
+
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+    if runtime.is_native(runtime.binary_kind(fmu)):
+        return env
     from mwip_fmi.doctor import diagnose, host_environment
 
-    return {**os.environ, **host_environment(diagnose())}
+    return {**env, **host_environment(diagnose())}
+
+
+def test_fmi3_fmus_carry_the_native_runtime():
+    from mwip_fmi import runtime
+
+    if runtime.compiler() is None:
+        pytest.skip("no C compiler: the FMUs keep pythonfmu3's binary")
+    kinds = {k: runtime.binary_kind(fmu3(k)) for k in KINDS}
+    assert all(runtime.is_native(v) and v.endswith(runtime.runtime_id()) for v in kinds.values()), kinds
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_fmusim_runs_fmi3_fmu_standalone_like_fmpy(kind, tmp_path):
-    """The Reference-FMUs' fmusim (FMI 3.0 C API) against fmpy's simulate_fmu, 0.2 s:
-    equal to 1e-12 (fmusim's CSV has 16 significant digits)."""
+    """The Reference-FMUs' fmusim (FMI 3.0 C API, no environment preparation with the native
+    runtime) against fmpy's simulate_fmu, 0.2 s: equal to 1e-12 (fmusim's CSV has 16
+    significant digits)."""
     exe = shutil.which("fmusim") or (str(FMUSIM) if FMUSIM.exists() else None)
     if exe is None:
         pytest.skip("fmusim not found (build it with ../shared/tools/fmi-hosts/build.sh)")
     out = tmp_path / "out.csv"
     r = subprocess.run([exe, "--interface-type", "cs", "--stop-time", "0.2", "--output-interval", "0.001",
                         "--output-file", str(out), str(fmu3(kind))],
-                       capture_output=True, text=True, timeout=300, env=_host_env(), cwd=tmp_path)
+                       capture_output=True, text=True, timeout=300, env=_host_env(fmu3(kind)), cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     theirs = np.genfromtxt(out, delimiter=",", names=True)
     ours = simulate_fmu(str(fmu3(kind)), stop_time=0.2, output_interval=1e-3)

@@ -2,7 +2,9 @@
 
 ``pyrt.c`` (find, load and start Python; drive a slave object) and ``fmi2.c`` (the FMI 2.0
 co-simulation functions) replace pythonfmu's prebuilt ``libpythonfmu-export`` in the
-linux64 folder of every FMU.  ``boot.py`` (run inside the FMU's interpreter) and
+linux64 folder of every FMI 2.0 FMU; ``pyrt.c`` and ``fmi3.c`` (the FMI 3.0 ones, with
+stubs for the functions these FMUs do not provide, generated from the standard's header)
+replace pythonfmu3's in the x86_64-linux folder of every FMI 3.0 FMU.  ``boot.py`` (run inside the FMU's interpreter) and
 ``pyinfo.py`` (describe a Python) are compiled into the binary as text.  Each FMU also
 records the building Python in ``resources/mwip_python.txt``; ``MWIP_FMI_PYTHON``
 overrides it at run time.  Without a C compiler the build keeps pythonfmu's binary and
@@ -22,7 +24,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 C_SOURCES = ("pyrt.c", "fmi2.c")
-SOURCES = ("pyrt.h", *C_SOURCES, "boot.py", "pyinfo.py")
+C_SOURCES3 = ("pyrt.c", "fmi3.c")  # + fmi3_stubs.c, written by build()
+SOURCES = ("pyrt.h", *C_SOURCES, "fmi3.c", "boot.py", "pyinfo.py")
+BINARY_DIRS = {"2.0": "binaries/linux64/", "3.0": "binaries/x86_64-linux/"}
+"""Where each FMI version keeps the Linux x86-64 library."""
+TOKEN_ATTRIBUTES = {"2.0": rb'\sguid="([^"]*)"', "3.0": rb'\sinstantiationToken="([^"]*)"'}
 ENV_PYTHON = "MWIP_FMI_PYTHON"
 RECORD = "mwip_python.txt"
 MARKER = b"mwip-fmi native runtime "
@@ -63,8 +69,27 @@ class Binary:
     note: str          # "gcc 12.2.0" or why there is none
 
 
-def build(dest: Path) -> Binary:
-    """Compile the FMI 2 runtime into ``dest/libmwipfmi2.so`` (linux only)."""
+def fmi3_stubs() -> str:
+    """C definitions of every FMI 3.0 function ``fmi3.c`` does not implement: each logs that it is
+    not supported and returns fmi3Error (hosts such as fmusim look every function up)."""
+    import re as _re
+
+    types = (fmi_include() / "fmi3FunctionTypes.h").read_text()
+    done = set(_re.findall(r"^\S.*?\b(fmi3\w+)\s*\(", (HERE / "fmi3.c").read_text(), _re.M))
+    out = ['#include "fmi3Functions.h"', "fmi3Status mwip_fmi3_unsupported(fmi3Instance c, const char *what);",
+           '#pragma GCC diagnostic ignored "-Wunused-parameter"']
+    for name, params in _re.findall(r"typedef\s+fmi3Status\s+(fmi3\w+)TYPE\s*\((.*?)\);", types, _re.S):
+        if name in done:
+            continue
+        first = params.split(",")[0].split()[-1]
+        out.append(f'fmi3Status {name}({" ".join(params.split())})\n{{\n    return mwip_fmi3_unsupported({first}, '
+                   f'"{name}");\n}}')
+    return "\n\n".join(out) + "\n"
+
+
+def build(dest: Path, fmi: str = "2.0") -> Binary:
+    """Compile the FMI 2 runtime into ``dest/libmwipfmi2.so`` or the FMI 3 one into
+    ``dest/libmwipfmi3.so`` (linux only)."""
     if not sys.platform.startswith("linux"):
         return Binary(None, f"the native runtime is built for linux64 only, not {sys.platform}")
     cc = compiler()
@@ -75,12 +100,16 @@ def build(dest: Path) -> Binary:
     header.write_text(_c_bytes("MWIP_BOOT_PY", (HERE / "boot.py").read_bytes())
                       + _c_bytes("MWIP_PYINFO_PY", (HERE / "pyinfo.py").read_bytes())
                       + f'#define MWIP_RUNTIME_ID "{MARKER.decode()}{runtime_id()}"\n')
-    out = dest / "libmwipfmi2.so"
-    # hidden visibility + -Bsymbolic: only the fmi2* functions are exported, and calls
+    out = dest / ("libmwipfmi2.so" if fmi == "2.0" else "libmwipfmi3.so")
+    sources = [str(HERE / s) for s in (C_SOURCES if fmi == "2.0" else C_SOURCES3)]
+    if fmi == "3.0":
+        (dest / "fmi3_stubs.c").write_text(fmi3_stubs())
+        sources.append(str(dest / "fmi3_stubs.c"))
+    # hidden visibility + -Bsymbolic: only the fmi2* (fmi3*) functions are exported, and calls
     # inside the library never bind to another FMU's copy of the same names;
     # --no-undefined proves the library needs no libpython at link time
     cmd = [cc, "-shared", "-fPIC", "-O2", "-std=gnu99", "-Wall", "-Wextra", "-fvisibility=hidden",
-           f"-I{dest}", f"-I{HERE}", f"-I{fmi_include()}", *[str(HERE / s) for s in C_SOURCES],
+           f"-I{dest}", f"-I{HERE}", f"-I{fmi_include()}", *sources,
            "-o", str(out), "-Wl,-Bsymbolic", "-Wl,--no-undefined", "-ldl", "-lpthread"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
@@ -99,17 +128,20 @@ def record(fmu: str, requires: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: str) -> None:
-    """Put ``binary`` in place of pythonfmu's linux64 library and add the record (rewrites the zip)."""
-    target = f"binaries/linux64/{model_identifier}.so"
+def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: str, fmi: str = "2.0") -> None:
+    """Put ``binary`` in place of pythonfmu's (pythonfmu3's) Linux library and add the record
+    (rewrites the zip)."""
+    folder = BINARY_DIRS[fmi]
+    target = f"{folder}{model_identifier}.so"
     tmp = fmu_path.with_suffix(".tmp")
     with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-        # the runtime checks fmi2Instantiate's GUID against this one (fmi2.c, check_guid)
-        guid = re.search(rb'\sguid="([^"]*)"', src.read("modelDescription.xml"))
+        # the runtime checks the GUID (FMI 3.0: instantiation token) the host passes against
+        # this one (fmi2.c / fmi3.c, check_guid / check_token)
+        guid = re.search(TOKEN_ATTRIBUTES[fmi], src.read("modelDescription.xml"))
         record_text += f"guid={guid.group(1).decode()}\n" if guid else ""
         for item in src.infolist():
             name = item.filename
-            if (name.startswith("binaries/linux64/") and name.endswith(".so")) or name == f"resources/{RECORD}":
+            if (name.startswith(folder) and name.endswith(".so")) or name == f"resources/{RECORD}":
                 continue
             dst.writestr(item, src.read(name))
         dst.write(binary, target)
@@ -121,15 +153,16 @@ def binary_kind(fmu_path: Path) -> str:
     """Which linux64 binary an FMU carries: 'mwip-fmi native runtime <id>', 'pythonfmu',
     'pythonfmu3' (an FMI 3.0 FMU's binaries/x86_64-linux) or 'none'."""
     with zipfile.ZipFile(fmu_path) as z:
-        libs = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        libs = [n for n in z.namelist() if n.startswith(tuple(BINARY_DIRS.values())) and n.endswith(".so")]
         if not libs:
-            fmi3 = [n for n in z.namelist() if n.startswith("binaries/x86_64-linux/") and n.endswith(".so")]
-            return "pythonfmu3 (libpythonfmu-export)" if fmi3 else "none"
+            return "none"
         data = z.read(libs[0])
     i = data.find(MARKER)
     if i >= 0:
         end = data.find(b"\0", i)
         return data[i:end].decode()
+    if b"fmi3InstantiateCoSimulation" in data:
+        return "pythonfmu3 (libpythonfmu-export)"
     return "pythonfmu (libpythonfmu-export)" if b"pythonfmu" in data else "unknown"
 
 

@@ -1,0 +1,697 @@
+/*
+ * fmi3.c: the FMI 3.0 co-simulation functions of the mwip-fmi native runtime, over pyrt
+ * (the Python part shared with fmi2.c).  Each call takes the GIL, calls the pythonfmu3
+ * Fmi3Slave method pythonfmu3's own wrapper calls, turns any Python exception into
+ * fmi3Error with its text in the log, and passes the collected messages to the host's
+ * logger after releasing the GIL.  Unlike pythonfmu3 0.3.4's library it passes
+ * fmi3EnterInitializationMode's startTime on (setup_experiment), returns the slave's
+ * statuses, never returns fmi3Fatal, and needs no libpython preloaded.  Only scalar
+ * Float64, Int32 and Boolean variables exist in these FMUs; every other FMI 3.0 function
+ * is exported (hosts look all of them up) and answers fmi3Error with a message
+ * (fmi3_stubs.c, generated from the standard's header by the build).
+ */
+#define _GNU_SOURCE
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "pyrt.h"
+
+#define MAGIC 0x6d773366u /* "mw3f": a pointer that is not one of our instances is refused */
+
+typedef struct State {
+    unsigned magic;
+    PyObject *obj;
+    struct State *next;
+} State;
+
+typedef struct {
+    unsigned magic;
+    PyrtSlave s;
+    fmi3InstanceEnvironment env;
+    fmi3LogMessageCallback logger;
+    PyObject *m_get_float64, *m_set_float64, *m_get_int32, *m_set_int32, *m_get_boolean, *m_set_boolean,
+        *m_do_step;
+    fmi3Float64 start;
+    State *states;
+} Instance;
+
+static void host_log(void *ctx, int status, const char *category, const char *message)
+{
+    Instance *x = ctx;
+    if (x->logger)
+        x->logger(x->env, (fmi3Status)status, category, message);
+}
+
+static Instance *get(fmi3Instance c)
+{
+    Instance *x = c;
+    return (x && x->magic == MAGIC) ? x : NULL;
+}
+
+#define ENTER(c, x)                                                                                                \
+    Instance *x = get(c);                                                                                          \
+    PyGILState_STATE gil_;                                                                                         \
+    if (!x)                                                                                                        \
+        return fmi3Error;                                                                                          \
+    gil_ = pyrt_gil_enter()
+
+#define LEAVE(x, status)                                                                                           \
+    do {                                                                                                           \
+        pyrt_gil_leave(gil_);                                                                                      \
+        pyrt_emit(&x->s);                                                                                          \
+        return (fmi3Status)(status);                                                                               \
+    } while (0)
+
+static void drop_methods(Instance *x)
+{
+    PyObject **m[] = {&x->m_get_float64, &x->m_set_float64, &x->m_get_int32, &x->m_set_int32,
+                      &x->m_get_boolean, &x->m_set_boolean, &x->m_do_step};
+    size_t i;
+    for (i = 0; i < sizeof m / sizeof m[0]; i++) {
+        if (*m[i])
+            py.Py_DecRef(*m[i]);
+        *m[i] = NULL;
+    }
+}
+
+static int create_slave(Instance *x)
+{
+    drop_methods(x);
+    if (pyrt_slave_create(&x->s, "Fmi3Slave", "pythonfmu3"))
+        return -1;
+    x->m_get_float64 = pyrt_method(&x->s, "get_float64");
+    x->m_set_float64 = pyrt_method(&x->s, "set_float64");
+    x->m_get_int32 = pyrt_method(&x->s, "get_int32");
+    x->m_set_int32 = pyrt_method(&x->s, "set_int32");
+    x->m_get_boolean = pyrt_method(&x->s, "get_boolean");
+    x->m_set_boolean = pyrt_method(&x->s, "set_boolean");
+    x->m_do_step = pyrt_method(&x->s, "do_step");
+    return x->m_do_step ? 0 : -1;
+}
+
+static void free_states(Instance *x)
+{
+    State *st = x->states, *next;
+    for (; st; st = next) {
+        next = st->next;
+        py.Py_DecRef(st->obj);
+        st->magic = 0;
+        free(st);
+    }
+    x->states = NULL;
+}
+
+/* For the generated stubs: log that `what` is not provided and answer fmi3Error. */
+fmi3Status mwip_fmi3_unsupported(fmi3Instance c, const char *what)
+{
+    ENTER(c, x);
+    pyrt_message(&x->s, PYRT_ERROR, "%s: %s is not supported by this FMU", x->s.instance_name, what);
+    LEAVE(x, fmi3Error);
+}
+
+/* ---------------------------------------------------------------------------------- */
+
+const char *fmi3GetVersion(void)
+{
+    return fmi3Version;
+}
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[])
+{
+    Instance *x = get(c);
+    size_t i;
+    if (!x)
+        return fmi3Error;
+    for (i = 0; i < x->s.ncategories; i++)
+        free(x->s.categories[i]);
+    free(x->s.categories);
+    x->s.categories = NULL;
+    x->s.ncategories = 0;
+    x->s.debug = loggingOn;
+    if (loggingOn && nCategories > 0 && categories) {
+        x->s.categories = calloc(nCategories, sizeof *x->s.categories);
+        if (!x->s.categories)
+            return fmi3Error;
+        for (i = 0; i < nCategories; i++)
+            x->s.categories[x->s.ncategories++] = strdup(categories[i] ? categories[i] : "");
+    }
+    return fmi3OK;
+}
+
+/* 0 when token is the FMU's instantiationToken (recorded at build time); -1 with a message. */
+static int check_token(Instance *x, const char *token)
+{
+    char *want = pyrt_recorded(x->s.resources, "guid");
+    int ok = want && token && strcmp(token, want) == 0;
+    if (!want)
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3InstantiateCoSimulation: no instantiation token recorded in "
+                     "resources/mwip_python.txt", x->s.instance_name);
+    else if (!ok)
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3InstantiateCoSimulation: instantiation token %s does not match "
+                     "%s's %s", x->s.instance_name, token ? token : "(none)", x->s.fmu, want);
+    free(want);
+    return ok ? 0 : -1;
+}
+
+/* FMI 3.0 passes a native path (pythonfmu3's hosts: with a trailing separator); a file: URI
+ * is accepted too. */
+static char *resource_path(const char *p)
+{
+    char *out;
+    size_t n;
+    if (!p)
+        return NULL;
+    if (strncmp(p, "file:", 5) == 0)
+        return pyrt_uri_to_path(p);
+    out = strdup(p);
+    n = out ? strlen(out) : 0;
+    while (n > 1 && out[n - 1] == '/')
+        out[--n] = 0;
+    return out;
+}
+
+static Instance *refuse(Instance *x, fmi3LogMessageCallback logger, fmi3InstanceEnvironment env,
+                        const char *instanceName, const char *what)
+{
+    if (logger) {
+        char msg[512];
+        snprintf(msg, sizeof msg, "%s: %s: this FMU supports co-simulation only", instanceName ? instanceName : "",
+                 what);
+        logger(env, fmi3Error, "logStatusError", msg);
+    }
+    free(x);
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    Instance *x = calloc(1, sizeof *x);
+    char err[8192];
+    char *fmu;
+    PyGILState_STATE g;
+    int rc;
+    (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)nRequiredIntermediateVariables,
+        (void)intermediateUpdate;
+    if (!x)
+        return NULL;
+    x->magic = MAGIC;
+    x->env = instanceEnvironment;
+    x->logger = logMessage;
+    x->s.log = host_log;
+    x->s.log_ctx = x;
+    x->s.debug = loggingOn;
+    x->s.visible = visible;
+    x->s.instance_name = strdup(instanceName ? instanceName : "");
+    x->s.resources = resource_path(resourcePath);
+    fmu = x->s.resources ? pyrt_recorded(x->s.resources, "fmu") : NULL;
+    x->s.fmu = fmu ? fmu : strdup(x->s.instance_name);
+    if (eventModeUsed) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3InstantiateCoSimulation: %s has no event mode (hasEventMode is "
+                     "false)", x->s.instance_name, x->s.fmu);
+        goto fail;
+    }
+    if (!x->s.resources) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3InstantiateCoSimulation: no resource path", x->s.instance_name);
+        goto fail;
+    }
+    if (check_token(x, instantiationToken))
+        goto fail;
+    if (pyrt_acquire(x->s.resources, err, sizeof err)) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3InstantiateCoSimulation: %s cannot run: %s", x->s.instance_name,
+                     x->s.fmu, err);
+        goto fail;
+    }
+    g = pyrt_gil_enter();
+    rc = create_slave(x);
+    if (rc) {
+        drop_methods(x);
+        pyrt_slave_release(&x->s);
+    }
+    pyrt_gil_leave(g);
+    if (rc)
+        goto fail;
+    pyrt_emit(&x->s);
+    return x;
+fail:
+    pyrt_slave_free_memory(&x->s); /* emits the messages */
+    x->magic = 0;
+    free(x);
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    return refuse(NULL, logMessage, instanceEnvironment, instanceName, "fmi3InstantiateModelExchange");
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption)
+{
+    (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn, (void)clockUpdate,
+        (void)lockPreemption, (void)unlockPreemption;
+    return refuse(NULL, logMessage, instanceEnvironment, instanceName, "fmi3InstantiateScheduledExecution");
+}
+
+void fmi3FreeInstance(fmi3Instance c)
+{
+    Instance *x = get(c);
+    PyGILState_STATE g;
+    if (!x)
+        return;
+    g = pyrt_gil_enter();
+    free_states(x);
+    drop_methods(x);
+    pyrt_slave_release(&x->s);
+    pyrt_gil_leave(g);
+    pyrt_slave_free_memory(&x->s);
+    x->magic = 0;
+    free(x);
+}
+
+/* ---------------------------------------------------------------------------------- */
+/* Life cycle: pythonfmu3's calls, with the start time passed on */
+
+static int call_status(Instance *x, const char *fmi_name, const char *name, PyObject *args, int if_false)
+{
+    PyObject *m = pyrt_method(&x->s, name), *r;
+    int status;
+    if (!m) {
+        if (args)
+            py.Py_DecRef(args);
+        return PYRT_ERROR;
+    }
+    r = pyrt_call(&x->s, fmi_name, m, args);
+    py.Py_DecRef(m);
+    if (!r)
+        return PYRT_ERROR;
+    status = pyrt_status_of(r, if_false);
+    py.Py_DecRef(r);
+    return status;
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+{
+    int status;
+    PyObject *args;
+    ENTER(c, x);
+    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
+    x->start = startTime;
+    args = py.PyTuple_New(1);
+    py.PyTuple_SetItem(args, 0, py.PyFloat_FromDouble(startTime));
+    status = call_status(x, "fmi3EnterInitializationMode (setup_experiment)", "setup_experiment", args, PYRT_OK);
+    if (status < PYRT_ERROR)
+        status = call_status(x, "fmi3EnterInitializationMode", "enter_initialization_mode", NULL, PYRT_OK);
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance c)
+{
+    int status;
+    ENTER(c, x);
+    status = call_status(x, "fmi3ExitInitializationMode", "exit_initialization_mode", NULL, PYRT_OK);
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3Terminate(fmi3Instance c)
+{
+    int status;
+    ENTER(c, x);
+    status = call_status(x, "fmi3Terminate", "terminate", NULL, PYRT_OK);
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3Reset(fmi3Instance c)
+{
+    int status;
+    ENTER(c, x);
+    free_states(x);
+    status = create_slave(x) ? PYRT_ERROR : PYRT_OK;
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime)
+{
+    PyObject *args, *r;
+    int status;
+    ENTER(c, x);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    args = py.PyTuple_New(2);
+    py.PyTuple_SetItem(args, 0, py.PyFloat_FromDouble(t));
+    py.PyTuple_SetItem(args, 1, py.PyFloat_FromDouble(h));
+    r = pyrt_call(&x->s, "fmi3DoStep", x->m_do_step, args);
+    status = r ? pyrt_status_of(r, PYRT_DISCARD) : PYRT_ERROR;
+    if (r)
+        py.Py_DecRef(r);
+    if (eventHandlingNeeded)
+        *eventHandlingNeeded = fmi3False;
+    if (earlyReturn)
+        *earlyReturn = fmi3False;
+    /* a refused step ends the run: the mwip slaves refuse every later step */
+    if (terminateSimulation)
+        *terminateSimulation = status == PYRT_DISCARD ? fmi3True : fmi3False;
+    if (lastSuccessfulTime)
+        *lastSuccessfulTime = status <= PYRT_WARNING ? t + h : t;
+    LEAVE(x, status);
+}
+
+/* ---------------------------------------------------------------------------------- */
+/* Values: scalars only, so nValues must equal nValueReferences */
+
+static PyObject *vr_list(const fmi3ValueReference vr[], size_t n)
+{
+    PyObject *list = py.PyList_New((Py_ssize_t)n);
+    size_t i;
+    for (i = 0; list && i < n; i++)
+        py.PyList_SetItem(list, (Py_ssize_t)i, py.PyLong_FromUnsignedLong(vr[i]));
+    return list;
+}
+
+static int scalar_count(Instance *x, const char *what, size_t nvr, size_t nvalues)
+{
+    if (nvr == nvalues)
+        return 0;
+    pyrt_message(&x->s, PYRT_ERROR, "%s: %s: %zu values for %zu value references (the variables are scalars)",
+                 x->s.instance_name, what, nvalues, nvr);
+    return -1;
+}
+
+static PyObject *get_values(Instance *x, const char *what, PyObject *m, const fmi3ValueReference vr[], size_t n)
+{
+    PyObject *args = py.PyTuple_New(1), *r;
+    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
+    r = pyrt_call(&x->s, what, m, args);
+    if (r && py.PyList_Size(r) != (Py_ssize_t)n) {
+        if (py.PyErr_Occurred())
+            py.PyErr_Clear();
+        pyrt_message(&x->s, PYRT_ERROR, "%s: %s: the slave returned no list of %zu values", x->s.instance_name,
+                     what, n);
+        py.Py_DecRef(r);
+        return NULL;
+    }
+    return r;
+}
+
+#define GET_BODY(NAME, METHOD, CONVERT)                                                                            \
+    PyObject *r;                                                                                                   \
+    size_t i;                                                                                                      \
+    int status = PYRT_OK;                                                                                          \
+    ENTER(c, x);                                                                                                   \
+    if (scalar_count(x, NAME, nvr, nValues))                                                                       \
+        LEAVE(x, fmi3Error);                                                                                       \
+    if (nvr == 0)                                                                                                  \
+        LEAVE(x, fmi3OK);                                                                                          \
+    r = get_values(x, NAME, x->METHOD, vr, nvr);                                                                  \
+    if (!r)                                                                                                        \
+        LEAVE(x, fmi3Error);                                                                                       \
+    for (i = 0; i < nvr; i++) {                                                                                    \
+        PyObject *item = py.PyList_GetItem(r, (Py_ssize_t)i);                                                      \
+        CONVERT;                                                                                                   \
+    }                                                                                                              \
+    if (py.PyErr_Occurred()) {                                                                                     \
+        pyrt_log_exception(&x->s, NAME);                                                                           \
+        status = PYRT_ERROR;                                                                                       \
+    }                                                                                                              \
+    py.Py_DecRef(r);                                                                                               \
+    LEAVE(x, status)
+
+fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
+                          size_t nValues)
+{
+    GET_BODY("fmi3GetFloat64", m_get_float64, values[i] = py.PyFloat_AsDouble(item));
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
+                        size_t nValues)
+{
+    GET_BODY("fmi3GetInt32", m_get_int32, {
+        long v = py.PyLong_AsLong(item);
+        if (v < INT32_MIN || v > INT32_MAX) {
+            pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3GetInt32: value %ld of reference %u is out of range",
+                         x->s.instance_name, v, vr[i]);
+            status = PYRT_ERROR;
+        }
+        values[i] = (fmi3Int32)v;
+    });
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
+                          size_t nValues)
+{
+    GET_BODY("fmi3GetBoolean", m_get_boolean, values[i] = py.PyObject_IsTrue(item) > 0 ? fmi3True : fmi3False);
+}
+
+static int set_values(Instance *x, const char *what, PyObject *m, const fmi3ValueReference vr[], size_t n,
+                      PyObject *values)
+{
+    PyObject *args = py.PyTuple_New(2), *r;
+    int status;
+    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
+    py.PyTuple_SetItem(args, 1, values);
+    r = pyrt_call(&x->s, what, m, args);
+    if (!r)
+        return PYRT_ERROR;
+    status = pyrt_status_of(r, PYRT_OK);
+    py.Py_DecRef(r);
+    return status;
+}
+
+#define SET_BODY(NAME, METHOD, MAKE)                                                                               \
+    PyObject *list;                                                                                                \
+    size_t i;                                                                                                      \
+    int status;                                                                                                    \
+    ENTER(c, x);                                                                                                   \
+    if (scalar_count(x, NAME, nvr, nValues))                                                                       \
+        LEAVE(x, fmi3Error);                                                                                       \
+    if (nvr == 0)                                                                                                  \
+        LEAVE(x, fmi3OK);                                                                                          \
+    list = py.PyList_New((Py_ssize_t)nvr);                                                                         \
+    for (i = 0; list && i < nvr; i++)                                                                              \
+        py.PyList_SetItem(list, (Py_ssize_t)i, MAKE);                                                              \
+    status = set_values(x, NAME, x->METHOD, vr, nvr, list);                                                        \
+    LEAVE(x, status)
+
+fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[],
+                          size_t nValues)
+{
+    SET_BODY("fmi3SetFloat64", m_set_float64, py.PyFloat_FromDouble(values[i]));
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
+                        size_t nValues)
+{
+    SET_BODY("fmi3SetInt32", m_set_int32, py.PyLong_FromLong(values[i]));
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Boolean values[],
+                          size_t nValues)
+{
+    SET_BODY("fmi3SetBoolean", m_set_boolean, py.PyBool_FromLong(values[i] != fmi3False));
+}
+
+/* ---------------------------------------------------------------------------------- */
+/* FMU state: a Python object per state, owned by the instance */
+
+static State *find_state(Instance *x, fmi3FMUState s)
+{
+    State *st;
+    for (st = x->states; st; st = st->next)
+        if ((void *)st == s && st->magic == MAGIC)
+            return st;
+    return NULL;
+}
+
+static State *new_state(Instance *x, PyObject *obj)
+{
+    State *st = calloc(1, sizeof *st);
+    if (!st) {
+        py.Py_DecRef(obj);
+        return NULL;
+    }
+    st->magic = MAGIC;
+    st->obj = obj;
+    st->next = x->states;
+    x->states = st;
+    return st;
+}
+
+static PyObject *state_bytes(Instance *x, const char *what, State *st)
+{
+    PyObject *m = pyrt_method(&x->s, "_fmu_state_to_bytes"), *args, *r;
+    if (!m)
+        return NULL;
+    args = py.PyTuple_New(1);
+    py.Py_IncRef(st->obj);
+    py.PyTuple_SetItem(args, 0, st->obj);
+    r = pyrt_call(&x->s, what, m, args);
+    py.Py_DecRef(m);
+    return r;
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state)
+{
+    PyObject *m, *r;
+    State *st;
+    ENTER(c, x);
+    if (!state)
+        LEAVE(x, fmi3Error);
+    m = pyrt_method(&x->s, "_get_fmu_state");
+    r = m ? pyrt_call(&x->s, "fmi3GetFMUState", m, NULL) : NULL;
+    if (m)
+        py.Py_DecRef(m);
+    if (!r)
+        LEAVE(x, fmi3Error);
+    st = *state ? find_state(x, *state) : NULL;
+    if (st) { /* the host passes a state to overwrite */
+        py.Py_DecRef(st->obj);
+        st->obj = r;
+    } else {
+        st = new_state(x, r);
+    }
+    *state = st;
+    LEAVE(x, st ? fmi3OK : fmi3Error);
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
+{
+    PyObject *args, *r;
+    State *st;
+    int status;
+    ENTER(c, x);
+    st = find_state(x, state);
+    if (!st) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SetFMUState: not a state of this instance", x->s.instance_name);
+        LEAVE(x, fmi3Error);
+    }
+    args = py.PyTuple_New(1);
+    py.Py_IncRef(st->obj);
+    py.PyTuple_SetItem(args, 0, st->obj);
+    {
+        PyObject *m = pyrt_method(&x->s, "_set_fmu_state");
+        if (!m) {
+            py.Py_DecRef(args);
+            LEAVE(x, fmi3Error);
+        }
+        r = pyrt_call(&x->s, "fmi3SetFMUState", m, args);
+        py.Py_DecRef(m);
+    }
+    status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
+    if (r)
+        py.Py_DecRef(r);
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state)
+{
+    State **p, *st;
+    ENTER(c, x);
+    if (!state || !*state)
+        LEAVE(x, fmi3OK);
+    for (p = &x->states; *p; p = &(*p)->next)
+        if ((void *)*p == *state) {
+            st = *p;
+            *p = st->next;
+            py.Py_DecRef(st->obj);
+            st->magic = 0;
+            free(st);
+            *state = NULL;
+            LEAVE(x, fmi3OK);
+        }
+    pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3FreeFMUState: not a state of this instance", x->s.instance_name);
+    LEAVE(x, fmi3Error);
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size)
+{
+    PyObject *b;
+    char *data;
+    Py_ssize_t n = 0;
+    State *st;
+    ENTER(c, x);
+    st = find_state(x, state);
+    if (!st || !size)
+        LEAVE(x, fmi3Error);
+    b = state_bytes(x, "fmi3SerializedFMUStateSize", st);
+    if (!b)
+        LEAVE(x, fmi3Error);
+    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+        pyrt_log_exception(&x->s, "fmi3SerializedFMUStateSize");
+        py.Py_DecRef(b);
+        LEAVE(x, fmi3Error);
+    }
+    *size = (size_t)n;
+    py.Py_DecRef(b);
+    LEAVE(x, fmi3OK);
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte serializedState[], size_t size)
+{
+    PyObject *b;
+    char *data;
+    Py_ssize_t n = 0;
+    State *st;
+    int status = PYRT_OK;
+    ENTER(c, x);
+    st = find_state(x, state);
+    if (!st || !serializedState)
+        LEAVE(x, fmi3Error);
+    b = state_bytes(x, "fmi3SerializeFMUState", st);
+    if (!b)
+        LEAVE(x, fmi3Error);
+    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
+        pyrt_log_exception(&x->s, "fmi3SerializeFMUState");
+        status = PYRT_ERROR;
+    } else if ((size_t)n != size) {
+        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SerializeFMUState: the state has %zd bytes, not %zu",
+                     x->s.instance_name, n, size);
+        status = PYRT_ERROR;
+    } else {
+        memcpy(serializedState, data, size);
+    }
+    py.Py_DecRef(b);
+    LEAVE(x, status);
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *state)
+{
+    PyObject *m, *args, *r;
+    State *st;
+    ENTER(c, x);
+    if (!state || (!serializedState && size))
+        LEAVE(x, fmi3Error);
+    m = pyrt_method(&x->s, "_fmu_state_from_bytes");
+    if (!m)
+        LEAVE(x, fmi3Error);
+    args = py.PyTuple_New(1);
+    py.PyTuple_SetItem(args, 0, py.PyBytes_FromStringAndSize((const char *)serializedState, (Py_ssize_t)size));
+    r = pyrt_call(&x->s, "fmi3DeserializeFMUState", m, args);
+    py.Py_DecRef(m);
+    if (!r)
+        LEAVE(x, fmi3Error);
+    st = new_state(x, r);
+    *state = st;
+    LEAVE(x, st ? fmi3OK : fmi3Error);
+}
