@@ -59,10 +59,10 @@
 #define EXIT_PYTHON 4
 
 static const char *DOCTOR_HINT =
-    "These FMUs are made with pythonfmu: they run Python inside the host process, so the host\n"
-    "needs the Python runtime (libpython) loaded and the packages the FMUs import (numpy, scipy)\n"
-    "on the embedded interpreter's path. Run `mwip-fmi doctor` to see exactly what this machine\n"
-    "needs, then e.g. `eval \"$(mwip-fmi doctor --shell)\"` before starting the host.\n";
+    "These FMUs run Python inside the host process. Their native runtime loads the Python\n"
+    "recorded at build time (or the one MWIP_FMI_PYTHON names), which needs the packages the\n"
+    "FMUs import (numpy); an FMU that carries pythonfmu's binary instead needs libpython\n"
+    "preloaded. Run `mwip-fmi doctor` to see what this machine has and lacks.\n";
 
 /* ------------------------------------------------------------------------------------ */
 

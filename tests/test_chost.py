@@ -11,6 +11,7 @@ sequence of set/get/doStep calls as the Gauss-Seidel master with the same double
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -224,3 +225,43 @@ def test_doctor_for_a_static_interpreter(tmp_path):
     assert found.path == libdir / f"libpython{ver}.so.1.0" and found.home == str((tmp_path / "usr").resolve())
     missing = find_libpython(cfg, system_dirs=[])
     assert missing.path is None and f"apt-get install libpython{ver}" in missing.note
+
+
+def _valgrind_errors(text: str, ours: tuple[str, ...]) -> list[str]:
+    """The memcheck errors whose faulting frame is in our code (the FMU binaries, the host).
+
+    An error's first frame outside valgrind's malloc wrappers and the C library's string
+    and memory functions says where the bad access happened.  Python's own start-up noise (uninitialised bytes in int.from_bytes) and
+    glibc's strncmp over-reads while loading extension modules (SSE reads past a short
+    string) fault in libpython and ld.so, and are not counted; Python runs with
+    PYTHONMALLOC=malloc so that pymalloc's arena checks do not flood the report."""
+    found = []
+    for block in re.split(r"\n==\d+== \n", text):
+        head = re.search(r"==\d+== (Invalid (read|write|free)|Mismatched free|.*(freed|uninitialised).*)", block)
+        if not head:
+            continue
+        frames = [ln for ln in re.findall(r"==\d+==    (?:at|by) 0x[0-9A-F]+: (.*)", block)
+                  if "vgpreload" not in ln and not re.match(r"(str|mem|wcs)\w* \(", ln)]
+        if frames and any(o in frames[0] for o in ours):
+            found.append(block)
+    return found
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None,
+                    reason="valgrind is not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+def test_valgrind_run_free_unload_reload(host, folders, tmp_path):
+    """memcheck over load, instantiate, run, free, dlclose, twice (short: Python under valgrind
+    is slow): no invalid read or write and no use of freed memory in the FMUs' or the host's
+    frames; the process exits 0 and both runs agree."""
+    csv = tmp_path / "v.csv"
+    env = _bare_env(PYTHONMALLOC="malloc")
+    cmd = ["valgrind", "--error-exitcode=99", "--leak-check=no", "--num-callers=12", str(host),
+           str(folders["plant"]), str(folders["smc2"]), "--stop", "0.01", "--repeat", "2", "--out", str(csv)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert "ERROR SUMMARY" in r.stderr, r.stderr[-3000:]
+    ours = (str(folders["plant"]), str(folders["smc2"]), str(host), "mwip_host.c")
+    bad = _valgrind_errors(r.stderr, ours)
+    assert not bad, "\n\n".join(bad)
+    assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise (above)
+    assert "Process terminating" not in r.stderr
+    assert csv.read_text() == Path(f"{csv}.2").read_text()

@@ -29,11 +29,41 @@ def linearize(p: PlantParams, x_eq: np.ndarray, tau_eq: float, eps: float = 1e-6
     return A, B.reshape(3, 1)
 
 
+def solve_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, refine: int = 2) -> np.ndarray:
+    """Stabilising solution P of A'P + PA - PBR^-1B'P + Q = 0, with numpy only.
+
+    The FMUs need no scipy for it: P = U2 U1^-1 from the stable invariant subspace
+    [U1; U2] of the Hamiltonian H = [[A, -BR^-1B'], [-Q, -A']] (Laub's method, with
+    numpy's eigenvectors instead of a Schur basis), then ``refine`` Newton-Kleinman steps
+    (a Lyapunov solve each, by Kronecker products: n = 3 here) that restore full accuracy
+    where the eigenvectors are ill-conditioned.  Agrees with scipy's
+    solve_continuous_are to 1e-12 relative on this model (tests/test_runtime.py).
+    """
+    n = A.shape[0]
+    g = B @ np.linalg.solve(R, B.T)
+    H = np.block([[A, -g], [-Q, -A.T]])
+    w, V = np.linalg.eig(H)
+    stable = V[:, w.real < 0]
+    if stable.shape[1] != n:
+        raise ValueError("the Riccati equation has no stabilising solution (Hamiltonian eigenvalues on the "
+                         "imaginary axis: (A, B) not stabilisable or (Q, A) not detectable)")
+    P = np.real(np.linalg.solve(stable[:n].T, stable[n:].T).T)
+    P = (P + P.T) / 2
+    eye = np.eye(n)
+    for _ in range(refine):
+        K = np.linalg.solve(R, B.T @ P)
+        Ak = A - B @ K
+        # Ak' X + X Ak = -(Q + K'RK), vectorised column-major: (I (x) Ak' + Ak' (x) I) vec X
+        lhs = np.kron(eye, Ak.T) + np.kron(Ak.T, eye)
+        rhs = -(Q + K.T @ R @ K)
+        X = np.linalg.solve(lhs, rhs.reshape(-1, order="F")).reshape(n, n, order="F")
+        P = (X + X.T) / 2
+    return P
+
+
 def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Continuous LQR gain K (u = -K x) and the Riccati solution P (python-control's naming)."""
-    from scipy.linalg import solve_continuous_are
-
-    P = solve_continuous_are(A, B, Q, R)
+    P = solve_care(A, B, Q, R)
     return np.linalg.solve(R, B.T @ P), P
 
 

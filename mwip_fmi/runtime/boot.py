@@ -7,9 +7,10 @@ namespace (never a module in ``sys.modules``), so two FMU binaries from differen
 builds never share it, and it calls only the functions below.
 
 It does what pythonfmu's C++ loader does (resources on ``sys.path``, import the module
-named in ``slavemodule.txt``, find the ``Fmi2Slave`` subclass, instantiate it), plus the
-checks that make a failure explainable: the modules the FMU needs are imported first,
-and a missing one is named together with the Python that was used.
+named in ``slavemodule.txt``, find the ``Fmi2Slave`` subclass, instantiate it), without
+its module-name clash between FMUs, plus the checks that make a failure explainable: the
+modules the FMU needs are imported first, and a missing one is named together with the
+Python that was used.
 """
 import os
 import re
@@ -28,21 +29,15 @@ def add_site_dirs(dirs):
             site.addsitedir(d)
 
 
-def python_description(library):
-    """'Python 3.11.7 (/usr/bin/python3, library /usr/lib/.../libpython3.11.so.1.0)'."""
-    version = sys.version.split()[0]
-    where = sys.executable or "no executable"
-    return f"Python {version} ({where}, library {library})"
-
-
-def check_modules(names, fmu, library, hint):
-    """Import every module the FMU needs; a missing one raises ImportError naming it and the Python."""
+def check_modules(names, fmu, python, hint):
+    """Import every module the FMU needs; a missing one raises ImportError naming it and the
+    Python (``python``: the runtime's description of the interpreter it uses)."""
     for name in names:
         try:
             __import__(name)
         except Exception as e:  # a broken install may raise anything, not only ImportError
-            raise ImportError(f"{fmu} needs the Python module '{name}', which {python_description(library)} "
-                              f"cannot import ({type(e).__name__}: {e}). {hint}") from None
+            raise ImportError(f"{fmu} needs the Python module '{name}', which {python} cannot import "
+                              f"({type(e).__name__}: {e}). {hint.format(name=name, python=sys.executable)}") from None
 
 
 def _slave_class(module, path, base_name, base_module):
@@ -66,16 +61,41 @@ def _slave_class(module, path, base_name, base_module):
     return max(candidates, key=lambda k: len(k.__mro__))
 
 
+def _slave_module(resources, module_name):
+    """The FMU's slave script as a module.  pythonfmu imports it by name, so a second FMU whose
+    script has the same name ran the first one's code (pythonfmu #228); here a module is reused
+    only if it was made from the same source text, else this FMU's script gets its own name."""
+    import hashlib
+    import importlib.util
+
+    path = os.path.join(resources, module_name + ".py")
+    with open(path, "rb") as f:
+        digest = hashlib.sha256(f.read()).hexdigest()[:16]
+    for name in (module_name, f"{module_name}_{digest}"):
+        module = sys.modules.get(name)
+        if module is not None and getattr(module, "__fmu_source_digest__", None) == digest:
+            return module, path
+    name = module_name if module_name not in sys.modules else f"{module_name}_{digest}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    module.__fmu_source_digest__ = digest
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module, path
+
+
 def instantiate(resources, instance_name, visible, base_name="Fmi2Slave", base_module="pythonfmu"):
     """Import the slave module bundled in ``resources`` and create one slave object."""
-    import importlib
-
     if resources not in sys.path:
-        sys.path.insert(0, resources)
+        sys.path.insert(0, resources)  # the script's own imports (pythonfmu, its helpers) are found there
     with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
         module_name = f.readline().strip()
-    module = importlib.import_module(module_name)
-    klass = _slave_class(module, os.path.join(resources, module_name + ".py"), base_name, base_module)
+    module, path = _slave_module(resources, module_name)
+    klass = _slave_class(module, path, base_name, base_module)
     return klass(instance_name=instance_name, resources=resources, visible=bool(visible))
 
 

@@ -806,7 +806,7 @@ int pyrt_slave_create(PyrtSlave *s, const char *base_name, const char *base_modu
     char *req = pyrt_recorded(s->resources, "requires");
     char hint[512];
     snprintf(hint, sizeof hint,
-             "Install it into that Python (`python -m pip install NAME`), or set %s to a Python that has it.",
+             "Install it into that Python (`{python} -m pip install {name}`), or set %s to a Python that has it.",
              ENV_PYTHON);
     args = py.PyTuple_New(4);
     py.PyTuple_SetItem(args, 0, str_list(req ? req : ""));
@@ -814,7 +814,7 @@ int pyrt_slave_create(PyrtSlave *s, const char *base_name, const char *base_modu
     py.PyTuple_SetItem(args, 2, py.PyUnicode_FromString(g_python_text));
     py.PyTuple_SetItem(args, 3, py.PyUnicode_FromString(hint));
     free(req);
-    r = pyrt_call(s, "fmi2Instantiate (checking the Python modules the FMU needs)", boot_fn("check_modules"), args);
+    r = pyrt_call(s, "fmi2Instantiate", boot_fn("check_modules"), args);
     if (!r)
         return -1;
     py.Py_DecRef(r);
