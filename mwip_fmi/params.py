@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Iterator
 
 __all__ = [
     "Spec", "SPECS", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
-    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "ACTUAL", "NOMINAL", "READINGS",
+    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "PIDParams", "ACTUAL", "NOMINAL", "READINGS",
 ]
 
 
@@ -141,6 +141,14 @@ _S: list[Spec] = [
     Spec("q_dth_w", "s2/rad2", "LQR state weight on dth_w - x^2*", 1.0, 0.0, None),
     Spec("q_dth_b", "s2/rad2", "LQR state weight on dth_b", 1.0, 0.0, None),
     Spec("r_tau", "1/(N.m)2", "LQR input weight on tau - tau^*", 0.01, 0.0, None, low_open=True),
+    # cascaded PID baseline (controllers/pid.py); defaults place the poles of the nominal
+    # linearisation at -0.5, -1, -4, -6 1/s (rounded to 3 digits; tests/test_pid.py)
+    Spec("kp_v", "s", "PID outer loop: body-angle set point per wheel-rate error", 0.043, 0.0, None),
+    Spec("ki_v", "1", "PID outer loop: body-angle set point per wheel-angle error th_w - th_w_ref", 0.0143,
+         0.0, None),
+    Spec("kp_b", "N.m/rad", "PID inner loop: torque per body-angle error th_b - th_b_sp", 987.0, 0.0, None,
+         low_open=True),
+    Spec("kd_b", "N.m.s/rad", "PID inner loop: torque per body rate dth_b", 338.0, 0.0, None),
 ]
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
 
@@ -327,3 +335,13 @@ class LQRParams(ParamSet):
     def _check_relations(self) -> None:
         if self.q_th_b + self.q_dth_w + self.q_dth_b <= 0:
             raise ParameterError("parameters q_th_b, q_dth_w, q_dth_b: at least one weight must be > 0")
+
+
+@dataclass(frozen=True)
+class PIDParams(ParamSet):
+    """Gains of the cascaded PID baseline: wheel-rate error -> body-angle set point -> torque."""
+
+    kp_v: float = _default("kp_v")
+    ki_v: float = _default("ki_v")
+    kp_b: float = _default("kp_b")
+    kd_b: float = _default("kd_b")

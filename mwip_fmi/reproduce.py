@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .controllers import SMC1
+from .controllers import REGISTRY, SMC1
 from .engine import run_scenario
 from .equilibria import NoEquilibrium, closed_loop_equilibrium, x_bar_star_smc1
 from .monitor import Metrics, Monitor, metrics, monitor, realized_plant
@@ -307,6 +307,15 @@ def report_markdown(runs: dict[str, Run], slopes: list[SlopeResult], cl: list[Cl
         m = r.metrics
         L.append(f"| {r.scenario.key} | {_outcome(r)} | {m.steady_error:+.4f} | {m.settled} | "
                  f"{m.settling_time:.2f} | {m.peak_th_b:.3f} |")
+    L += ["", "## Baselines", "", "Every baseline of the controller registry, default gains "
+          "(see `mwip_fmi/controllers/`), flat ground.", "",
+          "| controller | plant body | disturbances | outcome | steady error (rad/s) | peak abs(th_b) (rad) |",
+          "|---|---|---|---|---|---|"]
+    for r in runs.values():
+        if REGISTRY[r.scenario.controller].baseline and r.scenario.figure == r.scenario.controller:
+            m = r.metrics
+            L.append(f"| {r.scenario.controller.upper()} | {r.scenario.label.split(', ')[-1]} | "
+                     f"{r.scenario.disturbances} | {_outcome(r)} | {m.steady_error:+.4f} | {m.peak_th_b:.3f} |")
     L += ["", "## Assumption monitor (worst value along each SMC run)", "",
           "Evaluated at the true state, actual plant (slope, realised damping) against the nominal model.", "",
           "| scenario | max abs(Delta) vs beta (13)/(36) | median abs(f - f^)/F (12)/(35) | share with abs(f - f^) > F | "

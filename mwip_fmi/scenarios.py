@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .controllers import REGISTRY
 from .params import NOMINAL
 
 DISTURBANCES = ("paper", "off")
@@ -25,7 +26,7 @@ class Scenario:
     key: str
     figure: str
     label: str
-    controller: str  # smc1 | smc2 | lqr
+    controller: str  # a kind of the controller registry: smc1 | smc2 | lqr | pid | ...
     gains: dict[str, Any] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
     disturbances: str = "paper"
@@ -48,15 +49,17 @@ _BASE = [
     ("fig3", "SMC1 lam1 = 15", "smc1", {"lam1": 15.0}, {}),
     *_slopes("fig4", "smc1", "SMC1", {"lam1": 5.0}),
     *_slopes("fig5", "smc2", "SMC2", {}),
-    ("lqr", "LQR, nominal plant", "lqr", {}, {"m_b": NOMINAL.m_b, "I_b": NOMINAL.I_b}),
-    ("lqr", "LQR, actual plant", "lqr", {}, {}),
+    # every baseline of the registry (LQR, PID, ...) on the nominal and on the actual plant
+    *((r.kind, f"{r.kind.upper()}, {body} plant", r.kind, {}, plant)
+      for r in REGISTRY if r.baseline
+      for body, plant in (("nominal", {"m_b": NOMINAL.m_b, "I_b": NOMINAL.I_b}), ("actual", {}))),
 ]
 
 FIGURES = {
     "fig3": "Fig. 3: SMC1 with lam1 = 5 and 15 on flat ground",
     "fig4": "Fig. 4: SMC1 (lam1 = 5) on slopes 0, +5, -5 deg",
     "fig5": "Fig. 5: SMC2 on slopes 0, +5, -5 deg",
-    "lqr": "LQR designed on the nominal linearisation, on the nominal and on the actual plant",
+    **{r.kind: f"{r.kind.upper()} baseline, on the nominal and on the actual plant" for r in REGISTRY if r.baseline},
 }
 
 

@@ -70,8 +70,10 @@ def test_fmu_simulates_standalone(kind):
     if kind == "plant":  # tau = 0: the body tips forward from -0.175 rad towards its fall
         assert res["th_b"][-1] < res["th_b"][0] - 0.01
         assert np.all(np.isfinite(res["th_b"]))
-    else:  # a constant measurement gives a constant finite torque
-        assert np.all(np.isfinite(res["tau"])) and np.ptp(res["tau"]) == 0.0
+    else:  # a constant measurement gives a finite torque, constant for a law without memory
+        assert np.all(np.isfinite(res["tau"]))
+        if not REGISTRY[kind].make().memory():
+            assert np.ptp(res["tau"]) == 0.0
 
 
 def test_every_fmu_carries_its_own_core():

@@ -4,34 +4,83 @@ FMI 2.0 UnitDefinitions give each unit as exponents of kg, m, s, A, K, mol, cd, 
 """
 from __future__ import annotations
 
-_N_M = {"kg": 1, "m": 2, "s": -2}
+import re
 
-BASE_UNITS: dict[str, dict[str, int]] = {
-    "1": {},
-    "kg": {"kg": 1},
-    "m": {"m": 1},
-    "s": {"s": 1},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "kg.m2": {"kg": 1, "m": 2},
-    "N.m": dict(_N_M),
-    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
-    "(N.m.s/rad)2": {"kg": 2, "m": 4, "s": -2, "rad": -2},
-    "N2.m2": {"kg": 2, "m": 4, "s": -4},
-    "rad2": {"rad": 2},
-    "rad2/s2": {"rad": 2, "s": -2},
-    "1/s": {"s": -1},
-    "1/s2": {"s": -2},
-    "1/rad2": {"rad": -2},
-    "s2/rad2": {"s": 2, "rad": -2},
-    "1/(N.m)2": {"kg": -2, "m": -4, "s": 4},
-}
+_BASE = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1}, "N": {"kg": 1, "m": 1, "s": -2}}
+"""The symbols a unit string is made of; N = kg.m/s2."""
+_TOKEN = re.compile(r"\s*(\(|\)|/|\.|[A-Za-z]+|\d+)")
 
 
 def base_units(unit: str) -> dict[str, int]:
-    """Exponents of ``unit``; KeyError names an unknown unit."""
-    try:
-        return BASE_UNITS[unit]
-    except KeyError:
-        raise KeyError(f"unit {unit!r} has no base-unit definition in mwip_fmi.fmu.units") from None
+    """Exponents of ``unit`` written as products (``.``), one quotient (``/``), integer powers
+    (``m2``) and brackets: ``N.m.s/rad``, ``(N.m.s/rad)2``, ``1/(N.m)2``.  ValueError names a
+    unit that is not of that form; "1" and "" are dimensionless."""
+    tokens = [t for t in _TOKEN.findall(unit)]
+    if "".join(tokens) != unit.replace(" ", ""):
+        raise ValueError(f"unit {unit!r} has no base-unit definition in mwip_fmi.fmu.units")
+    pos = 0
+
+    def expr() -> dict[str, int]:
+        nonlocal pos
+        num = term()
+        if pos < len(tokens) and tokens[pos] == "/":
+            pos += 1
+            den = term()
+            num = _mul(num, den, -1)
+        return num
+
+    def term() -> dict[str, int]:
+        nonlocal pos
+        out = factor()
+        while pos < len(tokens) and tokens[pos] == ".":
+            pos += 1
+            out = _mul(out, factor(), 1)
+        return out
+
+    def factor() -> dict[str, int]:
+        nonlocal pos
+        tok = tokens[pos] if pos < len(tokens) else ""
+        pos += 1
+        if tok == "(":
+            inner = expr()
+            if pos >= len(tokens) or tokens[pos] != ")":
+                raise ValueError(f"unit {unit!r}: unbalanced brackets")
+            pos += 1
+        elif tok == "1":
+            inner = {}
+        elif tok.isalpha() and tok.rstrip("0123456789") in _BASE:
+            inner = dict(_BASE[tok])
+        else:
+            raise ValueError(f"unit {unit!r} has no base-unit definition in mwip_fmi.fmu.units ({tok!r})")
+        power = 1
+        if pos < len(tokens) and tokens[pos].isdigit():
+            power = int(tokens[pos])
+            pos += 1
+        return {k: v * power for k, v in inner.items()}
+
+    if unit in ("", "1"):
+        return {}
+    result = expr()
+    if pos != len(tokens):
+        raise ValueError(f"unit {unit!r} has no base-unit definition in mwip_fmi.fmu.units")
+    return result
+
+
+def _mul(a: dict[str, int], b: dict[str, int], sign: int) -> dict[str, int]:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = out.get(k, 0) + sign * v
+    return {k: v for k, v in out.items() if v}
+
+
+def _units_in_use() -> dict[str, dict[str, int]]:
+    from .. import signals
+    from ..params import SPECS
+
+    units = {s.unit for s in SPECS.values()} | {s.unit for s in (*signals.STATES, *signals.PLANT_INPUTS,
+                                                                 *signals.PLANT_EXTRA_OUTPUTS)}
+    return {u: base_units(u) for u in sorted(units) if u}
+
+
+BASE_UNITS: dict[str, dict[str, int]] = _units_in_use()
+"""Every unit string of the specs and the signal schema, with its exponents."""
