@@ -98,11 +98,12 @@ def test_a_throw_away_controller_gets_an_fmu_and_an_ssp_system(toy):
     registry = Registry([module.RECORD])
     out = tmp / "build"
     infos = build_fmus(out, registry=registry)
-    assert [i.kind for i in infos] == ["plant", "toy"]
+    assert [(i.fmi_version, i.kind) for i in infos] == [(v, k) for v in ("2.0", "3.0") for k in ("plant", "toy")]
     assert all(i.ok for i in infos), [i.problems for i in infos]
     assert validate_fmu(str(fmu_path("toy", out, registry))) == []
+    assert validate_fmu(str(fmu_path("toy", out, registry, fmi="3.0"))) == []  # FMI 3.0 too (issue 13)
     ssps = build_ssps(out, registry=registry, sources=tmp / "ssp")
-    assert [i.path.name for i in ssps] == ["plant_toy.ssp"] and all(i.ok for i in ssps), ssps
+    assert [i.path.name for i in ssps] == ["plant_toy.ssp", "plant_toy_fmi3.ssp"] and all(i.ok for i in ssps), ssps
     assert (tmp / "ssp" / "resources" / "toy_default.ssv").exists()
     res = run(ssp_path("plant_toy", out), stop=0.5, set={**QUIET, "controller.k_toy": "80"}, progress=False)
     ref = simulate(module.Toy(module.ToyParams(k_toy=80.0)), dist=DisturbanceParams.OFF, t_stop=0.5)
@@ -110,6 +111,8 @@ def test_a_throw_away_controller_gets_an_fmu_and_an_ssp_system(toy):
     for name in ref.names:  # same core, same hold: equal (measured 0.0)
         assert max_abs_diff(res[name], ref[name]) <= 1e-9, name
     assert "controller.e_toy" in res.names
+    res3 = run(ssp_path("plant_toy", out, fmi="3.0"), stop=0.5, set={**QUIET, "controller.k_toy": "80"}, progress=False)
+    assert np.array_equal(res3.data, res.data)  # the FMI 3.0 loop: bit for bit
     assert _tree_hash() == before  # no file of the repository was touched
 
 

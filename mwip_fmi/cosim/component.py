@@ -1,27 +1,68 @@
-"""One FMU instance in a co-simulation: fmpy's ``FMU2Slave`` with names, types and a log."""
+"""One FMU instance in a co-simulation: fmpy's ``FMU2Slave`` or ``FMU3Slave`` with names,
+types and a log.
+
+Everything that differs between FMI 2.0 and FMI 3.0 is chosen once from the model
+description (like fmpy's ``instantiate_fmu``): the :class:`Fmi` table of C functions and
+:meth:`FmuComponent._instantiate`.  The master sees one interface, so a system may mix
+FMI 2.0 and FMI 3.0 components.
+"""
 from __future__ import annotations
 
 import ctypes
 import math
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 from .archive import model_description
 from .errors import CosimError, SSPError
+from .units import ssp_type
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-loaded_in_process = False  # set once any FMU binary was loaded (see mwip_fmi.cli.entry)
+# set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
+# is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
+pythonfmu_binary_loaded = False
+
+
+@dataclass(frozen=True)
+class Fmi:
+    """What the master calls, per FMI version: the C functions for each SSP type and fmpy's
+    method names (FMI 3.0 getters/setters take the number of values as one more argument)."""
+
+    version: str
+    get: dict[str, str]  # SSP type -> C getter
+    set: dict[str, str]
+    do_step: str
+    c_types: dict[str, Any]  # SSP type -> ctypes value type
+    py_set: dict[str, str]  # SSP type -> fmpy setter
+    state: tuple[str, str, str, str]  # fmpy: get, set, serialize, deserialize the FMU state
+
+    @property
+    def fmi3(self) -> bool:
+        return self.version == "3.0"
+
+
+FMI = {
+    "2.0": Fmi("2.0", {"Real": "fmi2GetReal", "Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"},
+               {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}, "fmi2DoStep",
+               {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int},
+               {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean"},
+               ("getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate")),
+    "3.0": Fmi("3.0", {"Real": "fmi3GetFloat64", "Integer": "fmi3GetInt32", "Boolean": "fmi3GetBoolean"},
+               {"Real": "fmi3SetFloat64", "Integer": "fmi3SetInt32", "Boolean": "fmi3SetBoolean"}, "fmi3DoStep",
+               {"Real": ctypes.c_double, "Integer": ctypes.c_int32, "Boolean": ctypes.c_bool},
+               {"Real": "setFloat64", "Integer": "setInt32", "Boolean": "setBoolean"},
+               ("getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState")),
+}
+_SUPPORTED = {"2.0": ("Real", "Integer", "Enumeration", "Boolean"), "3.0": ("Float64", "Int32", "Boolean")}
 
 
 class FmuComponent:
-    """Load, parameterise, step and query one FMI 2.0 co-simulation FMU by variable name."""
+    """Load, parameterise, step and query one FMI 2.0 or 3.0 co-simulation FMU by variable name."""
 
     def __init__(self, name: str, fmu: str | Path, start_time: float = 0.0) -> None:
         from fmpy import extract
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.fmi1 import calloc, free
 
         self.name = name
         self.path = Path(fmu)
@@ -33,30 +74,55 @@ class FmuComponent:
             self.md = model_description(self.path, f"component {name!r}: {self.path.name}")
         except SSPError as e:
             raise CosimError(str(e)) from None
-        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
-            raise CosimError(f"component {name!r}: {self.path.name} is not an FMI 2.0 co-simulation FMU")
+        if self.md.fmiVersion not in FMI or self.md.coSimulation is None:
+            raise CosimError(f"component {name!r}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
+                             f"(FMI {self.md.fmiVersion})")
+        self.api = FMI[self.md.fmiVersion]
+        self.fmi_version = self.api.version
+        self.start_time = start_time
         self.vars = {v.name: v for v in self.md.modelVariables}
+        self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
-        global loaded_in_process
-        loaded_in_process = True
+        from .. import runtime
+
+        global pythonfmu_binary_loaded
+        pythonfmu_binary_loaded |= not runtime.is_native(runtime.binary_kind(self.path))
         self.unzipdir = extract(str(self.path))
+        try:
+            self.fmu = self._instantiate()
+        except Exception as e:
+            raise CosimError(f"component {name!r}: cannot instantiate {self.path.name}: {e}{self.last_log()}") from None
+        self._step = self.stepper()
+        self._alive = True
+        self.fatal = False  # after fmiXFatal no FMU call is allowed, not even fmiXFreeInstance
+
+    def _instantiate(self):
+        """fmpy's slave for this FMI version, instantiated (FMI 2.0: experiment set up; FMI 3.0
+        gets the start time at fmi3EnterInitializationMode)."""
+        args = dict(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                    modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        if self.api.fmi3:
+            from fmpy.fmi3 import FMU3Slave
+
+            fmu = FMU3Slave(**args)
+            fmu.instantiate(loggingOn=True, logMessage=lambda env, status, category, message:
+                            self._log(env, None, status, category, message))
+            return fmu
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-            self.fmu.setupExperiment(startTime=start_time)
-        except Exception as e:
-            raise CosimError(f"component {name!r}: cannot instantiate {self.path.name}: {e}{self.last_log()}") from None
-        self._do_step = self.fmu._functions["fmi2DoStep"]
-        self._alive = True
-        self.fatal = False  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
+        fmu = FMU2Slave(**args)
+        fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        fmu.setupExperiment(startTime=self.start_time)
+        return fmu
 
     def _log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         self.log.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
@@ -85,21 +151,19 @@ class FmuComponent:
         v = self.var(name)
         vr = [v.valueReference]
         where = f"component {self.name!r}: {name}"
-        if v.type == "Real":
-            self.fmu.setReal(vr, [_as_real(value, where)])
-        elif v.type in ("Integer", "Enumeration"):
-            self.fmu.setInteger(vr, [_as_int(value, where)])
-        elif v.type == "Boolean":
-            self.fmu.setBoolean(vr, [_as_bool(value, f"{self.name}.{name}")])
-        else:
+        if v.type not in _SUPPORTED[self.api.version]:
             raise CosimError(f"component {self.name!r}: variable {name} of type {v.type} is not supported")
+        kind = "Integer" if self.types[name] == "Enumeration" else self.types[name]
+        value = {"Real": _as_real, "Integer": _as_int}.get(kind, lambda x, w: _as_bool(x, f"{self.name}.{name}"))(
+            value, where)
+        getattr(self.fmu, self.api.py_set[kind])(vr, [value])
 
     def getter(self, names: list[str]):
         """A fast function returning the values of ``names`` (floats; booleans as 0/1)."""
         groups: dict[str, tuple[list[int], list[int]]] = {}
         for i, n in enumerate(names):
             v = self.var(n)
-            kind = "Real" if v.type == "Real" else "Boolean" if v.type == "Boolean" else "Integer"
+            kind = self._kind(n)
             groups.setdefault(kind, ([], []))[0].append(i)
             groups[kind][1].append(v.valueReference)
         calls = [(idx, self._reader(kind, vrs)) for kind, (idx, vrs) in groups.items()]
@@ -113,26 +177,34 @@ class FmuComponent:
             return out
         return get
 
+    def _kind(self, name: str) -> str:
+        """Real, Integer or Boolean: how the master reads and writes ``name``."""
+        t = self.types[self.var(name).name]
+        return t if t in ("Real", "Boolean") else "Integer"
+
+    def _call(self, kind: str, getter: bool, vrs: list[int], values: ctypes.Array | Any) -> Callable[[], int]:
+        """A bare get/set C call of ``kind`` for ``vrs`` on the buffer ``values``."""
+        fname = (self.api.get if getter else self.api.set)[kind]
+        raw, comp, n = self.fmi(fname), self.fmu.component, len(vrs)
+        vr = (ctypes.c_uint * n)(*vrs)
+        args = (comp, vr, n, values, n) if self.api.fmi3 else (comp, vr, n, values)
+        return lambda: raw(*args)
+
     def _reader(self, kind: str, vrs: list[int]):
         n = len(vrs)
-        lib = self.fmu
-        if kind == "Real":
-            from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-            vr_arr, val = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)()
-            raw = lib._functions["fmi2GetReal"]  # the bare C function: no per-call wrapping
+        val = (self.api.c_types[kind] * n)()
+        call = self._call(kind, True, vrs, val)  # the bare C function: no per-call wrapping
+        fname = self.api.get[kind]
 
-            def read():
-                if raw(lib.component, vr_arr, n, val) > 1:
-                    raise CosimError(f"component {self.name!r}: fmi2GetReal failed{self.last_log()}")
-                return val
-            return read
-        if kind == "Boolean":
-            return lambda: lib.getBoolean(vrs)
-        return lambda: lib.getInteger(vrs)
+        def read():
+            if call() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
+            return val
+        return read
 
     # the master's fast path: bare C calls into a shared row of doubles -----------------
     def fmi(self, function: str):
-        """The bare C function ``function`` of this FMU (e.g. ``"fmi2GetReal"``).
+        """The bare C function ``function`` of this FMU (e.g. ``"fmi2GetReal"``, ``"fmi3DoStep"``).
 
         Every call of the master's loop goes through a function taken from here, so this is
         the one place a test wraps to record the loop's FMI calls."""
@@ -140,57 +212,71 @@ class FmuComponent:
 
     def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
         """A function writing the values of ``names`` to ``row[offset:offset + len(names)]``:
-        one fmi2GetReal straight into ``row`` for Real names (booleans/integers via their own
+        one get call straight into ``row`` for Real names (booleans/integers via their own
         call, stored as 0/1 / floats)."""
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
-
-        kinds = {("Real" if self.var(n).type == "Real" else
-                  "Boolean" if self.var(n).type == "Boolean" else "Integer") for n in names}
+        kinds = {self._kind(n) for n in names}
         if len(kinds) != 1:
             raise CosimError(f"component {self.name!r}: reader_into needs names of one type, got {sorted(kinds)}")
         kind = kinds.pop()
         n = len(names)
-        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
-        raw, comp = self.fmi(f"fmi2Get{kind}"), self.fmu.component
+        vrs = [self.vars[k].valueReference for k in names]
+        fname = self.api.get[kind]
         if kind == "Real":
-            target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
+            target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
+                                 ctypes.POINTER(ctypes.c_double))
+            call = self._call(kind, True, vrs, target)
 
             def read() -> None:
-                if raw(comp, vr, n, target) > 1:
-                    raise CosimError(f"component {self.name!r}: fmi2GetReal failed{self.last_log()}")
+                if call() > 1:
+                    raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
             return read
-        val = ((fmi2Boolean if kind == "Boolean" else fmi2Integer) * n)()
+        val = (self.api.c_types[kind] * n)()
+        call_other = self._call(kind, True, vrs, val)
 
         def read_other() -> None:
-            if raw(comp, vr, n, val) > 1:
-                raise CosimError(f"component {self.name!r}: fmi2Get{kind} failed{self.last_log()}")
+            if call_other() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
             for i in range(n):
                 row[offset + i] = float(val[i])
         return read_other
 
     def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
         """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
-        with one fmi2SetReal (no copy)."""
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        for k in names:
-            if self.var(k).type != "Real":
-                raise CosimError(f"component {self.name!r}: input {k} is not Real")
-        n = len(names)
-        vr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
-        source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(fmi2Real)), ctypes.POINTER(fmi2Real))
-        raw, comp = self.fmi("fmi2SetReal"), self.fmu.component
+        with one set call (no copy)."""
+        self._check_real(names)
+        source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
+                             ctypes.POINTER(ctypes.c_double))
+        call = self._call("Real", False, [self.vars[k].valueReference for k in names], source)
+        fname = self.api.set["Real"]
 
         def write() -> None:
-            if raw(comp, vr, n, source) > 1:
-                raise CosimError(f"component {self.name!r}: fmi2SetReal of {', '.join(names)} failed"
+            if call() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
                                  f"{self.last_log()}")
         return write
 
+    def _check_real(self, names: list[str]) -> None:
+        for k in names:
+            if self._kind(k) != "Real":
+                raise CosimError(f"component {self.name!r}: input {k} is not Real")
+
     def stepper(self) -> Callable[[float, float], int]:
-        """fmi2DoStep(t, h) as a bare call returning the status (0 OK ... 4 fatal)."""
-        raw, comp = self.fmi("fmi2DoStep"), self.fmu.component
-        return lambda t, h: raw(comp, t, h, 1)
+        """doStep(t, h) as a bare call returning the status (0 OK ... 4 fatal).  An FMI 3.0
+        FMU that asks to terminate the simulation gets status 2 (discard), with a log entry."""
+        raw, comp = self.fmi(self.api.do_step), self.fmu.component
+        if not self.api.fmi3:
+            return lambda t, h: raw(comp, t, h, 1)
+        flags = [ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()]
+        event, terminate, early, last = (ctypes.byref(f) for f in flags)
+
+        def step(t: float, h: float) -> int:
+            status = raw(comp, t, h, True, event, terminate, early, last)
+            if status <= 1 and flags[1].value:
+                self.log.append(("DISCARD", f"{self.name}: the FMU asked to terminate the simulation "
+                                            f"at t = {flags[3].value:.9g} s"))
+                return 2
+            return status
+        return step
 
     def step_failure(self, n_log: int, status: int) -> str:
         """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""
@@ -199,30 +285,43 @@ class FmuComponent:
 
     def setter(self, names: list[str]):
         """A fast function setting real inputs ``names`` from a list of floats."""
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        for n in names:
-            if self.var(n).type != "Real":
-                raise CosimError(f"component {self.name!r}: input {n} is not Real")
+        self._check_real(names)
         n = len(names)
-        vr_arr = (fmi2ValueReference * n)(*[self.vars[k].valueReference for k in names])
-        val = (fmi2Real * n)()
-        lib = self.fmu
-        raw = lib._functions["fmi2SetReal"]
+        val = (ctypes.c_double * n)()
+        call = self._call("Real", False, [self.vars[k].valueReference for k in names], val)
+        fname = self.api.set["Real"]
 
         def put(values: list[float]) -> None:
             for i, x in enumerate(values):
                 val[i] = x
-            if raw(lib.component, vr_arr, n, val) > 1:
-                raise CosimError(f"component {self.name!r}: fmi2SetReal of {', '.join(names)} failed"
+            if call() > 1:
+                raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
                                  f"{self.last_log()}")
         return put
+
+    # FMU state ------------------------------------------------------------------------
+    def get_state(self) -> Any:
+        """The FMU's state (an opaque handle for :meth:`set_state` and :meth:`serialize`)."""
+        return getattr(self.fmu, self.api.state[0])()
+
+    def set_state(self, state: Any) -> None:
+        getattr(self.fmu, self.api.state[1])(state)
+
+    def serialize(self, state: Any) -> bytes:
+        return bytes(getattr(self.fmu, self.api.state[2])(state))
+
+    def deserialize(self, blob: bytes) -> Any:
+        """A state handle from :meth:`serialize`'s bytes (also of another instance)."""
+        return getattr(self.fmu, self.api.state[3])(blob)
 
     # life cycle -------------------------------------------------------------------------
     def initialize(self) -> None:
         n_log = len(self.log)
         try:
-            self.fmu.enterInitializationMode()
+            if self.api.fmi3:
+                self.fmu.enterInitializationMode(startTime=self.start_time)
+            else:
+                self.fmu.enterInitializationMode()
             self.fmu.exitInitializationMode()
         except Exception as e:
             if "fatal" in str(e):
@@ -235,7 +334,7 @@ class FmuComponent:
     def do_step(self, t: float, h: float) -> tuple[bool, str]:
         """Step; returns (ok, message from the FMU's log when not ok)."""
         n_log = len(self.log)
-        status = self._do_step(self.fmu.component, t, h, 1)
+        status = self._step(t, h)
         if status <= 1:
             return True, ""
         if status == 4:

@@ -4,6 +4,7 @@ FMI 2.0 UnitDefinitions give each unit as exponents of kg, m, s, A, K, mol, cd, 
 """
 from __future__ import annotations
 
+import math
 import re
 
 _BASE = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1}, "N": {"kg": 1, "m": 1, "s": -2}}
@@ -84,3 +85,10 @@ def _units_in_use() -> dict[str, dict[str, int]]:
 
 BASE_UNITS: dict[str, dict[str, int]] = _units_in_use()
 """Every unit string of the specs and the signal schema, with its exponents."""
+
+
+DISPLAY_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("deg", 180.0 / math.pi),
+    "rad/s": ("deg/s", 180.0 / math.pi),
+}
+"""FMI 3.0 display unit of a unit: (name, factor), display value = factor * value."""
