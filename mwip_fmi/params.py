@@ -10,11 +10,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, ClassVar, Iterator
 
 __all__ = [
     "Spec", "SPECS", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
-    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "ACTUAL", "NOMINAL", "READINGS",
+    "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "PIDParams", "ACTUAL", "NOMINAL", "READINGS",
 ]
 
 
@@ -141,6 +142,14 @@ _S: list[Spec] = [
     Spec("q_dth_w", "s2/rad2", "LQR state weight on dth_w - x^2*", 1.0, 0.0, None),
     Spec("q_dth_b", "s2/rad2", "LQR state weight on dth_b", 1.0, 0.0, None),
     Spec("r_tau", "1/(N.m)2", "LQR input weight on tau - tau^*", 0.01, 0.0, None, low_open=True),
+    # cascaded PID baseline (controllers/pid.py); defaults place the poles of the nominal
+    # linearisation at -0.5, -1, -4, -6 1/s (rounded to 3 digits; tests/test_pid.py)
+    Spec("kp_v", "s", "PID outer loop: body-angle set point per wheel-rate error", 0.043, 0.0, None),
+    Spec("ki_v", "1", "PID outer loop: body-angle set point per wheel-angle error th_w - th_w_ref", 0.0143,
+         0.0, None),
+    Spec("kp_b", "N.m/rad", "PID inner loop: torque per body-angle error th_b - th_b_sp", 987.0, 0.0, None,
+         low_open=True),
+    Spec("kd_b", "N.m.s/rad", "PID inner loop: torque per body rate dth_b", 338.0, 0.0, None),
 ]
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
 
@@ -194,7 +203,10 @@ class ParamSet:
 
 @dataclass(frozen=True)
 class PlantParams(ParamSet):
-    """Physical parameters of the MWIP, eq. (1)-(2); defaults are the actual system."""
+    """Physical parameters of the MWIP, eq. (1)-(2); defaults are the actual system.
+
+    The derived m11, m12, m22, G_b, Mt are computed once per parameter set (on first use).
+    """
 
     m_w: float = _default("m_w")
     I_w: float = _default("I_w")
@@ -207,27 +219,27 @@ class PlantParams(ParamSet):
     D_b: float = _default("D_b")
     alpha: float = _default("alpha")
 
-    @property
+    @cached_property
     def m11(self) -> float:
         """m11 = (m_b + m_w) r^2 + I_w, eq. (2)."""
         return (self.m_b + self.m_w) * self.r**2 + self.I_w
 
-    @property
+    @cached_property
     def m12(self) -> float:
         """m12 = m_b l r, eq. (2)."""
         return self.m_b * self.l * self.r
 
-    @property
+    @cached_property
     def m22(self) -> float:
         """m22 = m_b l^2 + I_b, eq. (2)."""
         return self.m_b * self.l**2 + self.I_b
 
-    @property
+    @cached_property
     def G_b(self) -> float:
         """G_b = m_b g l, eq. (2)."""
         return self.m_b * self.g * self.l
 
-    @property
+    @cached_property
     def Mt(self) -> float:
         """Mt = (m_b + m_w) r g sin(alpha), eq. (2)."""
         return (self.m_b + self.m_w) * self.r * self.g * math.sin(self.alpha)
@@ -327,3 +339,13 @@ class LQRParams(ParamSet):
     def _check_relations(self) -> None:
         if self.q_th_b + self.q_dth_w + self.q_dth_b <= 0:
             raise ParameterError("parameters q_th_b, q_dth_w, q_dth_b: at least one weight must be > 0")
+
+
+@dataclass(frozen=True)
+class PIDParams(ParamSet):
+    """Gains of the cascaded PID baseline: wheel-rate error -> body-angle set point -> torque."""
+
+    kp_v: float = _default("kp_v")
+    ki_v: float = _default("ki_v")
+    kp_b: float = _default("kp_b")
+    kd_b: float = _default("kd_b")

@@ -18,6 +18,10 @@ PLANT_MODEL = "MwipPlant"
 PLANT_TITLE = "MWIP plant of Huang et al. (2010), eq. (1): actual body, slope, Table III disturbances"
 
 
+DEFAULT_EXPERIMENT = (0.0, 20.0, 1e-3)
+"""start time, stop time and communication step (s) of the FMUs' DefaultExperiment."""
+
+
 @dataclass(frozen=True)
 class Var:
     """One FMU variable: FMI attributes plus the unit and range from the specs."""
