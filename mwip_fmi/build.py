@@ -226,6 +226,7 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
     FMI 2.0 into ``out/fmus`` and as FMI 3.0 into ``out/fmus/fmi3`` (the FMI 2.0 ones first).
 
     ``registry`` (default: the package's) may hold controllers defined outside the package."""
+    from .doctor import archive_imports
     from .output import atomic_file
 
     kinds = slaves(registry)
@@ -245,7 +246,6 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
                 print(f"mwip-fmi build: warning: the native runtime was not built ({native.note}); the FMUs "
                       "carry pythonfmu's linux64 binary, which C hosts can load only with libpython preloaded "
                       "(see `mwip-fmi doctor`)", file=sys.stderr)
-            requires = runtime_requires()
             scripts = Path(tmp) / "slaves"
             scripts.mkdir()
             common = shutil.copy2(FMU_SRC / "mwip_fmu_common.py", scripts)
@@ -254,6 +254,8 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
                 built = _build_one(fmi, kind, scripts, [*project_files, Path(common), Path(base)], registry)
                 if fmi == "2.0" and native.path is not None:
                     model = fmu_path(kind, out, registry).stem
+                    with zipfile.ZipFile(built) as z:
+                        requires = archive_imports(z, module_level=True)
                     runtime.install(built, native.path, model, runtime.record(model, requires))
                 # replace atomically: a process using the old FMU never reads a half-written zip;
                 # the temporary name is unique, so concurrent builds do not clobber each other
@@ -288,13 +290,6 @@ def _build_one(fmi: str, kind: str, scripts: Path, project_files: list[Path],
         while str(scripts) in sys.path:  # pythonfmu leaves the script folder on sys.path
             sys.path.remove(str(scripts))
     return Path(built)
-
-
-def runtime_requires() -> list[str]:
-    """The modules the bundled sources import at module level (what an FMU cannot start without)."""
-    from .doctor import source_imports
-
-    return source_imports(module_level=True)
 
 
 SSP_SRC = ROOT / "ssp"

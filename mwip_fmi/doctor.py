@@ -130,29 +130,37 @@ def inspect_fmu(path: Path) -> FmuFacts:
         root = ET.fromstring(z.read("modelDescription.xml"))
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                             and not n.endswith("/")})
-        # what the FMU bundles: top-level modules and packages of resources/
-        bundled = {n.split("/")[1].removesuffix(".py") for n in names
-                   if n.startswith("resources/") and (n.count("/") >= 2 or n.endswith(".py"))}
-        imports: set[str] = set()
-        for n in names:
-            if n.startswith("resources/") and n.endswith(".py"):
-                imports |= _top_imports(z.read(n).decode("utf-8"))
+        imports = archive_imports(z)
         needs: dict[str, str] = {}
         so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
         if so:
             for lib, versions in _symbol_versions(z.read(so[0])).items():
                 needs[lib] = versions[-1]
-    return FmuFacts(path, root.get("generationTool", "?"), platforms, _external(imports, bundled), needs)
+    return FmuFacts(path, root.get("generationTool", "?"), platforms, imports, needs)
 
 
-def source_imports(module_level: bool = False) -> list[str]:
+def archive_imports(z: zipfile.ZipFile, module_level: bool = False) -> list[str]:
+    """Modules the Python sources in an FMU's resources/ import that it does not bundle itself
+    (neither standard library nor its own top-level modules and packages); ``module_level``:
+    only those imported when the modules load (what the FMU cannot start without)."""
+    names = z.namelist()
+    bundled = {n.split("/")[1].removesuffix(".py") for n in names
+               if n.startswith("resources/") and (n.count("/") >= 2 or n.endswith(".py"))}
+    imports: set[str] = set()
+    for n in names:
+        if n.startswith("resources/") and n.endswith(".py"):
+            imports |= _top_imports(z.read(n).decode("utf-8"), module_level)
+    return _external(imports, bundled)
+
+
+def source_imports() -> list[str]:
     """Imports of the sources the build bundles (when no built FMU is at hand)."""
     from .build import FMU_SRC, PACKAGE, core_files
 
     names: set[str] = set()
     files = [PACKAGE / rel for rel in core_files()] + sorted(FMU_SRC.glob("*.py"))
     for f in files:
-        names |= _top_imports(f.read_text(encoding="utf-8"), module_level)
+        names |= _top_imports(f.read_text(encoding="utf-8"))
     bundled = {"pythonfmu", "mwip_fmi"} | {f.stem for f in FMU_SRC.glob("*.py")}
     return _external(names, bundled)
 
