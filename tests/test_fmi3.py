@@ -13,7 +13,7 @@ from fmpy.validation import validate_fmu
 
 from helpers import QUIET, ensure_built, fmu_path, ssp_path
 from mwip_fmi.build import bundled_core, core_id, slaves
-from mwip_fmi.controllers import LQR, SMC1, SMC2
+from mwip_fmi.controllers import SMC1
 from mwip_fmi.cosim import CosimError, run
 from mwip_fmi.cosim.component import FmuComponent
 from mwip_fmi.cosim.info import describe
@@ -22,7 +22,7 @@ from mwip_fmi.params import DisturbanceParams
 from mwip_fmi.reference import simulate
 
 KINDS = list(slaves())
-CONTROLLERS = {"smc1": SMC1, "smc2": SMC2, "lqr": LQR}
+CONTROLLERS = [k for k in KINDS if k != "plant"]  # every registered controller
 # Table III with the tau1 pulse moved into the short runs, so every disturbance acts
 DISTURBED = {"plant.tau1_t_on": "0.5", "plant.tau1_t_off": "0.7", "plant.seed": "11"}
 FMUSIM = Path(os.environ.get("HOME", "~")).expanduser() / ".cache" / "fmi-hosts" / "bin" / "fmusim"
@@ -101,7 +101,7 @@ def _equal(a, b) -> None:
 
 
 @pytest.mark.parametrize("disturbed", [True, False], ids=["table3", "quiet"])
-@pytest.mark.parametrize("kind", list(CONTROLLERS))
+@pytest.mark.parametrize("kind", CONTROLLERS)
 def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed):
     """The same core behind both versions and the same calls from the master: bit for bit,
     also with an FMI 3.0 plant and an FMI 2.0 controller and the other way round."""
@@ -114,7 +114,7 @@ def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed)
     _equal(_run(system, "3.0", {"plant": ("plant", "2.0")}, set=sets, stop=stop), fmi2)
     dist = DisturbanceParams(tau1_t_on=0.5, tau1_t_off=0.7, seed=11) if disturbed else \
         DisturbanceParams(damping_random=False, noise_on=False, tau1_on=False)
-    ref = simulate(CONTROLLERS[kind](), dist=dist, t_stop=stop)
+    ref = simulate(kind, dist=dist, t_stop=stop)
     assert fmi2.status == ref.status == "completed"
     for name in ("th_w", "th_b", "dth_w", "dth_b", "th_b_meas"):  # measured: 0.0
         np.testing.assert_array_equal(fmi2[f"plant.{name}"], ref[f"plant.{name}"], err_msg=name)
