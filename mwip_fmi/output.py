@@ -72,8 +72,19 @@ def write_run(result: SimResult, out: str | Path, name: str = "results", plot: b
               reference: float | None = None) -> dict[str, Path]:
     """``out/name.csv``, ``out/name.json`` (status, stop time, message, settings), optional PNG.
 
-    Each file is written to a temporary name and renamed, so a file is either complete or absent.
+    Each file is written to a temporary name and renamed, so a file is either complete or absent;
+    a failing write (a full disk) is an :class:`OutputError` naming the folder.
     """
+    try:
+        return _write_run(result, out, name, plot, reference)
+    except OutputError:
+        raise
+    except OSError as e:
+        raise OutputError(f"--out {out}: writing the results failed ({e.strerror or e})") from None
+
+
+def _write_run(result: SimResult, out: str | Path, name: str, plot: bool,
+               reference: float | None) -> dict[str, Path]:
     out = check_out_dir(out)
     paths = {}
     with atomic_file(out / f"{name}.csv") as tmp:

@@ -19,33 +19,12 @@ import pytest
 
 from helpers import QUIET, ensure_built, fmu_path, ssp_path
 from mwip_fmi.cli import main
-from mwip_fmi.cosim import CosimError, SSPError, run
+from mwip_fmi.cosim import CosimError, run
 
 
 @pytest.fixture(scope="module", autouse=True)
 def built():
     ensure_built()
-
-
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(stop=math.inf), r"stop time inf must be finite"),
-    (dict(stop="abc"), r"stop time 'abc' is not a number"),
-    (dict(stop=1e9), r"1e\+12 communication steps, more than the limit of 1e\+08"),
-    (dict(step=1e-300), r"communication steps, more than the limit"),
-    (dict(start=1e16, stop=1e16 + 4, step=1.0), r"communication step 1\.0 s is too small to advance time"),
-    (dict(set=["plant.m_b=abc"]), r"component 'plant': m_b = 'abc' is not a number"),
-    (dict(set=["plant.seed=nan"]), r"component 'plant': seed = 'nan' is not an integer"),
-    (dict(set=["plant.seed=4294967301"]), r"seed = '4294967301' is outside the range of an FMI Integer"),
-    (dict(set=["plant.seed=1e30"]), r"seed = '1e30' is outside the range of an FMI Integer"),
-    (dict(set=["plant.seed=2.5"]), r"seed = '2\.5' is not an integer"),
-    (dict(set="plant.alpha=0.1"), r"--set: expected a list of NAME=VALUE strings or a dict, not the string"),
-    (dict(set=["plant.alpha=0.1", "plant.alpha=0.2"]), r"--set plant\.alpha is given twice"),
-    (dict(ssv="plant=slope_p5.ssv"), r"--ssv: expected a list"),
-    (dict(ssv=["plant=/"]), r"--ssv plant=/: not a regular file"),
-])
-def test_bad_run_input_is_named(kwargs, match):
-    with pytest.raises((CosimError, SSPError), match=match):
-        run(ssp_path("plant_smc2"), **{"stop": 0.01, **kwargs}, progress=False)
 
 
 def test_seed_in_range_still_runs():

@@ -224,6 +224,21 @@ def test_bound_parameter_the_fmu_lacks_is_named(tmp_path):
     (dict(stop=1.0005), r"not a whole number of steps"),
     (dict(algorithm="newton"), r"algorithm 'newton'"),
     (dict(set=["plant.m_b=-3"]), r"parameter m_b = -3 kg is out of range"),
+    # issue 10: non-finite times, the step bound, values that are not numbers or exact FMI Integers
+    (dict(stop=math.inf), r"stop time inf must be finite"),
+    (dict(stop="abc"), r"stop time 'abc' is not a number"),
+    (dict(stop=1e9), r"1e\+12 communication steps, more than the limit of 1e\+08"),
+    (dict(step=1e-300), r"communication steps, more than the limit"),
+    (dict(start=1e16, stop=1e16 + 4, step=1.0), r"communication step 1\.0 s is too small to advance time"),
+    (dict(set=["plant.m_b=abc"]), r"component 'plant': m_b = 'abc' is not a number"),
+    (dict(set=["plant.seed=nan"]), r"component 'plant': seed = 'nan' is not an integer"),
+    (dict(set=["plant.seed=4294967301"]), r"seed = '4294967301' is outside the range of an FMI Integer"),
+    (dict(set=["plant.seed=1e30"]), r"seed = '1e30' is outside the range of an FMI Integer"),
+    (dict(set=["plant.seed=2.5"]), r"seed = '2\.5' is not an integer"),
+    (dict(set="plant.alpha=0.1"), r"--set: expected a list of NAME=VALUE strings or a dict, not the string"),
+    (dict(set=["plant.alpha=0.1", "plant.alpha=0.2"]), r"--set plant\.alpha is given twice"),
+    (dict(ssv="plant=slope_p5.ssv"), r"--ssv: expected a list"),
+    (dict(ssv=["plant=/"]), r"--ssv plant=/: not a regular file"),
 ])
 def test_bad_run_options_are_named(kwargs, match):
     with pytest.raises((CosimError, SSPError), match=match):

@@ -328,3 +328,15 @@ def test_ssv_units_are_converted_when_known(tmp_path):
     res = run(ssp_path("plant_smc2"), stop=0.002, ssv=[f"plant={ssv}"], progress=False)
     ref = run(ssp_path("plant_smc2"), stop=0.002, set={"plant.alpha": repr(math.radians(5))}, progress=False)
     assert res["plant.th_b"].tolist() == ref["plant.th_b"].tolist()
+
+
+def test_a_failing_write_is_an_output_error(tmp_path, monkeypatch):
+    from mwip_fmi import output
+    from mwip_fmi.results import SimResult, to_structured
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(output, "write_csv", full)
+    with pytest.raises(output.OutputError, match=r"writing the results failed \(No space left on device\)"):
+        output.write_run(SimResult(to_structured(["time"], [[0.0]])), tmp_path, name="r")
+    assert list(tmp_path.iterdir()) == []  # the temporary file is gone too
