@@ -2,7 +2,9 @@
 
 Also completes pythonfmu's modelDescription: units, UnitDefinitions, min/max and a
 full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfmu
-0.7 does not write.
+0.7 does not write.  The life-cycle functions (``initialize``, ``do_step``, state, ...) do
+not depend on the FMI version; :mod:`glue3` reuses them for the FMI 3.0 slaves, so
+pythonfmu is imported only inside :func:`bind`.
 """
 from __future__ import annotations
 
@@ -10,27 +12,44 @@ import math
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
+from enum import IntEnum
 
 from ..params import ParameterError
 from .models import Model, StepRejected, make_model
 from .units import base_units
 
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+class Fmi2Status(IntEnum):
+    """FMI status codes, the same numbers and names in FMI 2.0 and 3.0: pythonfmu's and
+    pythonfmu3's ``log`` read only ``int(status)`` and ``status.name``."""
+
+    ok = 0
+    warning = 1
+    discard = 2
+    error = 3
+    fatal = 4
 
 
 def bind(slave: Any, kind: str) -> Model:
     """Create the model for ``kind`` and register all its variables on ``slave``."""
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+
+    types = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
     model = make_model(kind)
+    for var, getter, setter in accessors(slave, model):
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
+                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
+        slave.register_variable(types[var.kind](var.name, **kwargs), nested=False)
+    return model
+
+
+def accessors(slave: Any, model: Model):
+    """(variable, getter, setter or None) for every variable of ``model``, in order."""
     computed = getattr(model, "outputs", ())  # a controller's tau and diagnostic, computed on read
     for var in model.vars:
         getter = _getter(model, var.name, var.name in computed)
         setter = None if var.causality == "output" else _setter(slave, model, var.name, var.causality)
-        kwargs = dict(causality=getattr(Fmi2Causality, var.causality), description=var.description,
-                      variability=getattr(Fmi2Variability, var.variability), getter=getter, setter=setter)
-        slave.register_variable(_TYPES[var.kind](var.name, **kwargs), nested=False)
-    return model
+        yield var, getter, setter
 
 
 def _getter(model: Model, name: str, computed: bool):

@@ -118,11 +118,13 @@ def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: st
 
 
 def binary_kind(fmu_path: Path) -> str:
-    """Which linux64 binary an FMU carries: 'mwip-fmi native runtime <id>', 'pythonfmu', or 'none'."""
+    """Which linux64 binary an FMU carries: 'mwip-fmi native runtime <id>', 'pythonfmu',
+    'pythonfmu3' (an FMI 3.0 FMU's binaries/x86_64-linux) or 'none'."""
     with zipfile.ZipFile(fmu_path) as z:
         libs = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
         if not libs:
-            return "none"
+            fmi3 = [n for n in z.namelist() if n.startswith("binaries/x86_64-linux/") and n.endswith(".so")]
+            return "pythonfmu3 (libpythonfmu-export)" if fmi3 else "none"
         data = z.read(libs[0])
     i = data.find(MARKER)
     if i >= 0:
