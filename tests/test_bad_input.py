@@ -197,3 +197,13 @@ def test_no_fmu_call_after_fmi2fatal(monkeypatch):
     assert [c for c in calls[:calls.index(("controller", "FATAL"))] if c[0] == "controller"]  # it was recorded
     assert not [c for c in after if c[0] == "controller"], after
     assert all(math.isnan(v) for v in res.data[-1][["controller.tau", "controller.s"]].tolist())
+
+
+def test_results_larger_than_memory_are_refused_before_stepping(monkeypatch):
+    from mwip_fmi.cosim import master
+
+    monkeypatch.setattr(master, "result_memory_limit", lambda: 1e6)  # a machine with 2 MB of memory
+    with pytest.raises(CosimError, match=r"the results would hold 1e\+04 rows of \d+ columns.*--record-every"):
+        run(ssp_path("plant_smc2"), stop=10.0, progress=False)
+    res = run(ssp_path("plant_smc2"), stop=10.0, record_every=1000, set=QUIET, progress=False)
+    assert res.status != "error" and len(res.data) <= 12  # fewer rows fit

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import signal
 import sys
 import threading
@@ -92,6 +93,14 @@ def parse_assignments(items: list[str] | tuple[str, ...] | dict[str, Any] | None
 
 MAX_STEPS = 100_000_000
 """Communication steps of one run (1e5 s at 1 ms): beyond that a run is surely a typo."""
+
+
+def result_memory_limit() -> float:
+    """Bytes the recorded results may take: half the physical memory (inf where unknown)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2
+    except (ValueError, OSError, AttributeError):
+        return math.inf
 
 
 def run(system: str | Path | SystemDescription, *, start: float | None = None, stop: float | None = None,
@@ -489,6 +498,11 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
           settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
           record_every: int = 1, stop_request: _InterruptFlag | None = None) -> SimResult:
     columns = _layout(nodes, order, algorithm)
+    rows = n_steps // record_every + 2
+    if rows * len(columns) * 8 > result_memory_limit():
+        raise CosimError(f"the results would hold {rows:.3g} rows of {len(columns)} columns "
+                         f"({rows * len(columns) * 8 / 2**30:.3g} GiB), more than half of this machine's memory; "
+                         f"keep fewer rows with record_every (--record-every), or shorten the run")
     plan = _Plan(nodes, columns)
     row = plan.row
     for name in nodes:  # every output once, so that the first feeds have values
