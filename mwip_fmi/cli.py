@@ -7,6 +7,7 @@
   mwip-fmi reproduce                  the paper's Section V through the FMUs -> REPORT.md
   mwip-fmi sweep [options]            robustness study: seeds x parameter grid, in parallel
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
+  mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
 """
 from __future__ import annotations

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from mwip_fmi import modelica as M
+from mwip_fmi.controllers import REGISTRY
+from mwip_fmi.modelica import defaults as D
 from mwip_fmi.build import build_fmus, build_ssps, fmu_path
 from mwip_fmi.fmu.interface import controller_variables, plant_variables
 from mwip_fmi.params import SPECS
@@ -24,9 +26,11 @@ EXPECTED_CLASSES = {
     "MWIP.Examples.OpenLoop", "MWIP.Examples.Fig3_SMC1_lam1_5", "MWIP.Examples.Fig3_SMC1_lam1_15",
     "MWIP.Examples.Fig4_SMC1_up5", "MWIP.Examples.Fig4_SMC1_down5", "MWIP.Examples.Fig5_SMC2_flat",
     "MWIP.Examples.Fig5_SMC2_up5", "MWIP.Examples.Fig5_SMC2_down5", "MWIP.Examples.LQRLoop",
+    *(r.modelica for r in REGISTRY if r.modelica),
 }
-TESTED = ("smc1_lam1_5_flat", "smc2_flat", "smc1_up5")
-"""Closed loops run here: SMC1 and SMC2 on flat ground, and the one that falls (SMC1 +5 deg)."""
+TESTED = ("smc1_lam1_5_flat", "smc2_flat", "smc1_up5", "pid_flat")
+"""Closed loops run here: SMC1 and SMC2 on flat ground, the one that falls (SMC1 +5 deg) and the PID
+baseline (its block was added with the controller; the registry makes it a scenario)."""
 
 
 @pytest.fixture(scope="session")
@@ -95,10 +99,16 @@ def test_plant_interface_is_the_fmus(compiler):
         assert mo[name][0] == fmu[name].unit, name
 
 
-@pytest.mark.parametrize("kind", ["smc1", "smc2"])
-def test_smc_interfaces_are_the_fmus(compiler, kind):
-    mo = _info(compiler.load(f"MWIP.Controllers.{kind.upper()}"))
+MODELICA_KINDS = [r.kind for r in REGISTRY if r.modelica]
+
+
+@pytest.mark.parametrize("kind", MODELICA_KINDS)
+def test_controller_interfaces_are_the_fmus(compiler, kind):
+    rec = REGISTRY[kind]
+    mo = _info(compiler.load(rec.modelica))
     for v in controller_variables(kind):
+        if v.causality == "parameter" and rec.modelica_parameters is not None:
+            continue  # the block takes a design (the LQR's K), not the FMU's weights
         assert v.name in mo, v.name
         unit, value = mo[v.name]
         assert _unit(unit) == _unit(v.unit), v.name
@@ -106,19 +116,19 @@ def test_smc_interfaces_are_the_fmus(compiler, kind):
             assert value == pytest.approx(v.start, rel=1e-15), v.name
 
 
-def test_lqr_inputs_and_outputs_are_the_fmus(compiler):
-    # the parameters differ by design: the FMU solves the Riccati equation, the block takes K
-    mo = _info(compiler.load("MWIP.Controllers.LQR"))
-    for v in controller_variables("lqr"):
-        if v.causality != "parameter":
-            assert _unit(mo[v.name][0]) == _unit(v.unit), v.name
-
-
-def test_lqr_defaults_are_the_python_design(compiler):
-    mo = {p.name: p.value for p in compiler.load("MWIP.Controllers.LQR").parameters}
-    design = M.lqr_parameters(7.0)
-    # the defaults are printed with 17 significant digits: equal to the last bit or so
-    assert {k: mo[k] for k in design} == pytest.approx(design, rel=1e-14, abs=1e-14)
+def test_modelica_defaults_are_generated_from_the_specs(tmp_path):
+    assert D.stale() == []
+    shutil.copytree(M.MODELICA_DIR / "MWIP", tmp_path / "MWIP")
+    smc1 = tmp_path / "MWIP" / "Controllers" / "SMC1.mo"
+    smc1.write_text(smc1.read_text().replace("lam1 = 5.0", "lam1 = 5.5"))
+    lqr = tmp_path / "MWIP" / "Controllers" / "LQR.mo"
+    k1 = D.current(lqr.read_text())["K1"]
+    # a design value 1e-13 off (another BLAS) passes; 1e-8 off (another design) does not
+    lqr.write_text(lqr.read_text().replace(repr(k1), repr(k1 * (1 + 1e-13))))
+    assert D.stale(tmp_path) == ["MWIP/Controllers/SMC1.mo: lam1 = 5.5, the specs say 5.0"]
+    lqr.write_text(lqr.read_text().replace(repr(k1 * (1 + 1e-13)), repr(k1 * (1 + 1e-8))))
+    assert len(D.stale(tmp_path)) == 2
+    assert {p.name for p in D.write(tmp_path)} == {"SMC1.mo", "LQR.mo"} and D.stale(tmp_path) == []
 
 
 # ---------------------------------------------------------------------------- open loop

@@ -73,10 +73,20 @@ class LQR(Controller):
         return ControlOutput(tau, y.dth_w - dth_w_ref)
 
 
+def design_parameters(dth_w_ref: float = 7.0) -> dict[str, float]:
+    """K1..K3, x_eq and tau_eq of the default design: the parameters of MWIP.Controllers.LQR,
+    whose Modelica block takes the gain (solving the Riccati equation is out of its scope)."""
+    c = LQR()
+    c.design(dth_w_ref)
+    k, x = c.K.ravel(), c.x_eq
+    return {"K1": float(k[0]), "K2": float(k[1]), "K3": float(k[2]), "x1_eq": float(x[0]),
+            "x2_eq": float(x[1]), "x3_eq": float(x[2]), "tau_eq": float(c.tau_eq)}
+
+
 RECORD = ControllerRecord(
     "lqr", LQR, LQRParams, "MwipLQR",
     "LQR baseline on the linearised nominal MWIP (Huang et al. 2010, Section V)",
     Signal("e", "rad/s", "velocity error dth_w - dth_w_ref"),
     gain_sets=(GainSet("lqr_default", "LQR weights (the paper gives none; our documented defaults)",
                        LQRParams().as_dict()),),
-    baseline=True, modelica="MWIP.Controllers.LQR", rank=3)
+    baseline=True, modelica="MWIP.Controllers.LQR", modelica_parameters=design_parameters, rank=3)

@@ -55,6 +55,7 @@ class ControllerRecord:
     monitor: MonitorHooks | None = None  # for the assumption monitor (sliding-mode controllers)
     baseline: bool = False  # a reference design beside the paper's controllers (reproduce rows)
     modelica: str | None = None  # the Modelica block, e.g. MWIP.Controllers.SMC1
+    modelica_parameters: Callable[[], dict[str, float]] | None = None  # its defaults, if not the gains'
     rank: int = 100  # position in listings (build tables, SSP systems, reports)
 
     def __post_init__(self) -> None:
@@ -69,6 +70,10 @@ class ControllerRecord:
                              "with an input or tau")
         # the class learns its names from here, the one place they are written
         self.cls.name, self.cls.diagnostic = self.kind, self.diagnostic.name
+
+    def modelica_defaults(self) -> dict[str, float]:
+        """The parameter defaults of the Modelica block (the gains', or a design's such as the LQR's K)."""
+        return self.modelica_parameters() if self.modelica_parameters else self.params().as_dict()
 
     @property
     def system(self) -> str:

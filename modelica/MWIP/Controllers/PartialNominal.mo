@@ -17,7 +17,7 @@ partial block PartialNominal "Nominal model (Table I, Table II 'nominal', alpha 
   final parameter Torque G_b = m_b*g*l "G^_b, eq. (2)";
 
   // every controller has the same inputs as its FMU, so that they can be swapped in a loop
-  input Angle th_w "measured wheel rotation angle (used by SMC2 only)";
+  input Angle th_w "measured wheel rotation angle (used by SMC2 and the PID)";
   input Angle th_b "measured body inclination";
   input AngularVelocity dth_w "measured wheel rotation rate";
   input AngularVelocity dth_b "measured body inclination rate";
