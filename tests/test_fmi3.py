@@ -268,3 +268,47 @@ def test_fmusim_runs_fmi3_fmu_standalone_like_fmpy(kind, tmp_path):
         np.testing.assert_allclose(theirs[n], ours[n].astype(float), rtol=0, atol=1e-12, err_msg=n)
     if kind == "plant":  # tau = 0: the body tips over, the noise acts
         assert ours["th_b"][-1] < ours["th_b"][0] and np.any(ours["th_b_meas"] != ours["th_b"])
+
+
+HOST3 = Path(__file__).resolve().parents[1] / "chost" / "mwip_host3.c"
+
+
+@pytest.fixture(scope="module")
+def host3(tmp_path_factory) -> Path:
+    import sys
+
+    from mwip_fmi import runtime
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the FMI 3.0 C host loads x86_64-linux binaries with dlopen; other platforms are not covered")
+    cc = runtime.compiler()
+    if cc is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the FMI 3.0 C host cannot be built")
+    exe = tmp_path_factory.mktemp("host3") / "mwip_host3"
+    # -Werror: small enough to stay warning-free; not linked with libpython on purpose
+    r = subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{runtime.fmi_include()}",
+                        "-o", str(exe), str(HOST3), "-ldl"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def test_c_host_loads_runs_twice_frees_and_unloads_the_fmi3_fmus(host3, tmp_path):
+    """The host bar of the FMI 2.0 FMUs: a plain C host (dlopen, no Python in its environment)
+    loads plant + SMC2, runs 1 s, frees, dlcloses, and again; both runs equal each other
+    bit for bit (checked by the host) and the fmpy master; exit 0 after the last unload."""
+    folders = {}
+    for kind in ("plant", "smc2"):
+        folders[kind] = tmp_path / kind
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            z.extractall(folders[kind])
+    out = tmp_path / "host3.csv"
+    r = subprocess.run([str(host3), "--repeat", "2", "--stop", "1", "--out", str(out), str(folders["plant"]),
+                        str(folders["smc2"])], capture_output=True, text=True, timeout=300,
+                       env=_host_env(fmu3("plant")), cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    theirs = np.genfromtxt(out, delimiter=",", names=True)
+    ours = _run("plant_smc2", "3.0", stop=1.0)
+    assert len(theirs) == len(ours.data) == 1001
+    for csv_name, name in (("plantth_b", "plant.th_b"), ("plantdth_w", "plant.dth_w"),
+                           ("controllertau", "controller.tau")):
+        np.testing.assert_array_equal(theirs[csv_name], ours[name], err_msg=name)  # %.17g: exact
