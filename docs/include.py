@@ -129,6 +129,11 @@ def _bench(name: str, key: str) -> float:
     return _json("benchmarks/results/bench_cosim.json")["results"][name][key]
 
 
+def _sweep_rate(engine: str, workers: int) -> float:
+    rows = _json("benchmarks/results/bench_sweep.json")["studies"]
+    return next(r["run_steps_per_s"] for r in rows if r["engine"] == engine and r["workers"] == workers)
+
+
 def _cmd(name: str) -> list[dict]:
     recs = [r for r in _json("benchmarks/results/commands.json").get(name, []) if r["exit"] == 0]
     if not recs:
@@ -203,6 +208,26 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.smc2_flat_bias": lambda: _readings("SMC2", "+0", "noise drawn once"),
     "report.smc1_up5_redrawn": lambda: _readings("SMC1 lam1 = 5", "+5", "noise redrawn"),
     "report.smc1_up5_bias": lambda: _readings("SMC1 lam1 = 5", "+5", "noise drawn once"),
+    # benchmarks/bench_sweep.py and benchmarks/numba_vs_numpy.py (issue 15)
+    "sweep.machine": lambda: conditions(_json("benchmarks/results/bench_sweep.json")["machine"]),
+    **{f"sweep.rate.{e}.{w}": (lambda e=e, w=w: f"{_sweep_rate(e, w):,.0f}")
+       for e in ("reference", "fmu", "batch") for w in (1, 2)},
+    "sweep.runs20_per_s": lambda: f"{_sweep_rate('reference', 2) / 20000:.1f}",
+    "sweep.batch_over_ref": lambda: f"{_json('benchmarks/results/bench_sweep.json')['batch_over_reference']:.0f}x",
+    "sweep.fmu_over_ref": lambda: f"{_json('benchmarks/results/bench_sweep.json')['fmu_over_reference']:.2f}x",
+    **{f"sweep.scaling.{e}": (lambda e=e: f"{100 * _json('benchmarks/results/bench_sweep.json')['scaling'][e]:.0f} %")
+       for e in ("reference", "fmu", "batch")},
+    "sweep.batch_cost": lambda: ", ".join(f"{b['us_per_run_step']:.2f} us ({b['runs']} runs)" for b in
+                                          _json("benchmarks/results/bench_sweep.json")["batch_sizes"]),
+    "sweep.batch_cpu": lambda: f"{_json('benchmarks/results/bench_sweep.json')['batch_cpu_per_core']:,.0f}",
+    "sweep.ref_cpu": lambda: f"{1e6 / _json('benchmarks/results/bench_sweep.json')['reference_cpu_us_per_run_step']:,.0f}",
+    "sweep.ratio_cpu": lambda: f"{_json('benchmarks/results/bench_sweep.json')['batch_over_reference_cpu']:.0f}x",
+    "sweep.map_s": lambda: f"{_json('benchmarks/results/bench_sweep.json')['map']['wall_s']:.0f} s",
+    "sweep.verdicts": lambda: ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in
+                                        _json("benchmarks/results/bench_sweep.json")["checks"].items()),
+    "numba.single": lambda: f"{_json('benchmarks/results/numba_vs_numpy.json')['numba_single_run_us_per_run_step']:.2f} us",
+    "numba.batch": lambda: ", ".join(f"{b['us_per_run_step']:.2f} us ({b['runs']} runs)" for b in
+                                     _json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),

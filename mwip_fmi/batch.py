@@ -8,9 +8,10 @@ run instead of floats.  The loop mirrors :func:`mwip_fmi.reference.simulate` (Ga
 sample and hold, RK4 with ``substeps``), so every run equals its reference run (tests: 1e-12;
 measured 0.0 on x86-64).  Runs that fall or fail leave the arrays at once.
 
-Chosen by measurement over numba (see ``benchmarks/bench_sweep.py`` and the README): numpy
-with ~1000 runs together is as fast per run-step as a compiled single-run loop, needs no
-extra dependency, and runs the core's source itself rather than a compiled copy.
+Numpy rather than numba, by measurement (``benchmarks/numba_vs_numpy.py``): a numba single-run
+loop is 2-3x faster per run-step, but only as a hand copy of the equations; numpy with ~1000
+runs together meets the per-core target while running the core's own source, with no extra
+dependency.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from .params import DisturbanceParams, InitialState, PlantParams
 from .plant import StepError, check_input, upright
 from .scenarios import H, REF, T_STOP
 
-NOISE_BLOCK = 1024
+NOISE_BLOCK = 256
 """Noise samples drawn per run at a time (memory: 3 x 8 B x block x runs)."""
 _PLANT = ("m11", "m12", "m22", "G_b", "Mt", "D_w", "D_b", "alpha")  # what dynamics reads
 
@@ -111,8 +112,12 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             setattr(P, k, R.cols[f"P_{k}"])
 
     def record(row: int, q1: np.ndarray, q2: np.ndarray) -> None:
-        tail[row % rows, R.idx] = q2
-        peak[R.idx] = np.maximum(peak[R.idx], np.abs(q1))
+        if len(R.idx) == n:  # nobody has left yet: plain slices, no gather/scatter
+            tail[row % rows] = q2
+            np.maximum(peak, np.abs(q1), out=peak)
+        else:
+            tail[row % rows, R.idx] = q2
+            peak[R.idx] = np.maximum(peak[R.idx], np.abs(q1))
 
     with np.errstate(all="ignore"):  # fallen runs go through inf/nan before they leave
         for k in range(n_steps + 1):
@@ -159,11 +164,10 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
 
 def _noise_block(draws: list[Disturbances], idx: np.ndarray, on: np.ndarray, j: int, j_hi: int) -> np.ndarray:
     """Noise of sample indices j..j_hi for the runs still going: shape (3, samples, runs)."""
-    out = np.zeros((3, j_hi - j + 1, len(idx)))
-    for pos, i in enumerate(idx):
-        if on[pos]:
-            out[:, :, pos] = draws[i].noise_samples(j_hi)[-(j_hi - j + 1):].T
-    return out
+    m = j_hi - j + 1
+    zero = np.zeros((m, 3))
+    per_run = [draws[i].noise_samples(j_hi)[-m:] if on[pos] else zero for pos, i in enumerate(idx)]
+    return np.ascontiguousarray(np.stack(per_run).transpose(2, 1, 0))  # one copy, not a strided write per run
 
 
 def _input_error(v: float) -> str:

@@ -6,6 +6,7 @@
   mwip-fmi generate-ssp               regenerate ssp/*.ssd and ssp/resources/*.ssv from the core
   mwip-fmi reproduce                  the paper's Section V through the FMUs -> REPORT.md
   mwip-fmi sweep [options]            robustness study: seeds x parameter grid, in parallel
+  mwip-fmi map [options]              stability maps over two parameters, controllers side by side
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
 """
@@ -108,7 +109,7 @@ def parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate-ssp", help="regenerate the SSP sources in ssp/ from the core")
     g.add_argument("--out", help="folder (default: the repository's ssp/)")
     g.set_defaults(func=_generate)
-    for module in ("reproduce", "sweep", "modelica", "doctor"):
+    for module in ("reproduce", "sweep", "stability", "modelica", "doctor"):
         try:
             mod = __import__(f"mwip_fmi.{module}", fromlist=["register_cli"])
         except ImportError:

@@ -50,16 +50,23 @@ def chunks(todo: Iterator[int], size: int) -> Iterator[list[int]]:
 
 
 def default_chunk(plan: Plan, todo: int, workers: int) -> int:
-    """Runs per task: large for the batch engine (it is fast when many runs step together)."""
-    share = max(1, math.ceil(todo / (2 * workers)))
-    return min(share, 1024 if plan.engine == "batch" else 8)
+    """Runs per task: for the batch engine one large chunk per worker (its cost per step is
+    ~250 us of numpy calls plus ~0.45 us per run, so few large batches are best)."""
+    if plan.engine == "batch":
+        return max(1, min(1024, math.ceil(todo / workers)))
+    return max(1, min(8, math.ceil(todo / (2 * workers))))
 
 
 def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler: str | None = None,
               workers: int | None = None, cluster: dict[str, Any] | None = None, chunk: int | None = None,
               fmt: str | None = None, name: str = "sweep", fresh: bool = False, progress: bool | None = None,
-              flush_every: float = 2.0, verify: int | None = None, log: Callable[[str], None] = print) -> StudyResult:
-    """Run (or resume) ``plan`` into ``out``; Ctrl-C stops it with everything finished kept."""
+              flush_every: float = 2.0, verify: int | None = None, log: Callable[[str], None] = print,
+              executor: Any = None) -> StudyResult:
+    """Run (or resume) ``plan`` into ``out``; Ctrl-C stops it with everything finished kept.
+
+    ``executor`` (from :func:`mwip_fmi.robustness.executors.make`) is reused and left open;
+    otherwise one is made from ``jobs``/``scheduler``/``workers`` and closed at the end.
+    """
     if chunk is not None and chunk < 1:
         raise ParameterError(f"--chunk {chunk}: must be >= 1")
     store = Store(out, plan.spec(), fmt, name=name, fresh=fresh)
@@ -68,7 +75,7 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
     todo_n = total - len(done)
     if done:
         log(f"resuming {out}: {len(done)} of {total} runs already done, {todo_n} to go")
-    ex = executors.make(jobs, scheduler, workers, **(cluster or {}))
+    ex = executor or executors.make(jobs, scheduler, workers, **(cluster or {}))
     size = chunk or default_chunk(plan, todo_n, ex.workers)
     todo = (i for i in range(total) if i not in done)
     ran, interrupted, buf, last = 0, False, [], time.monotonic()
@@ -88,7 +95,8 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not lose the finished rows
         try:
             results.close()
-            ex.close(cancel=interrupted)
+            if executor is None or interrupted:
+                ex.close(cancel=interrupted)
             store.write(buf)
             bar.close()
             path = store.table()
