@@ -111,12 +111,20 @@ def run_map(x: Axis, y: Axis, kinds: tuple[str, ...] | None = None, out: str | P
     return res
 
 
+def slope_rule() -> tuple[float, float, float]:
+    """``reproduce``'s slope-search settings (SLOPE_T_STOP, SLOPE_SETTLE, SLOPE_TRACK), wherever it keeps them."""
+    try:  # the reproduction study's own module, once reproduce's searches live there
+        from .study import SLOPE_SETTLE, SLOPE_T_STOP, SLOPE_TRACK  # type: ignore[import-not-found]
+    except ImportError:
+        from .reproduce import SLOPE_SETTLE, SLOPE_T_STOP, SLOPE_TRACK
+    return SLOPE_T_STOP, SLOPE_SETTLE, SLOPE_TRACK
+
+
 def holds(row: dict[str, Any]) -> bool:
     """``reproduce``'s slope rule: stays up, settles (ptp < 0.1 rad/s over 5 s), ends within 50 % of dth_w*."""
-    from .reproduce import SLOPE_SETTLE, SLOPE_TRACK
-
-    return (row["status"] == "completed" and row["ptp_dth_w_5s"] < SLOPE_SETTLE
-            and abs(row["last_dth_w"] - REF) < SLOPE_TRACK * REF)
+    _, settle, track = slope_rule()
+    return (row["status"] == "completed" and row["ptp_dth_w_5s"] < settle
+            and abs(row["last_dth_w"] - REF) < track * REF)
 
 
 def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:

@@ -6,22 +6,33 @@ import pytest
 from mwip_fmi.cli import main
 from mwip_fmi.controllers import REGISTRY
 from mwip_fmi.params import ParameterError
-from mwip_fmi.reproduce import SLOPE_T_STOP, max_slope
 from mwip_fmi.robustness.plan import Axis
 from mwip_fmi.robustness.store import read_table
-from mwip_fmi.stability import parse_axis, report_section, run_map
+from mwip_fmi.stability import parse_axis, report_section, run_map, slope_rule
 
 from helpers import ensure_built
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def _reproduce_bisection(kind: str) -> float:
+    """reproduce's own search for the largest uphill slope of the actual body (deg)."""
+    import mwip_fmi.reproduce as rp
+
+    if hasattr(rp, "max_slope"):
+        return rp.max_slope(kind, "actual", +1, engine="reference").max_deg
+    from mwip_fmi import study  # the reproduction study's searches, once they moved there
+
+    (res,) = study.slope_limits({(kind, +1): study.slope_scenario(kind, {})}, jobs=1)
+    return res.track_deg
+
+
 def test_map_max_slope_agrees_with_reproduce_bisection_within_the_grid_spacing(tmp_path):
     slope = Axis("alpha", tuple(float(d) for d in range(0, 9)), degrees=True)  # 1 deg spacing
     res = run_map(slope, Axis("m_b", (310.6,)), ("smc1",), tmp_path, disturbances="off", engine="reference",
-                  t_stop=SLOPE_T_STOP, jobs=1, progress=False, log=lambda s: None)
+                  t_stop=slope_rule()[0], jobs=1, progress=False, log=lambda s: None)
     from_map = res.slopes["smc1"]["up_holds"][0]
-    bisection = max_slope("smc1", "actual", +1, engine="reference").max_deg
+    bisection = _reproduce_bisection("smc1")
     assert 0 < from_map < 8  # the limit lies inside the grid, so the comparison means something
     assert abs(from_map - bisection) <= res.slopes["spacing_deg"], (from_map, bisection)
     assert res.slopes["smc1"]["up_stays_up"][0] >= from_map
