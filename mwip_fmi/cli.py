@@ -8,6 +8,7 @@
   mwip-fmi sweep [options]            robustness study: seeds x parameter grid, in parallel
   mwip-fmi map [options]              stability maps over two parameters, controllers side by side
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
+  mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
 """
 from __future__ import annotations
@@ -141,9 +142,10 @@ def main(argv: list[str] | None = None) -> int:
 def hard_exit(code: int) -> None:
     """Leave the process without running shared-library destructors.
 
-    pythonfmu 0.7's library destructor can read freed memory when the process ends
-    (seen under valgrind; "free(): corrupted unsorted chunks"), turning a finished run
-    into a crash report.  Everything is written and flushed before this point.
+    Only for FMUs that carry pythonfmu 0.7's own binary (a build without a C compiler):
+    its library destructor can read freed memory when the process ends (seen under
+    valgrind; "free(): corrupted unsorted chunks"), turning a finished run into a crash
+    report.  The native runtime has no destructor.  Everything is written and flushed first.
     """
     sys.stdout.flush()
     sys.stderr.flush()
@@ -155,7 +157,7 @@ def entry() -> None:
     code = main()
     from .cosim import component
 
-    if component.loaded_in_process:
+    if component.pythonfmu_binary_loaded:
         hard_exit(code)
     sys.exit(code)
 

@@ -87,9 +87,14 @@ def default_fmus() -> list[Path]:
     return [p for p in (fmu_path(k) for k in slaves()) if p.exists()]
 
 
-def _top_imports(source: str) -> set[str]:
+def _top_imports(source: str, module_level: bool = False) -> set[str]:
+    """Top-level package names imported by ``source``; with ``module_level`` only the imports
+    run when the module is imported (not those inside functions, which are optional)."""
     names: set[str] = set()
-    for node in ast.walk(ast.parse(source)):
+    tree = ast.parse(source)
+    nodes = [n for top in tree.body if not isinstance(top, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+             for n in ast.walk(top)] if module_level else ast.walk(tree)
+    for node in nodes:
         if isinstance(node, ast.Import):
             names.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
@@ -125,19 +130,27 @@ def inspect_fmu(path: Path) -> FmuFacts:
         root = ET.fromstring(z.read("modelDescription.xml"))
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                             and not n.endswith("/")})
-        # what the FMU bundles: top-level modules and packages of resources/
-        bundled = {n.split("/")[1].removesuffix(".py") for n in names
-                   if n.startswith("resources/") and (n.count("/") >= 2 or n.endswith(".py"))}
-        imports: set[str] = set()
-        for n in names:
-            if n.startswith("resources/") and n.endswith(".py"):
-                imports |= _top_imports(z.read(n).decode("utf-8"))
+        imports = archive_imports(z)
         needs: dict[str, str] = {}
         so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
         if so:
             for lib, versions in _symbol_versions(z.read(so[0])).items():
                 needs[lib] = versions[-1]
-    return FmuFacts(path, root.get("generationTool", "?"), platforms, _external(imports, bundled), needs)
+    return FmuFacts(path, root.get("generationTool", "?"), platforms, imports, needs)
+
+
+def archive_imports(z: zipfile.ZipFile, module_level: bool = False) -> list[str]:
+    """Modules the Python sources in an FMU's resources/ import that it does not bundle itself
+    (neither standard library nor its own top-level modules and packages); ``module_level``:
+    only those imported when the modules load (what the FMU cannot start without)."""
+    names = z.namelist()
+    bundled = {n.split("/")[1].removesuffix(".py") for n in names
+               if n.startswith("resources/") and (n.count("/") >= 2 or n.endswith(".py"))}
+    imports: set[str] = set()
+    for n in names:
+        if n.startswith("resources/") and n.endswith(".py"):
+            imports |= _top_imports(z.read(n).decode("utf-8"), module_level)
+    return _external(imports, bundled)
 
 
 def source_imports() -> list[str]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import signal
 import sys
 import threading
@@ -31,7 +32,7 @@ from .archive import model_description
 from .component import FmuComponent
 from .errors import CosimError, SSPError
 from .ssp import SystemDescription, read_ssv, read_system
-from .units import check_unit, fmu_units, parameter_value, var_unit
+from .units import check_unit, fmu_units, parameter_value, ssp_type, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -92,6 +93,14 @@ def parse_assignments(items: list[str] | tuple[str, ...] | dict[str, Any] | None
 
 MAX_STEPS = 100_000_000
 """Communication steps of one run (1e5 s at 1 ms): beyond that a run is surely a typo."""
+
+
+def result_memory_limit() -> float:
+    """Bytes the recorded results may take: half the physical memory (inf where unknown)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2
+    except (ValueError, OSError, AttributeError):
+        return math.inf
 
 
 def run(system: str | Path | SystemDescription, *, start: float | None = None, stop: float | None = None,
@@ -282,7 +291,7 @@ def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swa
         v = fmu_vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
-        if conn.type != v.type:
+        if conn.type != ssp_type(v):
             raise err(f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {fmu.name}")
         if conn.type == "Real":
             try:
@@ -325,7 +334,7 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
 def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, _Node]:
     nodes: dict[str, _Node] = {}
     for name, c in comps.items():
-        real = [v for v in c.outputs if c.vars[v].type == "Real"]
+        real = [v for v in c.outputs if c.types[v] == "Real"]
         nodes[name] = _Node(c, real, [v for v in c.outputs if v not in real], [])
     for name, node in nodes.items():
         for x in (x for x in desc.connections if x.end_element == name):
@@ -333,7 +342,8 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
-            if node.comp.var(x.end_connector).type != "Real":
+            node.comp.var(x.end_connector)
+            if node.comp.types[x.end_connector] != "Real":
                 raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
             node.sources.append((x.start_element, x.start_connector))
             node.wired_names.append(x.end_connector)
@@ -418,7 +428,7 @@ class _Plan:
         i = 0
         while i < len(names):
             j = i
-            while j < len(names) and c.var(names[j]).type == c.var(names[i]).type:
+            while j < len(names) and c.types[names[j]] == c.types[names[i]]:
                 j += 1
             out.append(c.reader_into(names[i:j], self.row, first + i))
             i = j
@@ -488,6 +498,11 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
           settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
           record_every: int = 1, stop_request: _InterruptFlag | None = None) -> SimResult:
     columns = _layout(nodes, order, algorithm)
+    rows = n_steps // record_every + 2
+    if rows * len(columns) * 8 > result_memory_limit():
+        raise CosimError(f"the results would hold {rows:.3g} rows of {len(columns)} columns "
+                         f"({rows * len(columns) * 8 / 2**30:.3g} GiB), more than half of this machine's memory; "
+                         f"keep fewer rows with record_every (--record-every), or shorten the run")
     plan = _Plan(nodes, columns)
     row = plan.row
     for name in nodes:  # every output once, so that the first feeds have values
