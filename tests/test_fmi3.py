@@ -312,3 +312,26 @@ def test_c_host_loads_runs_twice_frees_and_unloads_the_fmi3_fmus(host3, tmp_path
     for csv_name, name in (("plantth_b", "plant.th_b"), ("plantdth_w", "plant.dth_w"),
                            ("controllertau", "controller.tau")):
         np.testing.assert_array_equal(theirs[csv_name], ours[name], err_msg=name)  # %.17g: exact
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None,
+                    reason="valgrind is not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+def test_valgrind_fmi3_run_free_unload_reload(host3, tmp_path):
+    """memcheck over the FMI 3.0 layer: load, instantiate, run, free, dlclose, twice (10 ms:
+    Python under valgrind is slow); no bad access in the FMUs' or the host's frames."""
+    from test_chost import _valgrind_errors
+
+    folders = {}
+    for kind in ("plant", "smc2"):
+        folders[kind] = tmp_path / kind
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            z.extractall(folders[kind])
+    env = {**_host_env(fmu3("plant")), "PYTHONMALLOC": "malloc"}
+    cmd = ["valgrind", "--error-exitcode=99", "--leak-check=no", "--num-callers=12", str(host3), "--stop", "0.01",
+           "--repeat", "2", "--out", str(tmp_path / "v.csv"), str(folders["plant"]), str(folders["smc2"])]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert "ERROR SUMMARY" in r.stderr, r.stderr[-3000:]
+    bad = _valgrind_errors(r.stderr, (str(folders["plant"]), str(folders["smc2"]), str(host3), "mwip_host3.c"))
+    assert not bad, "\n\n".join(bad)
+    assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise
+    assert "Process terminating" not in r.stderr and "differs from run 1" not in r.stderr

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-C_SOURCES = ("pyrt.c", "fmi2.c")
-C_SOURCES3 = ("pyrt.c", "fmi3.c")  # + fmi3_stubs.c, written by build()
+C_SOURCES = ("pyrt.c", "pyrt_fmi.c", "fmi2.c")
+C_SOURCES3 = ("pyrt.c", "pyrt_fmi.c", "fmi3.c")  # + fmi3_stubs.c, written by build()
 SOURCES = ("pyrt.h", *C_SOURCES, "fmi3.c", "boot.py", "pyinfo.py")
 BINARY_DIRS = {"2.0": "binaries/linux64/", "3.0": "binaries/x86_64-linux/"}
 """Where each FMI version keeps the Linux x86-64 library."""

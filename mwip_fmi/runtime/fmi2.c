@@ -19,12 +19,6 @@
 
 #define MAGIC 0x6d776970u /* "mwip": a pointer that is not one of our instances is refused */
 
-typedef struct State {
-    unsigned magic;
-    PyObject *obj;
-    struct State *next;
-} State;
-
 typedef struct {
     unsigned magic;
     PyrtSlave s;
@@ -37,7 +31,7 @@ typedef struct {
     int discarded; /* the last fmi2DoStep returned fmi2Discard */
     char **strings; /* what the last fmi2GetString returned (valid until the next call) */
     size_t nstrings;
-    State *states;
+    PyrtState *states;
 } Instance;
 
 /* The host's logger is printf-like: pass '%' through as "%%" so any message is safe. */
@@ -121,18 +115,6 @@ static void free_strings(Instance *x)
     free(x->strings);
     x->strings = NULL;
     x->nstrings = 0;
-}
-
-static void free_states(Instance *x)
-{
-    State *st = x->states, *next;
-    for (; st; st = next) {
-        next = st->next;
-        py.Py_DecRef(st->obj);
-        st->magic = 0;
-        free(st);
-    }
-    x->states = NULL;
 }
 
 /* ---------------------------------------------------------------------------------- */
@@ -229,7 +211,7 @@ void fmi2FreeInstance(fmi2Component c)
     if (!x)
         return;
     g = pyrt_gil_enter();
-    free_states(x);
+    pyrt_states_clear(&x->states);
     drop_methods(x);
     pyrt_slave_release(&x->s);
     pyrt_gil_leave(g);
@@ -243,23 +225,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[])
 {
     Instance *x = get(c);
-    size_t i;
-    if (!x)
-        return fmi2Error;
-    for (i = 0; i < x->s.ncategories; i++)
-        free(x->s.categories[i]);
-    free(x->s.categories);
-    x->s.categories = NULL;
-    x->s.ncategories = 0;
-    x->s.debug = loggingOn;
-    if (loggingOn && nCategories > 0 && categories) {
-        x->s.categories = calloc(nCategories, sizeof *x->s.categories);
-        if (!x->s.categories)
-            return fmi2Error;
-        for (i = 0; i < nCategories; i++)
-            x->s.categories[x->s.ncategories++] = strdup(categories[i] ? categories[i] : "");
-    }
-    return fmi2OK;
+    return x ? (fmi2Status)pyrt_set_categories(&x->s, loggingOn, nCategories, categories) : fmi2Error;
 }
 
 /* ---------------------------------------------------------------------------------- */
@@ -288,25 +254,6 @@ static PyObject *optional_real(fmi2Boolean defined, fmi2Real v)
     return py.None;
 }
 
-/* Call slave.<name>(*args); its return value may carry a status (see pyrt_status_of). */
-static int call_status(Instance *x, const char *fmi_name, const char *name, PyObject *args, int if_false)
-{
-    PyObject *m = pyrt_method(&x->s, name), *r;
-    int status;
-    if (!m) {
-        if (args)
-            py.Py_DecRef(args);
-        return PYRT_ERROR;
-    }
-    r = pyrt_call(&x->s, fmi_name, m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        return PYRT_ERROR;
-    status = pyrt_status_of(r, if_false);
-    py.Py_DecRef(r);
-    return status;
-}
-
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     int status;
@@ -316,9 +263,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     py.PyTuple_SetItem(args, 0, py.PyFloat_FromDouble(x->start));
     py.PyTuple_SetItem(args, 1, optional_real(x->stop_defined, x->stop));
     py.PyTuple_SetItem(args, 2, optional_real(x->tolerance_defined, x->tolerance));
-    status = call_status(x, "fmi2EnterInitializationMode (setup_experiment)", "setup_experiment", args, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi2EnterInitializationMode (setup_experiment)", "setup_experiment", args, PYRT_OK);
     if (status < PYRT_ERROR)
-        status = call_status(x, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL, PYRT_OK);
+        status = pyrt_call_status(&x->s, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -328,7 +275,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     ENTER(c, x);
     /* an initialisation that returns a failure status (the mwip slaves return
      * Fmi2Status.error for an invalid parameter) is reported as such */
-    status = call_status(x, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -336,7 +283,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 {
     int status;
     ENTER(c, x);
-    status = call_status(x, "fmi2Terminate", "terminate", NULL, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi2Terminate", "terminate", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -344,7 +291,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     int status;
     ENTER(c, x);
-    free_states(x);
+    pyrt_states_clear(&x->states);
     status = create_slave(x) ? PYRT_ERROR : PYRT_OK;
     x->last_successful_time = x->start;
     LEAVE(x, status);
@@ -378,32 +325,6 @@ fmi2Status fmi2CancelStep(fmi2Component c)
 /* ---------------------------------------------------------------------------------- */
 /* Values */
 
-static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
-{
-    PyObject *list = py.PyList_New((Py_ssize_t)n);
-    size_t i;
-    for (i = 0; list && i < n; i++)
-        py.PyList_SetItem(list, (Py_ssize_t)i, py.PyLong_FromUnsignedLong(vr[i]));
-    return list;
-}
-
-/* slave.get_xxx([vr...]) -> a list of n items, or NULL (logged). */
-static PyObject *get_values(Instance *x, const char *what, PyObject *m, const fmi2ValueReference vr[], size_t n)
-{
-    PyObject *args = py.PyTuple_New(1), *r;
-    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
-    r = pyrt_call(&x->s, what, m, args);
-    if (r && py.PyList_Size(r) != (Py_ssize_t)n) {
-        if (py.PyErr_Occurred())
-            py.PyErr_Clear();
-        pyrt_message(&x->s, PYRT_ERROR, "%s: %s: the slave returned no list of %zu values", x->s.instance_name,
-                     what, n);
-        py.Py_DecRef(r);
-        return NULL;
-    }
-    return r;
-}
-
 /* Read the items of a result list; a conversion error is logged and gives fmi2Error. */
 #define GET_BODY(NAME, METHOD, CONVERT)                                                                            \
     PyObject *r;                                                                                                   \
@@ -412,7 +333,7 @@ static PyObject *get_values(Instance *x, const char *what, PyObject *m, const fm
     ENTER(c, x);                                                                                                   \
     if (nvr == 0)                                                                                                  \
         LEAVE(x, fmi2OK);                                                                                          \
-    r = get_values(x, NAME, x->METHOD, vr, nvr);                                                                  \
+    r = pyrt_get_list(&x->s, NAME, x->METHOD, vr, nvr);                                                                  \
     if (!r)                                                                                                        \
         LEAVE(x, fmi2Error);                                                                                       \
     for (i = 0; i < nvr; i++) {                                                                                    \
@@ -470,23 +391,6 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     }
 }
 
-/* slave.set_xxx([vr...], [values...]) */
-static int set_values(Instance *x, const char *what, PyObject *m, const fmi2ValueReference vr[], size_t n,
-                      PyObject *values)
-{
-    PyObject *args = py.PyTuple_New(2), *r;
-    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
-    py.PyTuple_SetItem(args, 1, values);
-    r = pyrt_call(&x->s, what, m, args);
-    if (!r)
-        return PYRT_ERROR;
-    {
-        int status = pyrt_status_of(r, PYRT_OK);
-        py.Py_DecRef(r);
-        return status;
-    }
-}
-
 #define SET_BODY(NAME, METHOD, MAKE)                                                                               \
     PyObject *values;                                                                                              \
     size_t i;                                                                                                      \
@@ -497,7 +401,7 @@ static int set_values(Instance *x, const char *what, PyObject *m, const fmi2Valu
     values = py.PyList_New((Py_ssize_t)nvr);                                                                       \
     for (i = 0; values && i < nvr; i++)                                                                            \
         py.PyList_SetItem(values, (Py_ssize_t)i, MAKE);                                                            \
-    status = set_values(x, NAME, x->METHOD, vr, nvr, values);                                                      \
+    status = pyrt_set_list(&x->s, NAME, x->METHOD, vr, nvr, values);                                                      \
     LEAVE(x, status)
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
@@ -521,186 +425,55 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* ---------------------------------------------------------------------------------- */
-/* FMU state: a Python object per state, owned by the instance */
-
-static State *find_state(Instance *x, fmi2FMUstate s)
-{
-    State *st;
-    for (st = x->states; st; st = st->next)
-        if ((void *)st == s && st->magic == MAGIC)
-            return st;
-    return NULL;
-}
-
-static State *new_state(Instance *x, PyObject *obj)
-{
-    State *st = calloc(1, sizeof *st);
-    if (!st) {
-        py.Py_DecRef(obj);
-        return NULL;
-    }
-    st->magic = MAGIC;
-    st->obj = obj;
-    st->next = x->states;
-    x->states = st;
-    return st;
-}
-
-static PyObject *state_bytes(Instance *x, const char *what, State *st)
-{
-    PyObject *m = pyrt_method(&x->s, "_fmu_state_to_bytes"), *args, *r;
-    if (!m)
-        return NULL;
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    r = pyrt_call(&x->s, what, m, args);
-    py.Py_DecRef(m);
-    return r;
-}
+/* FMU state: a Python object per state, owned by the instance (pyrt_fmi.c) */
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    PyObject *m, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state)
-        LEAVE(x, fmi2Error);
-    m = pyrt_method(&x->s, "_get_fmu_state");
-    r = m ? pyrt_call(&x->s, "fmi2GetFMUstate", m, NULL) : NULL;
-    if (m)
-        py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi2Error);
-    st = *state ? find_state(x, *state) : NULL;
-    if (st) { /* the host passes a state to overwrite */
-        py.Py_DecRef(st->obj);
-        st->obj = r;
-    } else {
-        st = new_state(x, r);
-    }
-    *state = st;
-    LEAVE(x, st ? fmi2OK : fmi2Error);
+    status = pyrt_state_get(&x->s, &x->states, state, "fmi2GetFMUstate");
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
-    PyObject *m, *args;
-    State *st;
     int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2SetFMUstate: not a state of this instance", x->s.instance_name);
-        LEAVE(x, fmi2Error);
-    }
-    m = pyrt_method(&x->s, "_set_fmu_state");
-    if (!m)
-        LEAVE(x, fmi2Error);
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    {
-        PyObject *r = pyrt_call(&x->s, "fmi2SetFMUstate", m, args);
-        status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
-        if (r)
-            py.Py_DecRef(r);
-    }
-    py.Py_DecRef(m);
+    status = pyrt_state_set(&x->s, x->states, state, "fmi2SetFMUstate");
     LEAVE(x, status);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    State **p, *st;
+    int status;
     ENTER(c, x);
-    if (!state || !*state)
-        LEAVE(x, fmi2OK);
-    for (p = &x->states; *p; p = &(*p)->next)
-        if ((void *)*p == *state) {
-            st = *p;
-            *p = st->next;
-            py.Py_DecRef(st->obj);
-            st->magic = 0;
-            free(st);
-            *state = NULL;
-            LEAVE(x, fmi2OK);
-        }
-    pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2FreeFMUstate: not a state of this instance", x->s.instance_name);
-    LEAVE(x, fmi2Error);
+    status = pyrt_state_free(&x->s, &x->states, state, "fmi2FreeFMUstate");
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !size)
-        LEAVE(x, fmi2Error);
-    b = state_bytes(x, "fmi2SerializedFMUstateSize", st);
-    if (!b)
-        LEAVE(x, fmi2Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi2SerializedFMUstateSize");
-        py.Py_DecRef(b);
-        LEAVE(x, fmi2Error);
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    LEAVE(x, fmi2OK);
+    status = pyrt_state_size(&x->s, x->states, state, size, "fmi2SerializedFMUstateSize");
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
-    int status = PYRT_OK;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !bytes)
-        LEAVE(x, fmi2Error);
-    b = state_bytes(x, "fmi2SerializeFMUstate", st);
-    if (!b)
-        LEAVE(x, fmi2Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi2SerializeFMUstate");
-        status = PYRT_ERROR;
-    } else if ((size_t)n != size) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2SerializeFMUstate: the state has %zd bytes, not %zu",
-                     x->s.instance_name, n, size);
-        status = PYRT_ERROR;
-    } else {
-        memcpy(bytes, data, size);
-    }
-    py.Py_DecRef(b);
+    status = pyrt_state_serialize(&x->s, x->states, state, bytes, size, "fmi2SerializeFMUstate");
     LEAVE(x, status);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *state)
 {
-    PyObject *m, *args, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state || (!serializedState && size))
-        LEAVE(x, fmi2Error);
-    m = pyrt_method(&x->s, "_fmu_state_from_bytes");
-    if (!m)
-        LEAVE(x, fmi2Error);
-    args = py.PyTuple_New(1);
-    py.PyTuple_SetItem(args, 0, py.PyBytes_FromStringAndSize(serializedState, (Py_ssize_t)size));
-    r = pyrt_call(&x->s, "fmi2DeSerializeFMUstate", m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi2Error);
-    st = new_state(x, r);
-    *state = st;
-    LEAVE(x, st ? fmi2OK : fmi2Error);
+    status = pyrt_state_deserialize(&x->s, &x->states, serializedState, size, state, "fmi2DeSerializeFMUstate");
+    LEAVE(x, status);
 }
 
 /* ---------------------------------------------------------------------------------- */

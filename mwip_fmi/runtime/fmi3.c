@@ -21,12 +21,6 @@
 
 #define MAGIC 0x6d773366u /* "mw3f": a pointer that is not one of our instances is refused */
 
-typedef struct State {
-    unsigned magic;
-    PyObject *obj;
-    struct State *next;
-} State;
-
 typedef struct {
     unsigned magic;
     PyrtSlave s;
@@ -35,7 +29,7 @@ typedef struct {
     PyObject *m_get_float64, *m_set_float64, *m_get_int32, *m_set_int32, *m_get_boolean, *m_set_boolean,
         *m_do_step;
     fmi3Float64 start;
-    State *states;
+    PyrtState *states;
 } Instance;
 
 static void host_log(void *ctx, int status, const char *category, const char *message)
@@ -92,18 +86,6 @@ static int create_slave(Instance *x)
     return x->m_do_step ? 0 : -1;
 }
 
-static void free_states(Instance *x)
-{
-    State *st = x->states, *next;
-    for (; st; st = next) {
-        next = st->next;
-        py.Py_DecRef(st->obj);
-        st->magic = 0;
-        free(st);
-    }
-    x->states = NULL;
-}
-
 /* For the generated stubs: log that `what` is not provided and answer fmi3Error. */
 fmi3Status mwip_fmi3_unsupported(fmi3Instance c, const char *what)
 {
@@ -123,23 +105,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCa
                                const fmi3String categories[])
 {
     Instance *x = get(c);
-    size_t i;
-    if (!x)
-        return fmi3Error;
-    for (i = 0; i < x->s.ncategories; i++)
-        free(x->s.categories[i]);
-    free(x->s.categories);
-    x->s.categories = NULL;
-    x->s.ncategories = 0;
-    x->s.debug = loggingOn;
-    if (loggingOn && nCategories > 0 && categories) {
-        x->s.categories = calloc(nCategories, sizeof *x->s.categories);
-        if (!x->s.categories)
-            return fmi3Error;
-        for (i = 0; i < nCategories; i++)
-            x->s.categories[x->s.ncategories++] = strdup(categories[i] ? categories[i] : "");
-    }
-    return fmi3OK;
+    return x ? (fmi3Status)pyrt_set_categories(&x->s, loggingOn, nCategories, categories) : fmi3Error;
 }
 
 /* 0 when token is the FMU's instantiationToken (recorded at build time); -1 with a message. */
@@ -279,7 +245,7 @@ void fmi3FreeInstance(fmi3Instance c)
     if (!x)
         return;
     g = pyrt_gil_enter();
-    free_states(x);
+    pyrt_states_clear(&x->states);
     drop_methods(x);
     pyrt_slave_release(&x->s);
     pyrt_gil_leave(g);
@@ -291,24 +257,6 @@ void fmi3FreeInstance(fmi3Instance c)
 /* ---------------------------------------------------------------------------------- */
 /* Life cycle: pythonfmu3's calls, with the start time passed on */
 
-static int call_status(Instance *x, const char *fmi_name, const char *name, PyObject *args, int if_false)
-{
-    PyObject *m = pyrt_method(&x->s, name), *r;
-    int status;
-    if (!m) {
-        if (args)
-            py.Py_DecRef(args);
-        return PYRT_ERROR;
-    }
-    r = pyrt_call(&x->s, fmi_name, m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        return PYRT_ERROR;
-    status = pyrt_status_of(r, if_false);
-    py.Py_DecRef(r);
-    return status;
-}
-
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
@@ -319,9 +267,9 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     x->start = startTime;
     args = py.PyTuple_New(1);
     py.PyTuple_SetItem(args, 0, py.PyFloat_FromDouble(startTime));
-    status = call_status(x, "fmi3EnterInitializationMode (setup_experiment)", "setup_experiment", args, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi3EnterInitializationMode (setup_experiment)", "setup_experiment", args, PYRT_OK);
     if (status < PYRT_ERROR)
-        status = call_status(x, "fmi3EnterInitializationMode", "enter_initialization_mode", NULL, PYRT_OK);
+        status = pyrt_call_status(&x->s, "fmi3EnterInitializationMode", "enter_initialization_mode", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -329,7 +277,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c)
 {
     int status;
     ENTER(c, x);
-    status = call_status(x, "fmi3ExitInitializationMode", "exit_initialization_mode", NULL, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi3ExitInitializationMode", "exit_initialization_mode", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -337,7 +285,7 @@ fmi3Status fmi3Terminate(fmi3Instance c)
 {
     int status;
     ENTER(c, x);
-    status = call_status(x, "fmi3Terminate", "terminate", NULL, PYRT_OK);
+    status = pyrt_call_status(&x->s, "fmi3Terminate", "terminate", NULL, PYRT_OK);
     LEAVE(x, status);
 }
 
@@ -345,7 +293,7 @@ fmi3Status fmi3Reset(fmi3Instance c)
 {
     int status;
     ENTER(c, x);
-    free_states(x);
+    pyrt_states_clear(&x->states);
     status = create_slave(x) ? PYRT_ERROR : PYRT_OK;
     LEAVE(x, status);
 }
@@ -380,15 +328,6 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 /* ---------------------------------------------------------------------------------- */
 /* Values: scalars only, so nValues must equal nValueReferences */
 
-static PyObject *vr_list(const fmi3ValueReference vr[], size_t n)
-{
-    PyObject *list = py.PyList_New((Py_ssize_t)n);
-    size_t i;
-    for (i = 0; list && i < n; i++)
-        py.PyList_SetItem(list, (Py_ssize_t)i, py.PyLong_FromUnsignedLong(vr[i]));
-    return list;
-}
-
 static int scalar_count(Instance *x, const char *what, size_t nvr, size_t nvalues)
 {
     if (nvr == nvalues)
@@ -396,22 +335,6 @@ static int scalar_count(Instance *x, const char *what, size_t nvr, size_t nvalue
     pyrt_message(&x->s, PYRT_ERROR, "%s: %s: %zu values for %zu value references (the variables are scalars)",
                  x->s.instance_name, what, nvalues, nvr);
     return -1;
-}
-
-static PyObject *get_values(Instance *x, const char *what, PyObject *m, const fmi3ValueReference vr[], size_t n)
-{
-    PyObject *args = py.PyTuple_New(1), *r;
-    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
-    r = pyrt_call(&x->s, what, m, args);
-    if (r && py.PyList_Size(r) != (Py_ssize_t)n) {
-        if (py.PyErr_Occurred())
-            py.PyErr_Clear();
-        pyrt_message(&x->s, PYRT_ERROR, "%s: %s: the slave returned no list of %zu values", x->s.instance_name,
-                     what, n);
-        py.Py_DecRef(r);
-        return NULL;
-    }
-    return r;
 }
 
 #define GET_BODY(NAME, METHOD, CONVERT)                                                                            \
@@ -423,7 +346,7 @@ static PyObject *get_values(Instance *x, const char *what, PyObject *m, const fm
         LEAVE(x, fmi3Error);                                                                                       \
     if (nvr == 0)                                                                                                  \
         LEAVE(x, fmi3OK);                                                                                          \
-    r = get_values(x, NAME, x->METHOD, vr, nvr);                                                                  \
+    r = pyrt_get_list(&x->s, NAME, x->METHOD, vr, nvr);                                                                  \
     if (!r)                                                                                                        \
         LEAVE(x, fmi3Error);                                                                                       \
     for (i = 0; i < nvr; i++) {                                                                                    \
@@ -463,21 +386,6 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     GET_BODY("fmi3GetBoolean", m_get_boolean, values[i] = py.PyObject_IsTrue(item) > 0 ? fmi3True : fmi3False);
 }
 
-static int set_values(Instance *x, const char *what, PyObject *m, const fmi3ValueReference vr[], size_t n,
-                      PyObject *values)
-{
-    PyObject *args = py.PyTuple_New(2), *r;
-    int status;
-    py.PyTuple_SetItem(args, 0, vr_list(vr, n));
-    py.PyTuple_SetItem(args, 1, values);
-    r = pyrt_call(&x->s, what, m, args);
-    if (!r)
-        return PYRT_ERROR;
-    status = pyrt_status_of(r, PYRT_OK);
-    py.Py_DecRef(r);
-    return status;
-}
-
 #define SET_BODY(NAME, METHOD, MAKE)                                                                               \
     PyObject *list;                                                                                                \
     size_t i;                                                                                                      \
@@ -490,7 +398,7 @@ static int set_values(Instance *x, const char *what, PyObject *m, const fmi3Valu
     list = py.PyList_New((Py_ssize_t)nvr);                                                                         \
     for (i = 0; list && i < nvr; i++)                                                                              \
         py.PyList_SetItem(list, (Py_ssize_t)i, MAKE);                                                              \
-    status = set_values(x, NAME, x->METHOD, vr, nvr, list);                                                        \
+    status = pyrt_set_list(&x->s, NAME, x->METHOD, vr, nvr, list);                                                        \
     LEAVE(x, status)
 
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[],
@@ -512,186 +420,54 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 }
 
 /* ---------------------------------------------------------------------------------- */
-/* FMU state: a Python object per state, owned by the instance */
-
-static State *find_state(Instance *x, fmi3FMUState s)
-{
-    State *st;
-    for (st = x->states; st; st = st->next)
-        if ((void *)st == s && st->magic == MAGIC)
-            return st;
-    return NULL;
-}
-
-static State *new_state(Instance *x, PyObject *obj)
-{
-    State *st = calloc(1, sizeof *st);
-    if (!st) {
-        py.Py_DecRef(obj);
-        return NULL;
-    }
-    st->magic = MAGIC;
-    st->obj = obj;
-    st->next = x->states;
-    x->states = st;
-    return st;
-}
-
-static PyObject *state_bytes(Instance *x, const char *what, State *st)
-{
-    PyObject *m = pyrt_method(&x->s, "_fmu_state_to_bytes"), *args, *r;
-    if (!m)
-        return NULL;
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    r = pyrt_call(&x->s, what, m, args);
-    py.Py_DecRef(m);
-    return r;
-}
+/* FMU state: a Python object per state, owned by the instance (pyrt_fmi.c) */
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state)
 {
-    PyObject *m, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state)
-        LEAVE(x, fmi3Error);
-    m = pyrt_method(&x->s, "_get_fmu_state");
-    r = m ? pyrt_call(&x->s, "fmi3GetFMUState", m, NULL) : NULL;
-    if (m)
-        py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi3Error);
-    st = *state ? find_state(x, *state) : NULL;
-    if (st) { /* the host passes a state to overwrite */
-        py.Py_DecRef(st->obj);
-        st->obj = r;
-    } else {
-        st = new_state(x, r);
-    }
-    *state = st;
-    LEAVE(x, st ? fmi3OK : fmi3Error);
+    status = pyrt_state_get(&x->s, &x->states, state, "fmi3GetFMUState");
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
 {
-    PyObject *args, *r;
-    State *st;
     int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SetFMUState: not a state of this instance", x->s.instance_name);
-        LEAVE(x, fmi3Error);
-    }
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    {
-        PyObject *m = pyrt_method(&x->s, "_set_fmu_state");
-        if (!m) {
-            py.Py_DecRef(args);
-            LEAVE(x, fmi3Error);
-        }
-        r = pyrt_call(&x->s, "fmi3SetFMUState", m, args);
-        py.Py_DecRef(m);
-    }
-    status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
-    if (r)
-        py.Py_DecRef(r);
+    status = pyrt_state_set(&x->s, x->states, state, "fmi3SetFMUState");
     LEAVE(x, status);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state)
 {
-    State **p, *st;
+    int status;
     ENTER(c, x);
-    if (!state || !*state)
-        LEAVE(x, fmi3OK);
-    for (p = &x->states; *p; p = &(*p)->next)
-        if ((void *)*p == *state) {
-            st = *p;
-            *p = st->next;
-            py.Py_DecRef(st->obj);
-            st->magic = 0;
-            free(st);
-            *state = NULL;
-            LEAVE(x, fmi3OK);
-        }
-    pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3FreeFMUState: not a state of this instance", x->s.instance_name);
-    LEAVE(x, fmi3Error);
+    status = pyrt_state_free(&x->s, &x->states, state, "fmi3FreeFMUState");
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !size)
-        LEAVE(x, fmi3Error);
-    b = state_bytes(x, "fmi3SerializedFMUStateSize", st);
-    if (!b)
-        LEAVE(x, fmi3Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi3SerializedFMUStateSize");
-        py.Py_DecRef(b);
-        LEAVE(x, fmi3Error);
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    LEAVE(x, fmi3OK);
+    status = pyrt_state_size(&x->s, x->states, state, size, "fmi3SerializedFMUStateSize");
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte serializedState[], size_t size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
-    int status = PYRT_OK;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !serializedState)
-        LEAVE(x, fmi3Error);
-    b = state_bytes(x, "fmi3SerializeFMUState", st);
-    if (!b)
-        LEAVE(x, fmi3Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi3SerializeFMUState");
-        status = PYRT_ERROR;
-    } else if ((size_t)n != size) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SerializeFMUState: the state has %zd bytes, not %zu",
-                     x->s.instance_name, n, size);
-        status = PYRT_ERROR;
-    } else {
-        memcpy(serializedState, data, size);
-    }
-    py.Py_DecRef(b);
+    status = pyrt_state_serialize(&x->s, x->states, state, (char *)serializedState, size, "fmi3SerializeFMUState");
     LEAVE(x, status);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *state)
 {
-    PyObject *m, *args, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state || (!serializedState && size))
-        LEAVE(x, fmi3Error);
-    m = pyrt_method(&x->s, "_fmu_state_from_bytes");
-    if (!m)
-        LEAVE(x, fmi3Error);
-    args = py.PyTuple_New(1);
-    py.PyTuple_SetItem(args, 0, py.PyBytes_FromStringAndSize((const char *)serializedState, (Py_ssize_t)size));
-    r = pyrt_call(&x->s, "fmi3DeserializeFMUState", m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi3Error);
-    st = new_state(x, r);
-    *state = st;
-    LEAVE(x, st ? fmi3OK : fmi3Error);
+    status = pyrt_state_deserialize(&x->s, &x->states, (const char *)serializedState, size, state,
+                                    "fmi3DeserializeFMUState");
+    LEAVE(x, status);
 }

@@ -1,6 +1,6 @@
 /*
  * pyrt: the Python part of the mwip-fmi native FMU runtime, shared by the FMI layers
- * (fmi2.c; an FMI 3 layer can sit on the same functions).
+ * (fmi2.c, fmi3.c; pyrt_fmi.c holds what both layers do alike).
  *
  * It finds a Python, loads its shared library with dlopen(RTLD_GLOBAL) when the host
  * has none, starts the interpreter only when nobody has, never finalises it, and
@@ -129,5 +129,34 @@ void pyrt_emit(PyrtSlave *s);
 /* The status a Python method returned: None -> OK, an int 0..4 -> itself, a bool ->
  * OK / if_false, anything else -> OK if true else if_false. */
 int pyrt_status_of(PyObject *result, int if_false);
+
+/* ---- pyrt_fmi.c: what fmi2.c and fmi3.c do alike (GIL held, except pyrt_set_categories) ---- */
+
+/* slave.<name>(*args) (args stolen, NULL for none) as a status (pyrt_status_of). */
+int pyrt_call_status(PyrtSlave *s, const char *fmi_name, const char *name, PyObject *args, int if_false);
+/* fmiXSetDebugLogging: with logging on, forward OK-level messages of these categories (all if none). */
+int pyrt_set_categories(PyrtSlave *s, int loggingOn, size_t n, const char *const categories[]);
+/* m([vr...]) -> a list of n values (new reference), or NULL (logged). */
+PyObject *pyrt_get_list(PyrtSlave *s, const char *what, PyObject *m, const unsigned int vr[], size_t n);
+/* m([vr...], values) (values stolen) -> the status it returned. */
+int pyrt_set_list(PyrtSlave *s, const char *what, PyObject *m, const unsigned int vr[], size_t n, PyObject *values);
+
+/* FMU states: Python objects owned by an instance; the host's handle is the PyrtState pointer. */
+typedef struct PyrtState {
+    unsigned magic;
+    PyObject *obj;
+    struct PyrtState *next;
+} PyrtState;
+
+void pyrt_states_clear(PyrtState **list);
+/* fmiXGetFMUState: a new state in *handle, or the one *handle names overwritten. */
+int pyrt_state_get(PyrtSlave *s, PyrtState **list, void **handle, const char *what);
+int pyrt_state_set(PyrtSlave *s, PyrtState *list, const void *handle, const char *what);
+int pyrt_state_free(PyrtSlave *s, PyrtState **list, void **handle, const char *what);
+int pyrt_state_size(PyrtSlave *s, PyrtState *list, const void *handle, size_t *size, const char *what);
+int pyrt_state_serialize(PyrtSlave *s, PyrtState *list, const void *handle, char *bytes, size_t size,
+                         const char *what);
+int pyrt_state_deserialize(PyrtSlave *s, PyrtState **list, const char *bytes, size_t size, void **handle,
+                           const char *what);
 
 #endif
