@@ -237,8 +237,8 @@ def resolve_source(src: str | None, roots: _Roots, label: str, what: str) -> Pat
                        "relative to the system structure description, inside the archive")
     target = (roots.base / src).resolve()
     if not target.is_relative_to(roots.base):
-        raise SSPError(f"{label}: {what}: source {src!r} resolves outside the archive "
-                       f"({'through ../ or a symbolic link' if '..' not in src else 'through ../'}); refusing it")
+        how = "through ../" if ".." in PurePosixPath(src).parts else "through a symbolic link"
+        raise SSPError(f"{label}: {what}: source {src!r} resolves outside the archive ({how}); refusing it")
     return _regular(target, src, label, what, roots)
 
 
