@@ -1,19 +1,22 @@
-"""``mwip-fmi doctor``: what a non-Python FMI host needs on this machine to run the FMUs.
+"""``mwip-fmi doctor``: what a non-Python FMI host will do with the FMUs on this machine.
 
-The FMUs are made with pythonfmu: their shared library is a thin C++ wrapper that
-starts (or joins) a CPython interpreter *inside the host process* and runs the Python
-sources bundled in the FMU's ``resources/``.  In fmpy the interpreter is already there.
-A C/C++ host (OMSimulator, OMEdit, Simulink, a C program) has none, and the Linux
-wrapper is not linked against libpython, so the host must be given
+The FMUs run Python *inside the host process*.  Their linux64 binary is this project's
+native runtime (:mod:`mwip_fmi.runtime`): in a Python host it uses the host's
+interpreter; elsewhere it loads the Python recorded at build time (or the one
+``MWIP_FMI_PYTHON`` names, else ``python3`` on ``PATH``) by itself.  So the doctor says
+which Python that will be here and whether it has the modules the FMUs import.
+
+An FMU that still carries pythonfmu's own binary (a build without a C compiler, the FMI
+3.0 FMUs, every win64 binary) is not linked against libpython and needs the host to
+provide it:
 
 * the shared Python library (``LD_PRELOAD=libpython3.X.so.1.0`` on Linux;
   ``python3.dll`` and ``python3X.dll`` on ``PATH`` on Windows),
 * where that interpreter's standard library is (``PYTHONHOME``), and
-* where the packages the FMUs import (numpy, scipy) are (``PYTHONPATH``).
+* where the packages the FMUs import are (``PYTHONPATH``).
 
-:func:`diagnose` works all of this out from the FMUs themselves (their imports and
-binaries) and from the running interpreter; :func:`doctor` prints it, ``--shell``
-prints only the ``export`` lines for ``eval "$(mwip-fmi doctor --shell)"``.
+Only for those does the doctor print settings; ``--shell`` prints only the ``export``
+lines for ``eval "$(mwip-fmi doctor --shell)"`` (none when no FMU needs them).
 """
 from __future__ import annotations
 
@@ -26,12 +29,16 @@ import os
 import platform
 import re
 import shlex
+import subprocess
 import sys
 import sysconfig
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
+
+from . import runtime
+from .runtime.pyinfo import LibPython, find_libpython
 
 __all__ = ["Report", "diagnose", "doctor", "find_libpython", "register_cli", "main"]
 
@@ -43,6 +50,13 @@ class FmuFacts:
     platforms: list[str]
     imports: list[str]  # top-level modules imported by the bundled sources, neither stdlib nor bundled
     binary_needs: dict[str, str]  # "GLIBC"/"GLIBCXX" -> highest symbol version the binary needs
+    binary: str = ""  # the Linux binary: runtime.binary_kind
+    record: dict[str, str] = field(default_factory=dict)  # resources/mwip_python.txt (native runtime)
+    requires: list[str] = field(default_factory=list)  # module-level imports: needed to start
+
+    @property
+    def native(self) -> bool:
+        return runtime.is_native(self.binary)
 
 
 @dataclass
@@ -54,10 +68,12 @@ class Package:
 
 
 @dataclass
-class LibPython:
-    path: Path | None
-    home: str | None  # PYTHONHOME for this library's standard library
-    note: str
+class RuntimePython:
+    """The Python the native runtime will start in a host that has none."""
+    origin: str  # "the Python recorded at build time", "MWIP_FMI_PYTHON=...", "python3 on PATH"
+    info: dict[str, str]  # pyinfo's description (version, executable, libpython, home, stdlib)
+    modules: list[Package]
+    error: str | None = None  # why the runtime could not use it
 
 
 @dataclass
@@ -70,7 +86,8 @@ class Report:
     packages: list[Package]
     libpython: LibPython
     runtime: list[str]  # findings on glibc / libstdc++ (Linux)
-    env: dict[str, str] = field(default_factory=dict)  # the settings a host needs
+    native_python: RuntimePython | None = None  # for the FMUs with the native runtime
+    env: dict[str, str] = field(default_factory=dict)  # the settings a host needs (pythonfmu binaries)
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -81,10 +98,10 @@ class Report:
 # -- what the FMUs need ------------------------------------------------------------------
 
 def default_fmus() -> list[Path]:
-    """The FMUs ``mwip-fmi build`` makes, when they exist."""
-    from .build import fmu_path, slaves
+    """The FMUs ``mwip-fmi build`` makes (every FMI version), when they exist."""
+    from .build import FMI_VERSIONS, fmu_path, slaves
 
-    return [p for p in (fmu_path(k) for k in slaves()) if p.exists()]
+    return [p for fmi in FMI_VERSIONS for p in (fmu_path(k, fmi=fmi) for k in slaves()) if p.exists()]
 
 
 def _top_imports(source: str, module_level: bool = False) -> set[str]:
@@ -131,12 +148,20 @@ def inspect_fmu(path: Path) -> FmuFacts:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                             and not n.endswith("/")})
         imports = archive_imports(z)
+        requires = archive_imports(z, module_level=True)
         needs: dict[str, str] = {}
-        so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        so = [n for n in names if n.split("/")[1:2] in (["linux64"], ["x86_64-linux"]) and n.endswith(".so")]
         if so:
             for lib, versions in _symbol_versions(z.read(so[0])).items():
                 needs[lib] = versions[-1]
-    return FmuFacts(path, root.get("generationTool", "?"), platforms, imports, needs)
+        record: dict[str, str] = {}
+        if f"resources/{runtime.RECORD}" in names:
+            for line in z.read(f"resources/{runtime.RECORD}").decode().splitlines():
+                key, eq, value = line.partition("=")
+                if eq and not line.startswith("#"):
+                    record.setdefault(key, value)
+    return FmuFacts(path, root.get("generationTool", "?"), platforms, imports, needs, runtime.binary_kind(path),
+                    record, requires)
 
 
 def archive_imports(z: zipfile.ZipFile, module_level: bool = False) -> list[str]:
@@ -186,58 +211,85 @@ def check_package(name: str) -> Package:
     return Package(name, str(version), location)
 
 
-# -- the shared Python library -----------------------------------------------------------
+# -- the Python the native runtime will use --------------------------------------------
 
-def _stdlib_home(libfile: Path, ver: str) -> str | None:
-    """The prefix above ``libfile`` that holds ``lib/pythonX.Y/os.py`` (its standard library)."""
-    for parent in libfile.resolve().parents:
-        if (parent / "lib" / f"python{ver}" / "os.py").exists():
-            return str(parent)
+_MODULES_SCRIPT = """
+import importlib, json, sys
+out = {}
+for name in sys.argv[1:]:
+    try:
+        m = importlib.import_module(name)
+        out[name] = [str(getattr(m, "__version__", "?")), getattr(m, "__file__", None) or "", None]
+    except Exception as e:
+        out[name] = [None, None, f"{type(e).__name__}: {e}"]
+print(json.dumps(out))
+"""
+
+
+def _run_python(exe: str, args: list[str]) -> subprocess.CompletedProcess | None:
+    try:
+        return subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+
+
+def _query(exe: str) -> tuple[dict[str, str], str | None]:
+    """pyinfo of the interpreter ``exe``, as the runtime asks it (MWIP_FMI_PYTHON, python3)."""
+    r = _run_python(exe, [str(Path(runtime.__file__).parent / "pyinfo.py")])
+    if r is None or r.returncode != 0:
+        return {}, f"cannot run {exe}" + (f": {r.stderr.strip()[-300:]}" if r is not None else "")
+    info = {}
+    for line in r.stdout.splitlines():
+        key, _, value = line.partition("=")
+        info.setdefault(key, value)
+    return info, info.get("error") or None
+
+
+def _unusable(info: dict[str, str]) -> str | None:
+    """Why the runtime could not start this Python (the checks of pyrt.c's use_candidate)."""
+    lib, stdlib = info.get("libpython", ""), info.get("stdlib", "")
+    if info.get("error"):
+        return info["error"]
+    if not lib or not Path(lib).is_file():
+        return f"its shared library {lib or '(none)'} does not exist"
+    if not (Path(stdlib) / "os.py").is_file():
+        return f"its standard library is not at {stdlib or '(not recorded)'}"
+    if not info.get("executable") or not Path(info["executable"]).exists():
+        return f"its interpreter {info.get('executable') or '(none)'} does not exist"
     return None
 
 
-def find_libpython(config: dict[str, Any] | None = None, system_dirs: list[str] | None = None) -> LibPython:
-    """This interpreter's shared libpython or, for a static build, a system one of the same X.Y.
+def runtime_python(record: dict[str, str], requires: list[str]) -> RuntimePython:
+    """The Python the native runtime picks here (the order of pyrt.c's acquire_locked) and
+    whether it can import the modules the FMUs need."""
+    env = os.environ.get(runtime.ENV_PYTHON)
+    if env:
+        info, err = _query(env)
+        choice = RuntimePython(f"{runtime.ENV_PYTHON}={env}", info, [], err or _unusable(info))
+    else:
+        choice = RuntimePython("the Python recorded at build time", record, [], _unusable(record))
+        if choice.error:
+            info, err = _query("python3")
+            fallback = RuntimePython("python3 on PATH", info, [], err or _unusable(info))
+            if not fallback.error:
+                choice = fallback
+            else:
+                choice.error += f"; python3 on PATH: {fallback.error}"
+    exe = choice.info.get("executable")
+    if not choice.error and exe and requires:
+        r = _run_python(exe, ["-c", _MODULES_SCRIPT, *requires])
+        try:
+            import json
 
-    ``config`` (sysconfig variables) and ``system_dirs`` are parameters so that the
-    static-interpreter case can be tested on a machine whose Python is shared.
-    """
-    cfg = config if config is not None else sysconfig.get_config_vars()
-    ver = f"{sys.version_info.major}.{sys.version_info.minor}"
-    home = sys.base_prefix if sys.base_exec_prefix == sys.base_prefix else \
-        f"{sys.base_prefix}{os.pathsep}{sys.base_exec_prefix}"
-    if sys.platform == "win32":
-        dll = Path(sys.base_prefix) / f"python{sys.version_info.major}{sys.version_info.minor}.dll"
-        return LibPython(dll if dll.exists() else None, None,
-                         "this interpreter's DLL" if dll.exists() else f"{dll.name} not found in {sys.base_prefix}")
-    if cfg.get("Py_ENABLE_SHARED"):
-        names = [cfg.get("INSTSONAME"), cfg.get("LDLIBRARY")]
-        dirs = [cfg.get("LIBDIR"), os.path.join(cfg.get("LIBDIR") or "", cfg.get("MULTIARCH") or ""),
-                cfg.get("LIBPL")]
-        for d in filter(None, dirs):
-            for n in filter(None, names):
-                p = Path(d) / n
-                if p.exists() and p.suffix != ".a":
-                    return LibPython(p, home, "the shared library of this interpreter")
-    # A static interpreter (e.g. some python.org or conda-free builds): a packaged
-    # libpython of the same minor version has the same ABI, so this environment's
-    # numpy/scipy work with it; its standard library is its own (another PYTHONHOME).
-    multiarch = cfg.get("MULTIARCH") or f"{platform.machine()}-linux-gnu"
-    dirs = system_dirs if system_dirs is not None else [f"/usr/lib/{multiarch}", "/usr/lib64", "/usr/lib",
-                                                        "/usr/local/lib"]
-    for d in dirs:
-        for n in (f"libpython{ver}.so.1.0", f"libpython{ver}.so"):
-            p = Path(d) / n
-            if p.exists():
-                return LibPython(p, _stdlib_home(p, ver),
-                                 f"this interpreter is statically linked (Py_ENABLE_SHARED=0); using the system's "
-                                 f"libpython{ver} instead, with its own standard library")
-    hint = (f"this interpreter ({sys.executable}) has no shared library (Py_ENABLE_SHARED=0) and no "
-            f"libpython{ver}.so was found. Install one: on Debian/Ubuntu `apt-get install libpython{ver}` "
-            f"(if the release packages Python {ver}: `apt-cache policy libpython{ver}`), or rebuild this "
-            f"Python with --enable-shared (pyenv: `env PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install -f "
-            f"{platform.python_version()}`)")
-    return LibPython(None, None, hint)
+            found = json.loads(r.stdout) if r is not None else {}
+        except ValueError:
+            found = {}
+        for name in requires:
+            version, file, error = found.get(name, [None, None, "could not be checked"])
+            location = str(Path(file).parent.parent if file.endswith("__init__.py") else Path(file).parent) \
+                if file else None
+            choice.modules.append(Package(name, version, location, error))
+    return choice
 
 
 # -- the C/C++ runtime the wrapper binary needs (Linux) ----------------------------------
@@ -293,8 +345,10 @@ def diagnose(fmus: list[Path] | None = None) -> Report:
             facts.append(inspect_fmu(p))
         except (OSError, KeyError, zipfile.BadZipFile, SyntaxError) as e:
             problems.append(f"cannot inspect {p}: {e}")
+    native = [f for f in facts if f.native]
+    legacy = [f for f in facts if not f.native]
     if facts:
-        imports = sorted({n for f in facts for n in f.imports})
+        imports = sorted({n for f in legacy for n in f.requires})
     else:
         imports = source_imports()
     try:
@@ -306,23 +360,37 @@ def diagnose(fmus: list[Path] | None = None) -> Report:
                     executable=sys.executable, version=ver, requires_python=requires, fmus=facts,
                     packages=[check_package(n) for n in imports], libpython=find_libpython(), runtime=[],
                     problems=problems)
-    if platform.python_implementation() != "CPython":
-        problems.append("pythonfmu's wrapper embeds CPython; run doctor with the CPython that has numpy and scipy")
-    for pkg in report.packages:
-        if pkg.error:
-            problems.append(f"the FMUs import {pkg.name}, which this Python cannot import ({pkg.error}); "
-                            f"install it: {sys.executable} -m pip install {pkg.name}")
-    plat = {"linux": "linux64", "win32": "win64", "darwin": "darwin64"}.get(sys.platform, sys.platform)
+    if native:
+        needed = sorted({n for f in native for n in f.requires})
+        report.native_python = choice = runtime_python(native[0].record, needed)
+        names = ", ".join(f.path.name for f in native)
+        if choice.error:
+            problems.append(f"the native runtime of {names} finds no usable Python here ({choice.origin}: "
+                            f"{choice.error}); set {runtime.ENV_PYTHON} to a Python 3 with {', '.join(needed)}")
+        for pkg in choice.modules:
+            if pkg.error:
+                problems.append(f"{names} import {pkg.name}, which {choice.info.get('executable')} cannot import "
+                                f"({pkg.error}); install it: {choice.info.get('executable')} -m pip install "
+                                f"{pkg.name}, or set {runtime.ENV_PYTHON} to a Python that has it")
+    if legacy or not facts:
+        if platform.python_implementation() != "CPython":
+            problems.append("pythonfmu's wrapper embeds CPython; run doctor with the CPython that has numpy")
+        for pkg in report.packages:
+            if pkg.error:
+                problems.append(f"the FMUs import {pkg.name}, which this Python cannot import ({pkg.error}); "
+                                f"install it: {sys.executable} -m pip install {pkg.name}")
+        if report.libpython.path is None:
+            problems.append(report.libpython.note)
+    plat = {"linux": ("linux64", "x86_64-linux"), "win32": ("win64", "x86_64-windows"),
+            "darwin": ("darwin64", "x86_64-darwin", "aarch64-darwin")}.get(sys.platform, (sys.platform,))
     for f in facts:
-        if plat not in f.platforms:
-            problems.append(f"{f.path.name} has no {plat} binary (it has {', '.join(f.platforms) or 'none'}): "
+        if not set(plat) & set(f.platforms):
+            problems.append(f"{f.path.name} has no {plat[0]} binary (it has {', '.join(f.platforms) or 'none'}): "
                             f"{f.generation_tool} does not ship one, so no host on this platform can load it")
-    if report.libpython.path is None:
-        problems.append(report.libpython.note)
     if sys.platform.startswith("linux"):
         report.runtime, runtime_problems = check_runtime(facts)
         problems += runtime_problems
-    report.env = host_environment(report)
+    report.env = host_environment(report) if (legacy or not facts) else {}
     return report
 
 
@@ -354,18 +422,39 @@ def shell_lines(report: Report) -> list[str]:
 
 # -- output -----------------------------------------------------------------------------
 
-def format_report(r: Report) -> str:
-    out = ["mwip-fmi doctor: what an FMI host (C/C++ program, OMSimulator/OMEdit, Simulink, ...) needs "
-           "to run these FMUs", ""]
-    if r.fmus:
-        tools = sorted({f.generation_tool for f in r.fmus})
-        plats = sorted({p for f in r.fmus for p in f.platforms})
-        out.append(f"FMUs: {', '.join(f.path.name for f in r.fmus)} ({', '.join(tools)}; binaries: "
-                   f"{', '.join(plats)}) in {r.fmus[0].path.parent}")
-    else:
-        out.append("FMUs: none built yet (run `mwip-fmi build`); imports taken from the sources they bundle")
-    out += ["  They run Python inside the host process: the pythonfmu wrapper uses the CPython C API of the",
-            "  libpython loaded in the host and runs the Python sources bundled in the FMU.", ""]
+def _names(r: Report, native: bool) -> str:
+    return ", ".join(_short(r, f) for f in r.fmus if f.native == native)
+
+
+def _short(r: Report, f: FmuFacts) -> str:
+    """The FMU's path below the folder all inspected FMUs share (fmi3/MwipPlant.fmu)."""
+    root = Path(os.path.commonpath([g.path.parent for g in r.fmus]))
+    return str(f.path.relative_to(root)) if f.path.is_relative_to(root) else str(f.path)
+
+
+def _native_lines(r: Report) -> list[str]:
+    rp = r.native_python
+    names = _names(r, True)
+    out = [f"Native runtime ({names}): what it does in a host without Python (a C/C++ program, fmuCheck,",
+           "fmusim, OMSimulator, Simulink); in a Python host (fmpy, libcosim) it uses the host's interpreter."]
+    if rp is None:
+        return out
+    info = rp.info
+    state = f"NOT USABLE: {rp.error}" if rp.error else "usable"
+    out.append(f"  Python:    {info.get('version', '?')} {info.get('executable', '?')} ({rp.origin}; {state})")
+    if info.get("libpython"):
+        out.append(f"  library:   {info['libpython']} (loaded by the runtime itself: no LD_PRELOAD)")
+    if info.get("stdlib"):
+        out.append(f"  stdlib:    {info['stdlib']}")
+    for p in rp.modules:
+        out.append(f"  module {p.name:<8} MISSING  {p.error}" if p.error else
+                   f"  module {p.name:<8} {p.version:<10} from {p.location}")
+    out.append(f"  Nothing to set. {runtime.ENV_PYTHON}=/path/to/python picks another interpreter.")
+    return out
+
+
+def _legacy_lines(r: Report) -> list[str]:
+    out: list[str] = []
     out.append("Python")
     out.append(f"  this interpreter:  {r.python} ({r.executable}), prefix {sys.base_prefix}")
     need = f"CPython {r.requires_python}" if r.requires_python else "CPython 3"
@@ -399,12 +488,34 @@ def format_report(r: Report) -> str:
         out.append(f"  python3.dll and python{r.version[0]}{r.version[1]}.dll must be found on PATH:")
         for line in shell_lines(r):
             out.append(f"  {line}")
+    return out
+
+
+def format_report(r: Report) -> str:
+    out = ["mwip-fmi doctor: what an FMI host (C/C++ program, OMSimulator/OMEdit, Simulink, ...) does with "
+           "these FMUs here", ""]
+    legacy = [f for f in r.fmus if not f.native]
+    if r.fmus:
+        root = os.path.commonpath([f.path.parent for f in r.fmus])
+        out.append(f"FMUs in {root}, and their binaries:")
+        for f in r.fmus:
+            out.append(f"  {_short(r, f):<22} {f.binary or '?'}  ({', '.join(f.platforms) or 'no binaries'})")
+    else:
+        out.append("FMUs: none built yet (run `mwip-fmi build`); imports taken from the sources they bundle")
+    out.append("")
+    if r.native_python is not None:
+        out += _native_lines(r) + [""]
+    if legacy or not r.fmus:
+        out.append("FMUs with pythonfmu's own binary" + (f" ({_names(r, False)})" if legacy else ""))
+        out += ["  They use the CPython C API of the libpython loaded in the host and run the Python sources",
+                "  bundled in the FMU, so a host without Python must be given that library and paths.", ""]
+        out += _legacy_lines(r)
     if sys.platform != "win32":
         out.append("")
-        out.append("Windows hosts: put the folder with python3.dll and python3X.dll of a Python "
-                   f"{r.version[0]}.{r.version[1]} that has numpy and scipy on PATH (for a python.org install: "
-                   "its installation folder) and, for a virtual environment, its Lib\\site-packages on "
-                   "PYTHONPATH. Simulink: run the FMU out of process (pythonfmu issue #222).")
+        out.append("Windows hosts (the win64 binaries are pythonfmu's): put the folder with python3.dll and "
+                   f"python3X.dll of a Python {r.version[0]}.{r.version[1]} that has numpy on PATH (for a "
+                   "python.org install: its installation folder) and, for a virtual environment, its "
+                   "Lib\\site-packages on PYTHONPATH. Simulink: run the FMU out of process (pythonfmu issue #222).")
     out.append("")
     if r.ok:
         out.append("Everything the FMUs need was found on this machine.")
@@ -420,7 +531,9 @@ def doctor(shell: bool = False, fmus: list[Path] | None = None, file: IO[str] | 
     report = diagnose(fmus)
     if shell:
         if report.ok:
-            print("\n".join(shell_lines(report)), file=file)
+            lines = shell_lines(report) or [f"# nothing to set: the FMUs' native runtime finds Python itself "
+                                            f"({runtime.ENV_PYTHON} overrides its choice)"]
+            print("\n".join(lines), file=file)
         else:
             for p in report.problems:
                 print(f"mwip-fmi doctor: {p}", file=sys.stderr)
@@ -435,11 +548,14 @@ def _run(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``doctor`` subcommand to ``mwip-fmi``'s subparsers."""
-    p = subparsers.add_parser("doctor", help="say what a C/C++/OpenModelica/Simulink host needs to run the FMUs",
-                              description="Say what a non-Python FMI host (C/C++ program, OMSimulator, "
-                                          "OMEdit, Simulink) needs on this machine to run the FMUs.")
+    p = subparsers.add_parser("doctor", help="say which Python the FMUs run in a C/C++/OpenModelica/Simulink host",
+                              description="Say which Python the FMUs' native runtime will use in a non-Python "
+                                          "FMI host (C/C++ program, OMSimulator, OMEdit, Simulink) on this "
+                                          "machine, whether it has the modules the FMUs import, and what FMUs "
+                                          "with pythonfmu's own binary need.")
     p.add_argument("--shell", action="store_true",
-                   help='print only the export lines, for eval "$(mwip-fmi doctor --shell)"')
+                   help='print only the export lines (for FMUs with pythonfmu\'s binary), for '
+                        'eval "$(mwip-fmi doctor --shell)"')
     p.add_argument("--fmu", action="append", type=Path, metavar="PATH",
                    help="inspect this FMU (repeatable; default: the FMUs in build/fmus)")
     p.set_defaults(func=_run)

@@ -2,6 +2,11 @@
 from __future__ import annotations
 
 import math
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
 
 import numpy as np
 
@@ -24,9 +29,36 @@ def ensure_built() -> None:
         _BUILT = True
 
 
+def venv_with(path: Path, modules: list[str]) -> Path:
+    """A virtual environment of this Python that has only ``modules`` (linked from this one's)."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(path)], check=True, capture_output=True)
+    site = next(path.glob("lib/python*/site-packages"))
+    for name in modules:
+        mod = Path(__import__(name).__file__).parent
+        for src in [mod, *mod.parent.glob(f"{name}.libs")]:  # wheels keep their shared libraries beside
+            (site / src.name).symlink_to(src)
+    return path / "bin" / "python"
+
+
+def with_pythonfmu_binary(fmu: Path, dest: Path) -> Path:
+    """``fmu`` with pythonfmu's own linux64 binary, as a build without a C compiler makes it."""
+    import pythonfmu
+
+    from mwip_fmi import runtime
+
+    lib = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / fmu.name
+    shutil.copy(fmu, out)
+    with zipfile.ZipFile(fmu) as z:
+        model = next(n for n in z.namelist() if n.startswith("binaries/linux64/")).split("/")[-1][:-3]
+    runtime.install(out, lib, model, zipfile.ZipFile(fmu).read(f"resources/{runtime.RECORD}").decode())
+    return out
+
+
 def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
     n = min(len(a), len(b))
     return float(np.max(np.abs(np.asarray(a[:n]) - np.asarray(b[:n]))))
 
 
-__all__ = ["QUIET", "ensure_built", "fmu_path", "ssp_path", "max_abs_diff", "math"]
+__all__ = ["QUIET", "ensure_built", "venv_with", "with_pythonfmu_binary", "fmu_path", "ssp_path", "max_abs_diff", "math"]

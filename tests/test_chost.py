@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from mwip_fmi import cosim, signals
+from helpers import venv_with, with_pythonfmu_binary
 from mwip_fmi.doctor import find_libpython
 from mwip_fmi.engine import quiet
 
@@ -93,14 +94,17 @@ def _bare_env(**extra: str) -> dict[str, str]:
     return env
 
 
-@pytest.fixture(scope="session")
-def doctor_env(built) -> dict[str, str]:
-    """The settings ``mwip-fmi doctor --shell`` prints (for the built FMUs), applied as eval would."""
-    r = subprocess.run([sys.executable, "-m", "mwip_fmi.doctor", "--shell"], capture_output=True, text=True,
-                       env=_bare_env())
-    assert r.returncode == 0, f"doctor found something missing:\n{r.stderr}"
-    env = _bare_env()
-    for line in r.stdout.splitlines():
+def _doctor(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mwip_fmi.doctor", *args], capture_output=True, text=True,
+                          env=env or _bare_env())
+
+
+def _exports(stdout: str) -> dict[str, str]:
+    """The settings ``mwip-fmi doctor --shell`` prints, applied as eval would."""
+    env = {}
+    for line in stdout.splitlines():
+        if line.startswith("#"):
+            continue
         words = shlex.split(line)
         assert words[0] == "export" and "=" in words[1], line  # --shell prints only export lines
         key, _, value = words[1].partition("=")
@@ -125,17 +129,45 @@ def _sets(d: dict[str, str]) -> list[str]:
     return [a for k, v in d.items() for a in ("--set", f"{k}={v}")]
 
 
-def test_doctor_names_libpython_and_the_packages(doctor_env):
-    lib = Path(doctor_env["LD_PRELOAD"])
-    assert lib.exists() and lib.name.startswith(f"libpython{sys.version_info.major}.{sys.version_info.minor}")
-    paths = doctor_env["PYTHONPATH"].split(os.pathsep)
-    import numpy
-    import scipy
+def test_doctor_says_which_python_the_native_runtime_uses(built, tmp_path):
+    fmus, _ = built
+    paths = [str(fmus["plant"]), str(fmus["lqr"])]
+    r = _doctor(*[a for p in paths for a in ("--fmu", p)])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "the Python recorded at build time; usable" in r.stdout and sys.executable in r.stdout
+    assert re.search(r"module numpy +\S+ +from ", r.stdout) and "scipy" not in r.stdout  # numpy only
+    shell = _doctor("--shell", *[a for p in paths for a in ("--fmu", p)])
+    assert shell.returncode == 0 and _exports(shell.stdout) == {}  # nothing to set
+    bare = venv_with(tmp_path / "bare", [])
+    r = _doctor("--fmu", paths[0], env=_bare_env(MWIP_FMI_PYTHON=str(bare)))
+    assert r.returncode == 1 and re.search(r"module numpy +MISSING", r.stdout), r.stdout
+    assert f"{bare} -m pip install numpy" in r.stdout
 
-    for mod in (numpy, scipy):
-        assert any(Path(mod.__file__).resolve().is_relative_to(Path(p)) for p in paths), (mod.__name__, paths)
-    assert (Path(doctor_env["PYTHONHOME"]) / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
+
+def test_doctor_settings_for_pythonfmus_binary(built, host, folders, tmp_path):
+    """An FMU with pythonfmu's own binary (a build without a C compiler) needs libpython
+    preloaded: the C host says so and exits 4 without the doctor's settings, and runs with them.
+    (Unloading that binary may then abort the process: pythonfmu finalises Python in its
+    library destructor, upstream #229, the reason for the native runtime.)"""
+    fmus, _ = built
+    old = with_pythonfmu_binary(fmus["plant"], tmp_path / "old")
+    r = _doctor("--shell", "--fmu", str(old))
+    assert r.returncode == 0, r.stderr
+    env = _exports(r.stdout)
+    lib = Path(env["LD_PRELOAD"])
+    assert lib.exists() and lib.name.startswith(f"libpython{sys.version_info.major}.{sys.version_info.minor}")
+    import numpy
+
+    assert any(Path(numpy.__file__).resolve().is_relative_to(Path(p)) for p in env["PYTHONPATH"].split(os.pathsep))
+    assert (Path(env["PYTHONHOME"]) / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}"
             / "os.py").exists()
+    r = _run_host(host, old, folders["smc2"], _bare_env(), "--stop", "0.01", out=tmp_path / "x.csv")
+    assert r.returncode == EXIT_PYTHON and "undefined symbol" in r.stderr, r.stderr
+    assert "Run `mwip-fmi doctor`" in r.stderr
+    csv = tmp_path / "x.csv"
+    r = _run_host(host, old, folders["smc2"], _bare_env(**env), "--stop", "0.01", out=csv)
+    assert r.returncode == 0 or "corrupted" in r.stderr, r.stderr
+    assert len(csv.read_text().splitlines()) == 12  # the run itself completed
 
 
 def test_a_missing_python_is_explained(host, folders, tmp_path):

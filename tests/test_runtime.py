@@ -20,6 +20,7 @@ import pytest
 
 from mwip_fmi import runtime
 from mwip_fmi.build import slaves
+from helpers import venv_with, with_pythonfmu_binary
 from test_chost import EXIT_PYTHON, _bare_env, _run_host, built, folders, host  # noqa: F401 - fixtures
 
 HOSTS_DIR = Path(os.environ.get("FMI_HOSTS_DIR", Path.home() / ".cache" / "fmi-hosts")) / "bin"
@@ -60,21 +61,10 @@ def test_compliance_checker_cosimulation_5_s(built, kind, tmp_path):  # noqa: F8
 
 # -- dependencies: numpy only, checked at instantiation -------------------------------
 
-def _venv(path: Path, modules: list[str]) -> Path:
-    """A virtual environment of this Python that has only ``modules`` (linked from this one's)."""
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(path)], check=True, capture_output=True)
-    site = next(path.glob("lib/python*/site-packages"))
-    for name in modules:
-        mod = Path(__import__(name).__file__).parent
-        for src in [mod, *mod.parent.glob(f"{name}.libs")]:  # wheels keep their shared libraries beside
-            (site / src.name).symlink_to(src)
-    return path / "bin" / "python"
-
-
 def test_lqr_runs_on_a_python_without_scipy(host, folders, tmp_path):  # noqa: F811
     """The LQR design needs numpy only: the FMU runs in a C host on a Python that has no scipy,
     and gives the same result as with the build's Python (which has scipy)."""
-    py = _venv(tmp_path / "numpy-only", ["numpy"])
+    py = venv_with(tmp_path / "numpy-only", ["numpy"])
     assert subprocess.run([str(py), "-c", "import scipy"], capture_output=True).returncode != 0
     runs = {}
     for name, env in (("build", _bare_env()), ("numpy-only", _bare_env(MWIP_FMI_PYTHON=str(py)))):
@@ -86,7 +76,7 @@ def test_lqr_runs_on_a_python_without_scipy(host, folders, tmp_path):  # noqa: F
 
 
 def test_a_missing_module_fails_instantiation_naming_it_and_the_python(host, folders, tmp_path):  # noqa: F811
-    py = _venv(tmp_path / "bare", [])
+    py = venv_with(tmp_path / "bare", [])
     r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(MWIP_FMI_PYTHON=str(py)), "--stop", "0.01")
     assert r.returncode == EXIT_PYTHON, r.stderr
     assert "MwipPlant needs the Python module 'numpy'" in r.stderr
@@ -225,27 +215,13 @@ def test_plant_and_smc2_from_two_builds_side_by_side(built, host, tmp_path):  # 
     assert runs["same"] == runs["mixed"]
 
 
-def _with_pythonfmu_binary(fmu: Path, dest: Path) -> Path:
-    """``fmu`` with pythonfmu's own linux64 binary, as a build without a C compiler makes it."""
-    import pythonfmu
-
-    lib = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
-    dest.mkdir(parents=True, exist_ok=True)
-    out = dest / fmu.name
-    shutil.copy(fmu, out)
-    with zipfile.ZipFile(fmu) as z:
-        model = next(n for n in z.namelist() if n.startswith("binaries/linux64/")).split("/")[-1][:-3]
-    runtime.install(out, lib, model, zipfile.ZipFile(fmu).read(f"resources/{runtime.RECORD}").decode())
-    return out
-
-
 def test_fmpy_results_are_bit_identical_to_pythonfmus_binary(built, tmp_path):  # noqa: F811
     """The same FMUs with pythonfmu's binary (in a child process: that binary is unsafe at exit)
     and with the native runtime, in fmpy with the paper's disturbances: equal bit for bit."""
     from mwip_fmi import cosim
 
     fmus, ssp = built
-    old = {k: _with_pythonfmu_binary(fmus[k], tmp_path / "old") for k in ("plant", "smc2")}
+    old = {k: with_pythonfmu_binary(fmus[k], tmp_path / "old") for k in ("plant", "smc2")}
     assert not runtime.is_native(runtime.binary_kind(old["plant"]))
     code = (f"import numpy as np, os, sys; from mwip_fmi import cosim\n"
             f"r = cosim.run({str(ssp)!r}, stop=2.0, swap=['plant={old['plant']}', 'controller={old['smc2']}'], "
@@ -256,3 +232,39 @@ def test_fmpy_results_are_bit_identical_to_pythonfmus_binary(built, tmp_path):  
     now = cosim.run(ssp, stop=2.0, progress=False).data
     assert before.dtype.names == now.dtype.names and len(before) == len(now) == 2001
     assert all(np.array_equal(before[n], now[n]) for n in now.dtype.names)
+
+
+def test_instances_in_several_threads(built, folders, tmp_path):  # noqa: F811
+    """Four plant instances of one library, instantiated at once and stepped concurrently from
+    four threads of a C program (the runtime starts Python and takes the GIL per call): each
+    ends where one instance alone does, to the last bit (the instances are independent)."""
+    import fmpy
+
+    from test_chost import _compiler
+
+    cc = _compiler()
+    if cc is None:
+        pytest.skip("no C compiler: the threaded host cannot be built")
+    exe = tmp_path / "threads_host"
+    src = Path(__file__).parent / "threads_host.c"
+    r = subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{runtime.fmi_include()}",
+                        "-o", str(exe), str(src), "-ldl", "-lpthread"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    md = fmpy.read_model_description(str(folders["plant"]))
+    vr = {v.name: str(v.valueReference) for v in md.modelVariables}
+    args = [str(exe), str(folders["plant"]), md.coSimulation.modelIdentifier, md.guid, vr["tau"], vr["th_b"]]
+    one = subprocess.run([*args, "1", "300"], capture_output=True, text=True, env=_bare_env(), timeout=300)
+    many = subprocess.run([*args, "4", "300"], capture_output=True, text=True, env=_bare_env(), timeout=300)
+    assert one.returncode == 0 and many.returncode == 0, one.stderr + many.stderr
+    value = one.stdout.split()[1]
+    assert [ln.split()[1] for ln in many.stdout.splitlines()] == [value] * 4
+    assert float(value) != 0.0
+
+
+def test_info_says_which_binary_each_fmu_carries(built):  # noqa: F811
+    from mwip_fmi.cosim.info import describe
+
+    _, ssp = built
+    text = describe(ssp)
+    if runtime.compiler() is not None:
+        assert text.count(f"binary: mwip-fmi native runtime {runtime.runtime_id()}") == 2, text

@@ -19,6 +19,7 @@ from typing import Any
 
 from lxml import etree
 
+from ..runtime import KIND_FILE, binary_kind
 from .archive import MAX_TOTAL_BYTES, extract, open_zip, parse_xml, read_member
 from .errors import SSPError
 
@@ -162,9 +163,11 @@ def safe_extract(archive: Path, dest: Path, models_only: bool = False) -> set[Pa
             inner_label = f"{label}: {name}"
             with open_zip(io.BytesIO(read_member(zf, name, label, MAX_TOTAL_BYTES)), inner_label) as inner:
                 md = read_member(inner, "modelDescription.xml", inner_label)
+                kind = binary_kind(inner)  # read from the archive: no binary is written
             folder = dest.resolve() / name
             folder.mkdir(parents=True)
             (folder / "modelDescription.xml").write_bytes(md)
+            (folder / KIND_FILE).write_text(kind + "\n")
             models.add(folder)
     return models
 

@@ -117,15 +117,31 @@ def install(fmu_path: Path, binary: Path, model_identifier: str, record_text: st
     os.replace(tmp, fmu_path)
 
 
-def binary_kind(fmu_path: Path) -> str:
-    """Which linux64 binary an FMU carries: 'mwip-fmi native runtime <id>', 'pythonfmu',
-    'pythonfmu3' (an FMI 3.0 FMU's binaries/x86_64-linux) or 'none'."""
-    with zipfile.ZipFile(fmu_path) as z:
-        libs = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
-        if not libs:
-            fmi3 = [n for n in z.namelist() if n.startswith("binaries/x86_64-linux/") and n.endswith(".so")]
-            return "pythonfmu3 (libpythonfmu-export)" if fmi3 else "none"
-        data = z.read(libs[0])
+KIND_FILE = "binary-kind.txt"  # what binary_kind said, beside a folder that holds only the model description
+
+
+def binary_kind(fmu: Path | zipfile.ZipFile) -> str:
+    """Which Linux binary an FMU (archive, open zip or extracted folder) carries: 'mwip-fmi native
+    runtime <id>', 'pythonfmu', 'pythonfmu3' (an FMI 3.0 FMU's binaries/x86_64-linux), or 'none'."""
+    if isinstance(fmu, zipfile.ZipFile):
+        def read(name: str) -> bytes:
+            with fmu.open(name) as f:  # bounded: an archive's declared sizes may lie
+                return f.read(16 << 20)
+        names = fmu.namelist()
+    elif Path(fmu).is_dir():
+        folder = Path(fmu)
+        if (folder / KIND_FILE).is_file():  # extracted without binaries (mwip-fmi info)
+            return (folder / KIND_FILE).read_text().strip()
+        names = [p.relative_to(folder).as_posix() for p in folder.glob("binaries/*/*.so")]
+        read = lambda n: (folder / n).read_bytes()  # noqa: E731
+    else:
+        with zipfile.ZipFile(fmu) as z:
+            return binary_kind(z)
+    libs = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+    if not libs:
+        fmi3 = [n for n in names if n.startswith("binaries/x86_64-linux/") and n.endswith(".so")]
+        return "pythonfmu3 (libpythonfmu-export)" if fmi3 else "none"
+    data = read(libs[0])
     i = data.find(MARKER)
     if i >= 0:
         end = data.find(b"\0", i)

@@ -89,14 +89,22 @@ def _slave_module(resources, module_name):
 
 
 def instantiate(resources, instance_name, visible, base_name="Fmi2Slave", base_module="pythonfmu"):
-    """Import the slave module bundled in ``resources`` and create one slave object."""
-    if resources not in sys.path:
-        sys.path.insert(0, resources)  # the script's own imports (pythonfmu, its helpers) are found there
-    with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
-        module_name = f.readline().strip()
-    module, path = _slave_module(resources, module_name)
-    klass = _slave_class(module, path, base_name, base_module)
-    return klass(instance_name=instance_name, resources=resources, visible=bool(visible))
+    """Import the slave module bundled in ``resources`` and create one slave object.
+
+    Under one lock for the process (every FMU library has its own copy of this namespace):
+    instances created at once in several threads must not see a half-executed module, and
+    slave constructors load modules of their own (the mwip slaves' core) the same way."""
+    import threading
+
+    lock = sys.__dict__.setdefault("_mwip_fmi_instantiate_lock", threading.RLock())
+    with lock:
+        if resources not in sys.path:
+            sys.path.insert(0, resources)  # the script's own imports (pythonfmu, its helpers) are found there
+        with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
+            module_name = f.readline().strip()
+        module, path = _slave_module(resources, module_name)
+        klass = _slave_class(module, path, base_name, base_module)
+        return klass(instance_name=instance_name, resources=resources, visible=bool(visible))
 
 
 def describe_error(exc_type, exc, tb):
