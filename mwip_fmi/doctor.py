@@ -6,8 +6,8 @@ interpreter; elsewhere it loads the Python recorded at build time (or the one
 ``MWIP_FMI_PYTHON`` names, else ``python3`` on ``PATH``) by itself.  So the doctor says
 which Python that will be here and whether it has the modules the FMUs import.
 
-An FMU that still carries pythonfmu's own binary (a build without a C compiler, the FMI
-3.0 FMUs, every win64 binary) is not linked against libpython and needs the host to
+An FMU that still carries pythonfmu's (pythonfmu3's) own binary (a build without a C
+compiler, and every Windows binary) is not linked against libpython and needs the host to
 provide it:
 
 * the shared Python library (``LD_PRELOAD=libpython3.X.so.1.0`` on Linux;
