@@ -1,4 +1,5 @@
 """The FMI 3.0 FMUs: standards-clean, the FMI 2.0 interface, the same numbers, mixed systems."""
+import ctypes
 import math
 import os
 import shutil
@@ -335,3 +336,82 @@ def test_valgrind_fmi3_run_free_unload_reload(host3, tmp_path):
     assert not bad, "\n\n".join(bad)
     assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise
     assert "Process terminating" not in r.stderr and "differs from run 1" not in r.stderr
+
+
+def _plant3(**sets) -> FmuComponent:
+    c = FmuComponent("p", fmu3("plant"))
+    for k, v in {"noise_on": False, **sets}.items():
+        c.set(k, v)
+    c.initialize()
+    return c
+
+
+def _native3() -> bool:
+    from mwip_fmi import runtime
+
+    return runtime.is_native(runtime.binary_kind(fmu3("plant")))
+
+
+def test_fmi3_hostile_calls_as_for_fmi2():
+    """The FMI 2.0 FMUs' hostile-call cases (tests/test_fmu_bad_input.py) on the FMI 3.0 plant:
+    a huge input is a fall, NaN and backward communication points and steps after terminate are
+    refused, the instance goes on; never fmi3Fatal."""
+    c = _plant3()
+    c.setter(["tau"])([1e300])
+    ok, msg = c.do_step(0.0, 1e-3)
+    assert not ok and "the body fell" in msg and "internal error" not in msg, msg
+    assert c.getter(["fallen"])() == [1.0]
+    c.free()
+    c = _plant3()
+    ok, msg = c.do_step(math.nan, 1e-3)
+    assert not ok and "communication point nan is not finite" in msg
+    assert c.do_step(0.0, 1e-3)[0] and c.do_step(1e-3, 1e-3)[0]
+    ok, msg = c.do_step(0.0, 1e-3)
+    assert not ok and "goes back in time" in msg
+    c.fmu.terminate()
+    ok, msg = c.do_step(2e-3, 1e-3)
+    assert not ok and "terminated" in msg
+    assert all(s != "FATAL" for s, _ in c.log)
+    c.free()
+
+
+def test_fmi3_foreign_or_corrupt_states_and_ignored_sets():
+    """A corrupt serialized state is refused (fmi3Error) and one of another FMU type ignored
+    (fmi3Warning), the instance keeping its own state; an ignored set is fmi3Warning (the native
+    runtime passes the slave's status on; pythonfmu3's library returns fmi3OK whatever)."""
+    ctrl = FmuComponent("c", fmu3("smc1"))
+    ctrl.initialize()
+    foreign = ctrl.serialize(ctrl.get_state())
+    ctrl.free()
+    c = _plant3()
+    assert c.do_step(0.0, 1e-3)[0]
+    before = c.getter(["th_b", "dth_w"])()
+    set_state = c.fmi("fmi3SetFMUState")
+    status = set_state(c.fmu.component, c.deserialize(b"[" * 1000))
+    assert "ignored a state it cannot use" in c.log[-1][1] and status == (3 if _native3() else 0)
+    status = set_state(c.fmu.component, c.deserialize(foreign))
+    assert "it is a state of a 'smc1' FMU, not of this 'plant' one" in c.log[-1][1]
+    assert status == (1 if _native3() else 0)
+    assert c.getter(["th_b", "dth_w"])() == before and c.do_step(1e-3, 1e-3)[0]
+    vr = (ctypes.c_uint * 1)(c.vars["m_b"].valueReference)
+    status = c.fmi("fmi3SetFloat64")(c.fmu.component, vr, 1, (ctypes.c_double * 1)(100.0), 1)
+    assert "parameter m_b is fixed after initialization" in c.log[-1][1] and status == (1 if _native3() else 0)
+    c.free()
+
+
+def test_fmi3_instantiate_checks_the_instantiation_token():
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+
+    if not _native3():
+        pytest.skip("the FMU carries pythonfmu3's binary (no C compiler at build time), which ignores the token")
+    md = read_model_description(str(fmu3("plant")), validate=False)
+    messages = []
+    f = FMU3Slave(guid="wrong-token", unzipDirectory=extract(str(fmu3("plant"))),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
+    with pytest.raises(Exception, match="instantiate"):
+        f.instantiate(logMessage=lambda env, status, category, message: messages.append(message.decode()))
+    assert any(f"instantiation token wrong-token does not match MwipPlant's {md.guid}" in m for m in messages), messages
+    f.guid = md.guid  # the right one still works
+    f.instantiate()
+    f.freeInstance()
