@@ -127,6 +127,11 @@ def test_rerun_resumes_instead_of_truncating(tmp_path):
     again = run_study(plan, tmp_path, jobs=1, progress=False, log=logs.append)
     assert (first.ran, again.ran, again.done) == (4, 0, 4) and "4 of 4 runs already done" in logs[0]
     assert len(read_table(again.path)) == 4
+    # a gap in the part numbers (a write interrupted before its rename) never overwrites a later part
+    (tmp_path / "parts" / "part-000001.parquet").rename(tmp_path / "parts" / "part-000007.parquet")
+    store = Store(tmp_path, plan.spec())
+    store.write([{**read_table(again.path)[0], "index": 99}])
+    assert sorted(p.name for p in (tmp_path / "parts").iterdir()) == ["part-000007.parquet", "part-000008.parquet"]
     with pytest.raises(StudyMismatch, match="holds another study .different t_stop"):
         run_study(Plan("smc1", (), range(0, 4), t_stop=1.0), tmp_path, jobs=1, progress=False)
     assert run_study(Plan("smc1", (), range(0, 2), t_stop=1.0), tmp_path, jobs=1, progress=False, fresh=True,

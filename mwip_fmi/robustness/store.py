@@ -66,7 +66,8 @@ class Store:
         self.parts.mkdir(parents=True, exist_ok=True)
         self._write_json(meta, {"plan": spec})
         self.meta = meta
-        self._n = len(self._part_files())
+        # numbered after the highest part present (an interrupted write can leave a gap)
+        self._n = max((int(p.stem.split("-")[1]) for p in self._part_files()), default=0)
 
     def _part_files(self) -> list[Path]:
         return sorted(p for p in self.parts.iterdir() if p.name.startswith("part-") and p.suffix in (".parquet", ".csv"))
