@@ -14,7 +14,8 @@ PAPER = DisturbanceParams(tau1_t_on=1.0, tau1_t_off=2.0)
 CASES = [(ACTUAL.replace(alpha=math.radians(a), m_b=m), d.replace(seed=s))
          for s, (a, m, d) in enumerate([(0, 310.6, PAPER), (5, 310.6, PAPER), (-5, 200.0, PAPER), (25, 310.6, PAPER),
                                         (0, 310.6, DisturbanceParams.OFF), (-5, 310.6, DisturbanceParams.OFF),
-                                        (40, 150.0, DisturbanceParams.OFF)])]
+                                        (40, 150.0, DisturbanceParams.OFF),
+                                        (75, 150.0, DisturbanceParams.OFF)])]  # where the PID falls too
 
 
 def assert_rows_equal(a: dict, b: dict, tol: float = 1e-12) -> None:

@@ -56,6 +56,27 @@ class Controller(ABC):
         pass
 
 
+
+class ReferenceIntegral:
+    """Controller memory ``th_w_ref``, the integral of the reference dth_w* over the steps.
+
+    th_w - th_w_ref is then the integral of the wheel-rate error: z3 of SMC2 (32) and the
+    integral part of the PID; a time-varying reference is handled, and for a constant one
+    th_w_ref equals dth_w* t.  Mixed in before :class:`Controller`.
+    """
+
+    th_w_ref: float = 0.0
+
+    def advance(self, h: float, dth_w_ref: float) -> None:
+        self.th_w_ref += dth_w_ref * h
+
+    def memory(self) -> dict[str, Any]:
+        return {"th_w_ref": self.th_w_ref}
+
+    def set_memory(self, memory: dict[str, Any]) -> None:
+        self.th_w_ref = float(memory["th_w_ref"])
+
+
 def sat(v: float) -> float:
     """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v) (elementwise on arrays)."""
     if isinstance(v, float):

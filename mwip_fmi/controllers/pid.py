@@ -15,19 +15,17 @@ A, B augmented with z) at -0.5, -1, -4 and -6 1/s; :func:`closed_loop_poles` com
 """
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from ..equilibria import holding_torque, x_hat_star
 from ..params import NOMINAL, PIDParams, PlantParams
 from ..signals import STATE_NAMES, Signal
-from .base import ControlOutput, Controller, Measured
+from .base import ControlOutput, Controller, Measured, ReferenceIntegral
 from .lqr import linearize
 from .registry import ControllerRecord, GainSet
 
 
-class PID(Controller):
+class PID(ReferenceIntegral, Controller):
     """The cascade above; its memory is th_w_ref, the integral of the reference."""
 
     def __init__(self, gains: PIDParams = PIDParams(), nominal: PlantParams = NOMINAL,
@@ -43,14 +41,6 @@ class PID(Controller):
         tau = holding_torque(self.nominal, dth_w_ref) + g.kp_b * (y.th_b - th_b_sp) + g.kd_b * y.dth_b
         return ControlOutput(tau, e)
 
-    def advance(self, h: float, dth_w_ref: float) -> None:
-        self.th_w_ref += dth_w_ref * h
-
-    def memory(self) -> dict[str, Any]:
-        return {"th_w_ref": self.th_w_ref}
-
-    def set_memory(self, memory: dict[str, Any]) -> None:
-        self.th_w_ref = float(memory["th_w_ref"])
 
 
 def closed_loop_poles(gains: PIDParams = PIDParams(), nominal: PlantParams = NOMINAL,

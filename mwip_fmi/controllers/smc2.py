@@ -1,16 +1,14 @@
 """Second sliding-mode velocity controller, SMC2: eq. (32)-(38)."""
 from __future__ import annotations
 
-from typing import Any
-
 from ..equilibria import theorem4_conditions
 from ..params import NOMINAL, PlantParams, SMC2Params
 from ..signals import STATE_NAMES, Signal
-from .base import ControlOutput, Controller, Measured, smc_torque
+from .base import ControlOutput, Controller, Measured, ReferenceIntegral, smc_torque
 from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
-class SMC2(Controller):
+class SMC2(ReferenceIntegral, Controller):
     """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32) with z3 = th_w - integral of dth_w*; tau from (38).
 
     The controller memory is ``th_w_ref``, the integral of the velocity reference, so
@@ -36,14 +34,6 @@ class SMC2(Controller):
                          s=s, beta=g.beta2, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
         return ControlOutput(tau, s)
 
-    def advance(self, h: float, dth_w_ref: float) -> None:
-        self.th_w_ref += dth_w_ref * h
-
-    def memory(self) -> dict[str, Any]:
-        return {"th_w_ref": self.th_w_ref}
-
-    def set_memory(self, memory: dict[str, Any]) -> None:
-        self.th_w_ref = float(memory["th_w_ref"])
 
 
 RECORD = ControllerRecord(
