@@ -27,11 +27,16 @@ def dist(sc: Scenario) -> DisturbanceParams:
     return base.replace(**sc.dist_overrides)
 
 
+def controller(sc: Scenario):
+    """The controller of a scenario: its gains and its nominal model (:data:`NOMINAL` + overrides)."""
+    ctrl_cls, gains_cls = _GAINS[sc.controller]
+    return ctrl_cls(gains_cls(**sc.gains), NOMINAL.replace(**sc.nominal))
+
+
 def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
     """Run ``sc``; the result has columns time, th_w, th_b, dth_w, dth_b, *_meas, distance, tau1, tau, s."""
     if engine == "reference":
-        ctrl_cls, gains_cls = _GAINS[sc.controller]
-        res = simulate(ctrl_cls(gains_cls(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
+        res = simulate(controller(sc), plant=ACTUAL.replace(**sc.plant),
                        dist=dist(sc), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
     elif engine == "fmu":
         res = _fmu(sc)
@@ -46,7 +51,7 @@ def _fmu(sc: Scenario) -> SimResult:
     from .cosim import run
 
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
-        [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
+        [f"controller.{k}={v!r}" for k, v in {**sc.nominal, **sc.gains}.items()]
     ssv = {"paper": [], "off": ["plant=resources/disturbances_off.ssv"],
            "bias": ["plant=resources/disturbances_bias.ssv"]}[sc.disturbances]
     raw = run(ssp_path(f"plant_{sc.controller}"), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)

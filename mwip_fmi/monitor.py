@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .controllers import Measured, SlidingMode, drift_and_gain
 from .disturbances import Disturbances
-from .dynamics import compact
-from .engine import dist
-from .equilibria import Condition, theorem2_conditions, theorem4_conditions, x_hat_star
-from .params import ACTUAL, NOMINAL, PlantParams, SMC1Params, SMC2Params
+from .engine import controller, dist
+from .equilibria import Condition, theorem2_conditions, theorem4_conditions
+from .params import ACTUAL, NOMINAL, PlantParams
 from .results import SimResult
 from .scenarios import REF, Scenario
 
@@ -27,29 +27,45 @@ class Metrics:
 
     status: str
     stop_time: float
-    final_dth_w: float  # mean over the last second
-    steady_error: float  # final_dth_w - dth_w*
-    settled: bool  # ptp(dth_w) over the last 2 s < SETTLE_PTP
+    final_dth_w: float  # mean over the last second; nan for a run that fell
+    steady_error: float  # final_dth_w - dth_w*; nan (reported "n/a") for a run that fell
+    settled: bool  # ptp(dth_w) over the last 2 s < SETTLE_PTP (False for a run that fell)
     settling_time: float  # from then on |dth_w - final| < 2 % of dth_w*
-    peak_th_b: float  # max |th_b|
+    peak_th_b: float  # transient peak of |th_b|, see PEAK_RULE
     overshoot: float  # max(dth_w) - final (>= 0)
+    final_distance: float = math.nan  # distance travelled along the ground at the last sample (m)
+    ptp_last5: float = math.nan  # ptp(dth_w) over the last 5 s (the slope search's settling test)
 
 
 SETTLE_PTP = 0.1  # rad/s; with the paper's noise the true dth_w still wanders ~0.05 rad/s
+PEAK_SKIP = 0.1  # s
+PEAK_RULE = ("peak |th_b| is the transient peak: the maximum of |th_b| after th_b first crosses zero "
+             f"(after the first {PEAK_SKIP:g} s if it never does), so the initial tilt x1(0) = -0.175 rad "
+             "is not counted")
+
+
+def transient_peak(t: np.ndarray, th_b: np.ndarray) -> float:
+    """max |th_b| after the first sign change of th_b (or after PEAK_SKIP s), see PEAK_RULE."""
+    sign = np.sign(th_b)
+    cross = np.nonzero(sign[1:] * sign[0] <= 0)[0] if sign[0] != 0 else np.array([0])
+    start = int(cross[0]) + 1 if len(cross) else int(np.searchsorted(t, t[0] + PEAK_SKIP))
+    tail = np.abs(th_b[min(start, len(th_b) - 1):])
+    return float(np.max(tail))
 
 
 def metrics(res: SimResult) -> Metrics:
     t, w = res["time"], res["dth_w"]
     last1 = t >= t[-1] - 1.0
     last2 = t >= t[-1] - 2.0
-    final = float(np.mean(w[last1]))
     ok = res.status == "completed"
+    final = float(np.mean(w[last1])) if ok else math.nan
     band = 0.02 * REF
     outside = np.nonzero(np.abs(w - final) >= band)[0]
     ts = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else float(t[0])
     return Metrics(res.status, float(res.stop_time), final, final - REF,
                    ok and float(np.ptp(w[last2])) < SETTLE_PTP, ts if ok else math.nan,
-                   float(np.max(np.abs(res["th_b"]))), max(0.0, float(np.max(w) - final)))
+                   transient_peak(t, res["th_b"]), max(0.0, float(np.max(w) - final)) if ok else math.nan,
+                   float(res["distance"][-1]), float(np.ptp(w[t >= t[-1] - 5.0])))
 
 
 @dataclass
@@ -64,6 +80,8 @@ class Monitor:
     reach_worst: float  # max of s ds/dt + eta |s| there
     surface: list[Condition] = field(default_factory=list)  # (22) / (42) at the reached equilibrium
     equilibrium: tuple[float, float, float] | None = None
+    ferr_max: float = math.nan  # max |f - f^| along the run (what an additive F would have to exceed)
+    ferr_rel_max: float = math.nan  # max |f - f^| / |f^|: the F_gain that makes F = F_gain |f^| honest
 
     @property
     def delta_ok(self) -> bool:
@@ -85,46 +103,71 @@ def realized_plant(sc: Scenario) -> PlantParams:
     return base.replace(D_w=d.D_w, D_b=d.D_b)
 
 
+def nominal_model(sc: Scenario) -> PlantParams:
+    """The controllers' model in a scenario (Table II 'nominal' unless a reading changes it)."""
+    return NOMINAL.replace(**sc.nominal)
+
+
 def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
-    """The assumption monitor for SMC1/SMC2 scenarios (None for the LQR)."""
-    if sc.controller == "lqr":
+    """The assumption monitor for SMC1/SMC2 scenarios (None for the LQR).
+
+    It runs the scenario's own controller object along the recorded true states: its
+    :meth:`~mwip_fmi.controllers.SlidingMode.surface` (s, with SMC2's reference integral advanced
+    exactly as in the run) and :func:`~mwip_fmi.controllers.drift_and_gain` of its law.
+    """
+    ctrl = controller(sc)
+    if not isinstance(ctrl, SlidingMode):
         return None
-    p = realized_plant(sc)
-    smc1 = sc.controller == "smc1"
-    g = SMC1Params(**sc.gains) if smc1 else SMC2Params(**sc.gains)
-    w = g.lam2 if smc1 else g.mu3
-    beta = g.beta1 if smc1 else g.beta2
+    g = ctrl.gains
     t = res["time"]
-    x1, x2, x3, thw = res["th_b"], res["dth_w"], res["dth_b"], res["th_w"]
     n = len(t) - (1 if res.status != "completed" else 0)  # the fall row is past the physics
-    delta = np.empty(n)
-    ferr = np.empty(n)
-    F = np.empty(n)
-    for i in range(n):
-        a = compact(p, x1[i], x2[i], x3[i])
-        b = compact(NOMINAL, x1[i], x2[i], x3[i])
-        delta[i] = ((w * a.M2 - a.M1) / a.Mbar) / ((w * b.M2 - b.M1) / b.Mbar) - 1.0
-        f_hat = (b.a + w * b.b) / b.Mbar
-        ferr[i] = abs((a.a + w * a.b) / a.Mbar - f_hat)
-        F[i] = g.F_gain * abs(f_hat)
+    delta, ferr, fhat_abs, s = along(sc, res, n, ctrl)
+    F = g.F_gain * fhat_abs
     # F = F_gain |f^| vanishes where f^ changes sign, so the maximum ratio says little;
     # the share of violating samples and the median ratio are reported instead
     ratio = ferr / np.maximum(F, 1e-12)
-    if smc1:
-        xh1, xh2, _ = x_hat_star(NOMINAL, REF)
-        s = g.lam1 * (x1[:n] - xh1) + g.lam2 * (x2[:n] - xh2) + x3[:n]
-    else:
-        s = g.mu1 * x1[:n] + x3[:n] + g.mu2 * (thw[:n] - REF * t[:n]) + g.mu3 * (x2[:n] - REF)
     ds = np.gradient(s, t[:n])
     outside = np.abs(s) > g.phi
     reach = s * ds + g.eta * np.abs(s)
     bad = outside & (reach > 0)
-    mon = Monitor(float(np.max(np.abs(delta))), beta, float(np.median(ratio)), float(np.mean(ferr > F)),
+    mon = Monitor(float(np.max(np.abs(delta))), ctrl.beta, float(np.median(ratio)), float(np.mean(ferr > F)),
                   float(np.mean(bad[outside])) if outside.any() else 0.0,
-                  float(np.max(reach[outside])) if outside.any() else -math.inf)
+                  float(np.max(reach[outside])) if outside.any() else -math.inf,
+                  ferr_max=float(np.max(ferr)), ferr_rel_max=_rel_max(ferr, fhat_abs))
     if m.settled:
         last = t >= t[-1] - 1.0
-        eq = (float(np.mean(x1[last])), float(np.mean(x2[last])), 0.0)
+        eq = (float(np.mean(res["th_b"][last])), float(np.mean(res["dth_w"][last])), 0.0)
         mon.equilibrium = eq
-        mon.surface = theorem2_conditions(p, g, eq) if smc1 else theorem4_conditions(p, g, eq)
+        p = realized_plant(sc)
+        mon.surface = theorem2_conditions(p, g, eq) if sc.controller == "smc1" else theorem4_conditions(p, g, eq)
     return mon
+
+
+def along(sc: Scenario, res: SimResult, n: int | None = None, ctrl: SlidingMode | None = None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Delta, |f - f^|, |f^| and s at the first ``n`` recorded true states of an SMC run, from the
+    scenario's controller (its surface, its memory advanced as in the run, its law's f and g)."""
+    ctrl = ctrl or controller(sc)
+    if not isinstance(ctrl, SlidingMode):
+        raise ValueError(f"{sc.controller}: the assumption monitor concerns the sliding-mode controllers")
+    p = realized_plant(sc)
+    t = res["time"]
+    n = len(t) if n is None else n
+    x1, x2, x3, thw, ref = res["th_b"], res["dth_w"], res["dth_b"], res["th_w"], res["dth_w_ref"]
+    delta, ferr, fhat, s = (np.empty(n) for _ in range(4))
+    for i in range(n):
+        sf = ctrl.surface(Measured(thw[i], x1[i], x2[i], x3[i]), ref[i])
+        f_true, g_true = drift_and_gain(p, x1[i], x2[i], x3[i], sf.w)
+        f_hat, g_hat = drift_and_gain(ctrl.nominal, x1[i], x2[i], x3[i], sf.w)
+        delta[i] = g_true / g_hat - 1.0
+        ferr[i] = abs(f_true - f_hat)
+        fhat[i] = abs(f_hat)
+        s[i] = sf.s
+        ctrl.advance(sc.h, float(ref[i]))  # as the run did after each step
+    return delta, ferr, fhat, s
+
+
+def _rel_max(ferr: np.ndarray, fhat_abs: np.ndarray) -> float:
+    """max |f - f^| / |f^| over the samples where |f^| > 1e-9 (where it is defined)."""
+    ok = fhat_abs > 1e-9
+    return float(np.max(ferr[ok] / fhat_abs[ok])) if ok.any() else math.inf

@@ -32,6 +32,7 @@ class Scenario:
     t_stop: float = T_STOP
     h: float = H
     dist_overrides: dict[str, Any] = field(default_factory=dict)  # e.g. {"seed": 3}
+    nominal: dict[str, Any] = field(default_factory=dict)  # the controllers' model (a reading's)
 
     @property
     def alpha_deg(self) -> float:

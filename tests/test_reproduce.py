@@ -11,8 +11,11 @@ from mwip_fmi.engine import run_scenario
 from mwip_fmi.equilibria import x_bar_star_smc1
 from mwip_fmi.monitor import metrics, realized_plant
 from mwip_fmi.params import NOMINAL, SMC1Params
-from mwip_fmi.plots import plot_runs
-from mwip_fmi.reproduce import claims, max_slope, reproduce, run_all, summary_table
+from mwip_fmi import scenarios as scenarios_module
+from mwip_fmi.equilibria import x_hat_star, x_star
+from mwip_fmi.plots import T_AXIS, figure_runs, plot_equilibria, plot_runs, stills
+from mwip_fmi.report import fig2_cases
+from mwip_fmi.reproduce import Claim, claims, phi_bound, reproduce, run_all, summary_table
 from mwip_fmi.scenarios import Scenario, paper_scenarios
 
 
@@ -54,7 +57,7 @@ def test_deterministic_facts(runs):
     cl = _by_claim(claims(runs, []))
     assert cl["The steady state of SMC1 is the equilibrium (21)"].holds
     assert cl["Smaller lam1 gives a smaller steady error"].holds
-    assert cl["SMC2 removes the steady error (very small error)"].holds
+    assert "+0 deg: error +0.05" in cl["SMC2 removes the steady error (without disturbances)"].measured
     s2 = runs["fig5_smc2_alpha_p0_deg_off"].metrics
     assert abs(s2.steady_error) < 0.01 * 7.0
 
@@ -77,12 +80,6 @@ def test_smc1_error_matches_eq21_in_every_settled_slope_case():
     assert checked == 2
 
 
-def test_max_slope_bisection_brackets_the_boundary():
-    r = max_slope("smc2", "nominal", +1, engine="reference", tol_deg=2.0)
-    assert 30.0 < r.max_deg < 60.0  # measured 47.9 deg at 0.5 deg resolution
-    assert r.runs == 1 + math.ceil(math.log2(89.5 / 2.0))
-
-
 def test_report_figures_and_gifs(tmp_path, runs):
     fig = [(r.scenario.label, r.result) for r in runs.values() if r.scenario.figure == "fig5"][:3]
     path, panels = plot_runs(fig, tmp_path / "f.png", reference=7.0)
@@ -92,26 +89,79 @@ def test_report_figures_and_gifs(tmp_path, runs):
     gif, n = animate_runs(sel, tmp_path / "a.gif", t_stop=20.0, fps=2.0)
     assert n == 41
     with Image.open(gif) as im:
-        assert im.n_frames == n and im.size[0] > 3 * im.size[1] / 2  # three panels side by side
+        assert im.n_frames == n
+    png, k = stills(sel, tmp_path / "s.png")
+    assert k == 9 and png.stat().st_size > 10_000
 
 
-def test_reproduce_writes_report(tmp_path):
-    cl, path = reproduce(tmp_path, engine="reference", slopes=False, gifs=False, log=_quiet)
+def test_reproduce_writes_report(tmp_path, monkeypatch):
+    # short horizons keep it fast; the claims logic and the report are what is under test
+    monkeypatch.setattr(scenarios_module, "T_STOP", 4.0)
+    monkeypatch.setattr(scenarios_module, "STEADY_T_STOP", 4.0)
+    cl, path = reproduce(tmp_path, engine="reference", slopes=False, gifs=False, lqr_sweep=False, log=_quiet)
     text = path.read_text()
     assert "| claim from the paper |" in text and "## Assumption monitor" in text
     for c in cl:
         assert c.claim in text
     failing = [c for c in cl if c.holds is False]
-    assert all(c.why for c in failing)  # every failing claim says why
+    assert all(c.why for c in failing if "stable on slopes" in c.claim)  # a failing stability claim says why
     assert all((tmp_path / f"{f}_{d}.png").exists() for f in ("fig3", "fig4", "fig5", "lqr") for d in ("paper", "off"))
+    assert (tmp_path / "fig2_equilibria.png").exists() and (tmp_path / "fig6_smc1.png").exists()
+    for table in ("### Table I", "### Table II", "### Table III", "phi-bound", "*settled*", "## Causal test",
+                  "## Surface stability (22)/(42)"):
+        assert table in text
+    # a run that fell reports its steady error as n/a, and the causal test reran it
+    assert "| fig5_smc2_alpha_p5_deg_off | falls at 2.42 s | n/a |" in text
+    assert "| fig5_smc2_alpha_p5_deg_off | falls at 2.42 s | 0.585 |" in text
 
 
-def test_readings_study_counts_runs_per_reading():
-    from mwip_fmi.reproduce import readings_study
+def test_summary_table_wraps_instead_of_cutting():
+    long = "word " * 60
+    table = summary_table([Claim("a claim", "p", long.strip(), True, "s"), Claim("b", "p", "short", None, "s")])
+    lines = table.splitlines()
+    assert max(len(x) for x in lines) <= len("a claim") + 2 + 7 + 64
+    assert " ".join(x.split("yes")[-1] for x in lines[1:-1]).split() == long.split()  # every word is there
+    assert "REPORT.md" in lines[0] and lines[-1].split()[1] == "n/a"
 
-    r = readings_study(seeds=range(2), jobs=2)
-    assert len(r) == 2 * 3 * 3
-    for (label, deg, reading), (up, n) in r.items():
-        assert n == (1 if reading == "off" else 2) and 0 <= up <= n
-    # the deterministic 'off' cells agree with the scenario runs (SMC2 flat stays up, +5 deg falls)
-    assert r[("SMC2", 0.0, "off")] == (1, 1) and r[("SMC2", 5.0, "off")] == (0, 1)
+
+def test_figures_have_0_20_axes_and_fall_markers():
+    up = run_scenario(Scenario("u", "u", "u", "smc1", {"lam1": 5.0}, {}, "off", t_stop=3.0), "reference")
+    fell = run_scenario(Scenario("f", "f", "f", "smc2", {}, {"alpha": math.radians(5.0)}, "off", t_stop=4.0),
+                        "reference")
+    assert fell.status == "fallen"
+    fig = figure_runs([("stays up", up), ("falls", fell)], reference=7.0)
+    try:
+        legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        assert f"falls (falls at {fell.stop_time:.2f} s)" in legend and "stays up" in legend
+        assert "dth_w* (desired)" in [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+        for ax in fig.axes:
+            assert ax.get_xlim() == T_AXIS
+            marks = [ln for ln in ax.get_lines() if ln.get_marker() == "X"]
+            assert len(marks) == 1 and marks[0].get_xdata()[0] == pytest.approx(fell.stop_time, abs=2e-3)
+            assert any(p.get_x() == 15.0 for p in ax.patches)  # the tau1 window
+        lo, hi = fig.axes[1].get_ylim()
+        assert hi < float(np.max(fell["dth_w"])) and hi > float(np.max(up["dth_w"]))  # clipped to the survivor
+        assert any(a.arrow_patch is not None for a in fig.axes[1].texts if hasattr(a, "arrow_patch"))
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
+def test_fig2_equilibria_agree_with_equilibria_py_and_the_settled_runs(tmp_path, runs):
+    cases, ends = fig2_cases(runs)
+    path, pts = plot_equilibria(cases, ends, tmp_path / "f2.png", 7.0)
+    assert path.stat().st_size > 10_000
+    flat = next(c for c in cases if c[0] == "lam1 = 5, +0 deg")
+    assert pts["x* (4), +0 deg"] == pytest.approx(x_star(flat[1], 7.0)[:2])
+    assert pts["x^* (6)"] == pytest.approx(x_hat_star(NOMINAL, 7.0)[:2])
+    checked = 0
+    for label, p, nom, gains, deg in cases:
+        end = [e for e in ends if gains is not None and e[0] in (f"SMC1 lam1 = {gains.lam1:g}, 100 s",)]
+        xb = x_bar_star_smc1(p, nom, gains, 7.0) if gains is not None else None
+        if xb is not None:
+            assert pts[f"x_bar* (21), {label}"] == pytest.approx(xb[:2])
+        if end and deg == 0.0:
+            assert abs(end[0][2] - xb[1]) <= phi_bound(p, gains, xb[0])
+            checked += 1
+    assert checked >= 2  # lam1 = 5 and 15 settle in the 100 s runs

@@ -1,11 +1,11 @@
 """Controllers: measured state (and time) -> motor torque tau."""
-from .base import ControlOutput, Controller, Measured, sat, smc_torque
+from .base import ControlOutput, Controller, Measured, SlidingMode, Surface, drift_and_gain, sat, smc_torque
 from .lqr import LQR, linearize, lqr
 from .smc1 import SMC1
 from .smc2 import SMC2
 
-__all__ = ["ControlOutput", "Controller", "Measured", "sat", "smc_torque", "LQR", "SMC1", "SMC2",
-           "linearize", "lqr", "make_controller"]
+__all__ = ["ControlOutput", "Controller", "Measured", "SlidingMode", "Surface", "drift_and_gain", "sat",
+           "smc_torque", "LQR", "SMC1", "SMC2", "linearize", "lqr", "make_controller"]
 
 
 def make_controller(kind: str, gains=None, nominal=None) -> Controller:

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from ..equilibria import x_hat_star
 from ..params import NOMINAL, PlantParams, SMC1Params
-from .base import ControlOutput, Controller, Measured, smc_torque
+from .base import Measured, SlidingMode, Surface
 
 
-class SMC1(Controller):
+class SMC1(SlidingMode):
     """s = lam1 (x1 - x^1*) + lam2 (x2 - x^2*) + x3 (5); tau from (15).
 
     Leaves the steady velocity error predicted by (21).
@@ -18,15 +18,12 @@ class SMC1(Controller):
         super().__init__(nominal)
         self.gains = gains
 
-    def sliding_variable(self, y: Measured, dth_w_ref: float) -> float:
-        """s of eq. (5) at the nominal equilibrium estimate (6)."""
+    @property
+    def beta(self) -> float:
+        return self.gains.beta1
+
+    def surface(self, y: Measured, dth_w_ref: float) -> Surface:
+        """s of eq. (5) at the nominal equilibrium estimate (6); w = lam2, v = lam1 x3."""
         xh1, xh2, _ = x_hat_star(self.nominal, dth_w_ref)
         g = self.gains
-        return g.lam1 * (y.th_b - xh1) + g.lam2 * (y.dth_w - xh2) + y.dth_b
-
-    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
-        g = self.gains
-        s = self.sliding_variable(y, dth_w_ref)
-        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.lam2, v=g.lam1 * y.dth_b,
-                         s=s, beta=g.beta1, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
-        return ControlOutput(tau, s)
+        return Surface(g.lam1 * (y.th_b - xh1) + g.lam2 * (y.dth_w - xh2) + y.dth_b, g.lam2, g.lam1 * y.dth_b)

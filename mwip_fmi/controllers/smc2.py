@@ -4,10 +4,10 @@ from __future__ import annotations
 from typing import Any
 
 from ..params import NOMINAL, PlantParams, SMC2Params
-from .base import ControlOutput, Controller, Measured, smc_torque
+from .base import Measured, SlidingMode, Surface
 
 
-class SMC2(Controller):
+class SMC2(SlidingMode):
     """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32) with z3 = th_w - integral of dth_w*; tau from (38).
 
     The controller memory is ``th_w_ref``, the integral of the velocity reference, so
@@ -27,13 +27,15 @@ class SMC2(Controller):
         """z = [th_b, th_b', th_w - th_w_ref, th_w' - dth_w*] (32)."""
         return (y.th_b, y.dth_b, y.th_w - self.th_w_ref, y.dth_w - dth_w_ref)
 
-    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+    @property
+    def beta(self) -> float:
+        return self.gains.beta2
+
+    def surface(self, y: Measured, dth_w_ref: float) -> Surface:
+        """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32); w = mu3, v = mu1 z2 + mu2 z4."""
         g = self.gains
         z1, z2, z3, z4 = self.z(y, dth_w_ref)
-        s = g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4
-        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=g.mu3, v=g.mu1 * z2 + g.mu2 * z4,
-                         s=s, beta=g.beta2, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
-        return ControlOutput(tau, s)
+        return Surface(g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4, g.mu3, g.mu1 * z2 + g.mu2 * z4)
 
     def advance(self, h: float, dth_w_ref: float) -> None:
         self.th_w_ref += dth_w_ref * h

@@ -18,6 +18,7 @@ from ..fmu.interface import MEASURED, Var, variables
 from ..fmu.units import base_units
 from ..params import (NOMINAL, SPECS, DisturbanceParams, LQRParams, PlantParams, SMC1Params,
                       SMC2Params)
+from ..readings import parameter_sets as reading_sets
 from .ssp import NS
 
 FMU_FILES = {"plant": "MwipPlant.fmu", "smc1": "MwipSMC1.fmu", "smc2": "MwipSMC2.fmu", "lqr": "MwipLQR.fmu"}
@@ -54,6 +55,7 @@ def parameter_sets() -> dict[str, tuple[str, dict[str, Any]]]:
         "smc1_lam1_15": ("SMC1 gains of Fig. 3: lam1 = 15, lam2 = 0.1", SMC1Params(lam1=15.0).as_dict()),
         "smc2_paper": ("SMC2 gains of Fig. 5: mu1 = 1.5, mu2 = 0.01, mu3 = 0.05", SMC2Params().as_dict()),
         "lqr_default": ("LQR weights (the paper gives none; our documented defaults)", LQRParams().as_dict()),
+        **reading_sets(),  # the readings of issue 12 (mwip_fmi.readings)
     }
 
 
