@@ -8,6 +8,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .params import ACTUAL
+from .plots import column
 from .results import SimResult
 
 
@@ -20,10 +21,10 @@ def vehicle_lines(res: SimResult, i: int, alpha: float, r: float, l: float
                   ) -> list[tuple[np.ndarray, np.ndarray, dict[str, Any]]]:
     """Wheel, spoke and body of sample ``i`` in the ground frame (x along the level, y up):
     the wheel touches the slope at distance r th_w from the start; the body leans th_b from vertical."""
-    d = ACTUAL.r * float(res["th_w"][i])  # travelled distance uses the true wheel radius
+    d = ACTUAL.r * float(column(res, "th_w")[i])  # travelled distance uses the true wheel radius
     cx = d * math.cos(alpha) - r * math.sin(alpha)
     cy = d * math.sin(alpha) + r * math.cos(alpha)
-    th_w, th_b = float(res["th_w"][i]), float(res["th_b"][i])
+    th_w, th_b = float(column(res, "th_w")[i]), float(column(res, "th_b")[i])
     a = np.linspace(0.0, 2 * math.pi, 25)
     return [(cx + r * np.cos(a), cy + r * np.sin(a), dict(color="k", lw=1.2)),
             (np.array([cx, cx + r * math.sin(th_w)]), np.array([cy, cy + r * math.cos(th_w)]), dict(color="k", lw=0.8)),
@@ -49,7 +50,7 @@ def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path,
     axes = axes[:, 0]
     frames = [(_frame_indices(res["time"], t_stop, fps), res) for _, _, res in runs]
     n_frames = len(frames[0][0])
-    dmax = max(float(np.nanmax(np.abs(res["distance"]))) for _, _, res in runs) + 3.0
+    dmax = max(float(np.nanmax(np.abs(column(res, "distance")))) for _, _, res in runs) + 3.0
     artists = []
     for ax, (label, alpha, res) in zip(axes, runs):
         ca, sa = math.cos(alpha), math.sin(alpha)
@@ -70,7 +71,7 @@ def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path,
             for line, (xs, ys, _) in zip(lines, vehicle_lines(res, i, alpha, r, l)):
                 line.set_data(xs, ys)
             fell = " (fallen)" if res.status != "completed" and i == len(res["time"]) - 1 else ""
-            stamp.set_text(f"t = {res['time'][i]:5.2f} s  distance = {res['distance'][i]:6.2f} m{fell}")
+            stamp.set_text(f"t = {res['time'][i]:5.2f} s  distance = {column(res, 'distance')[i]:6.2f} m{fell}")
             out += [*lines, stamp]
         return out
 

@@ -1,30 +1,35 @@
-"""Build every FMU with pythonfmu, bundle the core, validate with fmpy.
+"""Build every FMU with pythonfmu, bundle the core, put in the native runtime, validate with fmpy.
 
 Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped when
-no source changed (a hash stamp beside the FMUs); validation always runs.
+no source changed (a hash stamp beside the FMUs); validation always runs.  The linux64
+binary is this project's runtime (:mod:`mwip_fmi.runtime`), compiled here with the
+system C compiler; without one the FMUs keep pythonfmu's binary, with a warning.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
-import os
 import shutil
 import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .controllers import Registry
+
+from . import runtime
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(__file__).resolve().parent
 FMU_SRC = ROOT / "fmu_src"
 DEFAULT_OUT = ROOT / "build"
 
-# The modules an FMU needs at run time (the core and the FMI glue), relative to PACKAGE.
-CORE_FILES = ("__init__.py", "params.py", "dynamics.py", "equilibria.py", "disturbances.py",
-              "plant.py", "controllers/__init__.py", "controllers/base.py", "controllers/smc1.py",
-              "controllers/smc2.py", "controllers/lqr.py", "fmu/__init__.py", "fmu/interface.py",
-              "fmu/units.py", "fmu/models.py", "fmu/glue.py")
-SLAVES = {"plant": "MwipPlant", "smc1": "MwipSMC1", "smc2": "MwipSMC2", "lqr": "MwipLQR"}
+CORE_ROOTS = ("fmu/glue.py", *sorted(f"controllers/{p.name}" for p in (PACKAGE / "controllers").glob("*.py")))
+"""Where an FMU enters the core (and every controller module, found by scanning at run time);
+:func:`core_files` follows the imports from there."""
 
 
 class _Checked:
@@ -43,25 +48,117 @@ class FmuInfo(_Checked):
     n_variables: int
     size: int
     problems: list[str]
+    binary: str = ""  # which linux64 binary it carries (runtime.binary_kind)
 
 
-def core_id() -> str:
+def core_files(roots: tuple[str, ...] = CORE_ROOTS, package: Path = PACKAGE) -> tuple[str, ...]:
+    """The modules an FMU needs at run time, relative to ``package``: ``roots`` and every
+    module of the package they import (relative imports, also those inside functions),
+    with each package's ``__init__.py``.  Derived, so a new module cannot be forgotten."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        rel = todo.pop()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        parts = Path(rel).parts
+        for i in range(len(parts)):  # the enclosing packages
+            init = "/".join((*parts[:i], "__init__.py"))
+            if init not in seen:
+                todo.append(init)
+        here = Path(rel).parent.parts
+        for node in ast.walk(ast.parse((package / rel).read_text(), rel)):
+            if not isinstance(node, ast.ImportFrom) or node.level == 0:
+                continue  # absolute imports are third-party (numpy, scipy, pythonfmu)
+            base = here[:len(here) - (node.level - 1)] + tuple((node.module or "").split(".") if node.module else ())
+            names = [base] if node.module else [base + (a.name,) for a in node.names]
+            for mod in names:
+                for candidate in ("/".join(mod) + ".py", "/".join((*mod, "__init__.py"))):
+                    if (package / candidate).exists():
+                        todo.append(candidate)
+                        break
+    return tuple(sorted(seen))
+
+
+def _registry(registry: "Registry | None"):
+    from .controllers import REGISTRY
+
+    return registry or REGISTRY
+
+
+def _extra_modules(registry: "Registry | None") -> dict[str, Path]:
+    """Controller modules of ``registry`` that live outside the package (a registry of one's
+    own): bundled as ``controllers/<file>`` so that the FMU's core discovers them too."""
+    import inspect
+
+    extra = {}
+    for rec in _registry(registry):
+        src = Path(inspect.getsourcefile(rec.cls)).resolve()
+        if PACKAGE not in src.parents:
+            extra[f"controllers/{src.name}"] = src
+    return extra
+
+
+def _sources(registry: "Registry | None" = None) -> dict[str, Path]:
+    """Relative path in the bundled core -> source file."""
+    files = {rel: PACKAGE / rel for rel in core_files()}
+    files.update(_extra_modules(registry))
+    return files
+
+
+def core_id(registry: "Registry | None" = None) -> str:
     """Module name of the bundled core: ``mwip_core_`` + hash of its sources."""
     h = hashlib.sha256()
-    for rel in CORE_FILES:
+    for rel, src in sorted(_sources(registry).items()):
         h.update(rel.encode())
-        h.update((PACKAGE / rel).read_bytes())
+        h.update(src.read_bytes())
     return "mwip_core_" + h.hexdigest()[:12]
 
 
-def _stamp() -> str:
+SLAVE_TEMPLATE = '''"""pythonfmu slave: {title}.
+
+Generated by mwip_fmi.build from the controller registry; the FMU's logic is in the bundled core.
+"""
+# pythonfmu loaders before 0.7 find the slave class with the regex "class X(Fmi2Slave):",
+# so the shared base is imported under that name.
+from mwip_fmu_base import MwipSlave as Fmi2Slave, pin_module_globals
+
+pin_module_globals(globals())  # works around a reference-count bug of pythonfmu 0.7's loader
+
+
+class {model}(Fmi2Slave):
+    kind = {kind!r}
+    description = {title!r}
+'''
+
+
+def slaves(registry: "Registry | None" = None) -> dict[str, str]:
+    """FMU kind -> model name (file, module and class are unique per FMU: pythonfmu #228)."""
+    from .fmu.interface import kinds, model_name
+
+    return {k: model_name(k, registry) for k in kinds(registry)}
+
+
+def slave_script(kind: str, registry: "Registry | None" = None) -> str:
+    """The pythonfmu slave script of ``kind`` (``mwip_<kind>_fmu.py``), generated at build time."""
+    from .fmu.interface import model_name, title
+
+    return SLAVE_TEMPLATE.format(title=title(kind, registry), model=model_name(kind, registry), kind=kind)
+
+
+def _stamp(registry: "Registry | None" = None) -> str:
     import pythonfmu
 
-    h = hashlib.sha256(core_id().encode())
+    h = hashlib.sha256(core_id(registry).encode())
     for f in sorted(FMU_SRC.glob("*.py")) + [Path(__file__)]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
+    for kind in slaves(registry):
+        h.update(slave_script(kind, registry).encode())
     h.update(pythonfmu.__version__.encode())
+    # a new runtime, or a compiler that appeared or went away, means a rebuild
+    h.update(f"{runtime.runtime_id()} {runtime.compiler()} {sys.executable}".encode())
     return h.hexdigest()
 
 
@@ -69,54 +166,86 @@ def fmu_dir(out: Path = DEFAULT_OUT) -> Path:
     return Path(out) / "fmus"
 
 
-def fmu_path(kind: str, out: Path = DEFAULT_OUT) -> Path:
-    """Where ``build`` puts the FMU of ``kind`` (plant, smc1, smc2, lqr)."""
-    return fmu_dir(out) / f"{SLAVES[kind]}.fmu"
+def fmu_path(kind: str, out: Path = DEFAULT_OUT, registry: "Registry | None" = None) -> Path:
+    """Where ``build`` puts the FMU of ``kind`` (plant or a controller kind)."""
+    from .fmu.interface import model_name
+
+    return fmu_dir(out) / f"{model_name(kind, registry)}.fmu"
 
 
-def _stage_core(stage: Path) -> list[Path]:
-    cid = core_id()
+def _stage_core(stage: Path, registry: "Registry | None") -> list[Path]:
+    cid = core_id(registry)
     stage.mkdir(parents=True, exist_ok=True)
-    for rel in CORE_FILES:
+    for rel, src in _sources(registry).items():
         dst = stage / cid / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(PACKAGE / rel, dst)
+        shutil.copy2(src, dst)
     (stage / "mwip_core_id.txt").write_text(cid + "\n")
-    return [stage / cid, stage / "mwip_core_id.txt", FMU_SRC / "mwip_fmu_base.py"]
+    return [stage / cid, stage / "mwip_core_id.txt"]
 
 
-def build_fmus(out: Path = DEFAULT_OUT, force: bool = False) -> list[FmuInfo]:
-    """Build (if needed) and validate all FMUs into ``out/fmus``."""
+def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry | None" = None) -> list[FmuInfo]:
+    """Build (if needed) and validate the plant FMU and one FMU per registered controller into ``out/fmus``.
+
+    ``registry`` (default: the package's) may hold controllers defined outside the package."""
     from pythonfmu.builder import FmuBuilder
 
+    from .output import atomic_file
+
+    kinds = slaves(registry)
     dest = fmu_dir(out)
     dest.mkdir(parents=True, exist_ok=True)
     stamp_file = dest / ".stamp"
-    stamp = _stamp()
+    stamp = _stamp(registry)
     fresh = (not force and stamp_file.exists() and stamp_file.read_text() == stamp
-             and all(fmu_path(k, out).exists() for k in SLAVES))
+             and all(fmu_path(k, out, registry).exists() for k in kinds))
     if not fresh:
         stamp_file.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="mwip_stage_") as tmp:
-            project_files = _stage_core(Path(tmp) / "core")
-            for kind in SLAVES:
-                script = FMU_SRC / f"mwip_{kind}_fmu.py"
-                built = FmuBuilder.build_FMU(script, dest=Path(tmp) / fmu_path(kind, out).name,
-                                             project_files=project_files, canGetAndSetFMUstate=True,
-                                             canSerializeFMUstate=True)
-                sys.modules.pop(script.stem, None)
-                # replace atomically: a process using the old FMU never reads a half-written zip
-                shutil.move(str(built), str(fmu_path(kind, out)) + ".part")
-                os.replace(str(fmu_path(kind, out)) + ".part", fmu_path(kind, out))
+            project_files = _stage_core(Path(tmp) / "core", registry)
+            native = runtime.build(Path(tmp) / "runtime")
+            if native.path is None:
+                print(f"mwip-fmi build: warning: the native runtime was not built ({native.note}); the FMUs "
+                      "carry pythonfmu's linux64 binary, which C hosts can load only with libpython preloaded "
+                      "(see `mwip-fmi doctor`)", file=sys.stderr)
+            requires = runtime_requires()
+            scripts = Path(tmp) / "slaves"
+            scripts.mkdir()
+            base = shutil.copy2(FMU_SRC / "mwip_fmu_base.py", scripts)  # importable beside the scripts
+            for kind in kinds:
+                script = scripts / f"mwip_{kind}_fmu.py"
+                script.write_text(slave_script(kind, registry))
+                try:
+                    built = FmuBuilder.build_FMU(script, dest=Path(tmp) / fmu_path(kind, out, registry).name,
+                                                 project_files=[*project_files, Path(base)],
+                                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                finally:
+                    sys.modules.pop(script.stem, None)
+                    while str(scripts) in sys.path:  # pythonfmu leaves the script folder on sys.path
+                        sys.path.remove(str(scripts))
+                if native.path is not None:
+                    model = fmu_path(kind, out, registry).stem
+                    runtime.install(Path(built), native.path, model, runtime.record(model, requires))
+                # replace atomically: a process using the old FMU never reads a half-written zip;
+                # the temporary name is unique, so concurrent builds do not clobber each other
+                with atomic_file(fmu_path(kind, out, registry)) as part:
+                    shutil.copyfile(built, part)
         stamp_file.write_text(stamp)
-    return [inspect_fmu(kind, fmu_path(kind, out)) for kind in SLAVES]
+    return [inspect_fmu(kind, fmu_path(kind, out, registry)) for kind in kinds]
+
+
+def runtime_requires() -> list[str]:
+    """The modules the bundled sources import at module level (what an FMU cannot start without)."""
+    from .doctor import source_imports
+
+    return source_imports(module_level=True)
 
 
 SSP_SRC = ROOT / "ssp"
 
 
 def ssp_path(system: str, out: Path = DEFAULT_OUT) -> Path:
-    """Where ``build`` puts the SSP archive of ``system`` (plant_smc1, plant_smc2, plant_lqr)."""
+    """Where ``build`` puts the SSP archive of ``system`` (``plant_<kind>``)."""
     return Path(out) / "ssp" / f"{system}.ssp"
 
 
@@ -129,22 +258,25 @@ class SspInfo(_Checked):
     problems: list[str]
 
 
-def build_ssps(out: Path = DEFAULT_OUT) -> list[SspInfo]:
-    """Regenerate ``ssp/`` from the core, pack each system with the FMUs, validate it."""
+def build_ssps(out: Path = DEFAULT_OUT, registry: "Registry | None" = None,
+               sources: Path = SSP_SRC) -> list[SspInfo]:
+    """Regenerate the SSP sources in ``sources`` (default: ``ssp/``) from the core, pack each
+    system with the FMUs, validate it."""
     from fmpy.ssp.ssd import read_ssd
 
     from .cosim.errors import SSPError
-    from .cosim.generate import SYSTEMS, generate_sources, pack
     from .cosim.ssp import read_system
+    from .cosim.writer import pack
+    from .systems import generate_sources, systems
 
-    generate_sources(SSP_SRC)
+    generate_sources(sources, registry)
     infos = []
-    for system in SYSTEMS:
+    for system in systems(registry):
         path = ssp_path(system, out)
         problems: list[str] = []
         n_comp = n_conn = 0
         try:
-            pack(SSP_SRC / f"{system}.ssd", fmu_dir(out), path)
+            pack(Path(sources) / f"{system}.ssd", fmu_dir(out), path)
             read_ssd(str(path), validate=True)  # fmpy's own schema check
             desc = read_system(path)
             n_comp, n_conn = len(desc.components), len(desc.connections)
@@ -177,13 +309,19 @@ def inspect_fmu(kind: str, path: Path) -> FmuInfo:
 
     problems = validate_fmu(str(path))
     md = read_model_description(str(path), validate=False)
-    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems)
+    return FmuInfo(kind, path, md.fmiVersion, len(md.modelVariables), path.stat().st_size, problems,
+                   runtime.binary_kind(path))
+
+
+def binary_label(kind: str) -> str:
+    """Short name of an FMU's linux64 binary for tables."""
+    return "mwip-fmi runtime" if runtime.is_native(kind) else kind.split(" (")[0]
 
 
 def table(infos: list[FmuInfo]) -> str:
-    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}",
+    rows = [(i.path.name, i.fmi_version, str(i.n_variables), f"{i.size / 1024:.0f}", binary_label(i.binary),
              "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
-    return _table(("FMU", "FMI", "variables", "size (kB)", "validation"), rows, infos)
+    return _table(("FMU", "FMI", "variables", "size (kB)", "linux64 binary", "validation"), rows, infos)
 
 
 def bundled_core(path: Path) -> str:

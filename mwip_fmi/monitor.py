@@ -12,13 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controllers import Measured, SlidingMode, drift_and_gain
+from .controllers import REGISTRY, Measured, SlidingMode, drift_and_gain
 from .disturbances import Disturbances
+from .dynamics import compact
 from .engine import controller, dist
-from .equilibria import Condition, theorem2_conditions, theorem4_conditions
+from .equilibria import Condition
 from .params import ACTUAL, NOMINAL, PlantParams
 from .results import SimResult
 from .scenarios import REF, Scenario
+from .signals import STATE_NAMES, TIME, controller as ctrl_col, plant as col
 
 
 @dataclass
@@ -54,7 +56,7 @@ def transient_peak(t: np.ndarray, th_b: np.ndarray) -> float:
 
 
 def metrics(res: SimResult) -> Metrics:
-    t, w = res["time"], res["dth_w"]
+    t, w = res[TIME], res[col("dth_w")]
     last1 = t >= t[-1] - 1.0
     last2 = t >= t[-1] - 2.0
     ok = res.status == "completed"
@@ -64,8 +66,8 @@ def metrics(res: SimResult) -> Metrics:
     ts = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else float(t[0])
     return Metrics(res.status, float(res.stop_time), final, final - REF,
                    ok and float(np.ptp(w[last2])) < SETTLE_PTP, ts if ok else math.nan,
-                   transient_peak(t, res["th_b"]), max(0.0, float(np.max(w) - final)) if ok else math.nan,
-                   float(res["distance"][-1]), float(np.ptp(w[t >= t[-1] - 5.0])))
+                   transient_peak(t, res[col("th_b")]), max(0.0, float(np.max(w) - final)) if ok else math.nan,
+                   float(res[col("distance")][-1]), float(np.ptp(w[t >= t[-1] - 5.0])))
 
 
 @dataclass
@@ -115,11 +117,11 @@ def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
     :meth:`~mwip_fmi.controllers.SlidingMode.surface` (s, with SMC2's reference integral advanced
     exactly as in the run) and :func:`~mwip_fmi.controllers.drift_and_gain` of its law.
     """
-    ctrl = controller(sc)
-    if not isinstance(ctrl, SlidingMode):
+    if REGISTRY[sc.controller].monitor is None:
         return None
+    ctrl = controller(sc)
     g = ctrl.gains
-    t = res["time"]
+    t = res[TIME]
     n = len(t) - (1 if res.status != "completed" else 0)  # the fall row is past the physics
     delta, ferr, fhat_abs, s = along(sc, res, n, ctrl)
     F = g.F_gain * fhat_abs
@@ -130,16 +132,15 @@ def monitor(sc: Scenario, res: SimResult, m: Metrics) -> Monitor | None:
     outside = np.abs(s) > g.phi
     reach = s * ds + g.eta * np.abs(s)
     bad = outside & (reach > 0)
-    mon = Monitor(float(np.max(np.abs(delta))), ctrl.beta, float(np.median(ratio)), float(np.mean(ferr > F)),
+    mon = Monitor(float(np.max(np.abs(delta))), getattr(g, REGISTRY[sc.controller].monitor.beta), float(np.median(ratio)), float(np.mean(ferr > F)),
                   float(np.mean(bad[outside])) if outside.any() else 0.0,
                   float(np.max(reach[outside])) if outside.any() else -math.inf,
                   ferr_max=float(np.max(ferr)), ferr_rel_max=_rel_max(ferr, fhat_abs))
     if m.settled:
         last = t >= t[-1] - 1.0
-        eq = (float(np.mean(res["th_b"][last])), float(np.mean(res["dth_w"][last])), 0.0)
+        eq = (float(np.mean(res[col("th_b")][last])), float(np.mean(res[col("dth_w")][last])), 0.0)
         mon.equilibrium = eq
-        p = realized_plant(sc)
-        mon.surface = theorem2_conditions(p, g, eq) if sc.controller == "smc1" else theorem4_conditions(p, g, eq)
+        mon.surface = REGISTRY[sc.controller].monitor.surface(realized_plant(sc), g, eq)
     return mon
 
 
@@ -151,14 +152,15 @@ def along(sc: Scenario, res: SimResult, n: int | None = None, ctrl: SlidingMode 
     if not isinstance(ctrl, SlidingMode):
         raise ValueError(f"{sc.controller}: the assumption monitor concerns the sliding-mode controllers")
     p = realized_plant(sc)
-    t = res["time"]
+    t = res[TIME]
     n = len(t) if n is None else n
-    x1, x2, x3, thw, ref = res["th_b"], res["dth_w"], res["dth_b"], res["th_w"], res["dth_w_ref"]
+    thw, x1, x2, x3 = (res[col(name)] for name in STATE_NAMES)
+    ref = res[ctrl_col("dth_w_ref")]
     delta, ferr, fhat, s = (np.empty(n) for _ in range(4))
     for i in range(n):
-        sf = ctrl.surface(Measured(thw[i], x1[i], x2[i], x3[i]), ref[i])
-        f_true, g_true = drift_and_gain(p, x1[i], x2[i], x3[i], sf.w)
-        f_hat, g_hat = drift_and_gain(ctrl.nominal, x1[i], x2[i], x3[i], sf.w)
+        sf = ctrl.surface(Measured(float(thw[i]), float(x1[i]), float(x2[i]), float(x3[i])), float(ref[i]))
+        f_true, g_true = drift_and_gain(compact(p, x1[i], x2[i], x3[i]), sf.w)
+        f_hat, g_hat = drift_and_gain(ctrl.compact(float(x1[i]), float(x2[i]), float(x3[i])), sf.w)
         delta[i] = g_true / g_hat - 1.0
         ferr[i] = abs(f_true - f_hat)
         fhat[i] = abs(f_hat)

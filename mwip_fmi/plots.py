@@ -214,7 +214,7 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
     plt = _plt()
     times = list(times if times is not None else np.arange(0.0, 20.0 + 1e-9, 2.5))
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), squeeze=False)
-    dmax = max(float(np.nanmax(np.abs(r["distance"]))) for _, _, r in runs) + 3.0
+    dmax = max(float(np.nanmax(np.abs(column(r, "distance")))) for _, _, r in runs) + 3.0
     for ax, (label, alpha, res) in zip(axes[:, 0], runs):
         s = np.array([-2.0, dmax])
         ca, sa = math.cos(alpha), math.sin(alpha)
@@ -232,7 +232,7 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
                 ax.plot(xs, ys, alpha=fade, **kw)
         fell = f" - falls at {res.stop_time:.2f} s" if res.status != "completed" else ""
         ax.set_title(f"{label}{fell}; snapshots every {times[1] - times[0]:g} s, distance at the end "
-                     f"{res['distance'][-1]:.1f} m", fontsize=8)
+                     f"{column(res, 'distance')[-1]:.1f} m", fontsize=8)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])

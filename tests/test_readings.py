@@ -8,7 +8,7 @@ import pytest
 from helpers import ensure_built
 from mwip_fmi import readings as rdg
 from mwip_fmi import study
-from mwip_fmi.cosim.generate import parameter_sets
+from mwip_fmi.systems import parameter_sets
 from mwip_fmi.engine import controller, dist, run_scenario
 from mwip_fmi.monitor import Metrics, Monitor, along, metrics, monitor, realized_plant
 from mwip_fmi.params import ACTUAL, NOMINAL, SPECS, ParameterError
@@ -63,9 +63,10 @@ def test_fmu_engine_runs_a_reading_like_the_reference():
     ensure_built()
     sc = rdg.apply("swapped", _sc("smc2", plant={"alpha": math.radians(5.0)}, t_stop=1.0))
     a, b = run_scenario(sc, "fmu"), run_scenario(sc, "reference")
-    assert abs(a["th_b"] - b["th_b"]).max() <= 1e-9 and abs(a["tau"] - b["tau"]).max() <= 1e-9
+    assert abs(a["plant.th_b"] - b["plant.th_b"]).max() <= 1e-9
+    assert abs(a["controller.tau"] - b["controller.tau"]).max() <= 1e-9
     printed = run_scenario(dataclasses.replace(sc, plant={"alpha": math.radians(5.0)}, nominal={}), "reference")
-    assert abs(printed["tau"] - b["tau"]).max() > 1.0  # the reading changed the loop
+    assert abs(printed["controller.tau"] - b["controller.tau"]).max() > 1.0  # the reading changed the loop
 
 
 def _m(status="completed", e=0.5, t=20.0, over=0.0):
@@ -136,7 +137,7 @@ def test_monitor_uses_the_controllers_own_sliding_variable():
         sc = _sc(ctrl, plant={"alpha": math.radians(-5.0)}, d="off", t_stop=2.0)
         res = run_scenario(sc, "reference")
         s = along(sc, res)[3]
-        assert abs(s - res["s"]).max() == 0.0
+        assert abs(s - res["controller.s"]).max() == 0.0
     with pytest.raises(ValueError, match="sliding-mode"):
         along(_sc("lqr", t_stop=0.1), run_scenario(_sc("lqr", t_stop=0.1), "reference"))
     assert realized_plant(_sc(d="off")).D_w == NOMINAL.D_w

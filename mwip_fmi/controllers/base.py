@@ -4,17 +4,14 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Any, NamedTuple
 
-from ..dynamics import compact
+import numpy as np
+
+from ..dynamics import Compact, compact, float_compact
 from ..params import PlantParams
+from ..signals import STATE_NAMES
 
-
-class Measured(NamedTuple):
-    """What a controller reads: the measured (possibly noisy) plant signals."""
-
-    th_w: float
-    th_b: float
-    dth_w: float
-    dth_b: float
+Measured = NamedTuple("Measured", [(name, float) for name in STATE_NAMES])
+Measured.__doc__ = "What a controller reads: the measured (possibly noisy) plant state, as in signals.STATES."
 
 
 class ControlOutput(NamedTuple):
@@ -27,17 +24,27 @@ class ControlOutput(NamedTuple):
 class Controller(ABC):
     """A sampled controller: ``output`` is a pure function of time, measurement and memory."""
 
-    name: str = "controller"
-    diagnostic: str = "s"
+    name: str = "controller"  # the kind, set by its ControllerRecord
+    diagnostic: str = "s"  # the name of its second output, set by its ControllerRecord
 
     def __init__(self, nominal: PlantParams) -> None:
         if nominal.alpha != 0.0:
             raise ValueError("the controllers' nominal model assumes flat ground (alpha = 0)")
         self.nominal = nominal
+        self._float_compact = float_compact(nominal)
+
+    def compact(self, x1: float, x2: float, x3: float) -> Compact:
+        """a^, b^, M1^, M2^, Mbar^ of the nominal model, eq. (8)-(10) (floats or arrays of runs)."""
+        if isinstance(x1, float):
+            return self._float_compact(x1, x2, x3)
+        return compact(self.nominal, x1, x2, x3)
 
     @abstractmethod
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         """tau and the diagnostic at time ``t`` for measurement ``y``."""
+
+    def start(self, dth_w_ref: float) -> None:
+        """Called once when an FMU initialises (none by default; the LQR designs here)."""
 
     def advance(self, h: float, dth_w_ref: float) -> None:
         """Update the controller memory over one communication step (none by default)."""
@@ -50,38 +57,40 @@ class Controller(ABC):
 
 
 def sat(v: float) -> float:
-    """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v)."""
-    return 1.0 if v > 1.0 else -1.0 if v < -1.0 else v
+    """Saturation replacing sgn: sat(v) = v for |v| <= 1, else sgn(v) (elementwise on arrays)."""
+    if isinstance(v, float):
+        return 1.0 if v > 1.0 else -1.0 if v < -1.0 else v
+    return np.clip(v, -1.0, 1.0)
+
+
+def smc_torque(cm: Compact, w: float, v: float, s: float, beta: float, eta: float, F_gain: float,
+               phi: float) -> float:
+    """The sliding-mode law shared by (15) and (38).
+
+    With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
+    f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
+    tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^), with ``cm`` the nominal
+    model's (8)-(10) at the measured state (:meth:`Controller.compact`).
+    """
+    f = (cm.a + w * cm.b) / cm.Mbar
+    k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
+    return (cm.a + w * cm.b - cm.Mbar * v + cm.Mbar * k * sat(s / phi)) / (w * cm.M2 - cm.M1)
 
 
 class Surface(NamedTuple):
     """A sliding surface evaluated at one measurement: ds/dt = v + w x2' + x3' (5)/(32)."""
 
-    s: float
+    s: Any
     w: float  # weight of x2 in s: lam2 (SMC1) or mu3 (SMC2)
-    v: float  # the rest of ds/dt: lam1 x3 (SMC1) or mu1 z2 + mu2 z4 (SMC2)
+    v: Any  # the rest of ds/dt: lam1 x3 (SMC1) or mu1 z2 + mu2 z4 (SMC2)
 
 
-def drift_and_gain(p: PlantParams, x1: float, x2: float, x3: float, w: float) -> tuple[float, float]:
+def drift_and_gain(cm: Compact, w: float) -> tuple[Any, Any]:
     """f = (a + w b)/Mbar and g = (w M2 - M1)/Mbar of ds/dt = v - f + g tau, eq. (10) with (5)/(32).
 
-    With the nominal model this is f^ of (14)/(37); with the actual plant the true f."""
-    cm = compact(p, x1, x2, x3)
+    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in :func:`smc_torque`); with the
+    actual plant's the true f."""
     return (cm.a + w * cm.b) / cm.Mbar, (w * cm.M2 - cm.M1) / cm.Mbar
-
-
-def smc_torque(nominal: PlantParams, x1: float, x2: float, x3: float, w: float, v: float,
-               s: float, beta: float, eta: float, F_gain: float, phi: float) -> float:
-    """The sliding-mode law shared by (15) and (38).
-
-    With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
-    f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
-    tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^).
-    """
-    cm = compact(nominal, x1, x2, x3)
-    f = (cm.a + w * cm.b) / cm.Mbar  # f^ of drift_and_gain, kept in (15)'s arithmetic
-    k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
-    return (cm.a + w * cm.b - cm.Mbar * v + cm.Mbar * k * sat(s / phi)) / (w * cm.M2 - cm.M1)
 
 
 class SlidingMode(Controller):
@@ -98,11 +107,11 @@ class SlidingMode(Controller):
 
     @abstractmethod
     def surface(self, y: Measured, dth_w_ref: float) -> Surface:
-        """s, w and v at measurement ``y`` (uses the controller memory)."""
+        """s, w and v at measurement ``y`` (uses the controller memory; floats or arrays of runs)."""
 
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         g = self.gains
         sf = self.surface(y, dth_w_ref)
-        tau = smc_torque(self.nominal, y.th_b, y.dth_w, y.dth_b, w=sf.w, v=sf.v, s=sf.s, beta=self.beta,
+        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=sf.w, v=sf.v, s=sf.s, beta=self.beta,
                          eta=g.eta, F_gain=g.F_gain, phi=g.phi)
         return ControlOutput(tau, sf.s)
