@@ -58,6 +58,9 @@ READINGS: dict[str, Reading] = {r.name: r for r in [
     Reading("noise_once", "measurement noise drawn once per run (a constant bias)", dist={"noise_period": 1e9}),
     Reading("std_10ms", "'covariance' as the standard deviation and noise redrawn every 10 ms",
             dist={**_STD, "noise_period": 0.01}),
+    Reading("swapped_std", "the rows of Table II swapped and 'covariance' read as the standard deviation "
+            "(the two readings combined)", plant={"m_b": NOMINAL.m_b, "I_b": NOMINAL.I_b},
+            nominal={"m_b": ACTUAL.m_b, "I_b": ACTUAL.I_b}, dist=_STD),
     Reading("phi_0.01", "boundary layer phi = 0.01", gains={"phi": 0.01}),
     Reading("phi_0.2", "boundary layer phi = 0.2", gains={"phi": 0.2}),
     Reading("alpha_flipped", "the opposite sign convention for alpha (the paper's +5 deg is a descent)",

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,6 +14,11 @@ from .scenarios import FIGURES, REF
 
 if TYPE_CHECKING:
     from .reproduce import Outputs, Run
+
+
+def _cell(text: str) -> str:
+    """A table cell: |x| written abs(x) and any other pipe as '/', so the table keeps its columns."""
+    return re.sub(r"\|([^|]+?)\|", r"abs(\1)", text).replace("|", "/")
 
 
 def _mark(h: bool | None) -> str:
@@ -47,7 +53,7 @@ def _claims(o: "Outputs") -> list[str]:
     L = ["## Claims", "", "| claim from the paper | what the paper shows | what we measured | holds? | settings |",
          "|---|---|---|---|---|"]
     for c in o.claims:
-        L.append(f"| {c.claim} | {c.paper} | {c.measured} | {_mark(c.holds)} | {c.settings} |")
+        L.append(f"| {_cell(c.claim)} | {_cell(c.paper)} | {_cell(c.measured)} | {_mark(c.holds)} | {_cell(c.settings)} |")
     L += ["", "How to read it: *phi-bound* is how far dth_w may sit from the ideal equilibrium (21) while s stays "
           "inside the boundary layer |s| <= phi: at a steady state G_b sin x1 = D_w x2 + Mt, so |s| <= phi allows "
           "|dx2| <= phi / (lam2 + lam1 D_w / (G_b cos x1)). *Transient peak* |th_b|: " + PEAK_RULE + ".", "",
@@ -78,11 +84,11 @@ def _readings(o: "Outputs") -> list[str]:
     names = [v.claim for v in verdicts[rr[0].reading.name]]
     L += ["", "### Claim by claim", "", "Each claim judged on the runs above (rules in the claim's wording; the maximum "
           "slope uses SMC2 with the reading's controller model as the plant, " + study.SLOPE_RULE + ").", "",
-          "| reading | " + " | ".join(names) + " | score |", "|---|" + "---|" * (len(names) + 1)]
+          "| reading | " + " | ".join(_cell(n) for n in names) + " | score |", "|---|" + "---|" * (len(names) + 1)]
     for r in rr:
         v = verdicts[r.reading.name]
         s, k = study.score(r)
-        L.append(f"| `{r.reading.name}` | " + " | ".join(f"{'yes' if x.holds else '**no**'}: {x.measured}" for x in v)
+        L.append(f"| `{r.reading.name}` | " + " | ".join(f"{'yes' if x.holds else '**no**'}: {_cell(x.measured)}" for x in v)
                  + f" | {s}/{k} |")
     best = study.best_reading(rr)
     s, k = study.score(best)
