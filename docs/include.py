@@ -7,7 +7,7 @@ NAME is one of ``VALUES`` below, computed from a generated file:
 * ``benchmarks/results/bench_cosim.json``: ``python benchmarks/bench_cosim.py --json ...``;
 * ``benchmarks/results/commands.json``: ``python benchmarks/time_commands.py`` (wall and CPU
   time of the long commands, each record with its machine and load);
-* ``report/REPORT.md``: ``mwip-fmi reproduce --out report``;
+* ``report/REPORT.md``: ``mwip-fmi reproduce --readings --out report``;
 * a bound a test asserts: a top-level constant of a test module (read, not imported).
 
 ``python docs/include.py`` rewrites every marked value in the docs; ``--check`` (run by
@@ -155,8 +155,16 @@ def _monitor(column: str, fmt: str, k: int = 0) -> str:
     return span([number(cell((key,), column), k) for key in runs_that_fall()], fmt)
 
 
-def _readings(controller: str, slope: str, column: str) -> str:
-    return cell((controller, slope), column)
+def report_match(pattern: str, group: int = 1, rel: str = "report/REPORT.md") -> str:
+    """A group of the first match of ``pattern`` in the report's text (for sentences, not tables)."""
+    m = re.search(pattern, (ROOT / rel).read_text())
+    if m is None:
+        raise IncludeError(f"{rel} has no text matching {pattern!r}")
+    return m.group(group)
+
+
+def _score(reading: str) -> str:
+    return cell((f"`{reading}`",), "score")
 
 
 VALUES: dict[str, Callable[[], str]] = {
@@ -185,13 +193,15 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.smc1_err_15": lambda: f"{number(cell(('steady_smc1_lam1_15_100_s_off',), 'steady error')):+.3f}",
     "report.settle_5": lambda: f"{number(cell(('fig3_smc1_lam1_5_off',), '2 % settling')):.1f}",
     "report.settle_15": lambda: f"{number(cell(('fig3_smc1_lam1_15_off',), '2 % settling')):.1f}",
-    "report.peak_5": lambda: f"{number(cell(('fig3_smc1_lam1_5_off',), 'peak')):.3f}",
-    "report.peak_15": lambda: f"{number(cell(('fig3_smc1_lam1_15_off',), 'peak')):.3f}",
+    "report.peak_5": lambda: f"{number(cell(('fig3_smc1_lam1_5_off',), 'transient peak')):.3f}",
+    "report.peak_15": lambda: f"{number(cell(('fig3_smc1_lam1_15_off',), 'transient peak')):.3f}",
     "report.eq_run_5": lambda: f"{after(cell(('The steady state of SMC1',), 'what we measured'), 'run'):.3f}",
     "report.eq21_5": lambda: f"{after(cell(('The steady state of SMC1',), 'what we measured'), '(21)'):.3f}",
     "report.smc2_err_pct": lambda: f"{100 * abs(number(cell(('fig5_smc2_alpha_p0_deg_off',), 'steady error'))) / 7:.2f}",
-    "report.slope_up": lambda: f"{number(cell(('SMC2', 'nominal', 'uphill'), 'max')):.1f}",
-    "report.slope_down": lambda: f"{number(cell(('SMC2', 'nominal', 'downhill'), 'max')):.1f}",
+    "report.slope_up": lambda: f"{number(cell(('smc2 nominal', 'uphill'), 'tracks')):.1f}",
+    "report.slope_down": lambda: f"{number(cell(('smc2 nominal', 'downhill'), 'tracks')):.1f}",
+    "report.slope_up_stays": lambda: f"{number(cell(('smc2 nominal', 'uphill'), 'stays up')):.1f}",
+    "report.slope_down_stays": lambda: f"{number(cell(('smc2 nominal', 'downhill'), 'stays up')):.1f}",
     "report.smc1_up5_fall": lambda: f"{number(cell(('fig4_smc1_alpha_p5_deg_off',), 'outcome')):.1f}",
     "report.smc2_5_falls": lambda: span([number(cell((k,), "outcome")) for k in
                                          ("fig5_smc2_alpha_p5_deg_off", "fig5_smc2_alpha_m5_deg_off")], ".1f"),
@@ -199,10 +209,18 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.f_exceeded": lambda: _monitor("share with", ".0f"),
     "report.delta_max": lambda: _monitor("max abs(Delta)", ".2f"),
     "report.reaching": lambda: _monitor("reaching", ".0f"),
-    "report.smc2_flat_redrawn": lambda: _readings("SMC2", "+0", "noise redrawn"),
-    "report.smc2_flat_bias": lambda: _readings("SMC2", "+0", "noise drawn once"),
-    "report.smc1_up5_redrawn": lambda: _readings("SMC1 lam1 = 5", "+5", "noise redrawn"),
-    "report.smc1_up5_bias": lambda: _readings("SMC1 lam1 = 5", "+5", "noise drawn once"),
+    "report.causal_kept": lambda: report_match(r"With both bounds raised, (\d+ of \d+) falling cases stay up"),
+    "report.causal_beta": lambda: span([number(cell((k,), "beta", 0)) for k in runs_that_fall()], ".2f"),
+    "report.causal_beta_only": lambda: str(sum(cell((k,), "beta raised").startswith("up") for k in runs_that_fall()))
+    + f" of {len(runs_that_fall())}",
+    "report.best_reading": lambda: report_match(r"reproduces the most claims: `([\w.]+)`"),
+    "report.best_score": lambda: report_match(r"reproduces the most claims: `[\w.]+` \((\d+/\d+)\)"),
+    "report.score_printed": lambda: _score("printed"),
+    "report.score_swapped": lambda: _score("swapped"),
+    "report.score_std": lambda: _score("std"),
+    "report.best_missing": lambda: report_match(r"Claims it still does not reproduce: ([^\n]*)\.\n"),
+    "report.lqr_fail_printed": lambda: report_match(r"reading `printed`: falls for \*\*(\d+/\d+)\*\*"),
+    "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),

@@ -47,11 +47,25 @@ def moving_average(t: np.ndarray, y: np.ndarray, window: float = TAU_AVERAGE) ->
     """Centred moving average over ``window`` seconds (shorter at the ends); NaN rows ignored."""
     if len(t) < 2:
         return y.copy()
-    n = max(1, int(round(window / float(np.median(np.diff(t))))))
+    n = min(len(y), max(1, int(round(window / float(np.median(np.diff(t)))))))
     ok = np.isfinite(y)
     num = np.convolve(np.where(ok, y, 0.0), np.ones(n), "same")
     den = np.convolve(ok.astype(float), np.ones(n), "same")
     return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
+def tau1_span(runs: Sequence[tuple[str, SimResult]]) -> tuple[float, float] | None:
+    """First and last time a run's disturbance torque tau1 acted (None if it never did)."""
+    spans = []
+    for _, res in runs:
+        try:
+            t, tau1 = column(res, "time"), column(res, "tau1")
+        except KeyError:  # a result without the plant's tau1 output
+            continue
+        on = np.nonzero(np.nan_to_num(tau1) != 0.0)[0]
+        if len(on):
+            spans.append((float(t[on[0]]), float(t[on[-1]])))
+    return (min(a for a, _ in spans), max(b for _, b in spans)) if spans else None
 
 
 def _fell(res: SimResult) -> bool:
@@ -68,9 +82,16 @@ def _limits(values: list[np.ndarray], reference: float | None) -> tuple[float, f
 
 
 def figure_runs(runs: Sequence[tuple[str, SimResult]], title: str = "", reference: float | None = None,
-                t_axis: tuple[float, float] = T_AXIS, tau1_window: tuple[float, float] | None = TAU1_WINDOW):
-    """The figure (not saved) with ``runs`` (label, result) in four stacked panels."""
+                t_axis: tuple[float, float] | None = None, tau1_window: Any = "auto"):
+    """The figure (not saved) with ``runs`` (label, result) in four stacked panels.
+
+    ``t_axis`` defaults to 0-20 s (:data:`T_AXIS`), longer if a run is; ``tau1_window`` (start, end)
+    is shaded; "auto" shades where a run's recorded tau1 is non-zero, None nothing."""
     plt = _plt()
+    if isinstance(tau1_window, str):
+        tau1_window = tau1_span(runs)
+    if t_axis is None:
+        t_axis = (T_AXIS[0], max([T_AXIS[1], *(float(column(r, "time")[-1]) for _, r in runs)]))
     fig, axes = plt.subplots(len(PANELS), 1, figsize=(7.5, 9.5), sharex=True)
     survivors = [res for _, res in runs if not _fell(res)] or [res for _, res in runs]
     for i, (label, res) in enumerate(runs):

@@ -99,7 +99,7 @@ def _corpus(tmp: Path, secret: Path) -> dict[str, tuple[Path, str]]:
                           r"member 'resources/dev' is not a regular file or folder"),
         "duplicate_member": (list(_with(base)) + [("resources/smc2_paper.ssv", base["resources/smc2_paper.ssv"])],
                              r"member 'resources/smc2_paper\.ssv' appears twice"),
-        "many_members": (list(_with(base)) + [(f"junk/{i}", b"") for i in range(2100)], r"2116 members, more than the limit"),
+        "many_members": (list(_with(base)) + [(f"junk/{i}", b"") for i in range(2100)], r"\d+ members, more than the limit of 2000"),
         "bomb": (_with(base, add={"resources/bomb.bin": bytes(40 * 2**20)}),
                  r"member 'resources/bomb\.bin' expands \d+ times"),
         "absolute_component": (_with(base, ssd=lambda s: s.replace(ctrl_src, f'source="{outside_fmu}"')),

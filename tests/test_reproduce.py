@@ -13,7 +13,7 @@ from mwip_fmi.monitor import metrics, realized_plant
 from mwip_fmi.params import NOMINAL, SMC1Params
 from mwip_fmi import scenarios as scenarios_module
 from mwip_fmi.equilibria import x_hat_star, x_star
-from mwip_fmi.plots import T_AXIS, figure_runs, plot_equilibria, plot_runs, stills
+from mwip_fmi.plots import T_AXIS, TAU1_WINDOW, figure_runs, plot_equilibria, plot_runs, stills
 from mwip_fmi.report import fig2_cases
 from mwip_fmi.reproduce import Claim, claims, phi_bound, reproduce, run_all, summary_table
 from mwip_fmi.scenarios import Scenario, paper_scenarios
@@ -144,7 +144,7 @@ def test_figures_have_0_20_axes_and_fall_markers():
     fell = run_scenario(Scenario("f", "f", "f", "smc2", {}, {"alpha": math.radians(5.0)}, "off", t_stop=4.0),
                         "reference")
     assert fell.status == "fallen"
-    fig = figure_runs([("stays up", up), ("falls", fell)], reference=7.0)
+    fig = figure_runs([("stays up", up), ("falls", fell)], reference=7.0, tau1_window=TAU1_WINDOW)
     try:
         legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
         assert f"falls (falls at {fell.stop_time:.2f} s)" in legend and "stays up" in legend
