@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 from . import readings as rdg
 from . import study
+from .controllers import REGISTRY
 from .monitor import PEAK_RULE, SETTLE_PTP, nominal_model, realized_plant
 from .params import SPECS, SMC1Params
 from .scenarios import FIGURES, REF
@@ -174,6 +175,20 @@ def _runs(o: "Outputs") -> list[str]:
     return L
 
 
+def _baselines(o: "Outputs") -> list[str]:
+    L = ["", "## Baselines", "", "Every baseline of the controller registry, default gains "
+         "(see `mwip_fmi/controllers/`), flat ground.", "",
+         "| controller | plant body | disturbances | outcome | steady error (rad/s) | transient peak abs(th_b) (rad) |",
+         "|---|---|---|---|---|---|"]
+    rows = [r for r in o.runs.values()
+            if REGISTRY[r.scenario.controller].baseline and r.scenario.figure == r.scenario.controller]
+    for r in rows:
+        m = r.metrics
+        L.append(f"| {r.scenario.controller.upper()} | {r.scenario.label.split(', ')[-1]} | "
+                 f"{r.scenario.disturbances} | {_o(m)} | {_n(m.steady_error)} | {m.peak_th_b:.3f} |")
+    return L if rows else []
+
+
 def _slopes(o: "Outputs") -> list[str]:
     if not o.slopes:
         return []
@@ -226,7 +241,7 @@ def report_markdown(o: "Outputs") -> str:
          .format(**{k: SPECS[k].default for k in ("q_th_b", "q_dth_w", "q_dth_b", "r_tau")}),
          "- Horizon 0-20 s, x(0) = [-0.175, 0, 0], th_w(0) = 0, dth_w* = 7 rad/s.", ""]
     L += tables(o.reading)
-    L += _claims(o) + _readings(o) + _causal(o) + _surface(o) + _slopes(o) + _lqr(o) + _runs(o)
+    L += _claims(o) + _readings(o) + _causal(o) + _surface(o) + _slopes(o) + _lqr(o) + _runs(o) + _baselines(o)
     L += ["", "## Figures", ""]
     for name, path in {**o.figures, **o.gifs}.items():
         L.append(f"![{name}]({path})")

@@ -31,7 +31,7 @@ from .archive import model_description
 from .component import FmuComponent
 from .errors import CosimError, SSPError
 from .ssp import SystemDescription, read_ssv, read_system
-from .units import check_unit, fmu_units, parameter_value, var_unit
+from .units import check_unit, fmu_units, parameter_value, ssp_type, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -282,7 +282,7 @@ def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swa
         v = fmu_vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
-        if conn.type != v.type:
+        if conn.type != ssp_type(v):
             raise err(f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {fmu.name}")
         if conn.type == "Real":
             try:
@@ -325,7 +325,7 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
 def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, _Node]:
     nodes: dict[str, _Node] = {}
     for name, c in comps.items():
-        real = [v for v in c.outputs if c.vars[v].type == "Real"]
+        real = [v for v in c.outputs if c.types[v] == "Real"]
         nodes[name] = _Node(c, real, [v for v in c.outputs if v not in real], [])
     for name, node in nodes.items():
         for x in (x for x in desc.connections if x.end_element == name):
@@ -333,7 +333,8 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
-            if node.comp.var(x.end_connector).type != "Real":
+            node.comp.var(x.end_connector)
+            if node.comp.types[x.end_connector] != "Real":
                 raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
             node.sources.append((x.start_element, x.start_connector))
             node.wired_names.append(x.end_connector)
@@ -418,7 +419,7 @@ class _Plan:
         i = 0
         while i < len(names):
             j = i
-            while j < len(names) and c.var(names[j]).type == c.var(names[i]).type:
+            while j < len(names) and c.types[names[j]] == c.types[names[i]]:
                 j += 1
             out.append(c.reader_into(names[i:j], self.row, first + i))
             i = j

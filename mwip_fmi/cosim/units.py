@@ -28,6 +28,17 @@ KNOWN: dict[str, UnitDef] = {
 }
 
 
+SSP_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
+             "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
+"""SSP 1.0 (= FMI 2.0) type of each FMI 3.0 numeric type; the other names are the same."""
+
+
+def ssp_type(v: Any) -> str:
+    """The SSP 1.0 / FMI 2.0 type of an fmpy variable of an FMI 2.0 or 3.0 FMU
+    (Float64 -> Real, Int32 -> Integer, Boolean -> Boolean)."""
+    return SSP_TYPES.get(v.type, v.type)
+
+
 def fmu_units(md: Any) -> dict[str, UnitDef]:
     """The UnitDefinitions of an fmpy ModelDescription."""
     out = {}
@@ -66,23 +77,24 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
     """``p.value`` in the FMU variable ``v``'s type and unit; ``SSPError`` when it cannot be."""
     src = f"{where}: parameter {p.name!r}" + (f" ({p.file}, line {p.line})" if p.file else "")
     numeric = {"Real", "Integer"}
-    if v.type in ("Integer", "Enumeration"):
+    vtype = ssp_type(v)
+    if vtype in ("Integer", "Enumeration"):
         if p.type != "Integer":
-            raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {v.type}")
-    elif v.type == "Real":
+            raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {vtype}")
+    elif vtype == "Real":
         if p.type not in numeric:
             raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is Real")
-    elif p.type != v.type:
-        raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {v.type}")
-    expected = var_unit(v) if v.type == "Real" else None
+    elif p.type != vtype:
+        raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {vtype}")
+    expected = var_unit(v) if vtype == "Real" else None
     if p.unit in (None, "", expected) or (p.unit == "1" and expected is None):
         same = _define(expected, fmu_defs) if expected else None
         if p.unit and p.unit_def and same and p.unit_def != same:
             raise SSPError(f"{src}: the .ssv defines unit {p.unit!r} differently from the FMU "
                            f"({p.unit_def} vs {same} as base-unit exponents, factor, offset)")
-        return float(p.value) if v.type == "Real" else p.value
-    if v.type != "Real":
-        raise SSPError(f"{src} has unit {p.unit!r}, but the FMU's {v.type} variable has none")
+        return float(p.value) if vtype == "Real" else p.value
+    if vtype != "Real":
+        raise SSPError(f"{src} has unit {p.unit!r}, but the FMU's {vtype} variable has none")
     ours = p.unit_def or _define(p.unit)
     theirs = _define(expected, fmu_defs) if expected else KNOWN["1"]
     if ours is None:
