@@ -210,7 +210,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.delta_max": lambda: _monitor("max abs(Delta)", ".2f"),
     "report.reaching": lambda: _monitor("reaching", ".0f"),
     "report.causal_kept": lambda: report_match(r"With both bounds raised, (\d+ of \d+) falling cases stay up"),
-    "report.causal_beta": lambda: span([number(cell((k,), "beta", 0)) for k in runs_that_fall()], ".2f"),
+    "report.causal_beta": lambda: span([number(cell((k,), "beta")) for k in runs_that_fall()], ".2f"),
     "report.causal_beta_only": lambda: str(sum(cell((k,), "beta raised").startswith("up") for k in runs_that_fall()))
     + f" of {len(runs_that_fall())}",
     "report.best_reading": lambda: report_match(r"reproduces the most claims: `([\w.]+)`"),
@@ -220,6 +220,9 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.score_std": lambda: _score("std"),
     "report.best_missing": lambda: report_match(r"Claims it still does not reproduce: ([^\n]*)\.\n"),
     "report.lqr_fail_printed": lambda: report_match(r"reading `printed`: falls for \*\*(\d+/\d+)\*\*"),
+    "report.lqr_fail_best": lambda: report_match(r"reading `(?!printed`)[\w.]+`: falls for \*\*(\d+/\d+)\*\*"),
+    "report.up_printed": lambda: cell(("`printed`",), "stays up").split(": ", 1)[-1],
+    "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
