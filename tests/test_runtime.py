@@ -7,6 +7,7 @@ finds the Python recorded at build time by itself.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import re
 import shutil
@@ -268,3 +269,30 @@ def test_info_says_which_binary_each_fmu_carries(built):  # noqa: F811
     text = describe(ssp)
     if runtime.compiler() is not None:
         assert text.count(f"binary: mwip-fmi native runtime {runtime.runtime_id()}") == 2, text
+
+
+def test_a_python_exception_is_fmi2error_and_the_instance_lives_on(built):  # noqa: F811
+    """fmi2GetReal of a value reference the slave does not have: pythonfmu's Fmi2Slave raises
+    KeyError; the runtime returns fmi2Error with the exception in the log (pythonfmu's binary
+    returned fmi2Fatal), and the instance still answers and frees normally."""
+    from mwip_fmi.cosim.component import FmuComponent
+
+    fmus, _ = built
+    if not runtime.is_native(runtime.binary_kind(fmus["smc1"])):
+        pytest.skip("the FMUs carry pythonfmu's binary (no C compiler)")
+    comp = FmuComponent("c", fmus["smc1"])
+    try:
+        comp.initialize()
+        raw = comp.fmu._functions["fmi2GetReal"]
+        status = raw(comp.fmu.component, (ctypes.c_uint * 1)(99999), 1, (ctypes.c_double * 1)())
+        assert status == 3  # fmi2Error, not fmi2Fatal (4)
+        assert any(s == "ERROR" and "fmi2GetReal failed: KeyError: 99999" in m for s, m in comp.log), comp.log
+        assert np.isfinite(comp.getter(["tau"])()[0])
+    finally:
+        comp.free()
+
+
+def test_without_a_compiler_the_build_keeps_pythonfmus_binary(monkeypatch, tmp_path):
+    monkeypatch.setattr(runtime, "compiler", lambda: None)
+    binary = runtime.build(tmp_path)
+    assert binary.path is None and "no C compiler" in binary.note

@@ -19,12 +19,6 @@
 
 #define MAGIC 0x6d776970u /* "mwip": a pointer that is not one of our instances is refused */
 
-typedef struct State {
-    unsigned magic;
-    PyObject *obj;
-    struct State *next;
-} State;
-
 typedef struct {
     unsigned magic;
     PyrtSlave s;
@@ -37,7 +31,6 @@ typedef struct {
     int discarded; /* the last fmi2DoStep returned fmi2Discard */
     char **strings; /* what the last fmi2GetString returned (valid until the next call) */
     size_t nstrings;
-    State *states;
 } Instance;
 
 /* The host's logger is printf-like: pass '%' through as "%%" so any message is safe. */
@@ -121,18 +114,6 @@ static void free_strings(Instance *x)
     free(x->strings);
     x->strings = NULL;
     x->nstrings = 0;
-}
-
-static void free_states(Instance *x)
-{
-    State *st = x->states, *next;
-    for (; st; st = next) {
-        next = st->next;
-        py.Py_DecRef(st->obj);
-        st->magic = 0;
-        free(st);
-    }
-    x->states = NULL;
 }
 
 /* ---------------------------------------------------------------------------------- */
@@ -229,7 +210,6 @@ void fmi2FreeInstance(fmi2Component c)
     if (!x)
         return;
     g = pyrt_gil_enter();
-    free_states(x);
     drop_methods(x);
     pyrt_slave_release(&x->s);
     pyrt_gil_leave(g);
@@ -344,7 +324,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     int status;
     ENTER(c, x);
-    free_states(x);
+    pyrt_states_free(&x->s);
     status = create_slave(x) ? PYRT_ERROR : PYRT_OK;
     x->last_successful_time = x->start;
     LEAVE(x, status);
@@ -521,186 +501,56 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* ---------------------------------------------------------------------------------- */
-/* FMU state: a Python object per state, owned by the instance */
-
-static State *find_state(Instance *x, fmi2FMUstate s)
-{
-    State *st;
-    for (st = x->states; st; st = st->next)
-        if ((void *)st == s && st->magic == MAGIC)
-            return st;
-    return NULL;
-}
-
-static State *new_state(Instance *x, PyObject *obj)
-{
-    State *st = calloc(1, sizeof *st);
-    if (!st) {
-        py.Py_DecRef(obj);
-        return NULL;
-    }
-    st->magic = MAGIC;
-    st->obj = obj;
-    st->next = x->states;
-    x->states = st;
-    return st;
-}
-
-static PyObject *state_bytes(Instance *x, const char *what, State *st)
-{
-    PyObject *m = pyrt_method(&x->s, "_fmu_state_to_bytes"), *args, *r;
-    if (!m)
-        return NULL;
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    r = pyrt_call(&x->s, what, m, args);
-    py.Py_DecRef(m);
-    return r;
-}
+/* FMU state: a Python object per state, owned by the instance (pyrt_state_*) */
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    PyObject *m, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state)
-        LEAVE(x, fmi2Error);
-    m = pyrt_method(&x->s, "_get_fmu_state");
-    r = m ? pyrt_call(&x->s, "fmi2GetFMUstate", m, NULL) : NULL;
-    if (m)
-        py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi2Error);
-    st = *state ? find_state(x, *state) : NULL;
-    if (st) { /* the host passes a state to overwrite */
-        py.Py_DecRef(st->obj);
-        st->obj = r;
-    } else {
-        st = new_state(x, r);
-    }
-    *state = st;
-    LEAVE(x, st ? fmi2OK : fmi2Error);
+    status = pyrt_state_get(&x->s, "fmi2GetFMUstate", (void **)state);
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
-    PyObject *m, *args;
-    State *st;
     int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2SetFMUstate: not a state of this instance", x->s.instance_name);
-        LEAVE(x, fmi2Error);
-    }
-    m = pyrt_method(&x->s, "_set_fmu_state");
-    if (!m)
-        LEAVE(x, fmi2Error);
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    {
-        PyObject *r = pyrt_call(&x->s, "fmi2SetFMUstate", m, args);
-        status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
-        if (r)
-            py.Py_DecRef(r);
-    }
-    py.Py_DecRef(m);
+    status = pyrt_state_set(&x->s, "fmi2SetFMUstate", state);
     LEAVE(x, status);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    State **p, *st;
+    int status;
     ENTER(c, x);
-    if (!state || !*state)
-        LEAVE(x, fmi2OK);
-    for (p = &x->states; *p; p = &(*p)->next)
-        if ((void *)*p == *state) {
-            st = *p;
-            *p = st->next;
-            py.Py_DecRef(st->obj);
-            st->magic = 0;
-            free(st);
-            *state = NULL;
-            LEAVE(x, fmi2OK);
-        }
-    pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2FreeFMUstate: not a state of this instance", x->s.instance_name);
-    LEAVE(x, fmi2Error);
+    status = pyrt_state_free(&x->s, "fmi2FreeFMUstate", (void **)state);
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !size)
-        LEAVE(x, fmi2Error);
-    b = state_bytes(x, "fmi2SerializedFMUstateSize", st);
-    if (!b)
-        LEAVE(x, fmi2Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi2SerializedFMUstateSize");
-        py.Py_DecRef(b);
-        LEAVE(x, fmi2Error);
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    LEAVE(x, fmi2OK);
+    status = pyrt_state_size(&x->s, "fmi2SerializedFMUstateSize", state, size);
+    LEAVE(x, status);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
-    int status = PYRT_OK;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !bytes)
-        LEAVE(x, fmi2Error);
-    b = state_bytes(x, "fmi2SerializeFMUstate", st);
-    if (!b)
-        LEAVE(x, fmi2Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi2SerializeFMUstate");
-        status = PYRT_ERROR;
-    } else if ((size_t)n != size) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi2SerializeFMUstate: the state has %zd bytes, not %zu",
-                     x->s.instance_name, n, size);
-        status = PYRT_ERROR;
-    } else {
-        memcpy(bytes, data, size);
-    }
-    py.Py_DecRef(b);
+    status = pyrt_state_serialize(&x->s, "fmi2SerializeFMUstate", state, (char *)bytes, size);
     LEAVE(x, status);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *state)
 {
-    PyObject *m, *args, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state || (!serializedState && size))
-        LEAVE(x, fmi2Error);
-    m = pyrt_method(&x->s, "_fmu_state_from_bytes");
-    if (!m)
-        LEAVE(x, fmi2Error);
-    args = py.PyTuple_New(1);
-    py.PyTuple_SetItem(args, 0, py.PyBytes_FromStringAndSize(serializedState, (Py_ssize_t)size));
-    r = pyrt_call(&x->s, "fmi2DeSerializeFMUstate", m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi2Error);
-    st = new_state(x, r);
-    *state = st;
-    LEAVE(x, st ? fmi2OK : fmi2Error);
+    status = pyrt_state_deserialize(&x->s, "fmi2DeSerializeFMUstate", (const char *)serializedState, size,
+                                    (void **)state);
+    LEAVE(x, status);
 }
 
 /* ---------------------------------------------------------------------------------- */

@@ -21,12 +21,6 @@
 
 #define MAGIC 0x6d773366u /* "mw3f": a pointer that is not one of our instances is refused */
 
-typedef struct State {
-    unsigned magic;
-    PyObject *obj;
-    struct State *next;
-} State;
-
 typedef struct {
     unsigned magic;
     PyrtSlave s;
@@ -35,7 +29,6 @@ typedef struct {
     PyObject *m_get_float64, *m_set_float64, *m_get_int32, *m_set_int32, *m_get_boolean, *m_set_boolean,
         *m_do_step;
     fmi3Float64 start;
-    State *states;
 } Instance;
 
 static void host_log(void *ctx, int status, const char *category, const char *message)
@@ -90,18 +83,6 @@ static int create_slave(Instance *x)
     x->m_set_boolean = pyrt_method(&x->s, "set_boolean");
     x->m_do_step = pyrt_method(&x->s, "do_step");
     return x->m_do_step ? 0 : -1;
-}
-
-static void free_states(Instance *x)
-{
-    State *st = x->states, *next;
-    for (; st; st = next) {
-        next = st->next;
-        py.Py_DecRef(st->obj);
-        st->magic = 0;
-        free(st);
-    }
-    x->states = NULL;
 }
 
 /* For the generated stubs: log that `what` is not provided and answer fmi3Error. */
@@ -279,7 +260,6 @@ void fmi3FreeInstance(fmi3Instance c)
     if (!x)
         return;
     g = pyrt_gil_enter();
-    free_states(x);
     drop_methods(x);
     pyrt_slave_release(&x->s);
     pyrt_gil_leave(g);
@@ -345,7 +325,7 @@ fmi3Status fmi3Reset(fmi3Instance c)
 {
     int status;
     ENTER(c, x);
-    free_states(x);
+    pyrt_states_free(&x->s);
     status = create_slave(x) ? PYRT_ERROR : PYRT_OK;
     LEAVE(x, status);
 }
@@ -512,186 +492,54 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 }
 
 /* ---------------------------------------------------------------------------------- */
-/* FMU state: a Python object per state, owned by the instance */
-
-static State *find_state(Instance *x, fmi3FMUState s)
-{
-    State *st;
-    for (st = x->states; st; st = st->next)
-        if ((void *)st == s && st->magic == MAGIC)
-            return st;
-    return NULL;
-}
-
-static State *new_state(Instance *x, PyObject *obj)
-{
-    State *st = calloc(1, sizeof *st);
-    if (!st) {
-        py.Py_DecRef(obj);
-        return NULL;
-    }
-    st->magic = MAGIC;
-    st->obj = obj;
-    st->next = x->states;
-    x->states = st;
-    return st;
-}
-
-static PyObject *state_bytes(Instance *x, const char *what, State *st)
-{
-    PyObject *m = pyrt_method(&x->s, "_fmu_state_to_bytes"), *args, *r;
-    if (!m)
-        return NULL;
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    r = pyrt_call(&x->s, what, m, args);
-    py.Py_DecRef(m);
-    return r;
-}
+/* FMU state: a Python object per state, owned by the instance (pyrt_state_*) */
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state)
 {
-    PyObject *m, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state)
-        LEAVE(x, fmi3Error);
-    m = pyrt_method(&x->s, "_get_fmu_state");
-    r = m ? pyrt_call(&x->s, "fmi3GetFMUState", m, NULL) : NULL;
-    if (m)
-        py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi3Error);
-    st = *state ? find_state(x, *state) : NULL;
-    if (st) { /* the host passes a state to overwrite */
-        py.Py_DecRef(st->obj);
-        st->obj = r;
-    } else {
-        st = new_state(x, r);
-    }
-    *state = st;
-    LEAVE(x, st ? fmi3OK : fmi3Error);
+    status = pyrt_state_get(&x->s, "fmi3GetFMUState", (void **)state);
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
 {
-    PyObject *args, *r;
-    State *st;
     int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SetFMUState: not a state of this instance", x->s.instance_name);
-        LEAVE(x, fmi3Error);
-    }
-    args = py.PyTuple_New(1);
-    py.Py_IncRef(st->obj);
-    py.PyTuple_SetItem(args, 0, st->obj);
-    {
-        PyObject *m = pyrt_method(&x->s, "_set_fmu_state");
-        if (!m) {
-            py.Py_DecRef(args);
-            LEAVE(x, fmi3Error);
-        }
-        r = pyrt_call(&x->s, "fmi3SetFMUState", m, args);
-        py.Py_DecRef(m);
-    }
-    status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
-    if (r)
-        py.Py_DecRef(r);
+    status = pyrt_state_set(&x->s, "fmi3SetFMUState", state);
     LEAVE(x, status);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state)
 {
-    State **p, *st;
+    int status;
     ENTER(c, x);
-    if (!state || !*state)
-        LEAVE(x, fmi3OK);
-    for (p = &x->states; *p; p = &(*p)->next)
-        if ((void *)*p == *state) {
-            st = *p;
-            *p = st->next;
-            py.Py_DecRef(st->obj);
-            st->magic = 0;
-            free(st);
-            *state = NULL;
-            LEAVE(x, fmi3OK);
-        }
-    pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3FreeFMUState: not a state of this instance", x->s.instance_name);
-    LEAVE(x, fmi3Error);
+    status = pyrt_state_free(&x->s, "fmi3FreeFMUState", (void **)state);
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !size)
-        LEAVE(x, fmi3Error);
-    b = state_bytes(x, "fmi3SerializedFMUStateSize", st);
-    if (!b)
-        LEAVE(x, fmi3Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi3SerializedFMUStateSize");
-        py.Py_DecRef(b);
-        LEAVE(x, fmi3Error);
-    }
-    *size = (size_t)n;
-    py.Py_DecRef(b);
-    LEAVE(x, fmi3OK);
+    status = pyrt_state_size(&x->s, "fmi3SerializedFMUStateSize", state, size);
+    LEAVE(x, status);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte serializedState[], size_t size)
 {
-    PyObject *b;
-    char *data;
-    Py_ssize_t n = 0;
-    State *st;
-    int status = PYRT_OK;
+    int status;
     ENTER(c, x);
-    st = find_state(x, state);
-    if (!st || !serializedState)
-        LEAVE(x, fmi3Error);
-    b = state_bytes(x, "fmi3SerializeFMUState", st);
-    if (!b)
-        LEAVE(x, fmi3Error);
-    if (py.PyBytes_AsStringAndSize(b, &data, &n) != 0) {
-        pyrt_log_exception(&x->s, "fmi3SerializeFMUState");
-        status = PYRT_ERROR;
-    } else if ((size_t)n != size) {
-        pyrt_message(&x->s, PYRT_ERROR, "%s: fmi3SerializeFMUState: the state has %zd bytes, not %zu",
-                     x->s.instance_name, n, size);
-        status = PYRT_ERROR;
-    } else {
-        memcpy(serializedState, data, size);
-    }
-    py.Py_DecRef(b);
+    status = pyrt_state_serialize(&x->s, "fmi3SerializeFMUState", state, (char *)serializedState, size);
     LEAVE(x, status);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *state)
 {
-    PyObject *m, *args, *r;
-    State *st;
+    int status;
     ENTER(c, x);
-    if (!state || (!serializedState && size))
-        LEAVE(x, fmi3Error);
-    m = pyrt_method(&x->s, "_fmu_state_from_bytes");
-    if (!m)
-        LEAVE(x, fmi3Error);
-    args = py.PyTuple_New(1);
-    py.PyTuple_SetItem(args, 0, py.PyBytes_FromStringAndSize((const char *)serializedState, (Py_ssize_t)size));
-    r = pyrt_call(&x->s, "fmi3DeserializeFMUState", m, args);
-    py.Py_DecRef(m);
-    if (!r)
-        LEAVE(x, fmi3Error);
-    st = new_state(x, r);
-    *state = st;
-    LEAVE(x, st ? fmi3OK : fmi3Error);
+    status = pyrt_state_deserialize(&x->s, "fmi3DeserializeFMUState", (const char *)serializedState, size,
+                                    (void **)state);
+    LEAVE(x, status);
 }

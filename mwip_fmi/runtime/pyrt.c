@@ -845,6 +845,7 @@ int pyrt_slave_create(PyrtSlave *s, const char *base_name, const char *base_modu
 
 void pyrt_slave_release(PyrtSlave *s)
 {
+    pyrt_states_free(s);
     if (s->queue) {
         collect(s);
         py.Py_DecRef(s->queue);
@@ -866,6 +867,190 @@ void pyrt_slave_free_memory(PyrtSlave *s)
     free(s->fmu);
     s->categories = NULL;
     s->resources = s->instance_name = s->fmu = NULL;
+}
+
+/* ---------------------------------------------------------------------------------- */
+/* FMU states */
+
+#define STATE_MAGIC 0x73746174u /* "stat" */
+
+static PyrtState *find_state(PyrtSlave *s, void *p)
+{
+    PyrtState *st;
+    for (st = s->states; st; st = st->next)
+        if ((void *)st == p && st->magic == STATE_MAGIC)
+            return st;
+    return NULL;
+}
+
+static PyrtState *new_state(PyrtSlave *s, PyObject *obj)
+{
+    PyrtState *st = calloc(1, sizeof *st);
+    if (!st) {
+        py.Py_DecRef(obj);
+        return NULL;
+    }
+    st->magic = STATE_MAGIC;
+    st->obj = obj;
+    st->next = s->states;
+    s->states = st;
+    return st;
+}
+
+static void drop_state(PyrtState *st)
+{
+    py.Py_DecRef(st->obj);
+    st->magic = 0;
+    free(st);
+}
+
+void pyrt_states_free(PyrtSlave *s)
+{
+    PyrtState *st = s->states, *next;
+    for (; st; st = next) {
+        next = st->next;
+        drop_state(st);
+    }
+    s->states = NULL;
+}
+
+/* slave.<name>(arg) (arg: a new reference, stolen; NULL for none); a new reference or NULL */
+static PyObject *call_method(PyrtSlave *s, const char *what, const char *name, PyObject *arg)
+{
+    PyObject *m = pyrt_method(s, name), *args = NULL, *r;
+    if (!m) {
+        if (arg)
+            py.Py_DecRef(arg);
+        return NULL;
+    }
+    if (arg) {
+        args = py.PyTuple_New(1);
+        py.PyTuple_SetItem(args, 0, arg);
+    }
+    r = pyrt_call(s, what, m, args);
+    py.Py_DecRef(m);
+    return r;
+}
+
+static PyrtState *our_state(PyrtSlave *s, const char *what, void *state)
+{
+    PyrtState *st = find_state(s, state);
+    if (!st)
+        pyrt_message(s, PYRT_ERROR, "%s: %s: not a state of this instance", s->instance_name, what);
+    return st;
+}
+
+int pyrt_state_get(PyrtSlave *s, const char *what, void **state)
+{
+    PyObject *r;
+    PyrtState *st;
+    if (!state)
+        return PYRT_ERROR;
+    r = call_method(s, what, "_get_fmu_state", NULL);
+    if (!r)
+        return PYRT_ERROR;
+    st = *state ? find_state(s, *state) : NULL;
+    if (st) { /* the host passes a state to overwrite */
+        py.Py_DecRef(st->obj);
+        st->obj = r;
+    } else {
+        st = new_state(s, r);
+    }
+    *state = st;
+    return st ? PYRT_OK : PYRT_ERROR;
+}
+
+int pyrt_state_set(PyrtSlave *s, const char *what, void *state)
+{
+    PyrtState *st = our_state(s, what, state);
+    PyObject *r;
+    int status;
+    if (!st)
+        return PYRT_ERROR;
+    py.Py_IncRef(st->obj);
+    r = call_method(s, what, "_set_fmu_state", st->obj);
+    status = r ? pyrt_status_of(r, PYRT_OK) : PYRT_ERROR;
+    if (r)
+        py.Py_DecRef(r);
+    return status;
+}
+
+int pyrt_state_free(PyrtSlave *s, const char *what, void **state)
+{
+    PyrtState **p;
+    if (!state || !*state)
+        return PYRT_OK;
+    for (p = &s->states; *p; p = &(*p)->next)
+        if ((void *)*p == *state) {
+            PyrtState *st = *p;
+            *p = st->next;
+            drop_state(st);
+            *state = NULL;
+            return PYRT_OK;
+        }
+    pyrt_message(s, PYRT_ERROR, "%s: %s: not a state of this instance", s->instance_name, what);
+    return PYRT_ERROR;
+}
+
+/* The serialized state: bytes from the slave class's _fmu_state_to_bytes (a new reference). */
+static PyObject *state_bytes(PyrtSlave *s, const char *what, void *state, char **data, Py_ssize_t *n)
+{
+    PyrtState *st = our_state(s, what, state);
+    PyObject *b;
+    if (!st)
+        return NULL;
+    py.Py_IncRef(st->obj);
+    b = call_method(s, what, "_fmu_state_to_bytes", st->obj);
+    if (b && py.PyBytes_AsStringAndSize(b, data, n) != 0) {
+        pyrt_log_exception(s, what);
+        py.Py_DecRef(b);
+        return NULL;
+    }
+    return b;
+}
+
+int pyrt_state_size(PyrtSlave *s, const char *what, void *state, size_t *size)
+{
+    char *data;
+    Py_ssize_t n = 0;
+    PyObject *b = size ? state_bytes(s, what, state, &data, &n) : NULL;
+    if (!b)
+        return PYRT_ERROR;
+    *size = (size_t)n;
+    py.Py_DecRef(b);
+    return PYRT_OK;
+}
+
+int pyrt_state_serialize(PyrtSlave *s, const char *what, void *state, char *bytes, size_t size)
+{
+    char *data;
+    Py_ssize_t n = 0;
+    PyObject *b = bytes ? state_bytes(s, what, state, &data, &n) : NULL;
+    int status = PYRT_OK;
+    if (!b)
+        return PYRT_ERROR;
+    if ((size_t)n != size) {
+        pyrt_message(s, PYRT_ERROR, "%s: %s: the state has %zd bytes, not %zu", s->instance_name, what, n, size);
+        status = PYRT_ERROR;
+    } else {
+        memcpy(bytes, data, size);
+    }
+    py.Py_DecRef(b);
+    return status;
+}
+
+int pyrt_state_deserialize(PyrtSlave *s, const char *what, const char *bytes, size_t size, void **state)
+{
+    PyObject *r;
+    PyrtState *st;
+    if (!state || (!bytes && size))
+        return PYRT_ERROR;
+    r = call_method(s, what, "_fmu_state_from_bytes", py.PyBytes_FromStringAndSize(bytes, (Py_ssize_t)size));
+    if (!r)
+        return PYRT_ERROR;
+    st = new_state(s, r);
+    *state = st;
+    return st ? PYRT_OK : PYRT_ERROR;
 }
 
 /* The marker `mwip-fmi info` and the doctor look for in a binary. */

@@ -83,7 +83,15 @@ typedef struct PyrtMsg {
     struct PyrtMsg *next;
 } PyrtMsg;
 
-/* One slave object and its log. */
+/* An FMU state (fmi2FMUstate / fmi3FMUState): the Python object the slave's _get_fmu_state
+ * returned, owned by the slave's list so that a pointer that is not one is refused. */
+typedef struct PyrtState {
+    unsigned magic;
+    PyObject *obj;
+    struct PyrtState *next;
+} PyrtState;
+
+/* One slave object, its log and its FMU states. */
 typedef struct {
     PyObject *slave; /* the Fmi2Slave (or Fmi3Slave) instance */
     PyObject *queue; /* its log queue (a list of LogMsg) */
@@ -95,6 +103,7 @@ typedef struct {
     char **categories; /* with debug: only these categories (NULL: all) */
     size_t ncategories;
     PyrtMsg *pending, **pending_tail;
+    PyrtState *states;
 } PyrtSlave;
 
 /* Make Python usable in this process; 0, or -1 with the reasons in err. */
@@ -129,5 +138,16 @@ void pyrt_emit(PyrtSlave *s);
 /* The status a Python method returned: None -> OK, an int 0..4 -> itself, a bool ->
  * OK / if_false, anything else -> OK if true else if_false. */
 int pyrt_status_of(PyObject *result, int if_false);
+
+/* FMU states (GIL held; `what` names the FMI function in messages); each returns a PYRT_
+ * status.  get: a new state, or *state overwritten when it is one of ours; free: *state
+ * set to NULL; deserialize: a new state from bytes.  Freed with the slave otherwise. */
+int pyrt_state_get(PyrtSlave *s, const char *what, void **state);
+int pyrt_state_set(PyrtSlave *s, const char *what, void *state);
+int pyrt_state_free(PyrtSlave *s, const char *what, void **state);
+int pyrt_state_size(PyrtSlave *s, const char *what, void *state, size_t *size);
+int pyrt_state_serialize(PyrtSlave *s, const char *what, void *state, char *bytes, size_t size);
+int pyrt_state_deserialize(PyrtSlave *s, const char *what, const char *bytes, size_t size, void **state);
+void pyrt_states_free(PyrtSlave *s);
 
 #endif
