@@ -24,10 +24,12 @@ class MwipSlave3(Delegate, Fmi3Slave):
         self._glue = load_core(self.resources, "glue3")
         self._model = self._glue.bind(self, self.kind)
         self._start_time = 0.0  # pythonfmu3 0.3.4's library does not pass it on: see glue3.do_step
+        self.start_known = False
 
     def setup_experiment(self, start_time):
         """Called by the native runtime's fmi3EnterInitializationMode with its startTime."""
         self._start_time = start_time
+        self.start_known = True
 
     # pythonfmu3 0.3.4's library ignores a returned status; the message is logged either way
     def set_float64(self, vrs, values):

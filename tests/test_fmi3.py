@@ -373,6 +373,33 @@ def test_fmi3_hostile_calls_as_for_fmi2():
     assert not ok and "terminated" in msg
     assert all(s != "FATAL" for s, _ in c.log)
     c.free()
+    c = _plant3(noise_on=True)  # a first step at NaN leaves the noise clock alone
+    assert not c.do_step(math.nan, 1e-3)[0] and c.do_step(0.0, 1e-3)[0]
+    c.free()
+
+
+def test_glue3_rebases_on_the_first_step_without_a_start_time():
+    """The path for pythonfmu3's library (no start time reaches Python): initialised at 0 and
+    stepped from t = 1 s, the plant equals one initialised at 1 s (noise and pulse clocks)."""
+    from mwip_fmi.fmu import glue3
+    from mwip_fmi.fmu.models import make_model
+
+    class Slave:
+        instance_name, start_known = "p", False
+
+        def log(self, msg, status):
+            raise AssertionError(msg)
+
+    rebased, reference = make_model("plant"), make_model("plant")
+    a, b = Slave(), Slave()
+    b.start_known = True
+    glue3.initialize(a, rebased, 0.0)
+    glue3.initialize(b, reference, 1.0)
+    assert a.rebase_on_first_step and not b.rebase_on_first_step
+    for k in range(50):
+        t = 1.0 + k * 1e-3
+        assert glue3.do_step(a, rebased, t, 1e-3) and glue3.do_step(b, reference, t, 1e-3)
+        assert rebased.values == reference.values
 
 
 def test_fmi3_foreign_or_corrupt_states_and_ignored_sets():

@@ -43,8 +43,9 @@ def bind(slave: Any, kind: str) -> Model:
 
 
 def initialize(slave: Any, model: Model, start_time: float) -> glue.Fmi2Status | None:
-    """exitInitializationMode (see :func:`do_step` for the start time)."""
-    slave.rebase_on_first_step = True
+    """exitInitializationMode; without a start time from the host's runtime (``start_known``
+    false: pythonfmu3's library) the first step re-bases the model (see :func:`do_step`)."""
+    slave.rebase_on_first_step = not getattr(slave, "start_known", False)
     return glue.initialize(slave, model, start_time)
 
 
@@ -59,14 +60,15 @@ def set_state(slave: Any, model: Model, state: Any) -> glue.Fmi2Status | None:
 def do_step(slave: Any, model: Model, t: float, h: float) -> bool:
     """doStep; the first step after initialization re-bases the model on its start time.
 
-    pythonfmu3 0.3.4 does not pass fmi3EnterInitializationMode's startTime to Python, so
-    the model was initialised at t = 0.  No output depends on the start time until the
-    first step (noise sample indices count from it), so re-initialising at the first
-    communication point gives exactly what an FMU told the start time would give.
+    pythonfmu3 0.3.4's library does not pass fmi3EnterInitializationMode's startTime to
+    Python (the native runtime does), so the model was initialised at t = 0.  No output
+    depends on the start time until the first step (noise sample indices count from it), so
+    re-initialising at the first communication point gives exactly what an FMU told the
+    start time would give.  A non-finite point is left to the step to refuse.
     """
     if getattr(slave, "rebase_on_first_step", False):
         slave.rebase_on_first_step = False
-        if t != model.time and not model.invalid:
+        if math.isfinite(t) and t != model.time and not model.invalid:
             glue.initialize(slave, model, t)
     return glue.do_step(slave, model, t, h)
 
