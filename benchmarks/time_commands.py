@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import resource
+import signal
 import subprocess
 import sys
 import tempfile
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 KEEP = 10
 COMMANDS = {
     "build": ["{python}", "build_fmu.py"],
+    "build_force": ["{python}", "build_fmu.py", "--force"],
     "reproduce": ["mwip-fmi", "reproduce", "--out", "{tmp}/reproduce"],
     "tests": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider"],
     "test_modelica": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_modelica.py"],
@@ -46,10 +48,12 @@ def time_command(name: str, tmp: str) -> dict:
     cpu0, t0 = _cpu_children(), time.perf_counter()
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""),
                MPLBACKEND="Agg")
-    p = subprocess.run(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # SIGINT as in a terminal: a background shell starts jobs with it ignored, which the Ctrl-C tests notice
+    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
     return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where,
-            "load_avg_end": list(os.getloadavg()), "stderr_tail": p.stderr[-500:] if p.returncode else ""}
+            "load_avg_end": list(os.getloadavg()), "output_tail": (p.stdout + p.stderr)[-1500:] if p.returncode else ""}
 
 
 def main() -> int:

@@ -1,4 +1,5 @@
 """The FMI 3.0 FMUs: standards-clean, the FMI 2.0 interface, the same numbers, mixed systems."""
+import ctypes
 import math
 import os
 import shutil
@@ -312,3 +313,132 @@ def test_c_host_loads_runs_twice_frees_and_unloads_the_fmi3_fmus(host3, tmp_path
     for csv_name, name in (("plantth_b", "plant.th_b"), ("plantdth_w", "plant.dth_w"),
                            ("controllertau", "controller.tau")):
         np.testing.assert_array_equal(theirs[csv_name], ours[name], err_msg=name)  # %.17g: exact
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None,
+                    reason="valgrind is not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+def test_valgrind_fmi3_run_free_unload_reload(host3, tmp_path):
+    """memcheck over the FMI 3.0 layer: load, instantiate, run, free, dlclose, twice (10 ms:
+    Python under valgrind is slow); no bad access in the FMUs' or the host's frames."""
+    from test_chost import _valgrind_errors
+
+    folders = {}
+    for kind in ("plant", "smc2"):
+        folders[kind] = tmp_path / kind
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            z.extractall(folders[kind])
+    env = {**_host_env(fmu3("plant")), "PYTHONMALLOC": "malloc"}
+    cmd = ["valgrind", "--error-exitcode=99", "--leak-check=no", "--num-callers=12", str(host3), "--stop", "0.01",
+           "--repeat", "2", "--out", str(tmp_path / "v.csv"), str(folders["plant"]), str(folders["smc2"])]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert "ERROR SUMMARY" in r.stderr, r.stderr[-3000:]
+    bad = _valgrind_errors(r.stderr, (str(folders["plant"]), str(folders["smc2"]), str(host3), "mwip_host3.c"))
+    assert not bad, "\n\n".join(bad)
+    assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise
+    assert "Process terminating" not in r.stderr and "differs from run 1" not in r.stderr
+
+
+def _plant3(**sets) -> FmuComponent:
+    c = FmuComponent("p", fmu3("plant"))
+    for k, v in {"noise_on": False, **sets}.items():
+        c.set(k, v)
+    c.initialize()
+    return c
+
+
+def _native3() -> bool:
+    from mwip_fmi import runtime
+
+    return runtime.is_native(runtime.binary_kind(fmu3("plant")))
+
+
+def test_fmi3_hostile_calls_as_for_fmi2():
+    """The FMI 2.0 FMUs' hostile-call cases (tests/test_fmu_bad_input.py) on the FMI 3.0 plant:
+    a huge input is a fall, NaN and backward communication points and steps after terminate are
+    refused, the instance goes on; never fmi3Fatal."""
+    c = _plant3()
+    c.setter(["tau"])([1e300])
+    ok, msg = c.do_step(0.0, 1e-3)
+    assert not ok and "the body fell" in msg and "internal error" not in msg, msg
+    assert c.getter(["fallen"])() == [1.0]
+    c.free()
+    c = _plant3()
+    ok, msg = c.do_step(math.nan, 1e-3)
+    assert not ok and "communication point nan is not finite" in msg
+    assert c.do_step(0.0, 1e-3)[0] and c.do_step(1e-3, 1e-3)[0]
+    ok, msg = c.do_step(0.0, 1e-3)
+    assert not ok and "goes back in time" in msg
+    c.fmu.terminate()
+    ok, msg = c.do_step(2e-3, 1e-3)
+    assert not ok and "terminated" in msg
+    assert all(s != "FATAL" for s, _ in c.log)
+    c.free()
+    c = _plant3(noise_on=True)  # a first step at NaN leaves the noise clock alone
+    assert not c.do_step(math.nan, 1e-3)[0] and c.do_step(0.0, 1e-3)[0]
+    c.free()
+
+
+def test_glue3_rebases_on_the_first_step_without_a_start_time():
+    """The path for pythonfmu3's library (no start time reaches Python): initialised at 0 and
+    stepped from t = 1 s, the plant equals one initialised at 1 s (noise and pulse clocks)."""
+    from mwip_fmi.fmu import glue3
+    from mwip_fmi.fmu.models import make_model
+
+    class Slave:
+        instance_name, start_known = "p", False
+
+        def log(self, msg, status):
+            raise AssertionError(msg)
+
+    rebased, reference = make_model("plant"), make_model("plant")
+    a, b = Slave(), Slave()
+    b.start_known = True
+    glue3.initialize(a, rebased, 0.0)
+    glue3.initialize(b, reference, 1.0)
+    assert a.rebase_on_first_step and not b.rebase_on_first_step
+    for k in range(50):
+        t = 1.0 + k * 1e-3
+        assert glue3.do_step(a, rebased, t, 1e-3) and glue3.do_step(b, reference, t, 1e-3)
+        assert rebased.values == reference.values
+
+
+def test_fmi3_foreign_or_corrupt_states_and_ignored_sets():
+    """A corrupt serialized state is refused (fmi3Error) and one of another FMU type ignored
+    (fmi3Warning), the instance keeping its own state; an ignored set is fmi3Warning (the native
+    runtime passes the slave's status on; pythonfmu3's library returns fmi3OK whatever)."""
+    ctrl = FmuComponent("c", fmu3("smc1"))
+    ctrl.initialize()
+    foreign = ctrl.serialize(ctrl.get_state())
+    ctrl.free()
+    c = _plant3()
+    assert c.do_step(0.0, 1e-3)[0]
+    before = c.getter(["th_b", "dth_w"])()
+    set_state = c.fmi("fmi3SetFMUState")
+    status = set_state(c.fmu.component, c.deserialize(b"[" * 1000))
+    assert "ignored a state it cannot use" in c.log[-1][1] and status == (3 if _native3() else 0)
+    status = set_state(c.fmu.component, c.deserialize(foreign))
+    assert "it is a state of a 'smc1' FMU, not of this 'plant' one" in c.log[-1][1]
+    assert status == (1 if _native3() else 0)
+    assert c.getter(["th_b", "dth_w"])() == before and c.do_step(1e-3, 1e-3)[0]
+    vr = (ctypes.c_uint * 1)(c.vars["m_b"].valueReference)
+    status = c.fmi("fmi3SetFloat64")(c.fmu.component, vr, 1, (ctypes.c_double * 1)(100.0), 1)
+    assert "parameter m_b is fixed after initialization" in c.log[-1][1] and status == (1 if _native3() else 0)
+    c.free()
+
+
+def test_fmi3_instantiate_checks_the_instantiation_token():
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+
+    if not _native3():
+        pytest.skip("the FMU carries pythonfmu3's binary (no C compiler at build time), which ignores the token")
+    md = read_model_description(str(fmu3("plant")), validate=False)
+    messages = []
+    f = FMU3Slave(guid="wrong-token", unzipDirectory=extract(str(fmu3("plant"))),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
+    with pytest.raises(Exception, match="instantiate"):
+        f.instantiate(logMessage=lambda env, status, category, message: messages.append(message.decode()))
+    assert any(f"instantiation token wrong-token does not match MwipPlant's {md.guid}" in m for m in messages), messages
+    f.guid = md.guid  # the right one still works
+    f.instantiate()
+    f.freeInstance()
