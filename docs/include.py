@@ -7,7 +7,13 @@ NAME is one of ``VALUES`` below, computed from a generated file:
 * ``benchmarks/results/bench_cosim.json``: ``python benchmarks/bench_cosim.py --json ...``;
 * ``benchmarks/results/commands.json``: ``python benchmarks/time_commands.py`` (wall and CPU
   time of the long commands, each record with its machine and load);
+<<<<<<< HEAD
 * ``report/REPORT.md``: ``mwip-fmi reproduce --readings --out report``;
+=======
+* ``report/REPORT.md``: ``mwip-fmi reproduce --out report``;
+* ``docs/results/modelica_differences.csv``: ``mwip-fmi compare-modelica --out DIR``, then copy
+  the CSV here;
+>>>>>>> main
 * a bound a test asserts: a top-level constant of a test module (read, not imported).
 
 ``python docs/include.py`` rewrites every marked value in the docs; ``--check`` (run by
@@ -26,7 +32,8 @@ from typing import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ("README.md", "docs/IMPORT_GUIDE.md", "docs/modelica.md", "docs/MODEL.md", "modelica/README.md")
-MARK = re.compile(r"<!-- value (?P<name>[\w.-]+) -->(?P<text>.*?)<!-- /value -->", re.S)
+MARK = re.compile(r"<!-- value (?P<name>[a-z0-9_]+\.[\w.-]+) -->(?P<text>.*?)<!-- /value -->", re.S)
+"""A marked value; NAME is ``group.name`` in lower case, so that `<!-- value NAME -->` in prose is no mark."""
 
 
 class IncludeError(Exception):
@@ -125,8 +132,28 @@ def conditions(m: dict) -> str:
     return f"{m['cores']} cores ({m['cpu']}), load average {load[0]:.1f} at the start, {m['date'][:10]}"
 
 
-def _bench(name: str, key: str) -> float:
-    return _json("benchmarks/results/bench_cosim.json")["results"][name][key]
+def _bench_records() -> list[dict]:
+    records = _json("benchmarks/results/bench_cosim.json").get("records", [])
+    if not records:
+        raise IncludeError("benchmarks/results/bench_cosim.json has no records")
+    return records
+
+
+def _bench(name: str, key: str, fmt: str, unit: str = " s") -> str:
+    """The range of ``key`` of result ``name`` over the recorded benchmark runs."""
+    return span([r["results"][name][key] for r in _bench_records()], fmt) + unit
+
+
+def _bench_verdict(name: str) -> str:
+    hits = [r["results"][name]["ok"] for r in _bench_records()]
+    return "met" if all(hits) else "MISSED" if not any(hits) else f"met in {sum(hits)} of {len(hits)} runs"
+
+
+def _bench_conditions() -> str:
+    recs = _bench_records()
+    m = recs[-1]["machine"]
+    return (f"{len(recs)} run{'s' if len(recs) > 1 else ''} on {m['cores']} cores ({m['cpu']}), load average "
+            f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
 
 
 def _sweep_rate(engine: str, workers: int) -> float:
@@ -147,13 +174,113 @@ def _minutes_or_seconds(seconds: list[float]) -> str:
     return span(seconds, ".0f") + " s"
 
 
-def _cmd_time(name: str) -> str:
+def _conditions_of(name: str) -> str:
     recs = _cmd(name)
-    loads = [r["machine"]["load_avg"][0] for r in recs]
+    return (f"{len(recs)} run{'s' if len(recs) > 1 else ''}, {recs[-1]['machine']['cores']} cores, load average "
+            f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
+
+
+def _cmd_time(name: str) -> str:
+    if not any(r["exit"] == 0 for r in _json("benchmarks/results/commands.json").get(name, [])):
+        return f"not measured yet (`python benchmarks/time_commands.py --only {name}`)"
+    recs = _cmd(name)
     return (f"{_minutes_or_seconds([r['wall_s'] for r in recs])} wall, "
-            f"{_minutes_or_seconds([r['cpu_s'] for r in recs])} CPU "
-            f"({len(recs)} run{'s' if len(recs) > 1 else ''}, {recs[-1]['machine']['cores']} cores, "
-            f"load average {span(loads, '.1f')} at the start)")
+            f"{_minutes_or_seconds([r['cpu_s'] for r in recs])} CPU ({_conditions_of(name)})")
+
+
+def _spec_table(names: list[str], with_nominal: bool = False) -> str:
+    """A Markdown table of parameter specs (mwip_fmi.params.SPECS, the one source)."""
+    from mwip_fmi.params import ACTUAL, NOMINAL, SPECS
+
+    def show(v) -> str:
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    def esc(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    head = ["name", "unit", *(["actual", "nominal (controllers)"] if with_nominal else ["default"]), "allowed", "meaning"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for n in names:
+        s = SPECS[n]
+        values = [show(getattr(ACTUAL, n)), show(getattr(NOMINAL, n))] if with_nominal else [show(s.default)]
+        lines.append("| " + " | ".join([f"`{n}`", s.unit, *values, s.range_text(), esc(s.description)]) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _fields(cls_name: str, exclude: tuple[str, ...] = ()) -> list[str]:
+    import mwip_fmi.params as P
+
+    return [n for n in getattr(P, cls_name).names() if n not in exclude]
+
+
+@cache
+def _modelica_rows() -> list[dict[str, str]]:
+    import csv
+
+    path = ROOT / "docs" / "results" / "modelica_differences.csv"
+    if not path.exists():
+        raise IncludeError("docs/results/modelica_differences.csv does not exist (mwip-fmi compare-modelica writes it)")
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+STATES = ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b")
+
+
+def _modelica(comparison: str, signal: str | None = None, h: float | None = None,
+              rtol: float | None = None, key: str = "max_abs_diff") -> list[float]:
+    rows = [r for r in _modelica_rows() if r["comparison"] == comparison and (signal is None or r["signal"] == signal)
+            and (h is None or float(r["h_s"]) == h) and (rtol is None or float(r["rtol"]) == rtol) and r[key]]
+    if not rows:
+        raise IncludeError(f"modelica_differences.csv has no {key} for {comparison} {signal} h={h} rtol={rtol}")
+    return [float(r[key]) for r in rows]
+
+
+def _e(x: float) -> str:
+    """3 significant digits: 1.17e-3, 0.0252, 12.7."""
+    if 0.01 <= abs(x) < 1000:
+        return f"{x:.3g}"
+    mantissa, exponent = f"{x:.2e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _open_loop_table() -> str:
+    signals = ["plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "plant.distance"]
+    units = {r["signal"]: r["unit"] for r in _modelica_rows()}
+    lines = ["| rtol = atol | " + " | ".join(f"{s.split('.')[1]} ({units[s]})" for s in signals) + " |",
+             "|---|" + "---|" * len(signals)]
+    for rtol in sorted({float(r["rtol"]) for r in _modelica_rows() if r["comparison"] == "open_loop"}, reverse=True):
+        lines.append(f"| {sci(rtol)} | " + " | ".join(_e(_modelica("open_loop", s, rtol=rtol)[0]) for s in signals) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _closed_loop_table() -> str:
+    from mwip_fmi.modelica import SCENARIOS
+
+    signals = ["plant.th_b", "plant.dth_w", "plant.dth_b", "plant.th_w", "controller.tau"]
+    units = {r["signal"]: r["unit"] for r in _modelica_rows()}
+    lines = ["| scenario | window (s) | h (ms) | " + " | ".join(f"{s.split('.')[1]} ({units[s]})" for s in signals) + " |",
+             "|---|---|---|" + "---|" * len(signals)]
+    for key, sc in SCENARIOS.items():
+        rows = [r for r in _modelica_rows() if r["comparison"] == key]
+        if not rows:
+            continue
+        for i, h in enumerate(sorted({float(r["h_s"]) for r in rows}, reverse=True)):
+            first = f"| {sc.title} | {float(rows[0]['window_s']):g} |" if i == 0 else "| | |"
+            lines.append(f"{first} {h * 1e3:g} | " + " | ".join(_e(_modelica(key, s, h=h)[0]) for s in signals) + " |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _ratios(signals: tuple[str, ...]) -> str:
+    closed = {r["comparison"] for r in _modelica_rows()} - {"open_loop"}
+    return span([x for c in closed for s in signals for x in _modelica(c, s, key="ratio_to_h_over_2")], ".2f")
+
+
+def _slave_lines() -> str:
+    """Lines of the slave scripts the build generates (mwip_fmi.build.slave_script)."""
+    from mwip_fmi.build import slave_script, slaves
+
+    return span([len(slave_script(kind).splitlines()) for kind in slaves()], "d")
 
 
 def _monitor(column: str, fmt: str, k: int = 0) -> str:
@@ -174,21 +301,21 @@ def _score(reading: str) -> str:
 
 VALUES: dict[str, Callable[[], str]] = {
     # benchmarks/bench_cosim.py --json
-    "bench.machine": lambda: conditions(_json("benchmarks/results/bench_cosim.json")["machine"]),
-    "bench.repeat": lambda: str(_json("benchmarks/results/bench_cosim.json")["repeat"]),
-    "bench.fmu_best": lambda: f"{_bench('fmu_cosim_20s', 'best_s'):.2f} s",
-    "bench.fmu_median": lambda: f"{_bench('fmu_cosim_20s', 'median_s'):.2f} s",
-    "bench.fmu_target": lambda: f"{_bench('fmu_cosim_20s', 'target_s'):g} s",
-    "bench.fmu_verdict": lambda: "met" if _bench("fmu_cosim_20s", "ok") else "MISSED",
-    "bench.fmu_steps": lambda: f"{20000 / _bench('fmu_cosim_20s', 'best_s'):,.0f}",
-    "bench.ref_best": lambda: f"{_bench('reference_20s', 'best_s'):.2f} s",
-    "bench.ref_target": lambda: f"{_bench('reference_20s', 'target_s'):g} s",
-    "bench.ref_verdict": lambda: "met" if _bench("reference_20s", "ok") else "MISSED",
-    "bench.rss": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_growth_mb']:.1f} MB",
-    "bench.rss_target": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_target_mb']:g} MB",
+    "bench.machine": _bench_conditions,
+    "bench.repeat": lambda: span([r["repeat"] for r in _bench_records()], "d"),
+    "bench.fmu_best": lambda: _bench("fmu_cosim_20s", "best_s", ".2f"),
+    "bench.fmu_median": lambda: _bench("fmu_cosim_20s", "median_s", ".2f"),
+    "bench.fmu_target": lambda: f"{_bench_records()[-1]['results']['fmu_cosim_20s']['target_s']:g} s",
+    "bench.fmu_verdict": lambda: _bench_verdict("fmu_cosim_20s"),
+    "bench.fmu_steps": lambda: span([20000 / r["results"]["fmu_cosim_20s"]["best_s"] for r in _bench_records()], ",.0f"),
+    "bench.ref_best": lambda: _bench("reference_20s", "best_s", ".2f"),
+    "bench.ref_target": lambda: f"{_bench_records()[-1]['results']['reference_20s']['target_s']:g} s",
+    "bench.ref_verdict": lambda: _bench_verdict("reference_20s"),
+    "bench.rss": lambda: span([r["rss_growth_mb"] for r in _bench_records()], ".1f") + " MB",
+    "bench.rss_target": lambda: f"{_bench_records()[-1]['rss_target_mb']:g} MB",
     # benchmarks/time_commands.py
     "time.reproduce": lambda: _cmd_time("reproduce"),
-    "time.build": lambda: _cmd_time("build"),
+    "time.build_force": lambda: _cmd_time("build_force"),
     "time.tests": lambda: _cmd_time("tests"),
     "time.test_modelica": lambda: _cmd_time("test_modelica"),
     "time.test_docs": lambda: _cmd_time("test_docs"),
@@ -214,6 +341,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.f_exceeded": lambda: _monitor("share with", ".0f"),
     "report.delta_max": lambda: _monitor("max abs(Delta)", ".2f"),
     "report.reaching": lambda: _monitor("reaching", ".0f"),
+<<<<<<< HEAD
     "report.causal_kept": lambda: report_match(r"With both bounds raised, (\d+ of \d+) falling cases stay up"),
     "report.causal_beta": lambda: span([number(cell((k,), "beta")) for k in runs_that_fall()], ".2f"),
     "report.causal_beta_only": lambda: str(sum(cell((k,), "beta raised").startswith("up") for k in runs_that_fall()))
@@ -229,6 +357,29 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_printed": lambda: cell(("`printed`",), "stays up").split(": ", 1)[-1],
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
+=======
+    "report.smc2_flat_redrawn": lambda: _readings("SMC2", "+0", "noise redrawn"),
+    "report.smc2_flat_bias": lambda: _readings("SMC2", "+0", "noise drawn once"),
+    "report.smc1_up5_redrawn": lambda: _readings("SMC1 lam1 = 5", "+5", "noise redrawn"),
+    "report.smc1_up5_bias": lambda: _readings("SMC1 lam1 = 5", "+5", "noise drawn once"),
+    # parameter tables of docs/MODEL.md, from mwip_fmi.params.SPECS
+    "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),
+    "table.disturbances": lambda: _spec_table(_fields("DisturbanceParams")),
+    "table.initial": lambda: _spec_table(_fields("InitialState") + ["substeps"]),
+    "table.controllers": lambda: _spec_table(_fields("SMC1Params") + [n for n in _fields("SMC2Params")
+                                             if n not in _fields("SMC1Params")] + _fields("LQRParams")),
+    # docs/results/modelica_differences.csv (mwip-fmi compare-modelica)
+    "modelica.open_1e-8": lambda: _e(max(_modelica("open_loop", rtol=1e-8))),
+    "modelica.open_1e-12": lambda: _e(max(_modelica("open_loop", rtol=1e-12))),
+    "modelica.smc1_th_b": lambda: _e(_modelica("smc1_lam1_5_flat", "plant.th_b", h=1e-3)[0]),
+    "modelica.smc2_th_b": lambda: _e(_modelica("smc2_flat", "plant.th_b", h=1e-3)[0]),
+    "modelica.ratio_states": lambda: _ratios(STATES),
+    "modelica.ratio_tau": lambda: _ratios(("controller.tau",)),
+    "modelica.open_table": _open_loop_table,
+    "modelica.closed_table": _closed_loop_table,
+    # the sources themselves
+    "src.slave_lines": lambda: _slave_lines(),
+>>>>>>> main
     # benchmarks/bench_sweep.py and benchmarks/numba_vs_numpy.py (issue 15)
     "sweep.machine": lambda: conditions(_json("benchmarks/results/bench_sweep.json")["machine"]),
     **{f"sweep.rate.{e}.{w}": (lambda e=e, w=w: f"{_sweep_rate(e, w):,.0f}")
@@ -272,7 +423,9 @@ def include(text: str, label: str = "") -> tuple[str, list[str]]:
         except (IncludeError, KeyError, StopIteration) as e:
             raise IncludeError(f"{label}: value {name}: {e}") from e
         if new != m.group("text"):
-            changed.append(f"{label}: {name}: {m.group('text')!r} -> {new!r}")
+            old = m.group("text")
+            changed.append(f"{label}: {name}: " + (f"{old!r} -> {new!r}" if len(old) + len(new) < 160
+                                                    else "differs from its source"))
         return f"<!-- value {name} -->{new}<!-- /value -->"
 
     return MARK.sub(repl, text), changed

@@ -99,7 +99,7 @@ def _write_run(result: SimResult, out: str | Path, name: str, plot: bool,
         from .plots import plot_runs
 
         with atomic_file(out / f"{name}.png") as tmp:
-            plot_runs([(name, result)], tmp, title=f"{result.settings.get('system', name)}: {result.summary()}"[:120],
+            plot_runs([(name, result)], tmp, title=f"{result.settings.get('system', name)}: {result.summary()}",
                       reference=reference)
         paths["png"] = out / f"{name}.png"
     return paths

@@ -68,6 +68,21 @@ def tau1_span(runs: Sequence[tuple[str, SimResult]]) -> tuple[float, float] | No
     return (min(a for a, _ in spans), max(b for _, b in spans)) if spans else None
 
 
+def _fit_title(fig, title: str, fontsize: float = 10.0) -> float:
+    """Put ``title`` on top, wrapped to the figure's width (a long run message was cut off on both
+    sides); returns the height fraction left for the axes."""
+    import textwrap
+
+    renderer = fig.canvas.get_renderer()
+    width = fig.get_window_extent(renderer).width
+    for chars in range(110, 20, -5):
+        text = fig.suptitle("\n".join(textwrap.wrap(title, chars)), fontsize=fontsize, y=0.995, va="top")
+        box = text.get_window_extent(renderer)
+        if box.width <= 0.98 * width:
+            break
+    return 1.0 - (box.height + 6.0) / fig.get_window_extent(renderer).height
+
+
 def _fell(res: SimResult) -> bool:
     return res.status != "completed"
 
@@ -134,9 +149,8 @@ def figure_runs(runs: Sequence[tuple[str, SimResult]], title: str = "", referenc
     axes[0].legend(fontsize=7, loc="best")
     axes[-1].text(0.01, 0.03, f"moving average over {1000 * TAU_AVERAGE:g} ms, raw signal light", fontsize=6,
                   transform=axes[-1].transAxes)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    top = _fit_title(fig, title) if title else 1.0
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     return fig
 
 
