@@ -7,13 +7,9 @@ NAME is one of ``VALUES`` below, computed from a generated file:
 * ``benchmarks/results/bench_cosim.json``: ``python benchmarks/bench_cosim.py --json ...``;
 * ``benchmarks/results/commands.json``: ``python benchmarks/time_commands.py`` (wall and CPU
   time of the long commands, each record with its machine and load);
-<<<<<<< HEAD
 * ``report/REPORT.md``: ``mwip-fmi reproduce --readings --out report``;
-=======
-* ``report/REPORT.md``: ``mwip-fmi reproduce --out report``;
 * ``docs/results/modelica_differences.csv``: ``mwip-fmi compare-modelica --out DIR``, then copy
   the CSV here;
->>>>>>> main
 * a bound a test asserts: a top-level constant of a test module (read, not imported).
 
 ``python docs/include.py`` rewrites every marked value in the docs; ``--check`` (run by
@@ -341,7 +337,6 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.f_exceeded": lambda: _monitor("share with", ".0f"),
     "report.delta_max": lambda: _monitor("max abs(Delta)", ".2f"),
     "report.reaching": lambda: _monitor("reaching", ".0f"),
-<<<<<<< HEAD
     "report.causal_kept": lambda: report_match(r"With both bounds raised, (\d+ of \d+) falling cases stay up"),
     "report.causal_beta": lambda: span([number(cell((k,), "beta")) for k in runs_that_fall()], ".2f"),
     "report.causal_beta_only": lambda: str(sum(cell((k,), "beta raised").startswith("up") for k in runs_that_fall()))
@@ -357,11 +352,6 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_printed": lambda: cell(("`printed`",), "stays up").split(": ", 1)[-1],
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
-=======
-    "report.smc2_flat_redrawn": lambda: _readings("SMC2", "+0", "noise redrawn"),
-    "report.smc2_flat_bias": lambda: _readings("SMC2", "+0", "noise drawn once"),
-    "report.smc1_up5_redrawn": lambda: _readings("SMC1 lam1 = 5", "+5", "noise redrawn"),
-    "report.smc1_up5_bias": lambda: _readings("SMC1 lam1 = 5", "+5", "noise drawn once"),
     # parameter tables of docs/MODEL.md, from mwip_fmi.params.SPECS
     "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),
     "table.disturbances": lambda: _spec_table(_fields("DisturbanceParams")),
@@ -379,7 +369,6 @@ VALUES: dict[str, Callable[[], str]] = {
     "modelica.closed_table": _closed_loop_table,
     # the sources themselves
     "src.slave_lines": lambda: _slave_lines(),
->>>>>>> main
     # benchmarks/bench_sweep.py and benchmarks/numba_vs_numpy.py (issue 15)
     "sweep.machine": lambda: conditions(_json("benchmarks/results/bench_sweep.json")["machine"]),
     **{f"sweep.rate.{e}.{w}": (lambda e=e, w=w: f"{_sweep_rate(e, w):,.0f}")

@@ -4,19 +4,11 @@ from __future__ import annotations
 from ..equilibria import theorem4_conditions
 from ..params import NOMINAL, PlantParams, SMC2Params
 from ..signals import STATE_NAMES, Signal
-<<<<<<< HEAD
-from .base import Measured, SlidingMode, Surface
+from .base import Measured, ReferenceIntegral, SlidingMode, Surface
 from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
-class SMC2(SlidingMode):
-=======
-from .base import ControlOutput, Controller, Measured, ReferenceIntegral, smc_torque
-from .registry import ControllerRecord, GainSet, MonitorHooks
-
-
-class SMC2(ReferenceIntegral, Controller):
->>>>>>> main
+class SMC2(ReferenceIntegral, SlidingMode):
     """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32) with z3 = th_w - integral of dth_w*; tau from (38).
 
     The controller memory is ``th_w_ref``, the integral of the velocity reference, so
@@ -43,7 +35,6 @@ class SMC2(ReferenceIntegral, Controller):
         g = self.gains
         z1, z2, z3, z4 = self.z(y, dth_w_ref)
         return Surface(g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4, g.mu3, g.mu1 * z2 + g.mu2 * z4)
-
 
 
 RECORD = ControllerRecord(
