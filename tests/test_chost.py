@@ -297,3 +297,19 @@ def test_valgrind_run_free_unload_reload(host, folders, tmp_path):
     assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise (above)
     assert "Process terminating" not in r.stderr
     assert csv.read_text() == Path(f"{csv}.2").read_text()
+
+
+def test_another_preloaded_libpython_is_refused_not_mixed(host, folders, tmp_path):
+    """A host that already has a different libpython loaded (here LD_PRELOADed, not started):
+    the runtime does not load a second one beside it (their symbols would mix); it says so."""
+    from mwip_fmi.runtime.pyinfo import find_libpython as ours
+
+    own = ours().path
+    other = next((p for p in Path("/usr/lib").glob("*/libpython3*.so.1.0")
+                  if own is None or not p.samefile(own)), None)
+    if other is None:
+        pytest.skip("no second libpython on this machine")
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(LD_PRELOAD=str(other)), "--stop", "0.01",
+                  out=tmp_path / "x.csv")
+    assert r.returncode == EXIT_PYTHON, r.stderr
+    assert f"the process already has another libpython loaded ({other}" in r.stderr

@@ -424,15 +424,36 @@ static int use_running(char *err, size_t n)
 }
 
 /* Load and start the Python `c` describes; 0, or -1 with the reason in err. */
-static int use_candidate(const PyCfg *c, char *err, size_t n)
+static int same_file(const char *a, const char *b)
+{
+    struct stat sa, sb;
+    return a && b && stat(a, &sa) == 0 && stat(b, &sb) == 0 && sa.st_dev == sb.st_dev && sa.st_ino == sb.st_ino;
+}
+
+/* Load and start the Python `c` describes; 0, or -1 with the reason in err.  `loaded`: the
+ * process already has a libpython (not started), e.g. LD_PRELOADed: it is used only if it is
+ * this Python's own, since two libpythons in one process would mix their symbols. */
+static int use_candidate(const PyCfg *c, void *loaded, char *err, size_t n)
 {
     void *handle;
+    char os_py[PATH_MAX + 32];
     if (c->error[0]) {
         snprintf(err, n, "%s", c->error);
         return -1;
     }
     if (!is_file(c->libpython)) {
         snprintf(err, n, "its shared library %s does not exist", c->libpython[0] ? c->libpython : "(none recorded)");
+        return -1;
+    }
+    /* checked before loading anything: Python aborts the process without its standard library */
+    snprintf(os_py, sizeof os_py, "%s/os.py", c->stdlib);
+    if (!is_file(os_py)) {
+        snprintf(err, n, "its standard library is not at %s", c->stdlib[0] ? c->stdlib : "(not recorded)");
+        return -1;
+    }
+    if (loaded && !same_file(library_of(loaded), c->libpython)) {
+        snprintf(err, n, "the process already has another libpython loaded (%s), not this Python's %s",
+                 library_of(loaded), c->libpython);
         return -1;
     }
     /* RTLD_GLOBAL: extension modules (numpy) resolve the C API from the process;
@@ -475,25 +496,30 @@ static int acquire_locked(const char *resources, char *err, size_t n)
                  library_of((void *)py.Py_IsInitialized));
         return 0;
     }
+    const char *query[3] = {NULL, NULL, NULL}; /* interpreters asked about themselves, when tried */
     memset(cands, 0, sizeof cands);
     if (env && *env) {
         /* the user's choice is the only candidate: silently using another would hide a mistake */
         snprintf(cands[0].origin, sizeof cands[0].origin, "%s=%s", ENV_PYTHON, env);
-        cfg_query(&cands[0], env);
+        query[0] = env;
         ncand = 1;
     } else {
         if (cfg_recorded(&cands[ncand], resources))
             ncand++;
         snprintf(cands[ncand].origin, sizeof cands[ncand].origin, "python3 on PATH");
-        cfg_query(&cands[ncand], "python3");
-        ncand++;
+        query[ncand++] = "python3";
     }
     snprintf(err, n, "no usable Python was found; tried:");
     for (i = 0; i < ncand; i++) {
         why[0] = 0;
-        if (use_candidate(&cands[i], why, sizeof why) == 0) {
-            snprintf(g_python_text, sizeof g_python_text, "Python %s (%s, library %s; started by this FMU from %s)",
-                     cands[i].version, cands[i].executable, cands[i].libpython, cands[i].origin);
+        if (query[i])
+            cfg_query(&cands[i], query[i]);
+        /* a libpython already in the process, e.g. loaded by a candidate that then failed */
+        is_init = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+        if (use_candidate(&cands[i], (void *)is_init, why, sizeof why) == 0) {
+            snprintf(g_python_text, sizeof g_python_text, "Python %s (%s, library %s; started by this FMU from %s%s%s)",
+                     cands[i].version, cands[i].executable, cands[i].libpython, cands[i].origin,
+                     i ? " after these failed:" : "", i ? strchr(err, ':') + 1 : "");
             for (i = 0; i < ncand; i++)
                 cfg_free(&cands[i]);
             return 0;
