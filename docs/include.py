@@ -173,6 +173,8 @@ VALUES: dict[str, Callable[[], str]] = {
     "bench.ref_verdict": lambda: "met" if _bench("reference_20s", "ok") else "MISSED",
     "bench.rss": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_growth_mb']:.1f} MB",
     "bench.rss_target": lambda: f"{_json('benchmarks/results/bench_cosim.json')['rss_target_mb']:g} MB",
+    "bench.base": lambda: str(_json("benchmarks/results/bench_cosim.json")["base"]),
+    "bench.bytes_target": lambda: f"{_json('benchmarks/results/bench_cosim.json')['bytes_target']:g}",
     # benchmarks/time_commands.py
     "time.reproduce": lambda: _cmd_time("reproduce"),
     "time.build": lambda: _cmd_time("build"),
@@ -208,6 +210,26 @@ VALUES: dict[str, Callable[[], str]] = {
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),
     "bound.energy": lambda: sci(asserted_constant("test_core.py", "ENERGY_REL_TOL")),
 }
+
+
+def _cosim(section: str, key: str, fmt: str) -> Callable[[], str]:
+    return lambda: format(_json("benchmarks/results/bench_cosim.json")[section][key], fmt)
+
+
+# bench_cosim.py's side-by-side table (issue 14): per-step CPU, ratios, memory, FMU-engine runs/s
+for _label in ("master", "bare", "trivial", "fmpy_ssp", "libcosim", "reference", "base master", "base reference"):
+    VALUES[f"bench.step.{_label.replace(' ', '_')}"] = _cosim("per_step_us", _label, ".1f")
+for _key, _name in (("master / bare", "master_bare"), ("base master / master", "base_master"),
+                    ("base reference / reference", "base_reference"),
+                    ("engine runs/s / base engine runs/s", "engine")):
+    VALUES[f"bench.ratio.{_name}"] = _cosim("ratios", _key, ".2f")
+for _label in ("master", "base master"):
+    VALUES[f"bench.bytes.{_label.replace(' ', '_')}"] = _cosim("marginal_bytes_per_point", _label, ".0f")
+    for _stop in ("5.0", "20.0", "80.0"):
+        VALUES[f"bench.rss.{_label.replace(' ', '_')}.{_stop[:-2]}"] = (
+            lambda lb=_label, st=_stop: f"{_json('benchmarks/results/bench_cosim.json')['memory'][lb][st]['rss_peak_mb']:.1f}")
+for _label in ("engine", "base engine"):
+    VALUES[f"bench.runs.{_label.replace(' ', '_')}"] = _cosim("runs_per_cpu_s", _label, ".1f")
 
 
 # --------------------------------------------------------------------------------------

@@ -56,6 +56,9 @@ class MwipSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._glue = load_core(self.resources)
         self._model = self._glue.bind(self, self.kind)
+        self._get_real, self._set_real = self._glue.value_io(self, self._model, "Real")
+        self._get_integer, self._set_integer = self._glue.value_io(self, self._model, "Integer")
+        self._get_boolean, self._set_boolean = self._glue.value_io(self, self._model, "Boolean")
         self._start_time = 0.0
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -72,14 +75,23 @@ class MwipSlave(Fmi2Slave):
         self._glue.terminate(self, self._model)
 
     # a returned Fmi2Status reaches the host with the native runtime; pythonfmu's ignores it
+    def get_real(self, vrs):
+        return self._get_real(vrs)
+
+    def get_integer(self, vrs):
+        return self._get_integer(vrs)
+
+    def get_boolean(self, vrs):
+        return self._get_boolean(vrs)
+
     def set_real(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_real, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_real, vrs, values)
 
     def set_integer(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_integer, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_integer, vrs, values)
 
     def set_boolean(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_boolean, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_boolean, vrs, values)
 
     def _get_fmu_state(self):
         return self._glue.get_state(self, self._model)

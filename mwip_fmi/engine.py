@@ -3,11 +3,14 @@
 Both give identical numbers (tests check 1e-9; measured 0.0): ``"fmu"`` is what the
 report uses, ``"reference"`` is the fast in-process path for searches and tests.
 Both name their columns the same way (``plant.th_b``, ``controller.tau``, see
-:mod:`mwip_fmi.signals`); the FMU result also has the master's other columns.
+:mod:`mwip_fmi.signals`); the FMU result also has the master's other columns.  The ``"fmu"`` engine keeps one
+:class:`FmuSession` per process: the FMUs are instantiated once and reset between runs.
 """
 from __future__ import annotations
 
-from typing import Any
+import atexit
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from .controllers import REGISTRY
 from .params import ACTUAL, NOMINAL, READINGS, DisturbanceParams
@@ -15,6 +18,9 @@ from .reference import simulate
 from .results import SimResult
 from .scenarios import REF, Scenario
 from .signals import plant as plant_column
+
+if TYPE_CHECKING:
+    from .cosim.ssp import SystemDescription
 
 ENGINES = ("fmu", "reference")
 
@@ -48,14 +54,61 @@ def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResul
     return res
 
 
+class FmuSession:
+    """The FMU engine's state in one process: each system read once, its FMUs instantiated once
+    and reset (fmi2Reset) between runs, so a worker pays for loading only at its first run."""
+
+    def __init__(self) -> None:
+        from .cosim.component import ComponentPool
+
+        self.pool = ComponentPool()
+        self.systems: dict[Path, SystemDescription] = {}
+
+    def run(self, ssp: Path, **kwargs: Any) -> SimResult:
+        from .cosim import read_system, run
+
+        key = Path(ssp).resolve()
+        if key not in self.systems:
+            self.systems[key] = read_system(key)
+        return run(self.systems[key], pool=self.pool, **kwargs)
+
+    def close(self) -> None:
+        """Free the FMU instances and remove the extracted archives."""
+        self.pool.close()
+        for desc in self.systems.values():
+            if desc.workdir is not None:
+                desc.workdir.cleanup()
+        self.systems.clear()
+
+
+_SESSION: FmuSession | None = None
+
+
+def fmu_session() -> FmuSession:
+    """This process's FMU session (created at the first FMU run, closed at exit)."""
+    global _SESSION
+    if _SESSION is None:
+        _SESSION = FmuSession()
+        atexit.register(close_fmu_session)
+    return _SESSION
+
+
+def close_fmu_session() -> None:
+    """Free this process's FMU instances (the next FMU run loads them again)."""
+    global _SESSION
+    if _SESSION is not None:
+        _SESSION.close()
+        _SESSION = None
+
+
 def _fmu(sc: Scenario) -> SimResult:
     from .build import ssp_path
-    from .cosim import run
 
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
         [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
-    res = run(ssp_path(REGISTRY[sc.controller].system), stop=sc.t_stop, step=sc.h, set=sets, ssv=ssv, progress=False)
+    res = fmu_session().run(ssp_path(REGISTRY[sc.controller].system), stop=sc.t_stop, step=sc.h, set=sets,
+                            ssv=ssv, progress=False)
     if res.status == "interrupted":  # Ctrl-C stopped the run between steps: stop the caller too
         raise KeyboardInterrupt
     return res

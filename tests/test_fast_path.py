@@ -99,3 +99,54 @@ def test_float_kernels_are_bit_identical_to_the_generic_core():
         dt = float(rng.uniform(1e-4, 1e-2))
         assert float_rk4(p)(q, dt, tau, tau1) == rk4_step(p, q, dt, tau, tau1)
         assert float_compact(p)(*q[1:]) == compact(p, *q[1:])
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and len(a) == len(b) and all(
+        np.array_equal(a[n], b[n], equal_nan=True) for n in a.dtype.names)
+
+
+def test_a_reset_instance_equals_a_fresh_one():
+    """The FMU engine instantiates once per process and resets (fmi2Reset) between runs: after
+    runs with other parameters, a fall and a refused parameter, a run equals a fresh one exactly."""
+    from mwip_fmi.cosim.component import ComponentPool
+
+    pool = ComponentPool()
+    path = ssp_path("plant_smc2")
+    try:
+        before = run(path, stop=2.0, set={"plant.m_b": "200", "plant.seed": "3", "controller.mu1": "2"}, pool=pool,
+                     progress=False)
+        kept = dict(pool._idle)
+        assert before.ok and len(kept) == 2
+        fell = run(path, stop=5.0, pool=pool, progress=False)  # the paper's noise: falls at 3.894 s
+        assert fell.status == "fallen"
+        assert all(pool._idle[k] is c for k, c in kept.items())  # the same instances, reset
+        with pytest.raises(CosimError, match="m_b"):
+            run(path, stop=1.0, set={"plant.m_b": "-1"}, pool=pool, progress=False)
+        for settings in ({"plant.seed": "1"}, {**QUIET, "plant.alpha": "0.05"}):
+            reused = run(path, stop=3.0, set=settings, pool=pool, progress=False)
+            fresh = run(path, stop=3.0, set=settings, progress=False)
+            assert _same(reused.data, fresh.data) and reused.status == fresh.status
+            assert reused.message == fresh.message
+        assert all(pool._idle[k] is c for k, c in kept.items())
+    finally:
+        pool.close()
+    assert not pool._idle
+
+
+def test_fmu_engine_reuses_its_instances():
+    from mwip_fmi import engine
+    from mwip_fmi.scenarios import Scenario
+
+    sc = Scenario("reuse", "test", "test", "smc1", plant={"alpha": 0.02}, disturbances="off", t_stop=1.0)
+    engine.close_fmu_session()
+    try:
+        first = engine.run_scenario(sc, "fmu")
+        instances = dict(engine.fmu_session().pool._idle)
+        second = engine.run_scenario(sc, "fmu")
+        assert dict(engine.fmu_session().pool._idle) == instances
+        assert _same(first.data, second.data)
+        ref = engine.run_scenario(sc, "reference")
+        assert np.array_equal(first["plant.th_b"], ref["plant.th_b"])
+    finally:
+        engine.close_fmu_session()

@@ -16,6 +16,41 @@ _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 pythonfmu_binary_loaded = False
 
 
+class ComponentPool:
+    """Loaded FMU instances kept between runs: a run takes one (fmi2Reset instead of unzipping,
+    loading and instantiating again) and gives it back.  One per process; not thread-safe."""
+
+    def __init__(self) -> None:
+        self._idle: dict[tuple[str, str], FmuComponent] = {}
+
+    def take(self, name: str, fmu: str | Path, start_time: float = 0.0) -> "FmuComponent":
+        """A reset instance of ``fmu`` named ``name``, or a new one."""
+        comp = self._idle.pop((name, str(Path(fmu).resolve())), None)
+        if comp is not None:
+            try:
+                comp.reset(start_time)
+                return comp
+            except CosimError:
+                comp.free()
+        return FmuComponent(name, fmu, start_time=start_time)
+
+    def give(self, comp: "FmuComponent") -> None:
+        """Keep ``comp`` for the next run (an instance that went fatal is dropped: no call is allowed)."""
+        if comp.fatal or not comp._alive:
+            comp.free()
+            return
+        key = (comp.name, str(comp.path.resolve()))
+        old = self._idle.pop(key, None)
+        if old is not None:
+            old.free()
+        self._idle[key] = comp
+
+    def close(self) -> None:
+        """Free every kept instance."""
+        while self._idle:
+            self._idle.popitem()[1].free()
+
+
 class FmuComponent:
     """Load, parameterise, step and query one FMI 2.0 co-simulation FMU by variable name."""
 
@@ -169,8 +204,13 @@ class FmuComponent:
             if raw(comp, vr, n, val) > 1:
                 raise CosimError(f"component {self.name!r}: fmi2Get{kind} failed{self.last_log()}")
             for i in range(n):
-                row[offset + i] = float(val[i])
-        return read_other
+                row[offset + i] = val[i]  # the int as a double
+
+        def read_one() -> None:
+            if raw(comp, vr, 1, val) > 1:
+                raise CosimError(f"component {self.name!r}: fmi2Get{kind} failed{self.last_log()}")
+            row[offset] = val[0]
+        return read_one if n == 1 else read_other
 
     def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
         """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
@@ -245,6 +285,15 @@ class FmuComponent:
         if status == 4:
             self.fatal, self._alive = True, False
         return False, self.step_failure(n_log, status)
+
+    def reset(self, start_time: float = 0.0) -> None:
+        """fmi2Reset, then fmi2SetupExperiment: the instance is as if just instantiated (every
+        variable at its start value), ready for parameters and initialization again."""
+        status = self.fmi("fmi2Reset")(self.fmu.component)
+        if status > 1:
+            raise CosimError(f"component {self.name!r}: fmi2Reset failed{self.last_log()}")
+        self.log.clear()
+        self.fmu.setupExperiment(startTime=start_time)
 
     def free(self) -> None:
         if getattr(self, "_alive", False):

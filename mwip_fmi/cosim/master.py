@@ -28,7 +28,7 @@ import numpy as np
 
 from ..results import SimResult
 from .archive import model_description
-from .component import FmuComponent
+from .component import ComponentPool, FmuComponent
 from .errors import CosimError, SSPError
 from .ssp import SystemDescription, read_ssv, read_system
 from .units import check_unit, fmu_units, parameter_value, var_unit
@@ -98,7 +98,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         step: float | None = None, algorithm: str = "gauss-seidel",
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
         ssv: list[str] | None = None, initial_exchange: bool = True,
-        progress: bool | None = None, record_every: int = 1) -> SimResult:
+        progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
@@ -108,7 +108,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     system's < ``ssv`` < ``set``.
     ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
     their start values (what libcosim does).  ``record_every=K`` keeps every K-th
-    communication point (and the last one); the loop itself is unchanged.  A run that
+    communication point (and the last one); the loop itself is unchanged.  With a ``pool``
+    (:class:`~mwip_fmi.cosim.component.ComponentPool`) the FMU instances are taken from it
+    (reset with fmi2Reset) and given back after the run, instead of loaded and freed.  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
     ``status`` and ``message`` saying when and why.
     """
@@ -118,7 +120,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         raise CosimError(f"record_every (--record-every) = {record_every!r} must be an integer >= 1")
     desc = system if isinstance(system, SystemDescription) else read_system(system)
     try:
-        return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every)
+        return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every,
+                    pool)
     finally:  # an archive extracted here is removed however the run ends
         if desc.workdir is not None and not isinstance(system, SystemDescription):
             desc.workdir.cleanup()
@@ -126,7 +129,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
 
 def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
          set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None,
-         record_every: int) -> SimResult:
+         record_every: int, pool: ComponentPool | None = None) -> SimResult:
     sets = parse_assignments(set, "--set")
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
     t0 = desc.start_time if start is None else _time(start, "start time")
@@ -167,7 +170,9 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
     stop_request = _InterruptFlag()
     try:
         for name, cd in desc.components.items():
-            comps[name] = FmuComponent(name, swaps.get(name, cd.source), start_time=t0)
+            source = swaps.get(name, cd.source)
+            comps[name] = (pool.take(name, source, start_time=t0) if pool is not None
+                           else FmuComponent(name, source, start_time=t0))
             check_connectors(desc, name, comps[name].md, comps[name].path, swapped=name in swaps)
             _apply_parameters(desc, name, comps[name], sets, settings, swapped=name in swaps)
         for c in comps.values():
@@ -181,7 +186,10 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
                      record_every, stop_request)
     finally:
         for c in comps.values():
-            c.free()
+            if pool is not None:
+                pool.give(c)
+            else:
+                c.free()
         stop_request.restore()  # only now: freeing runs FMU code too
 
 
@@ -457,22 +465,24 @@ class _Recorder:
 
     def __init__(self, columns: list[str], expected: int) -> None:
         self.expected = max(1, expected)
-        self.data = np.empty(min(self.expected, self.CHUNK), dtype=[(c, np.float64) for c in columns])
+        self.cap = min(self.expected, self.CHUNK)
+        self.data = np.empty(self.cap, dtype=[(c, np.float64) for c in columns])
         self.n = 0
-        self._mat = self.data.view(np.float64).reshape(len(self.data), len(columns))
+        self._mat = self.data.view(np.float64).reshape(self.cap, len(columns))
 
     def add(self, row: ctypes.Array) -> None:
-        if self.n == len(self.data):
-            self._resize(min(self.expected, self.n + max(self.CHUNK, self.n // 2))
-                         if self.n < self.expected else self.n + self.CHUNK)
-        self._mat[self.n] = row
-        self.n += 1
+        n = self.n
+        if n == self.cap:  # grow by half (at least a chunk), up to the rows a completed run has
+            self._resize(min(self.expected, n + max(self.CHUNK, n // 2)) if n < self.expected else n + self.CHUNK)
+        self._mat[n] = row
+        self.n = n + 1
 
     def _resize(self, rows: int) -> None:
         width = self._mat.shape[1]
         self._mat = None  # no view may outlive the reallocation
         self.data.resize(rows, refcheck=False)
         self._mat = self.data.view(np.float64).reshape(rows, width)
+        self.cap = rows
 
     def last_time(self) -> float:
         return float(self._mat[self.n - 1, 0])
@@ -507,16 +517,20 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
     record_other = [read for name in nodes for read in plan.get_other[name]]
     steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
     rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
+    add = rec.add
     bar = _progress(n_steps, progress)
     status, message = "completed", ""
     for k in range(n_steps + 1):
         t = t0 + k * h
-        _run_ops(row, ops)
+        for copies, call in ops:  # _run_ops, inline: this is the hot loop
+            for dst, src in copies:
+                row[dst] = row[src]
+            call()
         if k % record_every == 0 or k == n_steps:
             for read in record_other:
                 read()
             row[0] = t
-            rec.add(row)
+            add(row)
         if k == n_steps:
             break
         if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps

@@ -7,7 +7,8 @@ full ModelStructure (Outputs with dependencies, InitialUnknowns), which pythonfm
 from __future__ import annotations
 
 import math
-from typing import Any
+from functools import partial
+from typing import Any, Callable
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
@@ -37,7 +38,11 @@ def _getter(model: Model, name: str, computed: bool):
     if computed:
         i = model.outputs.index(name)
         return lambda: model.evaluate()[i]
-    return lambda: model.values[name]
+
+    def plain() -> Any:
+        return model.values[name]
+    plain.plain = True  # type: ignore[attr-defined]
+    return plain
 
 
 def _setter(slave: Any, model: Model, name: str, causality: str):
@@ -50,7 +55,42 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
             model.ignored += 1
             return
         model.values[name] = value
+        model.stale = True
     return set_value
+
+
+def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[Any]], Callable[[Any, Any], None]]:
+    """fmi2Get<kind> / fmi2Set<kind> for ``slave`` (kind: Real, Integer or Boolean): one look-up
+    and one call per value reference (pythonfmu's own do a type check and a wrapper call per value
+    at every call).  A plain value is read straight from the model's dict, which the model filled
+    itself; a Real is passed on as it is (the runtime converts it to a double)."""
+    typ, cast = _TYPES[kind], {"Real": None, "Integer": int, "Boolean": bool}[kind]
+    get: dict[int, Callable[[], Any]] = {}
+    put: dict[int, Callable[[Any], None]] = {}
+    for vr, var in slave.vars.items():
+        if isinstance(var, typ):
+            get[vr] = (partial(model.values.__getitem__, var.name)
+                       if getattr(var.getter, "plain", False) else var.getter)
+            if var.setter is not None:
+                put[vr] = var.setter
+
+    def wrong(vr: Any) -> TypeError:
+        return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
+
+    def get_values(vrs: Any) -> list[Any]:
+        try:
+            if cast is None:
+                return [get[vr]() for vr in vrs]
+            return [cast(get[vr]()) for vr in vrs]
+        except KeyError as e:
+            raise wrong(e.args[0]) from None
+
+    def set_values(vrs: Any, values: Any) -> None:
+        for vr, value in zip(vrs, values):
+            if vr not in put:
+                raise wrong(vr)
+            put[vr](value)
+    return get_values, set_values
 
 
 # pythonfmu 0.7 turns every Python exception into fmi2Fatal, after which no FMI call is

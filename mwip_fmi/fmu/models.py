@@ -34,6 +34,7 @@ class Model:
         self.time = 0.0
         self.invalid = "not initialized"  # why steps are refused; "" once initialized
         self.ignored = 0  # values set and ignored (logged), so that the setter can warn
+        self.stale = True  # a value, the time or the memory changed since outputs were computed
 
     def _pick(self, cls):
         """Build a ParamSet from the parameter values (raises ParameterError naming the culprit)."""
@@ -118,35 +119,33 @@ class ControllerModel(Model):
         super().__init__(registry)
         self.diag = record.diagnostic.name  # the name of its second output (s, e, ...)
         self.outputs = (sig.TORQUE.name, self.diag)
-        self._key: tuple | None = None
 
     def initialize(self, start_time: float) -> None:
         self.time = start_time
         nominal = PlantParams(**{n: self.values[n] for n in PlantParams.names() if n != "alpha"})
         self.controller = self.record.make(self._pick(self.record.params), nominal)
         self.controller.start(self.values[sig.REFERENCE.name])
-        self._key = None
+        self.stale = True
         self.evaluate()
 
     def evaluate(self) -> tuple[float, float]:
-        """tau and the diagnostic for the current inputs and memory (cached)."""
+        """tau and the diagnostic for the current inputs and memory: computed again only when
+        something changed (``stale``: set by every value set, a step, a restored state)."""
         v = self.values
-        ref = v[sig.REFERENCE.name]
-        if self.controller is None:
+        if self.controller is None or not self.stale:
             return v[sig.TORQUE.name], v[self.diag]
+        ref = v[sig.REFERENCE.name]
         y = Measured(*(v[n] for n in sig.STATE_NAMES))
-        key = (*y, ref, self.time, *self.controller.memory().values())
-        if key != self._key:
-            tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
-            self.output_error = ""
-            if all(math.isfinite(x) for x in key):
-                try:
-                    tau, s = self.controller.output(self.time, y, ref)
-                except (ValueError, ArithmeticError) as e:  # no equilibrium (6); a huge input overflowing
-                    self.output_error = f"{type(e).__name__}: {e}"
-            v[sig.TORQUE.name], v[self.diag] = tau, s
-            self._key = key
-        return v[sig.TORQUE.name], v[self.diag]
+        tau = s = math.nan  # a NaN input is reported by step(); the plant rejects a NaN tau
+        self.output_error = ""
+        if all(math.isfinite(x) for x in (*y, ref, self.time, *self.controller.memory().values())):
+            try:
+                tau, s = self.controller.output(self.time, y, ref)
+            except (ValueError, ArithmeticError) as e:  # no equilibrium (6); a huge input overflowing
+                self.output_error = f"{type(e).__name__}: {e}"
+        v[sig.TORQUE.name], v[self.diag] = tau, s
+        self.stale = False
+        return tau, s
 
     def step(self, t: float, h: float) -> None:
         self.check_step(h, t)
@@ -155,6 +154,7 @@ class ControllerModel(Model):
             raise StepRejected(f"the control law failed: {self.output_error}")
         self.controller.advance(h, self.values[sig.REFERENCE.name])
         self.time = t + h
+        self.stale = True
 
     def get_state(self) -> dict[str, Any]:
         return {**super().get_state(), "memory": self.controller.memory()}
@@ -162,7 +162,7 @@ class ControllerModel(Model):
     def set_state(self, state: dict[str, Any]) -> None:
         super().set_state(state)
         self.controller.set_memory(state["memory"])
-        self._key = None
+        self.stale = True
 
 
 def make_model(kind: str, registry: Registry | None = None) -> Model:
