@@ -28,10 +28,10 @@ import numpy as np
 
 from ..results import SimResult
 from .archive import model_description
-from .component import ComponentPool, FmuComponent
+from .component import ComponentPool, FmiCall, FmuComponent
 from .errors import CosimError, SSPError
 from .ssp import SystemDescription, read_ssv, read_system
-from .units import check_unit, fmu_units, parameter_value, var_unit
+from .units import check_unit, fmu_units, parameter_value, ssp_type, var_unit
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -290,7 +290,7 @@ def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swa
         v = fmu_vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
-        if conn.type != v.type:
+        if conn.type != ssp_type(v):
             raise err(f"{where}: connector {cname!r} is declared {conn.type} but is {v.type} in {fmu.name}")
         if conn.type == "Real":
             try:
@@ -333,7 +333,7 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
 def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, _Node]:
     nodes: dict[str, _Node] = {}
     for name, c in comps.items():
-        real = [v for v in c.outputs if c.vars[v].type == "Real"]
+        real = [v for v in c.outputs if c.types[v] == "Real"]
         nodes[name] = _Node(c, real, [v for v in c.outputs if v not in real], [])
     for name, node in nodes.items():
         for x in (x for x in desc.connections if x.end_element == name):
@@ -341,7 +341,8 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")
-            if node.comp.var(x.end_connector).type != "Real":
+            node.comp.var(x.end_connector)
+            if node.comp.types[x.end_connector] != "Real":
                 raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
             node.sources.append((x.start_element, x.start_connector))
             node.wired_names.append(x.end_connector)
@@ -394,7 +395,7 @@ def _layout(nodes: dict[str, _Node], order: list[str], algorithm: str) -> list[s
     return columns
 
 
-Op = tuple[list[tuple[int, int]], Callable[[], None]]  # (row copies dst <- src, then one FMI call)
+Op = tuple[list[tuple[int, int]], FmiCall]  # (row copies dst <- src, then one FMI call)
 
 
 class _Plan:
@@ -404,8 +405,8 @@ class _Plan:
         self.nodes = nodes
         self.row = (ctypes.c_double * len(columns))()
         col = {c: i for i, c in enumerate(columns)}
-        self.get: dict[str, Callable[[], None]] = {}
-        self.get_other: dict[str, list[Callable[[], None]]] = {}
+        self.get: dict[str, FmiCall] = {}
+        self.get_other: dict[str, list[FmiCall]] = {}
         self.set_in: dict[str, dict[str, Op]] = {}
         for name, n in nodes.items():
             c, row = n.comp, self.row
@@ -420,13 +421,13 @@ class _Plan:
             for read in self._readers(c, n.other_in, w0 + len(n.wired_names)):
                 read()  # nothing sets them during the run: read once
 
-    def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[Callable[[], None]]:
+    def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[FmiCall]:
         """One reader per run of consecutive names of the same FMI type."""
-        out: list[Callable[[], None]] = []
+        out: list[FmiCall] = []
         i = 0
         while i < len(names):
             j = i
-            while j < len(names) and c.var(names[j]).type == c.var(names[i]).type:
+            while j < len(names) and c.types[names[j]] == c.types[names[i]]:
                 j += 1
             out.append(c.reader_into(names[i:j], self.row, first + i))
             i = j
@@ -514,6 +515,7 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
             how = "gauss-seidel"
         _run_ops(row, plan.exchange(gs, how, minimal=False))
     ops = plan.exchange(order, algorithm)
+    hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
     record_other = [read for name in nodes for read in plan.get_other[name]]
     steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
     rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
@@ -522,10 +524,11 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
     status, message = "completed", ""
     for k in range(n_steps + 1):
         t = t0 + k * h
-        for copies, call in ops:  # _run_ops, inline: this is the hot loop
+        for copies, fn, args, call in hot:  # _run_ops, inline and without a frame per call
             for dst, src in copies:
                 row[dst] = row[src]
-            call()
+            if fn(*args) > 1:
+                raise call.failed()
         if k % record_every == 0 or k == n_steps:
             for read in record_other:
                 read()
