@@ -37,7 +37,8 @@ def _steps(calls: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
 # What the coupling needs per step (plant outputs do not depend on tau; the controller's
 # do, directly): Gauss-Seidel reads the plant, feeds and reads the controller, feeds the
 # plant; Jacobi reads both, then feeds both.  Then both step.  The plant's Boolean output
-# `fallen` is read only for a recorded row (it feeds nothing).
+# `fallen` feeds nothing, and its model description says it changes only in a refused step:
+# it is read once before the loop and after a refused step, never per step.
 GS = [("plant", "fmi2GetReal"), ("controller", "fmi2SetReal"), ("controller", "fmi2GetReal"),
       ("plant", "fmi2SetReal")]
 JACOBI = [("plant", "fmi2GetReal"), ("controller", "fmi2GetReal"), ("plant", "fmi2SetReal"),
@@ -53,14 +54,28 @@ def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange):
     steps = _steps(calls)
     assert res.ok and len(steps) == 49  # 50 steps; the first has the initial exchange before it
     for seq in steps:
-        assert seq == exchange + RECORD + STEP
-    # recording every 10th point: the coupling's six calls, the Boolean read on recorded rows only
-    calls.clear()
+        assert seq == exchange + STEP
+    assert calls[-2:] == exchange[-2:]  # the last point: its exchange, no step
+
+
+@pytest.mark.parametrize("algorithm,exchange", [("gauss-seidel", GS), ("jacobi", JACOBI)])
+def test_other_outputs_without_the_annotation_are_read_for_kept_rows(monkeypatch, algorithm, exchange):
+    """An FMU that does not declare `fallen` held (here: the annotation hidden) gets it read
+    for every kept row, and only then."""
+    monkeypatch.setattr(FmuComponent, "_held_outputs", lambda self: frozenset())
+    calls = _counted(monkeypatch)
     res = run(ssp_path("plant_smc2"), stop=0.05, algorithm=algorithm, set=QUIET, progress=False, record_every=10)
     steps = _steps(calls)
-    assert len(res.data) == 6
+    assert len(res.data) == 6 and len(steps) == 49
     for k, seq in enumerate(steps, start=1):
         assert seq == exchange + (RECORD if k % 10 == 0 else []) + STEP, k
+
+
+def test_a_held_output_is_read_after_the_refused_step():
+    """SMC2 falls at 3.894 s with the paper's noise: `fallen` is read after that step, so the
+    last row says so; every row before says not fallen (as a run that reads it every row)."""
+    res = run(ssp_path("plant_smc2"), stop=5.0, progress=False)
+    assert res.status == "fallen" and res["plant.fallen"][-1] == 1.0 and not res["plant.fallen"][:-1].any()
 
 
 def test_record_every_keeps_every_kth_point_and_the_last():

@@ -20,6 +20,7 @@ from .errors import CosimError, SSPError
 from .units import ssp_type
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+TOOL = "mwip-fmi"  # the tool name of our vendor annotations in a model description
 # set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
 # is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
 pythonfmu_binary_loaded = False
@@ -68,13 +69,16 @@ class FmiCall:
     args: tuple
     what: str  # names the call in an error: "component 'plant': fmi2GetReal"
     comp: "FmuComponent"
-    then: Callable[[], None] | None = None  # after a get into a side buffer: copy it into the row
+    held: bool = False  # outputs the FMU changes only in a step it refuses (see held_outputs)
+    side: ctypes.Array | None = None  # a get of booleans/integers goes to this buffer first,
+    spots: tuple[tuple[int, int], ...] = ()  # then row[i] = side[j] for every (i, j)
+    row: ctypes.Array | None = None
 
     def __call__(self) -> None:
         if self.fn(*self.args) > 1:
             raise self.failed()
-        if self.then is not None:
-            self.then()
+        for i, j in self.spots:
+            self.row[i] = self.side[j]  # the int (or bool) as a double
 
     def failed(self) -> CosimError:
         return CosimError(f"{self.what} failed{self.comp.last_log()}")
@@ -148,6 +152,7 @@ class FmuComponent:
         global pythonfmu_binary_loaded
         pythonfmu_binary_loaded |= not runtime.is_native(runtime.binary_kind(self.path))
         self.unzipdir = extract(str(self.path))
+        self.held_outputs = self._held_outputs()
         try:
             self.fmu = self._instantiate()
         except Exception as e:
@@ -188,6 +193,22 @@ class FmuComponent:
     def last_log(self, n: int = 2) -> str:
         msgs = [m for s, m in self.log[-n:] if s != "OK"]
         return ("; FMU says: " + " | ".join(msgs)) if msgs else ""
+
+    def _held_outputs(self) -> frozenset[str]:
+        """Outputs the FMU declares to change only in a step it refuses (fmiXDiscard or worse):
+        ``<VendorAnnotations><Tool name="mwip-fmi"><HeldOutputs names="fallen"/>`` (the plant's
+        ``fallen``).  After a step that succeeded the master need not read them again."""
+        from .archive import parse_xml
+
+        md_file = Path(self.unzipdir) / "modelDescription.xml"
+        try:
+            root = parse_xml(md_file, f"component {self.name!r}: {self.path.name}", "modelDescription.xml")
+        except SSPError:
+            return frozenset()  # then every kept row reads them
+        names: set[str] = set()
+        for el in root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/HeldOutputs"):
+            names.update(el.get("names", "").split())
+        return frozenset(names & set(self.outputs))
 
     def _feedthrough(self) -> dict[str, list[str]]:
         """Inputs each output depends on directly (all inputs if the FMU does not say)."""
@@ -283,16 +304,14 @@ class FmuComponent:
         n = len(names)
         vrs = [self.vars[k].valueReference for k in names]
         what = f"component {self.name!r}: {self.api.get[kind]}"
+        held = all(k in self.held_outputs for k in names)
         if kind == "Real":
             target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
                                  ctypes.POINTER(ctypes.c_double))
-            return FmiCall(*self._bare(kind, True, vrs, target), what, self)
+            return FmiCall(*self._bare(kind, True, vrs, target), what, self, held)
         val = (self.api.c_types[kind] * n)()
-
-        def to_row() -> None:
-            for i in range(n):
-                row[offset + i] = val[i]  # the int (or bool) as a double
-        return FmiCall(*self._bare(kind, True, vrs, val), what, self, to_row)
+        return FmiCall(*self._bare(kind, True, vrs, val), what, self, held, val,
+                       tuple((offset + i, i) for i in range(n)), row)
 
     def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> FmiCall:
         """A call setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``

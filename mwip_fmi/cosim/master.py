@@ -407,12 +407,15 @@ class _Plan:
         col = {c: i for i, c in enumerate(columns)}
         self.get: dict[str, FmiCall] = {}
         self.get_other: dict[str, list[FmiCall]] = {}
+        self.record_other: list[FmiCall] = []
         self.set_in: dict[str, dict[str, Op]] = {}
         for name, n in nodes.items():
             c, row = n.comp, self.row
             if n.real_out:
                 self.get[name] = c.reader_into(n.real_out, row, n.col)
             self.get_other[name] = self._readers(c, n.other_out, n.col + len(n.real_out))
+            # what a kept row reads: not the outputs the FMU holds between refused steps
+            self.record_other += [r for r in self.get_other[name] if not r.held]
             w0 = n.col + len(n.out_names)
             copies = [(w0 + i, col[f"{src}.{out}"]) for i, (src, out) in enumerate(n.sources)]
             parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
@@ -422,12 +425,13 @@ class _Plan:
                 read()  # nothing sets them during the run: read once
 
     def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[FmiCall]:
-        """One reader per run of consecutive names of the same FMI type."""
+        """One reader per run of consecutive names of the same FMI type (and held or not)."""
         out: list[FmiCall] = []
         i = 0
         while i < len(names):
             j = i
-            while j < len(names) and c.types[names[j]] == c.types[names[i]]:
+            kind = (c.types[names[i]], names[i] in c.held_outputs)
+            while j < len(names) and (c.types[names[j]], names[j] in c.held_outputs) == kind:
                 j += 1
             out.append(c.reader_into(names[i:j], self.row, first + i))
             i = j
@@ -516,7 +520,8 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
         _run_ops(row, plan.exchange(gs, how, minimal=False))
     ops = plan.exchange(order, algorithm)
     hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
-    record_other = [read for name in nodes for read in plan.get_other[name]]
+    record_other = plan.record_other
+    recorded = [(c.fn, c.args, c.side, c.spots, c) for c in record_other]
     steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
     rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
     add = rec.add
@@ -530,8 +535,11 @@ def _loop(nodes: dict[str, _Node], order: list[str], algorithm: str, t0: float, 
             if fn(*args) > 1:
                 raise call.failed()
         if k % record_every == 0 or k == n_steps:
-            for read in record_other:
-                read()
+            for fn, args, side, spots, call in recorded:  # the other outputs, for the record only
+                if fn(*args) > 1:
+                    raise call.failed()
+                for i, j in spots:
+                    row[i] = side[j]
             row[0] = t
             add(row)
         if k == n_steps:

@@ -83,11 +83,11 @@ def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[
     and one call per value reference (pythonfmu's own do a type check and a wrapper call per value
     at every call).  A plain value is read straight from the model's dict, which the model filled
     itself; a Real is passed on as it is (the runtime converts it to a double)."""
-    typ, cast = _TYPES[kind], {"Real": None, "Integer": int, "Boolean": bool}[kind]
+    cast = {"Real": None, "Integer": int, "Boolean": bool}[kind]
     get: dict[int, Callable[[], Any]] = {}
     put: dict[int, Callable[[Any], None]] = {}
     for vr, var in slave.vars.items():
-        if isinstance(var, typ):
+        if type(var).__name__ == kind:  # pythonfmu's Real, Integer, Boolean
             get[vr] = (partial(model.values.__getitem__, var.name)
                        if getattr(var.getter, "plain", False) else var.getter)
             if var.setter is not None:
@@ -238,6 +238,11 @@ def complete_model_description(root: Element, model: Model) -> Element:
         SubElement(SubElement(unit_defs, "Unit", name=u), "BaseUnit",
                    {k: str(e) for k, e in base_units(u).items()})
     root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
+    held = getattr(model, "held_outputs", ())
+    if held:  # read by mwip_fmi.cosim.component.FmuComponent._held_outputs
+        annotations = Element("VendorAnnotations")
+        SubElement(SubElement(annotations, "Tool", name="mwip-fmi"), "HeldOutputs", names=" ".join(held))
+        root.insert(list(root).index(variables), annotations)
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)

@@ -67,6 +67,9 @@ class PlantModel(Model):
 
     kind = PLANT
     plant: Plant
+    held_outputs = (sig.FALLEN.name,)
+    """Outputs that change only in a step the model refuses (a fall is fmi2Discard): the model
+    description says so, so that a master need not read them after a step that succeeded."""
 
     def initialize(self, start_time: float) -> None:
         self.time = start_time
