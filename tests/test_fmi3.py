@@ -13,7 +13,7 @@ from fmpy.validation import validate_fmu
 
 from helpers import QUIET, ensure_built, fmu_path, ssp_path
 from mwip_fmi.build import bundled_core, core_id, slaves
-from mwip_fmi.controllers import LQR, SMC1, SMC2
+from mwip_fmi.controllers import SMC1
 from mwip_fmi.cosim import CosimError, run
 from mwip_fmi.cosim.component import FmuComponent
 from mwip_fmi.cosim.info import describe
@@ -22,7 +22,7 @@ from mwip_fmi.params import DisturbanceParams
 from mwip_fmi.reference import simulate
 
 KINDS = list(slaves())
-CONTROLLERS = {"smc1": SMC1, "smc2": SMC2, "lqr": LQR}
+CONTROLLERS = [k for k in KINDS if k != "plant"]  # every registered controller
 # Table III with the tau1 pulse moved into the short runs, so every disturbance acts
 DISTURBED = {"plant.tau1_t_on": "0.5", "plant.tau1_t_off": "0.7", "plant.seed": "11"}
 FMUSIM = Path(os.environ.get("HOME", "~")).expanduser() / ".cache" / "fmi-hosts" / "bin" / "fmusim"
@@ -101,7 +101,7 @@ def _equal(a, b) -> None:
 
 
 @pytest.mark.parametrize("disturbed", [True, False], ids=["table3", "quiet"])
-@pytest.mark.parametrize("kind", list(CONTROLLERS))
+@pytest.mark.parametrize("kind", CONTROLLERS)
 def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed):
     """The same core behind both versions and the same calls from the master: bit for bit,
     also with an FMI 3.0 plant and an FMI 2.0 controller and the other way round."""
@@ -114,7 +114,7 @@ def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed)
     _equal(_run(system, "3.0", {"plant": ("plant", "2.0")}, set=sets, stop=stop), fmi2)
     dist = DisturbanceParams(tau1_t_on=0.5, tau1_t_off=0.7, seed=11) if disturbed else \
         DisturbanceParams(damping_random=False, noise_on=False, tau1_on=False)
-    ref = simulate(CONTROLLERS[kind](), dist=dist, t_stop=stop)
+    ref = simulate(kind, dist=dist, t_stop=stop)
     assert fmi2.status == ref.status == "completed"
     for name in ("th_w", "th_b", "dth_w", "dth_b", "th_b_meas"):  # measured: 0.0
         np.testing.assert_array_equal(fmi2[f"plant.{name}"], ref[f"plant.{name}"], err_msg=name)
@@ -124,8 +124,9 @@ def test_fmi3_loop_equals_fmi2_loop_mixed_systems_and_reference(kind, disturbed)
 
 
 def test_fmi3_start_time_is_honoured():
-    """pythonfmu3 0.3.4 drops fmi3EnterInitializationMode's startTime; the glue re-bases the
-    model at the first step, so a run from t = 1 s equals the FMI 2.0 one (and the reference)."""
+    """The native runtime passes fmi3EnterInitializationMode's startTime on (pythonfmu3 0.3.4's
+    library drops it, and the glue then re-bases the model at the first step): a run from
+    t = 1 s equals the FMI 2.0 one and the reference."""
     fmi2 = _run("plant_smc1", "2.0", start=1.0, stop=1.3)
     _equal(_run("plant_smc1", "3.0", start=1.0, stop=1.3), fmi2)
     ref = simulate(SMC1(), t_start=1.0, t_stop=1.3)
@@ -222,23 +223,40 @@ def test_model_exchange_only_fmu_is_refused_with_its_version(tmp_path):
         FmuComponent("c", bad)
 
 
-def _host_env() -> dict[str, str]:
+def _host_env(fmu: Path) -> dict[str, str]:
+    """No preparation for an FMU with the native runtime (nothing of Python in the
+    environment); the doctor's settings for pythonfmu3's binary (a build without a compiler)."""
+    from mwip_fmi import runtime
+
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+    if runtime.is_native(runtime.binary_kind(fmu)):
+        return env
     from mwip_fmi.doctor import diagnose, host_environment
 
-    return {**os.environ, **host_environment(diagnose())}
+    return {**env, **host_environment(diagnose())}
+
+
+def test_fmi3_fmus_carry_the_native_runtime():
+    from mwip_fmi import runtime
+
+    if runtime.compiler() is None:
+        pytest.skip("no C compiler: the FMUs keep pythonfmu3's binary")
+    kinds = {k: runtime.binary_kind(fmu3(k)) for k in KINDS}
+    assert all(runtime.is_native(v) and v.endswith(runtime.runtime_id()) for v in kinds.values()), kinds
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_fmusim_runs_fmi3_fmu_standalone_like_fmpy(kind, tmp_path):
-    """The Reference-FMUs' fmusim (FMI 3.0 C API) against fmpy's simulate_fmu, 0.2 s:
-    equal to 1e-12 (fmusim's CSV has 16 significant digits)."""
+    """The Reference-FMUs' fmusim (FMI 3.0 C API, no environment preparation with the native
+    runtime) against fmpy's simulate_fmu, 0.2 s: equal to 1e-12 (fmusim's CSV has 16
+    significant digits)."""
     exe = shutil.which("fmusim") or (str(FMUSIM) if FMUSIM.exists() else None)
     if exe is None:
         pytest.skip("fmusim not found (build it with ../shared/tools/fmi-hosts/build.sh)")
     out = tmp_path / "out.csv"
     r = subprocess.run([exe, "--interface-type", "cs", "--stop-time", "0.2", "--output-interval", "0.001",
                         "--output-file", str(out), str(fmu3(kind))],
-                       capture_output=True, text=True, timeout=300, env=_host_env(), cwd=tmp_path)
+                       capture_output=True, text=True, timeout=300, env=_host_env(fmu3(kind)), cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     theirs = np.genfromtxt(out, delimiter=",", names=True)
     ours = simulate_fmu(str(fmu3(kind)), stop_time=0.2, output_interval=1e-3)
@@ -250,3 +268,70 @@ def test_fmusim_runs_fmi3_fmu_standalone_like_fmpy(kind, tmp_path):
         np.testing.assert_allclose(theirs[n], ours[n].astype(float), rtol=0, atol=1e-12, err_msg=n)
     if kind == "plant":  # tau = 0: the body tips over, the noise acts
         assert ours["th_b"][-1] < ours["th_b"][0] and np.any(ours["th_b_meas"] != ours["th_b"])
+
+
+HOST3 = Path(__file__).resolve().parents[1] / "chost" / "mwip_host3.c"
+
+
+@pytest.fixture(scope="module")
+def host3(tmp_path_factory) -> Path:
+    import sys
+
+    from mwip_fmi import runtime
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the FMI 3.0 C host loads x86_64-linux binaries with dlopen; other platforms are not covered")
+    cc = runtime.compiler()
+    if cc is None:
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: the FMI 3.0 C host cannot be built")
+    exe = tmp_path_factory.mktemp("host3") / "mwip_host3"
+    # -Werror: small enough to stay warning-free; not linked with libpython on purpose
+    r = subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{runtime.fmi_include()}",
+                        "-o", str(exe), str(HOST3), "-ldl"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def test_c_host_loads_runs_twice_frees_and_unloads_the_fmi3_fmus(host3, tmp_path):
+    """The host bar of the FMI 2.0 FMUs: a plain C host (dlopen, no Python in its environment)
+    loads plant + SMC2, runs 1 s, frees, dlcloses, and again; both runs equal each other
+    bit for bit (checked by the host) and the fmpy master; exit 0 after the last unload."""
+    folders = {}
+    for kind in ("plant", "smc2"):
+        folders[kind] = tmp_path / kind
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            z.extractall(folders[kind])
+    out = tmp_path / "host3.csv"
+    r = subprocess.run([str(host3), "--repeat", "2", "--stop", "1", "--out", str(out), str(folders["plant"]),
+                        str(folders["smc2"])], capture_output=True, text=True, timeout=300,
+                       env=_host_env(fmu3("plant")), cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    theirs = np.genfromtxt(out, delimiter=",", names=True)
+    ours = _run("plant_smc2", "3.0", stop=1.0)
+    assert len(theirs) == len(ours.data) == 1001
+    for csv_name, name in (("plantth_b", "plant.th_b"), ("plantdth_w", "plant.dth_w"),
+                           ("controllertau", "controller.tau")):
+        np.testing.assert_array_equal(theirs[csv_name], ours[name], err_msg=name)  # %.17g: exact
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None,
+                    reason="valgrind is not installed (Debian: apt-get install valgrind; .ci/run installs it)")
+def test_valgrind_fmi3_run_free_unload_reload(host3, tmp_path):
+    """memcheck over the FMI 3.0 layer: load, instantiate, run, free, dlclose, twice (10 ms:
+    Python under valgrind is slow); no bad access in the FMUs' or the host's frames."""
+    from test_chost import _valgrind_errors
+
+    folders = {}
+    for kind in ("plant", "smc2"):
+        folders[kind] = tmp_path / kind
+        with zipfile.ZipFile(fmu3(kind)) as z:
+            z.extractall(folders[kind])
+    env = {**_host_env(fmu3("plant")), "PYTHONMALLOC": "malloc"}
+    cmd = ["valgrind", "--error-exitcode=99", "--leak-check=no", "--num-callers=12", str(host3), "--stop", "0.01",
+           "--repeat", "2", "--out", str(tmp_path / "v.csv"), str(folders["plant"]), str(folders["smc2"])]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert "ERROR SUMMARY" in r.stderr, r.stderr[-3000:]
+    bad = _valgrind_errors(r.stderr, (str(folders["plant"]), str(folders["smc2"]), str(host3), "mwip_host3.c"))
+    assert not bad, "\n\n".join(bad)
+    assert r.returncode in (0, 99), r.stderr[-3000:]  # 99: memcheck saw Python's own noise
+    assert "Process terminating" not in r.stderr and "differs from run 1" not in r.stderr
