@@ -88,8 +88,12 @@ def fmu_session() -> FmuSession:
     """This process's FMU session (created at the first FMU run, closed at exit)."""
     global _SESSION
     if _SESSION is None:
+        from multiprocessing import util
+
         _SESSION = FmuSession()
         atexit.register(close_fmu_session)
+        # a pool's worker process ends with os._exit: atexit does not run there, these do
+        util.Finalize(None, close_fmu_session, exitpriority=10)
     return _SESSION
 
 

@@ -165,3 +165,27 @@ def test_fmu_engine_reuses_its_instances():
         assert np.array_equal(first["plant.th_b"], ref["plant.th_b"])
     finally:
         engine.close_fmu_session()
+
+
+def _session_files(sc) -> list[str]:
+    from mwip_fmi import engine
+
+    engine.run_scenario(sc, "fmu")
+    session = engine.fmu_session()
+    return ([d.workdir.name for d in session.systems.values()] +
+            [str(c.unzipdir) for c in session.pool._idle.values()])
+
+
+def test_a_pool_worker_frees_its_fmus_when_it_ends():
+    """Worker processes end with os._exit (no atexit): the session is closed anyway, so the
+    extracted archive and FMU folders are gone once the pool has shut down."""
+    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
+
+    from mwip_fmi.scenarios import Scenario
+
+    sc = Scenario("worker", "test", "test", "smc1", disturbances="off", t_stop=0.5)
+    with ProcessPoolExecutor(1) as pool:
+        files = pool.submit(_session_files, sc).result()
+    assert len(files) == 3 and all(Path(f).is_absolute() for f in files)
+    assert not any(Path(f).exists() for f in files)
