@@ -54,6 +54,8 @@ MEMORY_STOPS = (5.0, 20.0, 80.0)
 QUIET = {"plant.noise_on": "false", "plant.damping_random": "false", "plant.tau1_on": "false"}
 WALL_TARGETS = {"fmu_cosim_20s": 3.0, "reference_20s": 1.0}
 RSS_TARGET_MB = 150.0
+KEEP = 10
+"""records kept in the --json file: the docs quote the range over them"""
 RATIO_TARGETS = {  # issue 14's targets, checked here and never in timed tests
     "master / bare": ("<=", 1.15),
     "base master / master": (">=", 2.0),
@@ -409,7 +411,7 @@ def main() -> int:
     print(f"  {'peak RSS growth':<16} {rss:7.1f} MB  target <= {RSS_TARGET_MB:.0f} MB   "
           f"{'ok' if rss <= RSS_TARGET_MB else 'MISSED'}")
     if args.json:
-        write_json(args.json, {
+        record = {
             "machine": where, "repeat": args.repeat, "ok": bool(ok), "base": None if base is None else args.base,
             "rss_growth_mb": rss, "rss_target_mb": RSS_TARGET_MB,
             "results": {name: {"runs_s": times, "best_s": min(times), "median_s": statistics.median(times),
@@ -418,8 +420,14 @@ def main() -> int:
             "per_step_us": steps, "ratios": ratios,
             "ratio_targets": {k: list(v) for k, v in RATIO_TARGETS.items()},
             "memory": memory, "marginal_bytes_per_point": marginal, "bytes_target": BYTES_TARGET,
-            "runs_per_cpu_s": runs_per_s, "raw": raw})
-        print(f"wrote {args.json}")
+            "runs_per_cpu_s": runs_per_s, "raw": raw}
+        path = Path(args.json)
+        records = json.loads(path.read_text()).get("records", []) if path.exists() else []
+        # the last KEEP records of this benchmark (the docs quote ranges over them); records of
+        # the earlier benchmark, which measured other things, are not kept
+        records = [r for r in records if "per_step_us" in r]
+        write_json(path, {"records": (records + [record])[-KEEP:]})
+        print(f"wrote {args.json} ({min(len(records) + 1, KEEP)} records)")
     sys.stdout.flush()
     return 0 if ok else 1
 
