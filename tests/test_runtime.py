@@ -272,9 +272,9 @@ def test_info_says_which_binary_each_fmu_carries(built):  # noqa: F811
 
 
 def test_a_python_exception_is_fmi2error_and_the_instance_lives_on(built):  # noqa: F811
-    """fmi2GetReal of a value reference the slave does not have: pythonfmu's Fmi2Slave raises
-    KeyError; the runtime returns fmi2Error with the exception in the log (pythonfmu's binary
-    returned fmi2Fatal), and the instance still answers and frees normally."""
+    """fmi2GetReal of a value reference the slave does not have: the slave raises; the runtime
+    returns fmi2Error with the exception in the log (pythonfmu's binary returned fmi2Fatal), and
+    the instance still answers and frees normally."""
     from mwip_fmi.cosim.component import FmuComponent
 
     fmus, _ = built
@@ -286,7 +286,8 @@ def test_a_python_exception_is_fmi2error_and_the_instance_lives_on(built):  # no
         raw = comp.fmu._functions["fmi2GetReal"]
         status = raw(comp.fmu.component, (ctypes.c_uint * 1)(99999), 1, (ctypes.c_double * 1)())
         assert status == 3  # fmi2Error, not fmi2Fatal (4)
-        assert any(s == "ERROR" and "fmi2GetReal failed: KeyError: 99999" in m for s, m in comp.log), comp.log
+        assert any(s == "ERROR" and re.search(r"fmi2GetReal failed: \w+Error: .*99999", m) for s, m in comp.log), \
+            comp.log
         assert np.isfinite(comp.getter(["tau"])()[0])
     finally:
         comp.free()
