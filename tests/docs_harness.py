@@ -35,6 +35,8 @@ EXTERNAL = {
     "OMSimulator", "omc", "fmusim", "fmuCheck", "cc", "gcc", "grep", "head", "tail", "time",
 }
 OUTPUT_OPTIONS = {"--out", "-o", "--output"}
+BUILT = ("build/fmus", "build/ssp")
+"""What `python build_fmu.py` makes under build/; anything else there is some command's output."""
 PATH_SUFFIXES = (".py", ".ssp", ".ssd", ".ssv", ".fmu", ".mo", ".md", ".toml", ".c", ".h", ".json")
 RUN_TIMEOUT_S = 240.0
 """A marked block that takes longer than this is not 'fast' and should not be marked."""
@@ -144,6 +146,8 @@ def _path_problems(word: str, root: Path, archive: Path | None = None) -> list[s
     """A repository path must exist; paths under out/ and in-archive names are looked up where they live."""
     if not _looks_like_path(word) or word.startswith(("out/", "/", "~")):
         return []
+    if word.startswith("build/") and not word.startswith(BUILT):
+        return []  # made by another command (build/modelica, build/bench_base): an output
     if archive is not None and archive.suffix == ".ssp" and archive.exists():
         with zipfile.ZipFile(archive) as z:
             names = set(z.namelist())

@@ -13,7 +13,8 @@ How to write docs that pass (the convention)
     ``--help`` must list every ``--option`` used (``python -m pytest PATH``: the path exists);
   - ``pip install -e ".[extra]"`` must name an extra of pyproject.toml, ``make -C DIR target`` a
     target of DIR/Makefile, ``eval "$(cmd)"`` is checked as ``cmd``;
-  - every repository path a command names must exist (build/ as made by ``python build_fmu.py``;
+  - every repository path a command names must exist (build/fmus and build/ssp as made by
+    ``python build_fmu.py``; other build/ folders are outputs;
     in-archive names such as ``resources/slope_p5.ssv`` inside the archive); paths under out/ and
     the values of ``--out`` are outputs and are not checked;
   - a synopsis ``mwip-fmi reproduce [--engine fmu|reference]`` is checked once per alternative;
