@@ -76,11 +76,16 @@ def stale(root: Path = MODELICA_DIR, registry: Registry | None = None) -> list[s
 
 
 def write(root: Path = MODELICA_DIR, registry: Registry | None = None) -> list[Path]:
-    """Rewrite the defaults from the specs; returns the files that changed."""
+    """Rewrite the defaults from the specs (designed values only where they differ by more than
+    DESIGN_RTOL); returns the files that changed."""
     changed = []
-    for path, (values, _) in expected(root, registry).items():
+    for path, (values, design) in expected(root, registry).items():
         if path.exists():
             text = path.read_text()
+            if design:  # keep designed values that agree to DESIGN_RTOL: no churn from one LAPACK to another
+                have = current(text)
+                values = {k: v for k, v in values.items()
+                          if k not in have or not math.isclose(have[k], v, rel_tol=DESIGN_RTOL, abs_tol=1e-12)}
             new = render(text, values)
             if new != text:
                 path.write_text(new)
