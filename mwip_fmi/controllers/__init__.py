@@ -7,7 +7,7 @@ new module, and its class is exported from here like the others.
 import importlib
 import pkgutil
 
-from .base import ControlOutput, Controller, Measured, sat, smc_torque
+from .base import ControlOutput, Controller, Measured, SlidingMode, Surface, drift_and_gain, sat, smc_torque
 from .lqr import linearize, lqr
 from .registry import ControllerRecord, GainSet, MonitorHooks, Registry
 
@@ -26,7 +26,8 @@ REGISTRY = discover()
 """Every controller kind of the package: smc1, smc2, lqr, ..."""
 globals().update({r.cls.__name__: r.cls for r in REGISTRY})  # SMC1, SMC2, LQR, ...
 
-__all__ = ["ControlOutput", "Controller", "Measured", "sat", "smc_torque", "linearize", "lqr",
+__all__ = ["ControlOutput", "Controller", "Measured", "SlidingMode", "Surface", "drift_and_gain", "sat",
+           "smc_torque", "linearize", "lqr",
            "make_controller", "ControllerRecord", "GainSet", "MonitorHooks", "Registry", "REGISTRY",
            *(r.cls.__name__ for r in REGISTRY)]
 
