@@ -18,6 +18,7 @@ from .controllers import REGISTRY, Registry
 from .cosim.writer import Connector, Element, Parameter, ssd_document, ssv_document, write_if_changed
 from .fmu.interface import PLANT, model_name, variables
 from .params import NOMINAL, READINGS, SPECS, PlantParams, Spec
+from .readings import parameter_sets as reading_sets
 
 STEP = 1e-3
 STOP = 20.0
@@ -46,6 +47,7 @@ def parameter_sets(registry: Registry | None = None) -> dict[str, tuple[str, dic
         CONTROLLER_NOMINAL: ("nominal model of the controllers (Table I, Table II 'nominal')",
                              {n: getattr(NOMINAL, n) for n in plant_names if n != "alpha"}),
     }
+    sets.update(reading_sets())  # the readings of the paper (issue 12, mwip_fmi.readings)
     for rec in registry or REGISTRY:
         for g in rec.gain_sets:
             sets[g.name] = (g.description, dict(g.values))

@@ -96,3 +96,43 @@ def smc_torque(cm: Compact, w: float, v: float, s: float, beta: float, eta: floa
     f = (cm.a + w * cm.b) / cm.Mbar
     k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
     return (cm.a + w * cm.b - cm.Mbar * v + cm.Mbar * k * sat(s / phi)) / (w * cm.M2 - cm.M1)
+
+
+class Surface(NamedTuple):
+    """A sliding surface evaluated at one measurement: ds/dt = v + w x2' + x3' (5)/(32)."""
+
+    s: Any
+    w: float  # weight of x2 in s: lam2 (SMC1) or mu3 (SMC2)
+    v: Any  # the rest of ds/dt: lam1 x3 (SMC1) or mu1 z2 + mu2 z4 (SMC2)
+
+
+def drift_and_gain(cm: Compact, w: float) -> tuple[Any, Any]:
+    """f = (a + w b)/Mbar and g = (w M2 - M1)/Mbar of ds/dt = v - f + g tau, eq. (10) with (5)/(32).
+
+    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in :func:`smc_torque`); with the
+    actual plant's the true f."""
+    return (cm.a + w * cm.b) / cm.Mbar, (w * cm.M2 - cm.M1) / cm.Mbar
+
+
+class SlidingMode(Controller):
+    """SMC1 and SMC2: a surface (:meth:`surface`) and the shared law :func:`smc_torque`.
+
+    The assumption monitor evaluates the same :meth:`surface` and :func:`drift_and_gain`."""
+
+    gains: Any
+
+    @property
+    def beta(self) -> float:
+        """The bound on |Delta|: beta1 (13) or beta2 (36)."""
+        raise NotImplementedError
+
+    @abstractmethod
+    def surface(self, y: Measured, dth_w_ref: float) -> Surface:
+        """s, w and v at measurement ``y`` (uses the controller memory; floats or arrays of runs)."""
+
+    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+        g = self.gains
+        sf = self.surface(y, dth_w_ref)
+        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=sf.w, v=sf.v, s=sf.s, beta=self.beta,
+                         eta=g.eta, F_gain=g.F_gain, phi=g.phi)
+        return ControlOutput(tau, sf.s)

@@ -20,6 +20,7 @@ from .errors import CosimError, SSPError
 from .units import ssp_type
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+TOOL = "mwip-fmi"  # the tool name of our vendor annotations in a model description
 # set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
 # is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
 pythonfmu_binary_loaded = False
@@ -37,6 +38,7 @@ class Fmi:
     c_types: dict[str, Any]  # SSP type -> ctypes value type
     py_set: dict[str, str]  # SSP type -> fmpy setter
     state: tuple[str, str, str, str]  # fmpy: get, set, serialize, deserialize the FMU state
+    reset: str = ""  # the C function back to the instantiated state
 
     @property
     def fmi3(self) -> bool:
@@ -48,14 +50,73 @@ FMI = {
                {"Real": "fmi2SetReal", "Integer": "fmi2SetInteger", "Boolean": "fmi2SetBoolean"}, "fmi2DoStep",
                {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int},
                {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean"},
-               ("getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate")),
+               ("getFMUstate", "setFMUstate", "serializeFMUstate", "deSerializeFMUstate"), "fmi2Reset"),
     "3.0": Fmi("3.0", {"Real": "fmi3GetFloat64", "Integer": "fmi3GetInt32", "Boolean": "fmi3GetBoolean"},
                {"Real": "fmi3SetFloat64", "Integer": "fmi3SetInt32", "Boolean": "fmi3SetBoolean"}, "fmi3DoStep",
                {"Real": ctypes.c_double, "Integer": ctypes.c_int32, "Boolean": ctypes.c_bool},
                {"Real": "setFloat64", "Integer": "setInt32", "Boolean": "setBoolean"},
-               ("getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState")),
+               ("getFMUState", "setFMUState", "serializeFMUState", "deserializeFMUState"), "fmi3Reset"),
 }
 _SUPPORTED = {"2.0": ("Real", "Integer", "Enumeration", "Boolean"), "3.0": ("Float64", "Int32", "Boolean")}
+
+
+@dataclass(frozen=True)
+class FmiCall:
+    """One prepared bare C call: ``fn(*args)`` returns the FMI status.  The master's loop calls
+    ``fn`` itself (no Python frame in between); calling the object checks the status too."""
+
+    fn: Callable[..., int]
+    args: tuple
+    what: str  # names the call in an error: "component 'plant': fmi2GetReal"
+    comp: "FmuComponent"
+    held: bool = False  # outputs the FMU changes only in a step it refuses (see held_outputs)
+    side: ctypes.Array | None = None  # a get of booleans/integers goes to this buffer first,
+    spots: tuple[tuple[int, int], ...] = ()  # then row[i] = side[j] for every (i, j)
+    row: ctypes.Array | None = None
+
+    def __call__(self) -> None:
+        if self.fn(*self.args) > 1:
+            raise self.failed()
+        for i, j in self.spots:
+            self.row[i] = self.side[j]  # the int (or bool) as a double
+
+    def failed(self) -> CosimError:
+        return CosimError(f"{self.what} failed{self.comp.last_log()}")
+
+
+class ComponentPool:
+    """Loaded FMU instances kept between runs: a run takes one (fmi2Reset instead of unzipping,
+    loading and instantiating again) and gives it back.  One per process; not thread-safe."""
+
+    def __init__(self) -> None:
+        self._idle: dict[tuple[str, str], FmuComponent] = {}
+
+    def take(self, name: str, fmu: str | Path, start_time: float = 0.0) -> "FmuComponent":
+        """A reset instance of ``fmu`` named ``name``, or a new one."""
+        comp = self._idle.pop((name, str(Path(fmu).resolve())), None)
+        if comp is not None:
+            try:
+                comp.reset(start_time)
+                return comp
+            except CosimError:
+                comp.free()
+        return FmuComponent(name, fmu, start_time=start_time)
+
+    def give(self, comp: "FmuComponent") -> None:
+        """Keep ``comp`` for the next run (an instance that went fatal is dropped: no call is allowed)."""
+        if comp.fatal or not comp._alive:
+            comp.free()
+            return
+        key = (comp.name, str(comp.path.resolve()))
+        old = self._idle.pop(key, None)
+        if old is not None:
+            old.free()
+        self._idle[key] = comp
+
+    def close(self) -> None:
+        """Free every kept instance."""
+        while self._idle:
+            self._idle.popitem()[1].free()
 
 
 class FmuComponent:
@@ -91,6 +152,7 @@ class FmuComponent:
         global pythonfmu_binary_loaded
         pythonfmu_binary_loaded |= not runtime.is_native(runtime.binary_kind(self.path))
         self.unzipdir = extract(str(self.path))
+        self.held_outputs = self._held_outputs()
         try:
             self.fmu = self._instantiate()
         except Exception as e:
@@ -131,6 +193,22 @@ class FmuComponent:
     def last_log(self, n: int = 2) -> str:
         msgs = [m for s, m in self.log[-n:] if s != "OK"]
         return ("; FMU says: " + " | ".join(msgs)) if msgs else ""
+
+    def _held_outputs(self) -> frozenset[str]:
+        """Outputs the FMU declares to change only in a step it refuses (fmiXDiscard or worse):
+        ``<VendorAnnotations><Tool name="mwip-fmi"><HeldOutputs names="fallen"/>`` (the plant's
+        ``fallen``).  After a step that succeeded the master need not read them again."""
+        from .archive import parse_xml
+
+        md_file = Path(self.unzipdir) / "modelDescription.xml"
+        try:
+            root = parse_xml(md_file, f"component {self.name!r}: {self.path.name}", "modelDescription.xml")
+        except SSPError:
+            return frozenset()  # then every kept row reads them
+        names: set[str] = set()
+        for el in root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/HeldOutputs"):
+            names.update(el.get("names", "").split())
+        return frozenset(names & set(self.outputs))
 
     def _feedthrough(self) -> dict[str, list[str]]:
         """Inputs each output depends on directly (all inputs if the FMU does not say)."""
@@ -182,12 +260,17 @@ class FmuComponent:
         t = self.types[self.var(name).name]
         return t if t in ("Real", "Boolean") else "Integer"
 
-    def _call(self, kind: str, getter: bool, vrs: list[int], values: ctypes.Array | Any) -> Callable[[], int]:
-        """A bare get/set C call of ``kind`` for ``vrs`` on the buffer ``values``."""
+    def _bare(self, kind: str, getter: bool, vrs: list[int], values: ctypes.Array | Any
+              ) -> tuple[Callable[..., int], tuple]:
+        """The C function and arguments of a get/set call of ``kind`` for ``vrs`` on ``values``."""
         fname = (self.api.get if getter else self.api.set)[kind]
         raw, comp, n = self.fmi(fname), self.fmu.component, len(vrs)
         vr = (ctypes.c_uint * n)(*vrs)
-        args = (comp, vr, n, values, n) if self.api.fmi3 else (comp, vr, n, values)
+        return raw, ((comp, vr, n, values, n) if self.api.fmi3 else (comp, vr, n, values))
+
+    def _call(self, kind: str, getter: bool, vrs: list[int], values: ctypes.Array | Any) -> Callable[[], int]:
+        """A bare get/set C call of ``kind`` for ``vrs`` on the buffer ``values``."""
+        raw, args = self._bare(kind, getter, vrs, values)
         return lambda: raw(*args)
 
     def _reader(self, kind: str, vrs: list[int]):
@@ -210,8 +293,8 @@ class FmuComponent:
         the one place a test wraps to record the loop's FMI calls."""
         return self.fmu._functions[function]
 
-    def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
-        """A function writing the values of ``names`` to ``row[offset:offset + len(names)]``:
+    def reader_into(self, names: list[str], row: ctypes.Array, offset: int) -> FmiCall:
+        """A call writing the values of ``names`` to ``row[offset:offset + len(names)]``:
         one get call straight into ``row`` for Real names (booleans/integers via their own
         call, stored as 0/1 / floats)."""
         kinds = {self._kind(n) for n in names}
@@ -220,40 +303,24 @@ class FmuComponent:
         kind = kinds.pop()
         n = len(names)
         vrs = [self.vars[k].valueReference for k in names]
-        fname = self.api.get[kind]
+        what = f"component {self.name!r}: {self.api.get[kind]}"
+        held = all(k in self.held_outputs for k in names)
         if kind == "Real":
             target = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
                                  ctypes.POINTER(ctypes.c_double))
-            call = self._call(kind, True, vrs, target)
-
-            def read() -> None:
-                if call() > 1:
-                    raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
-            return read
+            return FmiCall(*self._bare(kind, True, vrs, target), what, self, held)
         val = (self.api.c_types[kind] * n)()
-        call_other = self._call(kind, True, vrs, val)
+        return FmiCall(*self._bare(kind, True, vrs, val), what, self, held, val,
+                       tuple((offset + i, i) for i in range(n)), row)
 
-        def read_other() -> None:
-            if call_other() > 1:
-                raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
-            for i in range(n):
-                row[offset + i] = float(val[i])
-        return read_other
-
-    def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> Callable[[], None]:
-        """A function setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
+    def writer_from(self, names: list[str], row: ctypes.Array, offset: int) -> FmiCall:
+        """A call setting the Real inputs ``names`` from ``row[offset:offset + len(names)]``
         with one set call (no copy)."""
         self._check_real(names)
         source = ctypes.cast(ctypes.byref(row, offset * ctypes.sizeof(ctypes.c_double)),
                              ctypes.POINTER(ctypes.c_double))
-        call = self._call("Real", False, [self.vars[k].valueReference for k in names], source)
-        fname = self.api.set["Real"]
-
-        def write() -> None:
-            if call() > 1:
-                raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
-                                 f"{self.last_log()}")
-        return write
+        return FmiCall(*self._bare("Real", False, [self.vars[k].valueReference for k in names], source),
+                       f"component {self.name!r}: {self.api.set['Real']} of {', '.join(names)}", self)
 
     def _check_real(self, names: list[str]) -> None:
         for k in names:
@@ -340,6 +407,17 @@ class FmuComponent:
         if status == 4:
             self.fatal, self._alive = True, False
         return False, self.step_failure(n_log, status)
+
+    def reset(self, start_time: float = 0.0) -> None:
+        """fmiXReset (then fmi2SetupExperiment): the instance is as if just instantiated (every
+        variable at its start value), ready for parameters and initialization again."""
+        status = self.fmi(self.api.reset)(self.fmu.component)
+        if status > 1:
+            raise CosimError(f"component {self.name!r}: {self.api.reset} failed{self.last_log()}")
+        self.log.clear()
+        self.start_time = start_time
+        if not self.api.fmi3:  # FMI 3.0 takes the start time at fmi3EnterInitializationMode
+            self.fmu.setupExperiment(startTime=start_time)
 
     def free(self) -> None:
         if getattr(self, "_alive", False):
