@@ -93,7 +93,10 @@ def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[
             if var.setter is not None:
                 put[vr] = var.setter
 
-    def wrong(vr: Any) -> TypeError:
+    def wrong(vr: Any) -> Exception:
+        """pythonfmu's errors: KeyError for an unknown reference, TypeError for another type."""
+        if vr not in slave.vars:
+            return KeyError(vr)
         return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
 
     def get_values(vrs: Any) -> list[Any]:
