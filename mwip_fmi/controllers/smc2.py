@@ -4,11 +4,11 @@ from __future__ import annotations
 from ..equilibria import theorem4_conditions
 from ..params import NOMINAL, PlantParams, SMC2Params
 from ..signals import STATE_NAMES, Signal
-from .base import ControlOutput, Controller, Measured, ReferenceIntegral, smc_torque
+from .base import Measured, ReferenceIntegral, SlidingMode, Surface
 from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
-class SMC2(ReferenceIntegral, Controller):
+class SMC2(ReferenceIntegral, SlidingMode):
     """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32) with z3 = th_w - integral of dth_w*; tau from (38).
 
     The controller memory is ``th_w_ref``, the integral of the velocity reference, so
@@ -26,14 +26,15 @@ class SMC2(ReferenceIntegral, Controller):
         """z = [th_b, th_b', th_w - th_w_ref, th_w' - dth_w*] (32)."""
         return (y.th_b, y.dth_b, y.th_w - self.th_w_ref, y.dth_w - dth_w_ref)
 
-    def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
+    @property
+    def beta(self) -> float:
+        return self.gains.beta2
+
+    def surface(self, y: Measured, dth_w_ref: float) -> Surface:
+        """s = mu1 z1 + z2 + mu2 z3 + mu3 z4 (32); w = mu3, v = mu1 z2 + mu2 z4."""
         g = self.gains
         z1, z2, z3, z4 = self.z(y, dth_w_ref)
-        s = g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4
-        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=g.mu3, v=g.mu1 * z2 + g.mu2 * z4,
-                         s=s, beta=g.beta2, eta=g.eta, F_gain=g.F_gain, phi=g.phi)
-        return ControlOutput(tau, s)
-
+        return Surface(g.mu1 * z1 + z2 + g.mu2 * z3 + g.mu3 * z4, g.mu3, g.mu1 * z2 + g.mu2 * z4)
 
 
 RECORD = ControllerRecord(
