@@ -42,6 +42,12 @@ def _cpu_children() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def _commit() -> str | None:
+    """The measured tree's commit, so that a timing can be told from one of older code."""
+    p = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    return p.stdout.strip() or None if p.returncode == 0 else None
+
+
 def time_command(name: str, tmp: str) -> dict:
     argv = [a.format(python=sys.executable, tmp=tmp) for a in COMMANDS[name]]
     where = machine()
@@ -52,7 +58,7 @@ def time_command(name: str, tmp: str) -> dict:
     p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True,
                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
-    return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where,
+    return {"wall_s": wall, "cpu_s": cpu, "exit": p.returncode, "machine": where, "commit": _commit(),
             "load_avg_end": list(os.getloadavg()), "output_tail": (p.stdout + p.stderr)[-1500:] if p.returncode else ""}
 
 
