@@ -288,7 +288,7 @@ class Outputs:
 def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bool = True, gifs: bool = True,
               gain_overrides: dict | None = None, reading: str = rdg.DEFAULT, readings: bool = False,
               lqr_sweep: bool = True, seeds: int = 10, jobs: int | None = None,
-              log: Callable[[str], None] = print) -> tuple[list[Claim], Path]:
+              log: Callable[[str], None] = print, maps: bool = False) -> tuple[list[Claim], Path]:
     """Run the study, write figures, GIFs and REPORT.md into ``out``; return the claims."""
     from .report import report_markdown, write_figures
 
@@ -328,14 +328,20 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
     cl = claims(runs, sl, lq)
     o = Outputs(reading, engine, runs, cl, sl, causal, lq, lq_best, rr, figures, anims,
                 time.perf_counter() - t0)
-    (out / "REPORT.md").write_text(report_markdown(o))
+    text = report_markdown(o)
+    if maps:  # issue 15: one stability map per controller (batch engine, a sample checked through the FMUs)
+        from .stability import report_section
+
+        log("stability maps (batch engine):")
+        text = text.rstrip("\n") + "\n" + "\n".join(report_section(out / "maps", out, log=log, jobs=jobs)) + "\n"
+    (out / "REPORT.md").write_text(text)
     return cl, out / "REPORT.md"
 
 
 def _cli(args) -> int:
     cl, path = reproduce(args.out, engine=args.engine, slopes=not args.no_slopes, gifs=not args.no_gifs,
                          reading=args.reading, readings=args.readings, lqr_sweep=not args.no_lqr_sweep,
-                         seeds=args.seeds, jobs=args.jobs)
+                         seeds=args.seeds, jobs=args.jobs, maps=not args.no_maps)
     print()
     print(summary_table(cl))
     print(f"\nreport: {path}")
@@ -361,4 +367,6 @@ def register_cli(sub) -> None:
                         "maximum slope in the readings study)")
     p.add_argument("--no-lqr-sweep", action="store_true", help="skip the LQR weight sweep (64 weights x 2 runs)")
     p.add_argument("--no-gifs", action="store_true", help="skip the animations (Figs. 6-7 GIFs)")
+    p.add_argument("--no-maps", action="store_true",
+                   help="skip the stability maps (alpha x m_b per controller, ~250 runs of 20 s each, batch engine)")
     p.set_defaults(func=_cli)

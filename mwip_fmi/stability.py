@@ -124,7 +124,7 @@ def holds(row: dict[str, Any]) -> bool:
     """``reproduce``'s slope rule: stays up, settles (ptp < 0.1 rad/s over 5 s), ends within 50 % of dth_w*."""
     _, settle, track = slope_rule()
     return (row["status"] == "completed" and row["ptp_dth_w_5s"] < settle
-            and abs(row["last_dth_w"] - REF) < track * REF)
+            and abs(row["final_dth_w"] - REF) < track * REF)
 
 
 def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:
@@ -272,6 +272,7 @@ def report_section(out: str | Path, report_dir: str | Path, log: Callable[[str],
     sampled FMU check) and its maximum-slope curve; images written under ``out``, linked
     relative to ``report_dir``."""
     opts.setdefault("progress", False)
+    opts.setdefault("verify", 2)  # 2 FMU reruns of 20 s per controller keep the main job short
     res = run_map(parse_axis(x, "x"), parse_axis(y, "y"), None, out, disturbances, "batch", t_stop, log=log, **opts)
     if res.interrupted:
         raise KeyboardInterrupt
