@@ -22,7 +22,7 @@ from .controllers import SMC1
 from .engine import run_scenario
 from .equilibria import NoEquilibrium, closed_loop_equilibrium, x_bar_star_smc1
 from .monitor import Metrics, Monitor, metrics, monitor, nominal_model, realized_plant
-from .params import SMC1Params, SPECS
+from .params import ParameterError, SMC1Params, SPECS
 from .results import SimResult
 from .scenarios import FIGURES, REF, Scenario, paper_scenarios
 
@@ -295,7 +295,9 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
     t0 = time.perf_counter()
     rdg.get(reading)
     if seeds < 1:
-        raise ValueError(f"--seeds {seeds}: at least one seed is needed")
+        raise ParameterError(f"--seeds {seeds}: at least one seed is needed")
+    if jobs is not None and jobs < 1:
+        raise ParameterError(f"--jobs {jobs}: at least one worker process is needed")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if engine == "fmu":

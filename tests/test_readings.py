@@ -162,3 +162,14 @@ def test_slope_limits_split_up_and_tracks_and_check_monotonicity(monkeypatch):
     assert 31.5 <= a.up_deg < 32.0 and 20.5 <= a.track_deg < 21.0 and a.monotone
     assert a.runs == len(a.grid) + 8  # 4 bisection steps per limit from 5 deg to below 0.5 deg
     assert not res["b"].monotone and 9.5 <= res["b"].up_deg < 10.0  # reported as found: the first loss
+
+
+@pytest.mark.parametrize("kw, message", [({"seeds": 0}, "--seeds 0: at least one seed"),
+                                         ({"jobs": 0}, "--jobs 0: at least one worker"),
+                                         ({"reading": "nope"}, "unknown reading 'nope'")])
+def test_reproduce_refuses_bad_options_before_running(tmp_path, kw, message):
+    from mwip_fmi.reproduce import reproduce
+
+    with pytest.raises(ParameterError, match=message):
+        reproduce(tmp_path, engine="reference", log=lambda s: None, **kw)
+    assert not (tmp_path / "REPORT.md").exists()
