@@ -313,3 +313,12 @@ def test_another_preloaded_libpython_is_refused_not_mixed(host, folders, tmp_pat
                   out=tmp_path / "x.csv")
     assert r.returncode == EXIT_PYTHON, r.stderr
     assert f"the process already has another libpython loaded ({other}" in r.stderr
+
+
+def test_a_foreign_pythonhome_is_refused_not_aborted(host, folders, tmp_path):
+    """Python would abort the host at start-up with a PYTHONHOME that holds no standard library;
+    the runtime refuses it with a message instead."""
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(PYTHONHOME=str(tmp_path)), "--stop", "0.01",
+                  out=tmp_path / "x.csv")
+    assert r.returncode == EXIT_PYTHON, r.stderr
+    assert f"PYTHONHOME={tmp_path} in the environment has no standard library" in r.stderr

@@ -451,6 +451,21 @@ static int use_candidate(const PyCfg *c, void *loaded, char *err, size_t n)
         snprintf(err, n, "its standard library is not at %s", c->stdlib[0] ? c->stdlib : "(not recorded)");
         return -1;
     }
+    {
+        /* Python honours PYTHONHOME from the environment, and aborts when it holds no standard
+         * library of this version: refuse instead (the runtime needs no PYTHONHOME) */
+        const char *env_home = getenv("PYTHONHOME");
+        char major[8] = "", minor[8] = "", home_os[PATH_MAX + 64];
+        if (sscanf(c->version, "%7[0-9].%7[0-9]", major, minor) != 2)
+            major[0] = minor[0] = 0;
+        snprintf(home_os, sizeof home_os, "%.*s/lib/python%s.%s/os.py", (int)strcspn(env_home ? env_home : "", ":"),
+                 env_home ? env_home : "", major, minor);
+        if (env_home && *env_home && !is_file(home_os)) {
+            snprintf(err, n, "PYTHONHOME=%.1024s in the environment has no standard library of Python %s "
+                     "(lib/python%s.%s/os.py); unset it: the runtime needs none", env_home, c->version, major, minor);
+            return -1;
+        }
+    }
     if (loaded && !same_file(library_of(loaded), c->libpython)) {
         snprintf(err, n, "the process already has another libpython loaded (%s), not this Python's %s",
                  library_of(loaded), c->libpython);
