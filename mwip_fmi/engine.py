@@ -40,11 +40,17 @@ def _literal(value: Any) -> str:
     return ("true" if value else "false") if isinstance(value, bool) else repr(value)
 
 
+def controller(sc: Scenario):
+    """The controller of a scenario: its gains and its nominal model (:data:`NOMINAL` + the scenario's
+    ``nominal`` overrides, e.g. a reading's)."""
+    rec = REGISTRY[sc.controller]
+    return rec.make(rec.params(**sc.gains), NOMINAL.replace(**sc.nominal))
+
+
 def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
     """Run ``sc``; the result has (at least) the columns of :func:`mwip_fmi.reference.columns`."""
     if engine == "reference":
-        rec = REGISTRY[sc.controller]
-        res = simulate(rec.make(rec.params(**sc.gains), NOMINAL), plant=ACTUAL.replace(**sc.plant),
+        res = simulate(controller(sc), plant=ACTUAL.replace(**sc.plant),
                        dist=dist(sc), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
     elif engine == "fmu":
         res = _fmu(sc)
@@ -109,7 +115,7 @@ def _fmu(sc: Scenario) -> SimResult:
     from .build import ssp_path
 
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
-        [f"controller.{k}={v!r}" for k, v in sc.gains.items()]
+        [f"controller.{k}={v!r}" for k, v in {**sc.nominal, **sc.gains}.items()]
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
     res = fmu_session().run(ssp_path(REGISTRY[sc.controller].system), stop=sc.t_stop, step=sc.h, set=sets,
                             ssv=ssv, progress=False)
