@@ -30,22 +30,15 @@ STOP = 5.0
 H = 1e-3
 
 
-def _executor(workers: int):
-    from mwip_fmi.robustness import executors
-
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        return executors.make(jobs=workers), "local pool"
-    return executors.make(workers=workers), "dask LocalCluster"
-
-
 def _study(engine: str, runs: int, workers: int, tmp: Path) -> dict:
     from mwip_fmi.robustness.plan import Plan
     from mwip_fmi.robustness.store import read_table
     from mwip_fmi.sweep import run_study
 
-    ex, kind = _executor(workers)
+    from mwip_fmi.robustness import executors
+
+    ex, kind = (executors.make(workers=workers), "dask LocalCluster") if _has_dask() else \
+        (executors.make(jobs=workers), "local pool")
     try:
         plan = Plan("smc2", (), range(runs), engine=engine, t_stop=STOP)
         t0 = time.perf_counter()

@@ -15,7 +15,7 @@ from mwip_fmi.cli import main
 from mwip_fmi.engine import run_scenario
 from mwip_fmi.monitor import metrics
 from mwip_fmi.params import ParameterError
-from mwip_fmi.robustness.executors import DASK_MISSING, _bounded, make
+from mwip_fmi.robustness.executors import _bounded, make
 from mwip_fmi.robustness.plan import Axis, Plan
 from mwip_fmi.robustness.store import Store, StudyMismatch, default_format, read_table
 from mwip_fmi.sweep import run_study, summarize, sweep
