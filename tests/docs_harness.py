@@ -71,8 +71,8 @@ _BRACKETS = re.compile(r"(?:(?<=\s)|^)\[([^\[\]\"']*)\]")
 
 
 def _synopsis_variants(line: str) -> list[str]:
-    """``cmd [--engine fmu|reference] [--no-gifs]`` -> one command per alternative, brackets kept as
-    optional groups included (each option must parse)."""
+    """``cmd [--engine fmu|reference] [--no-gifs]`` -> ``cmd --engine fmu --no-gifs`` and
+    ``cmd --engine reference --no-gifs``: every optional group included, one command per alternative."""
     groups = _BRACKETS.findall(line)
     if not groups:
         return [line]
@@ -85,24 +85,31 @@ def _synopsis_variants(line: str) -> list[str]:
     return out
 
 
-def split_commands(source: str, first_line: int = 1) -> list[Command]:
-    """Logical commands of a shell block: continuation lines joined, ``&&``/``;``/``||`` split,
-    comments dropped (a comment ``exits N`` sets the expected exit status of its line)."""
-    commands: list[Command] = []
+def logical_lines(source: str, first_line: int = 1) -> list[tuple[int, str, str, int]]:
+    """(line number, code, comment, expected exit status) of each command line of a shell block:
+    continuation lines joined, blank and comment-only lines dropped; a trailing comment
+    ``exits N`` gives the status the line must end with (0 otherwise)."""
+    out = []
     lines = source.splitlines()
     i = 0
     while i < len(lines):
-        start = i
-        text = lines[i]
+        start, text = i, lines[i]
         while text.rstrip().endswith("\\") and i + 1 < len(lines):
             i += 1
             text = text.rstrip()[:-1] + " " + lines[i]
         i += 1
-        if not text.strip() or text.lstrip().startswith("#"):
-            continue
-        code, comment = _split_comment(text)
-        m = re.search(r"\bexits? (\d+)\b", comment)
-        expect = int(m.group(1)) if m else 0
+        if text.strip() and not text.lstrip().startswith("#"):
+            code, comment = _split_comment(text)
+            m = re.search(r"\bexits? (\d+)\b", comment)
+            out.append((first_line + start, code, comment, int(m.group(1)) if m else 0))
+    return out
+
+
+def split_commands(source: str, first_line: int = 1) -> list[Command]:
+    """The commands of a shell block (see :func:`logical_lines`), split at ``&&``, ``;``, ``||``
+    and pipes, without redirections; a synopsis gives one command per alternative."""
+    commands: list[Command] = []
+    for line, code, _, expect in logical_lines(source, first_line):
         code = _REDIRECT.sub(" ", code)  # `> out/x.txt`, `2>&1`: not arguments of the command
         for variant in _synopsis_variants(code):
             lex = shlex.shlex(variant, posix=True, punctuation_chars=";&|")
@@ -111,11 +118,11 @@ def split_commands(source: str, first_line: int = 1) -> list[Command]:
             for tok in list(lex) + [";"]:
                 if tok in (";", "&&", "||", "&"):
                     if words:
-                        commands.append(Command(words, first_line + start, expect, code.strip()))
+                        commands.append(Command(words, line, expect, code.strip()))
                     words = []
                 elif tok == "|":  # a pipe: check the left side, then the right one
                     if words:
-                        commands.append(Command(words, first_line + start, 0, code.strip()))
+                        commands.append(Command(words, line, 0, code.strip()))
                     words = []
                 else:
                     words.append(tok)
@@ -337,21 +344,7 @@ def run_block(source: str, first_line: int, folder: Path, label: str) -> list[st
     """Run a marked block as one bash script in ``folder``: every command must exit with the
     status its comment states (0 unless ``exits N``)."""
     script = []
-    lines = source.splitlines()
-    joined: list[tuple[int, str]] = []
-    i = 0
-    while i < len(lines):
-        start, text = i, lines[i]
-        while text.rstrip().endswith("\\") and i + 1 < len(lines):
-            i += 1
-            text = text.rstrip()[:-1] + " " + lines[i]
-        i += 1
-        if text.strip() and not text.lstrip().startswith("#"):
-            joined.append((first_line + start, text))
-    for line, text in joined:
-        code, comment = _split_comment(text)
-        m = re.search(r"\bexits? (\d+)\b", comment)
-        expect = int(m.group(1)) if m else 0
+    for line, code, _, expect in logical_lines(source, first_line):
         script.append(f"{code}\nrc=$?; if [ $rc -ne {expect} ]; then "
                       f"echo '{label}:{line}: exit status '$rc', the docs say {expect}: '{shlex.quote(code.strip())} >&2; exit 97; fi")
     before = {p.name for p in folder.iterdir()}
@@ -455,5 +448,5 @@ def link_problems(text: str, path: Path, root: Path) -> list[str]:
     return problems
 
 
-__all__ = ["ROOT", "RUN_MARK", "DocCheck", "markdown_files", "split_commands", "command_problems",
+__all__ = ["ROOT", "RUN_MARK", "DocCheck", "markdown_files", "logical_lines", "split_commands", "command_problems",
            "fresh_folder", "run_block", "link_problems"]
