@@ -107,7 +107,7 @@ def run_map(x: Axis, y: Axis, kinds: tuple[str, ...] | None = None, out: str | P
     if slope is not None:
         res.slopes = max_slopes(res, slope, other)
         res.pngs.append(plot_slopes(res, slope, other, out / f"max_slope_{other.label}.png"))
-        (out / f"max_slope_{other.label}.json").write_text(json.dumps(res.slopes, indent=1))
+        (out / f"max_slope_{other.label}.json").write_text(json.dumps(_none_for_nan(res.slopes), indent=1))
     return res
 
 
@@ -129,7 +129,8 @@ def holds(row: dict[str, Any]) -> bool:
 
 def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:
     """Per controller and value of the other axis: the largest slope (deg) up and down that
-    stays up, and that holds by :func:`holds`, reading the grid outwards from the flattest slope."""
+    stays up, and that holds by :func:`holds`, reading the grid outwards from the flattest slope
+    (NaN, shown as "none", where not even the flattest slope does)."""
     deg = [v if slope.degrees else math.degrees(v) for v in slope.values]
     out: dict[str, Any] = {"axis": other.label, "values": list(other.values), "slope_axis": slope.label,
                            "spacing_deg": float(np.max(np.diff(sorted(deg)))) if len(deg) > 1 else math.nan}
@@ -140,7 +141,7 @@ def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:
             for direction, name in ((1, "up"), (-1, "down")):
                 side = sorted((c for c in cells if c[0] * direction >= 0), key=lambda c: abs(c[0]))
                 for crit, test in (("stays_up", lambda r: r["status"] == "completed"), ("holds", holds)):
-                    best = 0.0
+                    best = math.nan  # "none": not even the flattest slope passes (0 would mean flat passes)
                     for d, row in side:
                         if not test(row):
                             break
@@ -256,12 +257,40 @@ def plot_slopes(res: MapResult, slope: Axis, other: Axis, path: Path) -> Path:
     return path
 
 
+def _deg(v: float) -> str:
+    return "none" if math.isnan(v) else f"{v:g}"
+
+
+def _none_for_nan(v: Any) -> Any:
+    """JSON has no NaN: a slope limit that does not exist is null."""
+    if isinstance(v, dict):
+        return {k: _none_for_nan(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_none_for_nan(x) for x in v]
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
+def _no_hold_note(res: MapResult) -> list[str]:
+    """Why 'holds' is none everywhere, when it is: the settling part of the rule, with the measured spread."""
+    if any(not math.isnan(v) for k in res.grids for key in ("up_holds", "down_holds") for v in res.slopes[k][key]):
+        return []
+    up = [r["ptp_dth_w_5s"] for g in res.grids.values() for line in g for r in line if r["status"] == "completed"]
+    if not up:
+        return []
+    _, settle, _ = slope_rule()
+    return [f"No run of the map settles by that rule: over the last 5 s the peak-to-peak dth_w of the runs that "
+            f"stay up is at least {min(up):.3g} rad/s (rule: < {settle:g}); with the map's disturbances the last 5 s "
+            "contain the tau1 window, and the measurement noise acts throughout. So 'holds' is none everywhere; "
+            "the green cells (ending within 5 % of dth_w*) are the tracking measure under these disturbances.", ""]
+
+
 def slope_table(res: MapResult) -> str:
     s = res.slopes
     lines = [f"largest slope (deg) that holds, up / down, per {s['axis']} (grid spacing {s['spacing_deg']:g} deg)",
              f"{s['axis']:<10}" + "".join(f"{k:>14}" for k in res.grids)]
     for j, v in enumerate(s["values"]):
-        lines.append(f"{v:<10g}" + "".join(f"{s[k]['up_holds'][j]:>7g}/{s[k]['down_holds'][j]:<6g}" for k in res.grids))
+        lines.append(f"{v:<10g}" + "".join(f"{_deg(s[k]['up_holds'][j]):>7}/{_deg(s[k]['down_holds'][j]):<6}"
+                                           for k in res.grids))
     return "\n".join(lines)
 
 
@@ -292,13 +321,14 @@ def report_section(out: str | Path, report_dir: str | Path, log: Callable[[str],
         s = res.slopes
         L += ["", f"Largest slope from the map (deg, grid spacing {s['spacing_deg']:g} deg) at each {s['axis']}: "
               "'stays up' = no fall, 'holds' = also settles and ends within 50 % of dth_w* (reproduce's rule, "
-              "here with the map's disturbances).", "", f"![maximum slope]({rel[1]})", "",
+              "here with the map's disturbances; 'none' = not even the flattest slope of the grid passes).", "", f"![maximum slope]({rel[1]})", "",
+              *_no_hold_note(res),
               f"| {s['axis']} | " + " | ".join(f"{k.upper()} stays up (up / down) | {k.upper()} holds (up / down)"
                                               for k in res.grids) + " |",
               "|---|" + "---|---|" * len(res.grids)]
         for j, v in enumerate(s["values"]):
-            L.append(f"| {v:g} | " + " | ".join(f"{s[k]['up_stays_up'][j]:g} / {s[k]['down_stays_up'][j]:g} | "
-                                               f"{s[k]['up_holds'][j]:g} / {s[k]['down_holds'][j]:g}"
+            L.append(f"| {v:g} | " + " | ".join(f"{_deg(s[k]['up_stays_up'][j])} / {_deg(s[k]['down_stays_up'][j])} | "
+                                               f"{_deg(s[k]['up_holds'][j])} / {_deg(s[k]['down_holds'][j])}"
                                                for k in res.grids) + " |")
     return L
 

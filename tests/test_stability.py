@@ -79,3 +79,28 @@ def test_report_section_links_the_maps_and_the_fmu_check(tmp_path):
     for kind in REGISTRY.kinds():
         assert f"- {kind.upper()}: 1 run picked at random rerun through the FMUs, largest difference 0 (match)" in text
     assert "| 137.6 |" in text and "| 310.6 |" in text
+
+
+def _row(status: str, ptp: float = 0.0, final: float = 7.0) -> dict:
+    return {"status": status, "ptp_dth_w_5s": ptp, "final_dth_w": final}
+
+
+def test_no_slope_is_none_not_zero_and_the_report_says_why():
+    """A limit that not even flat ground meets is "none" (NaN), distinct from 0 (flat passes)."""
+    from mwip_fmi.stability import MapResult, _no_hold_note, max_slopes
+
+    slope = Axis("alpha", (-5.0, 0.0, 5.0), degrees=True)
+    other = Axis("m_b", (137.6, 310.6))
+    settle = slope_rule()[1]
+    good, noisy = _row("completed"), _row("completed", ptp=10 * settle)
+    # [iy][ix]: the light body holds flat and 5 deg down; the heavy one stays up but never settles
+    res = MapResult(slope, other, ("smc2",), grids={"smc2": [[good, good, _row("fallen")], [noisy, noisy, noisy]]})
+    s = max_slopes(res, slope, other)["smc2"]
+    assert s["up_holds"][0] == 0.0 and s["down_holds"][0] == 5.0 and s["up_stays_up"][0] == 0.0
+    assert math.isnan(s["up_holds"][1]) and math.isnan(s["down_holds"][1]) and s["up_stays_up"][1] == 5.0
+    res.slopes = max_slopes(res, slope, other)
+    assert _no_hold_note(res) == []  # some limit exists: nothing to explain
+    res.grids["smc2"][0] = [noisy, noisy, noisy]
+    res.slopes = max_slopes(res, slope, other)
+    note = " ".join(_no_hold_note(res))
+    assert "none everywhere" in note and f"{10 * settle:.3g} rad/s" in note
