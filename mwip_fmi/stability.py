@@ -22,7 +22,6 @@ from .params import SPECS, ParameterError
 from .robustness import executors
 from .robustness.plan import Axis, Plan, controllers
 from .robustness.store import read_table
-from .scenarios import REF
 from .sweep import add_executor_options, executor_options, run_study
 
 DEFAULT_X = "alpha_deg=-45:45:19"
@@ -112,19 +111,17 @@ def run_map(x: Axis, y: Axis, kinds: tuple[str, ...] | None = None, out: str | P
 
 
 def slope_rule() -> tuple[float, float, float]:
-    """``reproduce``'s slope-search settings (SLOPE_T_STOP, SLOPE_SETTLE, SLOPE_TRACK), wherever it keeps them."""
-    try:  # the reproduction study's own module, once reproduce's searches live there
-        from .study import SLOPE_SETTLE, SLOPE_T_STOP, SLOPE_TRACK  # type: ignore[import-not-found]
-    except ImportError:
-        from .reproduce import SLOPE_SETTLE, SLOPE_T_STOP, SLOPE_TRACK
+    """``reproduce``'s slope-search settings (SLOPE_T_STOP, SLOPE_SETTLE, SLOPE_TRACK) from mwip_fmi.study."""
+    from .study import SLOPE_SETTLE, SLOPE_T_STOP, SLOPE_TRACK
+
     return SLOPE_T_STOP, SLOPE_SETTLE, SLOPE_TRACK
 
 
 def holds(row: dict[str, Any]) -> bool:
-    """``reproduce``'s slope rule: stays up, settles (ptp < 0.1 rad/s over 5 s), ends within 50 % of dth_w*."""
-    _, settle, track = slope_rule()
-    return (row["status"] == "completed" and row["ptp_dth_w_5s"] < settle
-            and abs(row["final_dth_w"] - REF) < track * REF)
+    """``reproduce``'s slope rule (:func:`mwip_fmi.study.slope_holds`) on a study row."""
+    from .study import slope_holds
+
+    return slope_holds(row["status"], row["ptp_dth_w_5s"], row["final_dth_w"])
 
 
 def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:

@@ -88,8 +88,13 @@ class SlopeResult:
     grid: list[tuple[float, bool, bool]] = field(default_factory=list)  # (deg, up, tracks)
 
 
+def slope_holds(status: str, ptp_last5: float, final_dth_w: float) -> bool:
+    """The slope rule: stays up, dth_w settles (ptp over the last 5 s < SLOPE_SETTLE), ends within SLOPE_TRACK of dth_w*."""
+    return status == "completed" and ptp_last5 < SLOPE_SETTLE and abs(final_dth_w - REF) < SLOPE_TRACK * REF
+
+
 def _tracks(m: Metrics) -> bool:
-    return m.status == "completed" and m.ptp_last5 < SLOPE_SETTLE and abs(m.final_dth_w - REF) < SLOPE_TRACK * REF
+    return slope_holds(m.status, m.ptp_last5, m.final_dth_w)
 
 
 def slope_limits(searches: dict[tuple[str, int], Callable[[float], Scenario]], jobs: int | None = None,

@@ -62,3 +62,14 @@ def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 __all__ = ["QUIET", "ensure_built", "venv_with", "with_pythonfmu_binary", "fmu_path", "ssp_path", "max_abs_diff", "math"]
+
+
+def initialized_plant(fmu: Path, **sets):
+    """A plant FMU component, noise off unless set, initialized with ``sets``."""
+    from mwip_fmi.cosim.component import FmuComponent
+
+    c = FmuComponent("p", fmu)
+    for k, v in {"noise_on": False, **sets}.items():
+        c.set(k, v)
+    c.initialize()
+    return c

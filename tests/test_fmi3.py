@@ -12,7 +12,7 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from helpers import QUIET, ensure_built, fmu_path, ssp_path
+from helpers import QUIET, ensure_built, fmu_path, initialized_plant, ssp_path
 from mwip_fmi.build import bundled_core, core_id, slaves
 from mwip_fmi.controllers import SMC1
 from mwip_fmi.cosim import CosimError, run
@@ -339,11 +339,7 @@ def test_valgrind_fmi3_run_free_unload_reload(host3, tmp_path):
 
 
 def _plant3(**sets) -> FmuComponent:
-    c = FmuComponent("p", fmu3("plant"))
-    for k, v in {"noise_on": False, **sets}.items():
-        c.set(k, v)
-    c.initialize()
-    return c
+    return initialized_plant(fmu3("plant"), **sets)
 
 
 def _native3() -> bool:

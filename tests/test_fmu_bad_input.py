@@ -15,7 +15,7 @@ import random
 
 import pytest
 
-from helpers import ensure_built, fmu_path
+from helpers import ensure_built, fmu_path, initialized_plant
 from mwip_fmi.cosim.component import FmuComponent
 
 
@@ -25,11 +25,7 @@ def built():
 
 
 def _plant(**sets) -> FmuComponent:
-    c = FmuComponent("p", fmu_path("plant"))
-    for k, v in {"noise_on": False, **sets}.items():
-        c.set(k, v)
-    c.initialize()
-    return c
+    return initialized_plant(fmu_path("plant"), **sets)
 
 
 @pytest.mark.parametrize("name,value", [("tau", 1e300), ("tau_ext", 1e200)])

@@ -17,11 +17,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 def _reproduce_bisection(kind: str) -> float:
     """reproduce's own search for the largest uphill slope of the actual body (deg)."""
-    import mwip_fmi.reproduce as rp
-
-    if hasattr(rp, "max_slope"):
-        return rp.max_slope(kind, "actual", +1, engine="reference").max_deg
-    from mwip_fmi import study  # the reproduction study's searches, once they moved there
+    from mwip_fmi import study
 
     (res,) = study.slope_limits({(kind, +1): study.slope_scenario(kind, {})}, jobs=1)
     return res.track_deg
