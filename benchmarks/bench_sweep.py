@@ -11,7 +11,9 @@ against the number of runs stepped together, and (unless ``--no-map``) a 10,000-
 map of 20 s runs on all cores.  Targets: batch >= 1,000,000 run-steps/s per core and >= 30x
 the reference (both on CPU time, one core, so that a shared machine's load does not count);
 the 10,000-run map in < 120 s and >= 80 % scaling efficiency on >= 200 runs (wall clock).
-Exits 1 if a target is missed.  Cluster start-up is not timed.
+Exits 1 if a target is missed.  Cluster start-up is not timed.  The batch engine runs its compiled
+step (numba, :mod:`mwip_fmi.kernel`), compiled before the timing starts; the one-off compile and
+cache-load times are measured and printed, and the numpy stepper's costs are printed beside it.
 """
 from __future__ import annotations
 
@@ -51,20 +53,46 @@ def _study(engine: str, runs: int, workers: int, tmp: Path) -> dict:
             "wall_s": wall, "run_steps_per_s": steps / wall}
 
 
-def _batch_sizes() -> list[dict]:
-    """The numpy batch engine's cost per run-step against the runs stepped together (one core)."""
+def _batch(n: int, kernel: str, t_stop: float = 2.0) -> None:
     from mwip_fmi.batch import simulate_batch
     from mwip_fmi.controllers import make_controller
     from mwip_fmi.params import ACTUAL, DisturbanceParams
 
+    simulate_batch(make_controller("smc2"), [ACTUAL.replace(m_b=150.0)] * n,
+                   [DisturbanceParams(seed=s) for s in range(n)], t_stop=t_stop, kernel=kernel)
+
+
+def _batch_sizes(kernel: str) -> list[dict]:
+    """The batch engine's cost per run-step against the runs stepped together (one core)."""
     out = []
     for n in (16, 64, 256, 1024, 4096):
         t0 = time.process_time()
-        simulate_batch(make_controller("smc2"), [ACTUAL.replace(m_b=150.0)] * n,
-                       [DisturbanceParams(seed=s) for s in range(n)], t_stop=2.0)
+        _batch(n, kernel)
         cpu = time.process_time() - t0
         out.append({"runs": n, "cpu_s": cpu, "us_per_run_step": 1e6 * cpu / (n * 2000)})
     return out
+
+
+def _compile_s() -> dict:
+    """One-off cost of the compiled step: compiling it (empty cache), and loading it from the disk cache."""
+    import os
+
+    from mwip_fmi import kernel
+
+    old = os.environ.get("MWIP_FMI_CACHE")
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["MWIP_FMI_CACHE"] = cache
+        try:
+            times = []
+            for _ in range(2):  # compile, then load what the first left on disk
+                kernel._COMPILED.clear()
+                t0 = time.perf_counter()
+                _batch(1, "numba", t_stop=0.01)
+                times.append(time.perf_counter() - t0)
+        finally:
+            os.environ.pop("MWIP_FMI_CACHE") if old is None else os.environ.__setitem__("MWIP_FMI_CACHE", old)
+            kernel._COMPILED.clear()
+    return {"compile_s": times[0], "cached_load_s": times[1]}
 
 
 def _reference_cpu() -> float:
@@ -110,7 +138,8 @@ def main() -> int:
 
     build_fmus()
     build_ssps()
-    data: dict = {"machine": machine(), "stop_s": STOP, "targets": TARGETS}
+    data: dict = {"machine": machine(), "stop_s": STOP, "targets": TARGETS, "kernel": _compile_s()}
+    _batch(1, "numba", t_stop=0.01)  # the studies' workers then load the compiled step from the disk cache
     with tempfile.TemporaryDirectory() as tmp_:
         tmp = Path(tmp_)
         rows = [_study(e, STUDIES[e], w, tmp) for e in STUDIES for w in (1, 2)]
@@ -119,7 +148,8 @@ def main() -> int:
         data["batch_over_reference"] = rate[("batch", 1)] / rate[("reference", 1)]
         data["fmu_over_reference"] = rate[("fmu", 1)] / rate[("reference", 1)]
         data["scaling"] = {e: rate[(e, 2)] / (2 * rate[(e, 1)]) for e in STUDIES}
-        data["batch_sizes"] = _batch_sizes()
+        data["batch_sizes"] = _batch_sizes("numba")
+        data["batch_sizes_numpy"] = _batch_sizes("numpy")
         data["reference_cpu_us_per_run_step"] = _reference_cpu()
         batch_cpu = min(b["us_per_run_step"] for b in data["batch_sizes"] if b["runs"] <= 1024)
         data["batch_cpu_per_core"] = 1e6 / batch_cpu  # run-steps per CPU-second, 1024 runs together
@@ -148,8 +178,12 @@ def main() -> int:
           f", ratio {data['batch_over_reference_cpu']:.1f}x (target >= {TARGETS['batch_over_reference']:g}x)")
     print("1 -> 2 workers scaling efficiency: " + ", ".join(f"{e} {100 * v:.0f} %" for e, v in data["scaling"].items())
           + f" (target >= {100 * TARGETS['scaling']:.0f} % on >= 200 runs)")
-    print("batch engine cost per run-step (one core): " + ", ".join(
-        f"{b['runs']} runs {b['us_per_run_step']:.2f} us" for b in data["batch_sizes"]))
+    for name, key in (("compiled", "batch_sizes"), ("numpy", "batch_sizes_numpy")):
+        print(f"batch engine ({name} step) cost per run-step (one core): " + ", ".join(
+            f"{b['runs']} runs {b['us_per_run_step']:.2f} us" for b in data[key]))
+    k = data["kernel"]
+    print(f"compiled step: {k['compile_s']:.2f} s to compile (once per machine), {k['cached_load_s']:.2f} s to load "
+          "from the disk cache (once per process)")
     if "map" in data:
         print(f"10,000-run map of 20 s runs on {data['map']['workers']} workers: {data['map']['wall_s']:.1f} s "
               f"(target < {TARGETS['map_10000_s']:g} s)")

@@ -1,14 +1,15 @@
 #!/usr/bin/env python3
-"""Why the batch engine is numpy, not numba: the measurement behind the choice (issue 15).
+"""The batch engine's two steppers against a hand-written numba loop: the measurement behind the choice.
 
-    pip install numba && python benchmarks/numba_vs_numpy.py [--json benchmarks/results/numba_vs_numpy.json]
+    pip install -e ".[batch]" && python benchmarks/numba_vs_numpy.py [--json benchmarks/results/numba_vs_numpy.json]
 
 Times, on one core (CPU time), the closed loop SMC2 + plant (RK4, h = 1 ms, no disturbances):
-(a) a numba-compiled single-run loop, and (b) :func:`mwip_fmi.batch.simulate_batch` with N runs
-stepped together.  The numba kernel below is a hand copy of eq. (1) and (38), kept here only to
-time it; it is checked against the reference run before it is timed.  The engine itself runs
-the core's own functions on arrays, so it cannot drift from them, needs no extra dependency,
-and equals the reference to the bit.
+(a) a numba-compiled single-run loop written by hand, (b) :func:`mwip_fmi.batch.simulate_batch`
+with N runs stepped together by its compiled step (generated from the core by
+:mod:`mwip_fmi.kernel`, numba), and (c) the same with its numpy stepper (the core's functions on
+arrays).  The hand kernel below is a copy of eq. (1) and (38), kept here only as the yardstick
+of what numba can do; it is checked against the reference run before it is timed.  The engine
+never runs it: (b) and (c) execute the core's own code and equal the reference to the bit.
 """
 from __future__ import annotations
 
@@ -81,7 +82,7 @@ def main() -> int:
     try:
         run = _kernel()
     except ImportError:
-        print('numba is not installed: pip install numba (only this measurement needs it)')
+        print("numba is not installed: pip install -e '.[batch]'")
         return 1
     p, nm, g = ACTUAL, NOMINAL, SMC2Params()
     consts = (p.m11, p.m12, p.m22, p.G_b, p.Mt, p.D_w, p.D_b, p.alpha, nm.m11, nm.m12, nm.m22, nm.G_b, nm.D_w,
@@ -95,16 +96,18 @@ def main() -> int:
     for _ in range(20):
         run(*consts, steps, 0.0, -0.175, 0.0, 0.0)
     numba_us = 1e6 * (time.process_time() - t0) / (20 * steps)
-    batch = []
-    for n in (64, 256, 1024, 4096):
-        t0 = time.process_time()
-        simulate_batch(make_controller("smc2"), [ACTUAL] * n, [DisturbanceParams.OFF] * n, t_stop=2.0)
-        batch.append({"runs": n, "us_per_run_step": 1e6 * (time.process_time() - t0) / (n * 2000)})
-    data = {"machine": machine(), "numba_single_run_us_per_run_step": numba_us, "numba_vs_reference_max_diff": diff,
-            "numpy_batch": batch}
-    print(f"numba single run: {numba_us:.3f} us per run-step (final state vs reference: {diff:.2g})")
-    for b in batch:
-        print(f"numpy batch, {b['runs']:>5} runs together: {b['us_per_run_step']:.3f} us per run-step")
+    simulate_batch(make_controller("smc2"), [ACTUAL], [DisturbanceParams.OFF], t_stop=0.01, kernel="numba")
+    data = {"machine": machine(), "numba_single_run_us_per_run_step": numba_us, "numba_vs_reference_max_diff": diff}
+    print(f"hand-written numba single run: {numba_us:.3f} us per run-step (final state vs reference: {diff:.2g})")
+    for kernel, key in (("numba", "compiled_batch"), ("numpy", "numpy_batch")):
+        data[key] = []
+        for n in (64, 256, 1024, 4096):
+            t0 = time.process_time()
+            simulate_batch(make_controller("smc2"), [ACTUAL] * n, [DisturbanceParams.OFF] * n, t_stop=2.0,
+                           kernel=kernel)
+            data[key].append({"runs": n, "us_per_run_step": 1e6 * (time.process_time() - t0) / (n * 2000)})
+            print(f"batch engine, {kernel} step, {n:>5} runs together: {data[key][-1]['us_per_run_step']:.3f} us "
+                  "per run-step")
     print(f"wrote {write_json(args.json, data)}")
     return 0
 

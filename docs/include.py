@@ -152,6 +152,11 @@ def _bench_conditions() -> str:
             f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
 
 
+def _costs(sizes: list[dict]) -> str:
+    """A batch engine's cost per run-step at each number of runs stepped together."""
+    return ", ".join(f"{b['us_per_run_step']:.2f} us ({b['runs']} runs)" for b in sizes)
+
+
 def _sweep_rate(engine: str, workers: int) -> float:
     rows = _json("benchmarks/results/bench_sweep.json")["studies"]
     return next(r["run_steps_per_s"] for r in rows if r["engine"] == engine and r["workers"] == workers)
@@ -380,8 +385,10 @@ VALUES: dict[str, Callable[[], str]] = {
     "sweep.fmu_over_ref": lambda: f"{_json('benchmarks/results/bench_sweep.json')['fmu_over_reference']:.2f}x",
     **{f"sweep.scaling.{e}": (lambda e=e: f"{100 * _json('benchmarks/results/bench_sweep.json')['scaling'][e]:.0f} %")
        for e in ("reference", "fmu", "batch")},
-    "sweep.batch_cost": lambda: ", ".join(f"{b['us_per_run_step']:.2f} us ({b['runs']} runs)" for b in
-                                          _json("benchmarks/results/bench_sweep.json")["batch_sizes"]),
+    "sweep.batch_cost": lambda: _costs(_json("benchmarks/results/bench_sweep.json")["batch_sizes"]),
+    "sweep.batch_cost_numpy": lambda: _costs(_json("benchmarks/results/bench_sweep.json")["batch_sizes_numpy"]),
+    "sweep.compile_s": lambda: f"{_json('benchmarks/results/bench_sweep.json')['kernel']['compile_s']:.1f} s",
+    "sweep.cached_s": lambda: f"{_json('benchmarks/results/bench_sweep.json')['kernel']['cached_load_s']:.2f} s",
     "sweep.batch_cpu": lambda: f"{_json('benchmarks/results/bench_sweep.json')['batch_cpu_per_core']:,.0f}",
     "sweep.ref_cpu": lambda: f"{1e6 / _json('benchmarks/results/bench_sweep.json')['reference_cpu_us_per_run_step']:,.0f}",
     "sweep.ratio_cpu": lambda: f"{_json('benchmarks/results/bench_sweep.json')['batch_over_reference_cpu']:.0f}x",
@@ -389,8 +396,8 @@ VALUES: dict[str, Callable[[], str]] = {
     "sweep.verdicts": lambda: ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in
                                         _json("benchmarks/results/bench_sweep.json")["checks"].items()),
     "numba.single": lambda: f"{_json('benchmarks/results/numba_vs_numpy.json')['numba_single_run_us_per_run_step']:.2f} us",
-    "numba.batch": lambda: ", ".join(f"{b['us_per_run_step']:.2f} us ({b['runs']} runs)" for b in
-                                     _json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
+    "numba.batch": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
+    "numba.compiled": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),

@@ -1,23 +1,25 @@
-"""Batch engine: many closed-loop runs of one controller stepped together on numpy arrays.
+"""Batch engine: many closed-loop runs of one controller stepped together.
 
 Nothing here restates the model.  The plant is :func:`mwip_fmi.dynamics.rk4_step`, the
 controller is the core's own ``output``/``advance``, the disturbances are the runs' own
 :class:`~mwip_fmi.disturbances.Disturbances` (the same seeded streams, drawn in blocks), and the
-fall test is :func:`mwip_fmi.plant.upright`; they are simply fed arrays with one element per
-run instead of floats.  The loop mirrors :func:`mwip_fmi.reference.simulate` (Gauss-Seidel
-sample and hold, RK4 with ``substeps``), so every run equals its reference run (tests: 1e-12;
+fall test is :func:`mwip_fmi.plant.upright`.  A step of every run is either compiled
+(:mod:`mwip_fmi.kernel` traces those functions and numba compiles the record as one loop over
+runs) or those functions fed numpy arrays with one element per run instead of floats.  The loop
+mirrors :func:`mwip_fmi.reference.simulate` (Gauss-Seidel sample and hold, RK4 with
+``substeps``), so every run equals its reference run with either stepper (tests: 1e-12;
 measured 0.0 on x86-64).  Runs that fall or fail leave the arrays at once.
 
-Numpy rather than numba, by measurement (``benchmarks/numba_vs_numpy.py``): a numba single-run
-loop is 2-3x faster per run-step, but only as a hand copy of the equations; numpy with ~1000
-runs together meets the per-core target while running the core's own source, with no extra
-dependency.
+Chosen by measurement (``benchmarks/numba_vs_numpy.py``, ``benchmarks/bench_sweep.py``): the
+compiled step is 1.2-5x faster per run-step than numpy and within 1.5x of a numba loop written
+by hand; numba is an optional extra, and without it the numpy stepper gives the same rows.
 """
 from __future__ import annotations
 
 import math
+import warnings
 from types import SimpleNamespace
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -56,13 +58,22 @@ class _Runs:
         self.cols = {k: v[..., mask] if isinstance(v, np.ndarray) else v for k, v in self.cols.items()}
 
 
+def measure(q: Sequence[Any], nz: Sequence[Any]) -> Measured:
+    """What the controllers read: the state plus the held noise sample, as :meth:`Plant.measured`."""
+    return Measured(q[0], q[1] + nz[0], q[2] + nz[1], q[3] + nz[2])
+
+
 def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists: Sequence[DisturbanceParams],
                    h: float = H, t_stop: float = T_STOP, dth_w_ref: float = REF,
-                   init: InitialState = InitialState(), substeps: int = 1) -> list[dict[str, Any]]:
+                   init: InitialState = InitialState(), substeps: int = 1,
+                   kernel: str | None = None) -> list[dict[str, Any]]:
     """Run ``len(plants)`` closed loops of ``controller`` together; one :func:`outcome` row per run.
 
     ``dists`` must share ``noise_period`` (group runs by it).  The controller must keep no
-    per-run memory that depends on the measurement (SMC1, SMC2, LQR keep none).
+    per-run memory that depends on the measurement (SMC1, SMC2, LQR, PID keep none).
+    ``kernel``: "numba" (the compiled step of :mod:`mwip_fmi.kernel`), "numpy" (the core's
+    functions on arrays) or "auto"/None ($MWIP_FMI_BATCH_KERNEL, else numba when installed and
+    the controller can be traced); both give the same rows.
     """
     n = len(plants)
     if n == 0:
@@ -79,23 +90,21 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
     period = periods.pop()
     draws = [Disturbances(d, p) for d, p in zip(dists, plants)]
     real = [p.replace(D_w=d.D_w, D_b=d.D_b) for p, d in zip(plants, draws)]  # as Plant does
-    P = SimpleNamespace(**{k: _column([getattr(p, k) for p in real]) for k in _PLANT})
     n_steps = int(round(t_stop / h))
     rows = int(math.ceil(WINDOW / h)) + 2  # ring buffer of dth_w rows: enough for the outcome window
     tail = np.empty((rows, n))
     peak = np.zeros(n)
     last_row = np.zeros(n, dtype=np.int64)
     ends: list[tuple[str, str] | None] = [None] * n
-    q0 = init.vector()
-    R = _Runs(idx=np.arange(n), q0=np.full(n, q0[0]), q1=np.full(n, q0[1]), q2=np.full(n, q0[2]),
-              q3=np.full(n, q0[3]),
+    R = _Runs(idx=np.arange(n), Q=np.repeat(np.array(init.vector(), dtype=np.float64)[:, None], n, axis=1),
               noise_on=np.array([d.noise_on for d in dists]),
               tau1_on=np.array([d.tau1_on for d in dists]), t_on=np.array([d.tau1_t_on for d in dists]),
               t_off=np.array([d.tau1_t_off for d in dists]),
               amp=np.array([d.tau1_amplitude for d in draws]),
-              noise=np.zeros((3, 0, n)), **{f"P_{k}": getattr(P, k) for k in _PLANT})
-    if not np.all(upright((R.q0, R.q1, R.q2, R.q3))):
+              noise=np.zeros((0, 3, n)), **{f"P_{k}": _column([getattr(p, k) for p in real]) for k in _PLANT})
+    if not np.all(upright(tuple(R.Q))):
         raise ValueError("the initial state has already fallen")
+    step = _stepper(controller, dth_w_ref, kernel, R, n)
     j_lo = 0  # noise sample index of R.noise[:, 0]
     j_max = sample_index(t_stop + h, 0.0, period)
     tp = 0.0  # the plant's own clock, accumulated like Plant.t
@@ -106,18 +115,26 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             i = int(R.idx[pos])
             ends[i] = (status, message(pos) if callable(message) else message)
             last_row[i] = row
-        keep = ~mask
-        R.keep(keep)
-        for k in _PLANT:
-            setattr(P, k, R.cols[f"P_{k}"])
+        R.keep(~mask)
 
-    def record(row: int, q1: np.ndarray, q2: np.ndarray) -> None:
-        if len(R.idx) == n:  # nobody has left yet: plain slices, no gather/scatter
+    def record(row: int, q1: np.ndarray, q2: np.ndarray, who: Any = None) -> None:
+        if who is None and len(R.idx) == n:  # nobody has left yet: plain slices, no gather/scatter
             tail[row % rows] = q2
             np.maximum(peak, np.abs(q1), out=peak)
         else:
-            tail[row % rows, R.idx] = q2
-            peak[R.idx] = np.maximum(peak[R.idx], np.abs(q1))
+            idx = R.idx if who is None else R.idx[who]
+            tail[row % rows, idx] = q2
+            peak[idx] = np.maximum(peak[idx], np.abs(q1))
+
+    def refuse(bad: np.ndarray, tau: np.ndarray, k: int) -> None:
+        """Runs whose controller gave a non-finite torque end as errors (the plant refuses it)."""
+        finish(bad, "error", lambda pos: _input_error(float(tau[pos])), k)
+
+    def fall(fell: np.ndarray, sub: Any, k: int) -> None:
+        """Runs that fell in substep ``sub`` (per run or one for all) leave with the reference's fall row."""
+        record(k + 1, R.Q[1][fell], R.Q[2][fell], fell)
+        t_sub = tp + (np.broadcast_to(sub, fell.shape) + 1) * dt
+        finish(fell, "fallen", lambda pos: _fall_message(R, pos, float(t_sub[pos])), k + 1)
 
     with np.errstate(all="ignore"):  # fallen runs go through inf/nan before they leave
         for k in range(n_steps + 1):
@@ -125,49 +142,100 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
                 break
             t = 0.0 + k * h
             j = sample_index(tp, 0.0, period)
-            if j - j_lo >= R.noise.shape[1]:
+            if j - j_lo >= R.noise.shape[0]:
                 R.cols["noise"], j_lo = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max)), j
-            nz = R.noise[:, j - j_lo]
-            y = Measured(R.q0, R.q1 + nz[0], R.q2 + nz[1], R.q3 + nz[2])
-            tau, _ = controller.output(t, y, dth_w_ref)
-            record(k, R.q1, R.q2)
+            record(k, R.Q[1], R.Q[2])
             if k == n_steps:
                 finish(np.ones(len(R.idx), bool), "completed", "", k)
                 break
-            tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), R.idx.shape)
-            bad = ~np.isfinite(tau)
-            if bad.any():
-                finish(bad, "error", lambda pos: _input_error(float(tau[pos])), k)
-                tau = tau[~bad]
-            if not len(R.idx):
-                break
-            tau1 = np.where(R.tau1_on & in_window(tp, R.t_on, R.t_off), R.amp, 0.0) + 0.0
-            q = (R.q0, R.q1, R.q2, R.q3)
-            for i in range(substeps):
-                q = rk4_step(P, q, dt, tau, tau1)
-                R.cols.update(q0=q[0], q1=q[1], q2=q[2], q3=q[3])
-                fell = ~upright(q)
-                if fell.any():
-                    t_sub = tp + (i + 1) * dt
-                    record(k + 1, np.where(fell, q[1], 0.0), q[2])  # the fall row of the reference
-                    why = lambda pos: _fall_message(R, pos, t_sub)  # noqa: E731
-                    keep = ~fell
-                    tau, tau1 = tau[keep], tau1[keep]
-                    finish(fell, "fallen", why, k + 1)
-                    q = (R.q0, R.q1, R.q2, R.q3)
-                    if not len(R.idx):
-                        break
+            step(t, tp, R.noise[j - j_lo], dt, substeps, k, refuse, fall)
             controller.advance(h, dth_w_ref)
             tp += h
     return [_row(i, ends[i], int(last_row[i]), tail, rows, float(peak[i]), h, dth_w_ref) for i in range(n)]
 
 
+def _tau1(R: _Runs, tp: float) -> np.ndarray:
+    """tau1 of every run still going at plant time ``tp`` (the same rule as Disturbances.tau1)."""
+    return np.where(R.tau1_on & in_window(tp, R.t_on, R.t_off), R.amp, 0.0) + 0.0
+
+
+def _stepper(controller: Controller, ref: float, kernel: str | None, R: _Runs, n: int) -> Callable[..., None]:
+    """One communication step of the runs still going: the compiled step, or the core on arrays."""
+    from . import kernel as K
+
+    asked = K.requested(kernel)
+    if K.choice(asked) == "numba":
+        try:
+            src, cc, cs = K.generate(controller, measure, ref, rk4_step, upright, _PLANT)
+        except K.TraceError as e:
+            if asked == "numba":
+                raise K.KernelUnavailable(f"controller {controller.name!r} cannot be compiled: {e}") from e
+        else:
+            try:
+                return _compiled(K.compile_step(src), cc, cs, controller, R, n)
+            except K.KernelUnavailable as e:
+                if asked == "numba":
+                    raise
+                warnings.warn(f"{e}; stepping the runs with numpy instead", RuntimeWarning, stacklevel=3)
+    return _numpy(controller, ref, R)
+
+
+def _compiled(step: Callable[..., None], cc: np.ndarray, cs: np.ndarray, controller: Controller, R: _Runs,
+              n: int) -> Callable[..., None]:
+    R.cols["PP"] = np.array([np.broadcast_to(R.cols[f"P_{k}"], (n,)) for k in _PLANT], dtype=np.float64)
+    status, sub, tau = np.zeros(n, np.int8), np.zeros(n, np.int32), np.zeros(n)
+
+    def run(t: float, tp: float, nz: np.ndarray, dt: float, substeps: int, k: int, refuse: Any, fall: Any) -> None:
+        m = len(R.idx)
+        st, sb, tu = status[:m], sub[:m], tau[:m]
+        st[:] = 0
+        mem = np.array([float(v) for v in controller.memory().values()], dtype=np.float64)
+        step(R.Q, nz, _tau1(R, tp), R.PP, t, mem, cc, cs, dt, substeps, st, sb, tu)
+        if st.any():  # rare: runs leave, in the reference's order (a refused torque before any step)
+            bad = st == 2
+            if bad.any():
+                sb, fell_at = sb[~bad], st[~bad] == 1
+                refuse(bad, tu.copy(), k)
+            else:
+                fell_at = st == 1
+            if fell_at.any():
+                fall(fell_at, sb.copy(), k)
+    return run
+
+
+def _numpy(controller: Controller, ref: float, R: _Runs) -> Callable[..., None]:
+    def run(t: float, tp: float, nz: np.ndarray, dt: float, substeps: int, k: int, refuse: Any, fall: Any) -> None:
+        tau, _ = controller.output(t, measure(tuple(R.Q), nz), ref)
+        tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), R.idx.shape)
+        bad = ~np.isfinite(tau)
+        if bad.any():
+            refuse(bad, tau, k)
+            tau = tau[~bad]
+        if not len(R.idx):
+            return
+        tau1 = _tau1(R, tp)
+        P = SimpleNamespace(**{k: R.cols[f"P_{k}"] for k in _PLANT})
+        for i in range(substeps):
+            q = rk4_step(P, tuple(R.Q), dt, tau, tau1)
+            R.Q[:] = q
+            fell = ~upright(q)
+            if fell.any():
+                keep = ~fell
+                tau, tau1 = tau[keep], tau1[keep]
+                fall(fell, i, k)
+                if not len(R.idx):
+                    return
+                P = SimpleNamespace(**{k: R.cols[f"P_{k}"] for k in _PLANT})
+    return run
+
+
 def _noise_block(draws: list[Disturbances], idx: np.ndarray, on: np.ndarray, j: int, j_hi: int) -> np.ndarray:
-    """Noise of sample indices j..j_hi for the runs still going: shape (3, samples, runs)."""
+    """Noise of sample indices j..j_hi for the runs still going: shape (samples, 3, runs), so that
+    one sample of every run is one contiguous (3, runs) block."""
     m = j_hi - j + 1
     zero = np.zeros((m, 3))
     per_run = [draws[i].noise_samples(j_hi)[-m:] if on[pos] else zero for pos, i in enumerate(idx)]
-    return np.ascontiguousarray(np.stack(per_run).transpose(2, 1, 0))  # one copy, not a strided write per run
+    return np.ascontiguousarray(np.stack(per_run).transpose(1, 2, 0))  # one copy, not a strided write per run
 
 
 def _input_error(v: float) -> str:
@@ -179,7 +247,7 @@ def _input_error(v: float) -> str:
 
 
 def _fall_message(R: _Runs, pos: int, t: float) -> str:
-    finite = all(math.isfinite(float(R.cols[f"q{c}"][pos])) for c in range(4))
+    finite = bool(np.all(np.isfinite(R.Q[:, pos])))
     return f"the body fell ({'|th_b| >= 90 deg' if finite else 'non-finite state'}) at t = {t:.6g} s"
 
 

@@ -4,8 +4,10 @@ State ``q = (th_w, th_b, dth_w, dth_b)``.  The paper's reduced state is
 ``x = (x1, x2, x3) = (th_b, dth_w, dth_b)``.  Everything here works on plain
 floats: the functions run inside the FMUs at every RK4 stage, where numpy's
 per-call overhead on 2x2 systems would dominate.  The same functions also work
-elementwise on numpy arrays (one element per run), which is how the batch engine
-(:mod:`mwip_fmi.batch`) steps many runs together with the very same equations.
+elementwise on numpy arrays (one element per run) and on the symbolic values of
+:mod:`mwip_fmi.kernel`, which is how the batch engine (:mod:`mwip_fmi.batch`) steps many runs
+together with the very same equations (keep them straight-line arithmetic: an ``if`` on a state
+cannot be traced, and the batch engine then falls back to numpy).
 """
 from __future__ import annotations
 

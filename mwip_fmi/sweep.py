@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
+from .kernel import ENV, INSTALL, KERNELS, choice, numba_available, requested
 from .params import READINGS, ParameterError
 from .robustness import executors
 from .robustness.plan import ENGINES, Axis, Plan, controllers, run_chunk
@@ -50,8 +51,8 @@ def chunks(todo: Iterator[int], size: int) -> Iterator[list[int]]:
 
 
 def default_chunk(plan: Plan, todo: int, workers: int) -> int:
-    """Runs per task: for the batch engine one large chunk per worker (its cost per step is
-    ~250 us of numpy calls plus ~0.45 us per run, so few large batches are best)."""
+    """Runs per task: for the batch engine one large chunk per worker (a step costs a fixed
+    ~40 us (compiled) to ~250 us (numpy) of Python plus 0.1-0.4 us per run, so few large batches are best)."""
     if plan.engine == "batch":
         return max(1, min(1024, math.ceil(todo / workers)))
     return max(1, min(8, math.ceil(todo / (2 * workers))))
@@ -61,15 +62,19 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
               workers: int | None = None, cluster: dict[str, Any] | None = None, chunk: int | None = None,
               fmt: str | None = None, name: str = "sweep", fresh: bool = False, progress: bool | None = None,
               flush_every: float = 2.0, verify: int | None = None, log: Callable[[str], None] = print,
-              executor: Any = None) -> StudyResult:
+              executor: Any = None, kernel: str | None = None) -> StudyResult:
     """Run (or resume) ``plan`` into ``out``; Ctrl-C stops it with everything finished kept.
 
     ``executor`` (from :func:`mwip_fmi.robustness.executors.make`) is reused and left open;
     otherwise one is made from ``jobs``/``scheduler``/``workers`` and closed at the end.
+    ``kernel`` is the batch engine's stepper (:func:`batch_kernel`); it does not change the rows.
     """
     if chunk is not None and chunk < 1:
         raise ParameterError(f"--chunk {chunk}: must be >= 1")
+    task = {**plan.spec(), "kernel": batch_kernel(kernel, log) if plan.engine == "batch" else None}
     store = Store(out, plan.spec(), fmt, name=name, fresh=fresh)
+    if task["kernel"]:
+        store.note(kernel=task["kernel"], kernel_here=choice(task["kernel"]))
     done = store.done()
     total = len(plan)
     todo_n = total - len(done)
@@ -80,7 +85,7 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
     todo = (i for i in range(total) if i not in done)
     ran, interrupted, buf, last = 0, False, [], time.monotonic()
     bar = _bar(todo_n, progress)
-    results = ex.map(plan.spec(), chunks(todo, size))
+    results = ex.map(task, chunks(todo, size))
     try:
         for rows in results:
             buf.extend(rows)
@@ -108,6 +113,24 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
         res.verification = verify_sample(plan, path, n_verify)
         store.note(verification=res.verification)
     return res
+
+
+def batch_kernel(kernel: str | None, log: Callable[[str], None] = print) -> str:
+    """The batch engine's stepper asked for (auto, numba or numpy), checked before any run.
+
+    Without numba here, "auto" says once how to get the compiled step and "numba" is an error.
+    Workers resolve "auto" themselves (one without numba steps with numpy: the same rows)."""
+    try:
+        asked = requested(kernel)
+        which = choice(asked)
+    except ValueError as e:
+        raise ParameterError(str(e)) from None
+    if which == "numba" and not numba_available():
+        raise ParameterError(f"--kernel numba: numba is not installed ({INSTALL})")
+    if which == "numpy" and asked == "auto":
+        log(f"note: numba is not installed, so the batch engine steps the runs with numpy (the same rows, "
+            f"1.2-5x slower); for the compiled step: {INSTALL}")
+    return asked
 
 
 def _bar(total: int, progress: bool | None):
@@ -274,11 +297,15 @@ def add_executor_options(p) -> None:
     p.add_argument("--verify", type=int, metavar="K",
                    help="rerun K random runs through the FMUs and compare (default: 5 for batch, 0 otherwise)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--kernel", choices=KERNELS,
+                   help="batch engine's stepper: numba (compiled from the core, fastest), numpy, or auto "
+                        f"(default: ${ENV}, else numba when installed); the rows are the same")
 
 
 def executor_options(args) -> dict[str, Any]:
     return dict(jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, chunk=args.chunk, fmt=args.format,
-                fresh=args.fresh, verify=args.verify, progress=False if args.no_progress else None)
+                fresh=args.fresh, verify=args.verify, progress=False if args.no_progress else None,
+                kernel=args.kernel)
 
 
 def _cli(args) -> int:

@@ -1,4 +1,5 @@
 """The batch engine equals the reference simulator run by run (1e-12), falls included."""
+import importlib.util
 import math
 
 import pytest
@@ -26,21 +27,34 @@ def assert_rows_equal(a: dict, b: dict, tol: float = 1e-12) -> None:
             assert x == y, (k, x, y)
 
 
+def kernel_param(k: str):
+    """The compiled step needs numba (the batch extra); the numpy stepper needs nothing."""
+    if k == "numba" and importlib.util.find_spec("numba") is None:
+        return pytest.param(k, marks=pytest.mark.skip(reason="numba not installed (pip install 'mwip-fmi[batch]')"))
+    return k
+
+
+KERNELS = [kernel_param(k) for k in ("numba", "numpy")]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("name", REGISTRY.kinds())  # every registered controller
-def test_batch_equals_reference_with_and_without_disturbances_on_slopes(name):
+def test_batch_equals_reference_with_and_without_disturbances_on_slopes(name, kernel):
     plants, dists = zip(*CASES)
-    rows = simulate_batch(make_controller(name), plants, dists, t_stop=4.0)
+    rows = simulate_batch(make_controller(name), plants, dists, t_stop=4.0, kernel=kernel)
     refs = [of_result(simulate(make_controller(name), plant=p, dist=d, t_stop=4.0)) for p, d in CASES]
     assert {r["status"] for r in refs} == {"completed", "fallen"}  # both kinds of ending are compared
     for row, ref in zip(rows, refs):
         assert_rows_equal(row, ref)  # includes the fall time (stop_time) and the fall message
 
 
-def test_batch_bias_reading_and_substeps_equal_reference():
-    """Noise drawn once per run (another noise period) and 3 RK4 substeps per step."""
-    dists = [DisturbanceParams(noise_period=1e9, seed=s) for s in range(3)]
-    plants = [ACTUAL.replace(alpha=math.radians(a)) for a in (0.0, 5.0, 30.0)]
-    rows = simulate_batch(make_controller("smc2"), plants, dists, t_stop=3.0, substeps=3)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_batch_bias_reading_and_substeps_equal_reference(kernel):
+    """Noise drawn once per run (another noise period) and 3 RK4 substeps per step; falls in a substep."""
+    dists = [DisturbanceParams(noise_period=1e9, seed=s) for s in range(4)]
+    plants = [ACTUAL.replace(alpha=math.radians(a)) for a in (0.0, 5.0, 30.0, 60.0)]
+    rows = simulate_batch(make_controller("smc2"), plants, dists, t_stop=3.0, substeps=3, kernel=kernel)
+    assert rows[-1]["status"] == "fallen"
     for row, p, d in zip(rows, plants, dists):
         assert_rows_equal(row, of_result(simulate(make_controller("smc2"), plant=p, dist=d, t_stop=3.0, substeps=3)))
 

@@ -1,4 +1,5 @@
 """Robustness sweeps: the whole grid, the same table whatever runs it, resume, Ctrl-C, bad input named."""
+import importlib.util
 import json
 import math
 import os
@@ -178,29 +179,41 @@ def _interruptible(cmd):
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
-def test_ctrl_c_stops_keeps_finished_runs_and_the_same_command_resumes(tmp_path):
+def _dask():
+    if importlib.util.find_spec("distributed") is None:
+        return pytest.param("--workers", marks=pytest.mark.skip(reason="Dask distributed not installed (the dask extra)"))
+    return "--workers"
+
+
+@pytest.mark.parametrize("executor", ["--jobs", _dask()])  # the local pool, a Dask LocalCluster
+def test_ctrl_c_stops_keeps_finished_runs_and_the_same_command_resumes(tmp_path, executor):
     out = tmp_path / "study"
-    cmd = MWIP + ["sweep", "--controller", "smc1", "--seeds", "0:200", "--stop", "1", "--jobs", "2", "--chunk", "2",
+    n = 200 if executor == "--jobs" else 1000  # Dask: runs enough to outlast the first flush of results
+    cmd = MWIP + ["sweep", "--controller", "smc1", "--seeds", f"0:{n}", "--stop", "1", executor, "2", "--chunk", "2",
                   "--out", str(out), "--no-progress"]
     p = _interruptible(cmd)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120
     while not (out / "study.json").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(1.0)  # some runs finish
+    if executor == "--jobs":
+        time.sleep(1.0)  # some runs finish
+    else:  # the cluster's start-up is not bounded: wait for the first written results
+        while not any((out / "parts").glob("part-*")) and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
     t0 = time.monotonic()
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and time.monotonic() - t0 < 10, err
     assert "Traceback" not in err and "run the same command again to resume" in err
     kept = read_table(out / "sweep.parquet")
-    assert 0 < len(kept) < 200
+    assert 0 < len(kept) < n
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert f"{len(kept)} of 200 runs already done, {200 - len(kept)} to go" in r.stdout
+    assert f"{len(kept)} of {n} runs already done, {n - len(kept)} to go" in r.stdout
     parts = [row["index"] for p_ in sorted((out / "parts").iterdir()) for row in read_table(p_)]
-    assert sorted(parts) == list(range(200))  # no finished run redone
+    assert sorted(parts) == list(range(n))  # no finished run redone
     # the same table as an uninterrupted study (the batch engine equals the reference run by run)
-    whole = run_study(Plan("smc1", (), range(200), engine="batch", t_stop=1.0), tmp_path / "whole", jobs=1,
+    whole = run_study(Plan("smc1", (), range(n), engine="batch", t_stop=1.0), tmp_path / "whole", jobs=1,
                       progress=False, verify=0, log=lambda s: None)
     _same(_without(read_table(out / "sweep.parquet"), "engine"), _without(read_table(whole.path), "engine"))
 

@@ -7,8 +7,10 @@ queued chunks are dropped and busy workers are ended (what Ctrl-C needs).
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
@@ -70,7 +72,8 @@ class DaskExecutor:
         else:
             opts = dict(n_workers=workers, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR)
             opts.update(cluster)
-            self.cluster = LocalCluster(**opts)
+            with _workers_ignore_sigint():
+                self.cluster = LocalCluster(**opts)
             self.client = Client(self.cluster)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})) or (workers or 1))
 
@@ -84,6 +87,22 @@ class DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Start processes with Ctrl-C ignored (inherited through exec; asyncio and Python then leave it
+    so), as :func:`_ignore_sigint` does for the local pool: a terminal's Ctrl-C reaches the whole
+    process group, and only the main process must act on it (else every Dask worker prints a
+    KeyboardInterrupt traceback)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may change signal handlers (and only it gets Ctrl-C)
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _bounded(submit: Callable[[Sequence[int]], Any], chunks: Iterable[Sequence[int]], inflight: int,

@@ -155,7 +155,7 @@ def run_chunk(spec: dict[str, Any], indices: Sequence[int]) -> list[dict[str, An
     """Rows of the runs ``indices`` (done in a worker; a failed run is a row with its error)."""
     plan = Plan.from_spec(spec)
     if plan.engine == "batch":
-        results = _batch(plan, indices)
+        results = _batch(plan, indices, spec.get("kernel"))
     else:
         results = {i: _single(plan, i) for i in indices}
     return [{**plan.row(i), **results[i]} for i in indices]
@@ -171,8 +171,9 @@ def _single(plan: Plan, i: int) -> dict[str, Any]:
         return failed(e)
 
 
-def _batch(plan: Plan, indices: Iterable[int]) -> dict[int, dict[str, Any]]:
-    """Batch engine: the valid runs of the chunk stepped together, per noise period."""
+def _batch(plan: Plan, indices: Iterable[int], kernel: str | None = None) -> dict[int, dict[str, Any]]:
+    """Batch engine: the valid runs of the chunk stepped together, per noise period (``kernel``:
+    see :func:`mwip_fmi.batch.simulate_batch`)."""
     from ..batch import simulate_batch
     from ..controllers import REGISTRY
     from ..engine import dist
@@ -193,7 +194,8 @@ def _batch(plan: Plan, indices: Iterable[int]) -> dict[int, dict[str, Any]]:
     for runs in groups.values():
         ids, plants, dists = zip(*runs)
         try:  # a fresh controller per group: its memory (SMC2's th_w_ref) starts at 0
-            rows = simulate_batch(rec.make(rec.params(**plan.gains), NOMINAL), plants, dists, t_stop=plan.t_stop)
+            rows = simulate_batch(rec.make(rec.params(**plan.gains), NOMINAL), plants, dists, t_stop=plan.t_stop,
+                                  kernel=kernel)
         except Exception as e:  # noqa: BLE001
             rows = [failed(e)] * len(ids)
         out.update(zip(ids, rows))
