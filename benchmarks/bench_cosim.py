@@ -6,7 +6,8 @@
 
 Plant + SMC2, h = 1 ms, Table III switched off, every engine in its own process:
 
-* ``master``: ``mwip_fmi.cosim.run`` of ``plant_smc2.ssp``;
+* ``master``: ``mwip_fmi.cosim.run`` of ``plant_smc2.ssp``; ``master_fmi3``: the same of
+  ``plant_smc2_fmi3.ssp`` (the FMI 3.0 FMUs);
 * ``bare``: a bare raw-ctypes loop over the same FMUs (the six FMI calls the coupling needs,
   no recording): the floor for any master over these FMUs;
 * ``trivial``: the same loop over two trivial pythonfmu FMUs (y = k u, x' = u) with the same
@@ -79,6 +80,13 @@ def _master(stop: float) -> None:
     from mwip_fmi.cosim import run
 
     run(ssp_path("plant_smc2"), stop=stop, set=QUIET, progress=False)
+
+
+def _master_fmi3(stop: float) -> None:
+    from mwip_fmi.build import ssp_path
+    from mwip_fmi.cosim import run
+
+    run(ssp_path("plant_smc2", fmi="3.0"), stop=stop, set=QUIET, progress=False)
 
 
 def _reference(stop: float) -> None:
@@ -241,8 +249,8 @@ def _wall_reference(_stop: float) -> None:
     simulate(SMC1(), dist=DisturbanceParams.OFF, t_stop=20.0)
 
 
-WORKERS = {"master": _master, "bare": _bare, "trivial": _trivial, "fmpy_ssp": _fmpy_ssp, "libcosim": _libcosim,
-           "reference": _reference, "engine": _engine, "wall_smc1": _wall_smc1, "wall_reference": _wall_reference}
+WORKERS = {"master": _master, "master_fmi3": _master_fmi3, "bare": _bare, "trivial": _trivial, "fmpy_ssp": _fmpy_ssp,
+           "libcosim": _libcosim, "reference": _reference, "engine": _engine, "wall_smc1": _wall_smc1, "wall_reference": _wall_reference}
 
 
 def worker(kind: str, stops: list[float], repeat: int) -> dict:
@@ -344,8 +352,8 @@ def main() -> int:
     trivial_fmus(ROOT / "build" / "bench_trivial")
     base = None if args.no_base else prepare_base(args.base)
     rep, stops = str(args.repeat), f"{SHORT},{LONG}"
-    engines = [("master", None), ("bare", None), ("trivial", None), ("fmpy_ssp", None), ("libcosim", None),
-               ("reference", None)]
+    engines = [("master", None), ("master_fmi3", None), ("bare", None), ("trivial", None), ("fmpy_ssp", None),
+               ("libcosim", None), ("reference", None)]
     if base is not None:
         engines += [("master", base), ("reference", base)]
     raw: dict[str, dict] = {}

@@ -411,7 +411,8 @@ def _cosim(section: str, key: str, fmt: str) -> Callable[[], str]:
 
 
 # bench_cosim.py's side-by-side table (issue 14): per-step CPU, ratios, memory, FMU-engine runs/s
-for _label in ("master", "bare", "trivial", "fmpy_ssp", "libcosim", "reference", "base master", "base reference"):
+for _label in ("master", "master_fmi3", "bare", "trivial", "fmpy_ssp", "libcosim", "reference", "base master",
+               "base reference"):
     VALUES[f"bench.step.{_label.replace(' ', '_')}"] = _cosim("per_step_us", _label, ".1f")
 for _key, _name in (("master / bare", "master_bare"), ("base master / master", "base_master"),
                     ("base reference / reference", "base_reference"),

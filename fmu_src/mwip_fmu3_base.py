@@ -15,6 +15,7 @@ class MwipSlave3(Delegate, Fmi3Slave):
 
     kind = ""
     description = ""
+    fmi_api = "fmi3"  # how the glue names FMI functions in log messages
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -23,6 +24,9 @@ class MwipSlave3(Delegate, Fmi3Slave):
         self.description = type(self).description
         self._glue = load_core(self.resources, "glue3")
         self._model = self._glue.bind(self, self.kind)
+        self._get_float64, self._set_float64 = self._glue.value_io(self, self._model, "Float64")
+        self._get_int32, self._set_int32 = self._glue.value_io(self, self._model, "Int32")
+        self._get_boolean, self._set_boolean = self._glue.value_io(self, self._model, "Boolean")
         self._start_time = 0.0  # pythonfmu3 0.3.4's library does not pass it on: see glue3.do_step
         self.start_known = False
 
@@ -31,12 +35,21 @@ class MwipSlave3(Delegate, Fmi3Slave):
         self._start_time = start_time
         self.start_known = True
 
+    def get_float64(self, vrs):
+        return self._get_float64(vrs)
+
+    def get_int32(self, vrs):
+        return self._get_int32(vrs)
+
+    def get_boolean(self, vrs):
+        return self._get_boolean(vrs)
+
     # pythonfmu3 0.3.4's library ignores a returned status; the message is logged either way
     def set_float64(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_float64, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_float64, vrs, values)
 
     def set_int32(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_int32, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_int32, vrs, values)
 
     def set_boolean(self, vrs, values):
-        return self._glue.set_values(self, self._model, super().set_boolean, vrs, values)
+        return self._glue.set_values(self, self._model, self._set_boolean, vrs, values)

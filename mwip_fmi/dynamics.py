@@ -81,7 +81,9 @@ def float_compact(p: PlantParams) -> Callable[[float, float, float], Compact]:
         c = m12 * cos(x1 + alpha)  # coupling()
         F2 = -D_w * x2 + D_b * (x3 - x2) + m12 * x3 * x3 * sin(x1 + alpha) - Mt  # forces()
         F3 = -D_b * (x3 - x2) + G_b * sin(x1)
-        return Compact(c * F2 - m11 * F3, c * F3 - m22 * F2, m11 + c, m22 + c, m11m22 - c * c)
+        # tuple.__new__: a NamedTuple without its Python-level __new__ (half the cost, every step)
+        return new(Compact, (c * F2 - m11 * F3, c * F3 - m22 * F2, m11 + c, m22 + c, m11m22 - c * c))
+    new = tuple.__new__
     return cm
 
 

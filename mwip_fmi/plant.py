@@ -22,8 +22,9 @@ FALL_ANGLE = math.pi / 2
 
 def upright(q: State):
     """Finite state with |th_b| < 90 deg (elementwise on arrays of runs)."""
-    if isinstance(q[1], float):
-        return all(math.isfinite(v) for v in q) and abs(q[1]) < FALL_ANGLE
+    if isinstance(q[1], float):  # spelled out: the scalar plant calls this every step
+        isfinite = math.isfinite
+        return isfinite(q[0]) and isfinite(q[1]) and isfinite(q[2]) and isfinite(q[3]) and abs(q[1]) < FALL_ANGLE
     return np.isfinite(q[0]) & np.isfinite(q[1]) & np.isfinite(q[2]) & np.isfinite(q[3]) & (np.abs(q[1]) < FALL_ANGLE)
 
 
@@ -37,10 +38,13 @@ def check_input(name: str, v: float) -> None:
         raise StepError(f"input {name} = {v!r} is not finite")
 
 
-@dataclass
+@dataclass(frozen=True)
 class StepReport:
     ok: bool
     message: str = ""
+
+
+_STEPPED = StepReport(True)  # every successful step reports this one (no object per step)
 
 
 class Plant:
@@ -79,14 +83,15 @@ class Plant:
         """Measured signals at the current time (noise per :mod:`disturbances`)."""
         n = self.dist.measurement_noise(self.t)
         th_w, th_b, dw, db = self.q
-        return Measured(th_w, th_b + n[0], dw + n[1], db + n[2])
+        return tuple.__new__(Measured, (th_w, th_b + n[0], dw + n[1], db + n[2]))  # as float_compact's Compact
 
     def step(self, h: float, tau: float, tau_ext: float = 0.0) -> StepReport:
         """Advance by ``h`` with ``tau`` (and an external body torque) held."""
         if not (math.isfinite(h) and h > 0):
             raise StepError(f"communication step size h = {h!r} must be finite and > 0")
-        check_input("tau", tau)
-        check_input("tau_ext", tau_ext)
+        if not (math.isfinite(tau) and math.isfinite(tau_ext)):  # the usual case costs no call
+            check_input("tau", tau)
+            check_input("tau_ext", tau_ext)
         if self.fallen:
             return StepReport(False, f"the body fell at t = {self.fall_time:.6g} s; no further steps")
         tau1 = self.dist.tau1(self.t) + tau_ext
@@ -103,7 +108,7 @@ class Plant:
                     self.fallen, self.fall_time, self.t = True, t_sub, t_sub
                     return StepReport(False, f"the body fell (non-finite state: the step with tau = "
                                              f"{tau:.6g} N m overflowed) at t = {t_sub:.6g} s")
-                if self._check_fall(t_sub):
+                if not upright(self.q) and self._check_fall(t_sub):
                     self.t = t_sub
                     return StepReport(False, self._fall_message())
         else:
@@ -112,7 +117,7 @@ class Plant:
                 self.t = self.fall_time
                 return StepReport(False, self._fall_message())
         self.t += h
-        return StepReport(True)
+        return _STEPPED
 
     def _scipy_step(self, h: float, tau: float, tau1: float) -> State:
         from scipy.integrate import solve_ivp

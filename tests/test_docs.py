@@ -246,3 +246,32 @@ def test_modelica_fall_gap_range_is_that_of_its_own_numbers():
     assert len(gaps) == 9, "three falls at three steps"
     lo, hi = re.search(r"they are ([\d.]+) h to ([\d.]+) h", text).groups()
     assert (lo, hi) == (f"{min(gaps):.2f}".rstrip("0"), f"{max(gaps):.1f}")
+
+
+SIZE_SLACK = 0.25
+"""The README's FMU table is an example of the build's output: sizes depend on the C compiler and
+zlib that built it, so they are held to 25 %; every other column must be exactly the build's."""
+
+
+def test_readme_fmu_table_is_what_the_build_prints():
+    from mwip_fmi import runtime
+    from mwip_fmi.build import fmu_path, inspect_fmu, table
+    from mwip_fmi.controllers import REGISTRY
+
+    ensure_built()
+    readme = (ROOT / "README.md").read_text()
+    header = "FMU                 FMI  variables  size (kB)  linux64 binary    validation"
+    block = readme[readme.index(header):].split("```", 1)[0].strip().splitlines()
+    kinds = ["plant", *REGISTRY.kinds()]
+    infos = [inspect_fmu(k, fmu_path(k, fmi=v)) for v in ("2.0", "3.0") for k in kinds]
+    if not all(runtime.is_native(i.binary) for i in infos):
+        pytest.skip("this build carries pythonfmu's binaries (no C compiler); the README shows a native-runtime build")
+    built = table(infos).splitlines()
+    assert block[0] == built[0] and len(block) == len(built), "\n".join(built)
+
+    def cols(line: str) -> list[str]:
+        return re.split(r"\s{2,}", line.strip())
+    for doc, real in zip(block[1:], built[1:]):
+        d, r = cols(doc), cols(real)
+        assert d[:3] + d[4:] == r[:3] + r[4:], (doc, real)
+        assert abs(float(d[3]) - float(r[3])) <= SIZE_SLACK * float(r[3]), (doc, real)

@@ -28,9 +28,9 @@ def _counted(monkeypatch) -> list[tuple[str, str]]:
     return calls
 
 
-def _steps(calls: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
+def _steps(calls: list[tuple[str, str]], do_step: str = "fmi2DoStep") -> list[list[tuple[str, str]]]:
     """The calls between consecutive doSteps of the last component (one communication step each)."""
-    ends = [i for i, c in enumerate(calls) if c == ("controller", "fmi2DoStep")]
+    ends = [i for i, c in enumerate(calls) if c == ("controller", do_step)]
     return [calls[a + 1:b + 1] for a, b in zip(ends, ends[1:])]
 
 
@@ -47,14 +47,24 @@ RECORD = [("plant", "fmi2GetBoolean")]
 STEP = [("plant", "fmi2DoStep"), ("controller", "fmi2DoStep")]
 
 
+def _fmi3(seq: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The same calls in the FMI 3.0 API."""
+    names = {"fmi2GetReal": "fmi3GetFloat64", "fmi2SetReal": "fmi3SetFloat64", "fmi2GetBoolean": "fmi3GetBoolean",
+             "fmi2DoStep": "fmi3DoStep"}
+    return [(c, names[f]) for c, f in seq]
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
 @pytest.mark.parametrize("algorithm,exchange", [("gauss-seidel", GS), ("jacobi", JACOBI)])
-def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange):
+def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange, fmi):
+    """FMI 3.0 too: its plant declares `fallen` held in <Annotations> (FMI 2.0: VendorAnnotations)."""
     calls = _counted(monkeypatch)
-    res = run(ssp_path("plant_smc2"), stop=0.05, algorithm=algorithm, set=QUIET, progress=False)
-    steps = _steps(calls)
+    res = run(ssp_path("plant_smc2", fmi=fmi), stop=0.05, algorithm=algorithm, set=QUIET, progress=False)
+    exchange, step = (exchange, STEP) if fmi == "2.0" else (_fmi3(exchange), _fmi3(STEP))
+    steps = _steps(calls, step[-1][1])
     assert res.ok and len(steps) == 49  # 50 steps; the first has the initial exchange before it
     for seq in steps:
-        assert seq == exchange + STEP
+        assert seq == exchange + step
     assert calls[-2:] == exchange[-2:]  # the last point: its exchange, no step
 
 

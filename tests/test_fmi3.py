@@ -366,8 +366,8 @@ def test_fmi3_hostile_calls_as_for_fmi2():
     assert not ok and "goes back in time" in msg
     c.fmu.terminate()
     ok, msg = c.do_step(2e-3, 1e-3)
-    assert not ok and "terminated" in msg
-    assert all(s != "FATAL" for s, _ in c.log)
+    assert not ok and "terminated (fmi3Terminate)" in msg  # the FMI 3.0 names in an FMI 3.0 FMU's log
+    assert all(s != "FATAL" and "fmi2" not in m for s, m in c.log)
     c.free()
     c = _plant3(noise_on=True)  # a first step at NaN leaves the noise clock alone
     assert not c.do_step(math.nan, 1e-3)[0] and c.do_step(0.0, 1e-3)[0]
@@ -411,7 +411,7 @@ def test_fmi3_foreign_or_corrupt_states_and_ignored_sets():
     before = c.getter(["th_b", "dth_w"])()
     set_state = c.fmi("fmi3SetFMUState")
     status = set_state(c.fmu.component, c.deserialize(b"[" * 1000))
-    assert "ignored a state it cannot use" in c.log[-1][1] and status == (3 if _native3() else 0)
+    assert "fmi3SetFMUState ignored a state it cannot use" in c.log[-1][1] and status == (3 if _native3() else 0)
     status = set_state(c.fmu.component, c.deserialize(foreign))
     assert "it is a state of a 'smc1' FMU, not of this 'plant' one" in c.log[-1][1]
     assert status == (1 if _native3() else 0)

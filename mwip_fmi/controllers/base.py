@@ -133,6 +133,6 @@ class SlidingMode(Controller):
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         g = self.gains
         sf = self.surface(y, dth_w_ref)
-        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), w=sf.w, v=sf.v, s=sf.s, beta=self.beta,
-                         eta=g.eta, F_gain=g.F_gain, phi=g.phi)
-        return ControlOutput(tau, sf.s)
+        # positional: this runs every step in the FMUs and the reference (keywords cost more)
+        tau = smc_torque(self.compact(y.th_b, y.dth_w, y.dth_b), sf.w, sf.v, sf.s, self.beta, g.eta, g.F_gain, g.phi)
+        return tuple.__new__(ControlOutput, (tau, sf.s))  # as float_compact's Compact

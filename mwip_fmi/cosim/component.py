@@ -196,8 +196,9 @@ class FmuComponent:
 
     def _held_outputs(self) -> frozenset[str]:
         """Outputs the FMU declares to change only in a step it refuses (fmiXDiscard or worse):
-        ``<VendorAnnotations><Tool name="mwip-fmi"><HeldOutputs names="fallen"/>`` (the plant's
-        ``fallen``).  After a step that succeeded the master need not read them again."""
+        ``<VendorAnnotations><Tool name="mwip-fmi"><HeldOutputs names="fallen"/>`` (FMI 2.0; in FMI
+        3.0 ``<Annotations><Annotation type="mwip-fmi">``), the plant's ``fallen``.  After a step
+        that succeeded the master need not read them again."""
         from .archive import parse_xml
 
         md_file = Path(self.unzipdir) / "modelDescription.xml"
@@ -206,7 +207,8 @@ class FmuComponent:
         except SSPError:
             return frozenset()  # then every kept row reads them
         names: set[str] = set()
-        for el in root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/HeldOutputs"):
+        for el in [*root.iterfind(f"VendorAnnotations/Tool[@name='{TOOL}']/HeldOutputs"),
+                   *root.iterfind(f"Annotations/Annotation[@type='{TOOL}']/HeldOutputs")]:
             names.update(el.get("names", "").split())
         return frozenset(names & set(self.outputs))
 

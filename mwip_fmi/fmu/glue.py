@@ -79,15 +79,16 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
 
 
 def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[Any]], Callable[[Any, Any], None]]:
-    """fmi2Get<kind> / fmi2Set<kind> for ``slave`` (kind: Real, Integer or Boolean): one look-up
-    and one call per value reference (pythonfmu's own do a type check and a wrapper call per value
-    at every call).  A plain value is read straight from the model's dict, which the model filled
+    """fmi2Get<kind> / fmi2Set<kind> for ``slave`` (kind: Real, Integer or Boolean; for an FMI 3.0
+    slave Float64, Int32 or Boolean): one look-up and one call per value reference (pythonfmu's
+    and pythonfmu3's own do a type check and a wrapper call per value at every call; the variables
+    here are scalars).  A plain value is read straight from the model's dict, which the model filled
     itself; a Real is passed on as it is (the runtime converts it to a double)."""
-    cast = {"Real": None, "Integer": int, "Boolean": bool}[kind]
+    cast = {"Real": None, "Float64": None, "Integer": int, "Int32": int, "Boolean": bool}[kind]
     get: dict[int, Callable[[], Any]] = {}
     put: dict[int, Callable[[Any], None]] = {}
     for vr, var in slave.vars.items():
-        if type(var).__name__ == kind:  # pythonfmu's Real, Integer, Boolean
+        if type(var).__name__ == kind:  # pythonfmu's Real, Integer, Boolean; pythonfmu3's Float64, Int32
             get[vr] = (partial(model.values.__getitem__, var.name)
                        if getattr(var.getter, "plain", False) else var.getter)
             if var.setter is not None:
@@ -113,6 +114,14 @@ def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[
                 raise wrong(vr)
             put[vr](value)
     return get_values, set_values
+
+
+def api(slave: Any, fmi2_name: str) -> str:
+    """An FMI function's name as the slave's host knows it: ``fmi2SetFMUstate`` for an FMI 2.0
+    slave, ``fmi3SetFMUState`` for an FMI 3.0 one (``fmi_api`` of the slave bases)."""
+    if getattr(slave, "fmi_api", "fmi2") != "fmi3":
+        return fmi2_name
+    return {"fmi2SetFMUstate": "fmi3SetFMUState"}.get(fmi2_name, fmi2_name.replace("fmi2", "fmi3", 1))
 
 
 # pythonfmu 0.7 turns every Python exception into fmi2Fatal, after which no FMI call is
@@ -179,7 +188,7 @@ def set_state(slave: Any, model: Model, state: Any) -> Fmi2Status | None:
         except Exception as e:  # noqa: BLE001 - see the note above
             why = f"{type(e).__name__}: {e}"
             _restore(model, before)
-    slave.log(f"{slave.instance_name}: fmi2SetFMUstate ignored a state it cannot use ({why}); "
+    slave.log(f"{slave.instance_name}: {api(slave, 'fmi2SetFMUstate')} ignored a state it cannot use ({why}); "
               "the instance keeps its current state", Fmi2Status.error)
     return Fmi2Status.error if corrupt else Fmi2Status.warning
 
@@ -195,7 +204,7 @@ def _restore(model: Model, state: dict[str, Any]) -> None:
 
 def terminate(slave: Any, model: Model) -> None:
     """fmi2Terminate: every later step is refused (fmi2Discard with this message)."""
-    model.invalid = "the instance was terminated (fmi2Terminate)"
+    model.invalid = f"the instance was terminated ({api(slave, 'fmi2Terminate')})"
 
 
 def set_values(slave: Any, model: Model, set_many: Any, vrs: Any, values: Any) -> Fmi2Status | None:
@@ -205,7 +214,8 @@ def set_values(slave: Any, model: Model, set_many: Any, vrs: Any, values: Any) -
     try:
         set_many(vrs, values)
     except Exception as e:  # noqa: BLE001 - see the note above
-        slave.log(f"{slave.instance_name}: fmi2Set* refused: {type(e).__name__}: {e}", Fmi2Status.error)
+        slave.log(f"{slave.instance_name}: {api(slave, 'fmi2Set*')} refused: {type(e).__name__}: {e}",
+                  Fmi2Status.error)
         return Fmi2Status.error
     return Fmi2Status.warning if model.ignored != n else None
 

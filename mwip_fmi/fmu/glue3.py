@@ -13,7 +13,7 @@ from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from . import glue
-from .glue import get_state, set_values, terminate  # noqa: F401 - the slaves call them from here
+from .glue import get_state, set_values, terminate, value_io  # noqa: F401 - the slaves call them from here
 from .interface import DEFAULT_EXPERIMENT
 from .models import Model, make_model
 from .units import DISPLAY_UNITS, base_units
@@ -112,6 +112,11 @@ def complete_model_description(root: Element, model: Model) -> Element:
     experiment = Element("DefaultExperiment", {k: repr(v) for k, v in zip(
         ("startTime", "stopTime", "stepSize"), DEFAULT_EXPERIMENT)})
     root.insert(list(root).index(root.find("ModelVariables")), experiment)
+    held = getattr(model, "held_outputs", ())
+    if held:  # FMI 3.0's place for what FMI 2.0 puts in VendorAnnotations (read by FmuComponent._held_outputs)
+        annotations = Element("Annotations")
+        SubElement(SubElement(annotations, "Annotation", type="mwip-fmi"), "HeldOutputs", names=" ".join(held))
+        root.append(annotations)  # the schema's place: after ModelStructure
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)
