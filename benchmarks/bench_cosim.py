@@ -250,7 +250,8 @@ def _wall_reference(_stop: float) -> None:
 
 
 WORKERS = {"master": _master, "master_fmi3": _master_fmi3, "bare": _bare, "trivial": _trivial, "fmpy_ssp": _fmpy_ssp,
-           "libcosim": _libcosim, "reference": _reference, "engine": _engine, "wall_smc1": _wall_smc1, "wall_reference": _wall_reference}
+           "libcosim": _libcosim, "reference": _reference, "engine": _engine, "wall_smc1": _wall_smc1,
+           "wall_reference": _wall_reference}
 
 
 def worker(kind: str, stops: list[float], repeat: int) -> dict:
