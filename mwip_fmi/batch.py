@@ -26,6 +26,7 @@ import numpy as np
 from .controllers.base import Controller, Measured
 from .disturbances import Disturbances, in_window, sample_index
 from .dynamics import rk4_step
+from .monitor import PEAK_SKIP
 from .outcome import WINDOW, outcome
 from .params import DisturbanceParams, InitialState, PlantParams
 from .plant import StepError, check_input, upright
@@ -93,7 +94,7 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
     n_steps = int(round(t_stop / h))
     rows = int(math.ceil(WINDOW / h)) + 2  # ring buffer of dth_w rows: enough for the outcome window
     tail = np.empty((rows, n))
-    peak = np.zeros(n)
+    peak = _TransientPeak(n, init.th_b0, _first_row_at(PEAK_SKIP, h))
     last_row = np.zeros(n, dtype=np.int64)
     ends: list[tuple[str, str] | None] = [None] * n
     R = _Runs(idx=np.arange(n), Q=np.repeat(np.array(init.vector(), dtype=np.float64)[:, None], n, axis=1),
@@ -120,11 +121,11 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
     def record(row: int, q1: np.ndarray, q2: np.ndarray, who: Any = None) -> None:
         if who is None and len(R.idx) == n:  # nobody has left yet: plain slices, no gather/scatter
             tail[row % rows] = q2
-            np.maximum(peak, np.abs(q1), out=peak)
+            peak.add(row, q1, slice(None), live=True)
         else:
             idx = R.idx if who is None else R.idx[who]
             tail[row % rows, idx] = q2
-            peak[idx] = np.maximum(peak[idx], np.abs(q1))
+            peak.add(row, q1, idx, live=who is None)
 
     def refuse(bad: np.ndarray, tau: np.ndarray, k: int) -> None:
         """Runs whose controller gave a non-finite torque end as errors (the plant refuses it)."""
@@ -151,7 +152,50 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             step(t, tp, R.noise[j - j_lo], dt, substeps, k, refuse, fall)
             controller.advance(h, dth_w_ref)
             tp += h
-    return [_row(i, ends[i], int(last_row[i]), tail, rows, float(peak[i]), h, dth_w_ref) for i in range(n)]
+    return [_row(i, ends[i], int(last_row[i]), tail, rows, peak.value(i, int(last_row[i])), h, dth_w_ref)
+            for i in range(n)]
+
+
+class _TransientPeak:
+    """:func:`mwip_fmi.monitor.transient_peak` of every run, kept row by row: max |th_b| from the
+    first row whose sign differs from th_b(0)'s (or from row ``k_skip``, at PEAK_SKIP, if none does)."""
+
+    def __init__(self, n: int, th_b0: float, k_skip: int) -> None:
+        self.sign0, self.k_skip = float(np.sign(th_b0)), k_skip
+        self.crossed = np.zeros(n, bool)
+        self.after_cross = np.zeros(n)  # max |th_b| from the crossing row on (0 before it)
+        self.after_skip = np.zeros(n)  # max |th_b| from row k_skip on
+        self.last = np.zeros(n)  # |th_b| of the latest row
+        self.all_crossed = False  # then only after_cross still matters
+
+    def add(self, row: int, th_b: np.ndarray, who: Any, live: bool) -> None:
+        """Row ``row`` of the runs ``who`` (``live``: every run still going)."""
+        a = np.abs(th_b)
+        if self.all_crossed:
+            self.after_cross[who] = np.maximum(self.after_cross[who], a)
+            return
+        self.last[who] = a
+        if row >= 1:
+            self.crossed[who] |= np.sign(th_b) * self.sign0 <= 0
+            self.all_crossed = live and bool(self.crossed[who].all())
+        self.after_cross[who] = np.where(self.crossed[who], np.maximum(self.after_cross[who], a), 0.0)
+        if row >= self.k_skip:
+            self.after_skip[who] = np.maximum(self.after_skip[who], a)
+
+    def value(self, i: int, last_row: int) -> float:
+        if self.crossed[i]:
+            return float(self.after_cross[i])
+        return float(self.after_skip[i] if last_row >= self.k_skip else self.last[i])  # transient_peak's tail
+
+
+def _first_row_at(t: float, h: float) -> int:
+    """The first row k with time 0.0 + k h >= t (numpy.searchsorted on the rows' times, as monitor does)."""
+    k = max(0, math.ceil(t / h))
+    while k > 0 and 0.0 + (k - 1) * h >= t:
+        k -= 1
+    while 0.0 + k * h < t:
+        k += 1
+    return k
 
 
 def _tau1(R: _Runs, tp: float) -> np.ndarray:

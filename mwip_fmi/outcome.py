@@ -13,11 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from .monitor import SETTLE_PTP
+from .monitor import SETTLE_PTP, transient_peak
 from .results import SimResult
 from .scenarios import REF
 from .signals import TIME, plant as col
 
+VERSION = 2
+"""Of these definitions, in every study's plan (a resumed study must match it): 2 = peak_th_b is
+the transient peak (1 counted the initial tilt)."""
 WINDOW = 5.0
 """Seconds of dth_w at the end of a run that the outcome depends on."""
 FIELDS = ("status", "stop_time", "message", "final_dth_w", "steady_error", "settled", "peak_th_b",
@@ -28,7 +31,8 @@ TRACK = 0.05
 
 def outcome(time: np.ndarray, dth_w: np.ndarray, peak_th_b: float, status: str, message: str = "",
             ref: float = REF) -> dict[str, Any]:
-    """Row fields from the last rows (``time``, true ``dth_w``) and max |th_b| over the whole run."""
+    """Row fields from the last rows (``time``, true ``dth_w``) and the run's transient peak of
+    |th_b| (:func:`mwip_fmi.monitor.transient_peak`: the initial tilt does not count)."""
     t_end = float(time[-1])
     final = float(np.mean(dth_w[time >= t_end - 1.0]))
     ok = status == "completed"
@@ -40,7 +44,8 @@ def outcome(time: np.ndarray, dth_w: np.ndarray, peak_th_b: float, status: str, 
 
 def of_result(res: SimResult, ref: float = REF) -> dict[str, Any]:
     """:func:`outcome` of a run whose whole result is in memory (reference and FMU engines)."""
-    return outcome(res[TIME], res[col("dth_w")], float(np.max(np.abs(res[col("th_b")]))), res.status, res.message, ref)
+    return outcome(res[TIME], res[col("dth_w")], transient_peak(res[TIME], res[col("th_b")]), res.status,
+                   res.message, ref)
 
 
 def failed(error: BaseException | str) -> dict[str, Any]:

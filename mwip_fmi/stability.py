@@ -21,7 +21,7 @@ from .outcome import TRACK, tracks
 from .params import SPECS, ParameterError
 from .robustness import executors
 from .robustness.plan import Axis, Plan, controllers
-from .robustness.store import read_table
+from .robustness.store import StudyMismatch, read_table
 from .sweep import add_executor_options, executor_options, run_study
 
 DEFAULT_X = "alpha_deg=-45:45:19"
@@ -299,7 +299,12 @@ def report_section(out: str | Path, report_dir: str | Path, log: Callable[[str],
     relative to ``report_dir``."""
     opts.setdefault("progress", False)
     opts.setdefault("verify", 2)  # 2 FMU reruns of 20 s per controller keep the main job short
-    res = run_map(parse_axis(x, "x"), parse_axis(y, "y"), None, out, disturbances, "batch", t_stop, log=log, **opts)
+    args = (parse_axis(x, "x"), parse_axis(y, "y"), None, out, disturbances, "batch", t_stop)
+    try:
+        res = run_map(*args, log=log, **opts)
+    except StudyMismatch:  # the folder is reproduce's own: maps of another definition are redone
+        log(f"  {out} holds maps of other settings or an earlier definition: computing them afresh")
+        res = run_map(*args, log=log, **{**opts, "fresh": True})
     if res.interrupted:
         raise KeyboardInterrupt
     rel = [Path(p).resolve().relative_to(Path(report_dir).resolve()).as_posix() for p in res.pngs]

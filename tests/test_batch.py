@@ -7,7 +7,8 @@ import pytest
 from mwip_fmi.batch import simulate_batch
 from mwip_fmi.controllers import REGISTRY, make_controller
 from mwip_fmi.outcome import FIELDS, of_result
-from mwip_fmi.params import ACTUAL, DisturbanceParams
+from mwip_fmi.monitor import PEAK_SKIP
+from mwip_fmi.params import ACTUAL, DisturbanceParams, InitialState
 from mwip_fmi.reference import simulate
 
 # tau1 moved into the short horizon so that the disturbance torque is exercised too
@@ -63,3 +64,17 @@ def test_batch_refuses_mixed_noise_periods():
     with pytest.raises(ValueError, match="share noise_period"):
         simulate_batch(make_controller("smc1"), [ACTUAL] * 2,
                        [DisturbanceParams(), DisturbanceParams(noise_period=0.002)], t_stop=1.0)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("th_b0", [0.0, -1.55])  # upright at t0 (sign 0); falling back at 1 rad/s (before 0.1 s)
+def test_transient_peak_edge_cases_equal_reference(kernel, th_b0):
+    """peak_th_b is monitor.transient_peak in every engine: also when th_b(0) = 0, and for a run
+    that ends before PEAK_SKIP without crossing zero."""
+    init = InitialState(th_b0=th_b0, dth_b0=-1.0 if th_b0 else 0.0)
+    rows = simulate_batch(make_controller("smc1"), [ACTUAL], [DisturbanceParams.OFF], t_stop=1.0, init=init,
+                          kernel=kernel)
+    ref = simulate(make_controller("smc1"), plant=ACTUAL, dist=DisturbanceParams.OFF, t_stop=1.0, init=init)
+    if th_b0:
+        assert ref.status == "fallen" and ref.stop_time < PEAK_SKIP
+    assert_rows_equal(rows[0], of_result(ref))

@@ -75,6 +75,12 @@ def test_report_section_links_the_maps_and_the_fmu_check(tmp_path):
     for kind in REGISTRY.kinds():
         assert f"- {kind.upper()}: 1 run picked at random rerun through the FMUs, largest difference 0 (match)" in text
     assert "| 137.6 |" in text and "| 310.6 |" in text
+    # run again over maps of other settings (a longer horizon): redone afresh, not refused
+    logs: list[str] = []
+    again = report_section(tmp_path / "maps", tmp_path, log=logs.append, x="alpha_deg=-20:20:3",
+                           y="m_b=137.6,310.6", t_stop=0.6, jobs=1, verify=0)
+    assert any("computing them afresh" in s for s in logs) and "## Stability maps" in "\n".join(again)
+    assert {r["stop_time"] for r in read_table(tmp_path / "maps" / "smc1" / "map.parquet")} == {0.6}
 
 
 def _row(status: str, ptp: float = 0.0, final: float = 7.0) -> dict:

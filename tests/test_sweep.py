@@ -137,6 +137,13 @@ def test_rerun_resumes_instead_of_truncating(tmp_path):
         run_study(Plan("smc1", (), range(0, 4), t_stop=1.0), tmp_path, jobs=1, progress=False)
     assert run_study(Plan("smc1", (), range(0, 2), t_stop=1.0), tmp_path, jobs=1, progress=False, fresh=True,
                      log=lambda s: None).ran == 2
+    # a study written under the earlier row definitions (no "outcome" in its plan) is another study
+    meta = tmp_path / "study.json"
+    old = json.loads(meta.read_text())
+    del old["plan"]["outcome"]
+    meta.write_text(json.dumps(old))
+    with pytest.raises(StudyMismatch, match="holds another study .different outcome"):
+        run_study(Plan("smc1", (), range(0, 2), t_stop=1.0), tmp_path, jobs=1, progress=False)
 
 
 @pytest.mark.parametrize("engine", ["reference", "batch"])
