@@ -106,7 +106,7 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
     if not np.all(upright(tuple(R.Q))):
         raise ValueError("the initial state has already fallen")
     step = _stepper(controller, dth_w_ref, kernel, R, n)
-    j_lo = 0  # noise sample index of R.noise[:, 0]
+    j_lo = 0  # noise sample index of R.noise[0]
     j_max = sample_index(t_stop + h, 0.0, period)
     tp = 0.0  # the plant's own clock, accumulated like Plant.t
     dt = h / substeps
