@@ -115,6 +115,9 @@ def run_study(plan: Plan, out: str | Path, *, jobs: int | None = None, scheduler
     return res
 
 
+_numpy_noted = False
+
+
 def batch_kernel(kernel: str | None, log: Callable[[str], None] = print) -> str:
     """The batch engine's stepper asked for (auto, numba or numpy), checked before any run.
 
@@ -127,7 +130,9 @@ def batch_kernel(kernel: str | None, log: Callable[[str], None] = print) -> str:
         raise ParameterError(str(e)) from None
     if which == "numba" and not numba_available():
         raise ParameterError(f"--kernel numba: numba is not installed ({INSTALL})")
-    if which == "numpy" and asked == "auto":
+    global _numpy_noted
+    if which == "numpy" and asked == "auto" and not _numpy_noted:
+        _numpy_noted = True  # once per process, not once per map of `reproduce`
         log(f"note: numba is not installed, so the batch engine steps the runs with numpy (the same rows, "
             f"1.2-5x slower); for the compiled step: {INSTALL}")
     return asked

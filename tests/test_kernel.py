@@ -92,10 +92,12 @@ def test_without_numba_the_engine_says_how_to_install_it(monkeypatch, tmp_path, 
     from mwip_fmi.cli import main
 
     monkeypatch.delenv(K.ENV, raising=False)
-    assert main(["sweep", "--engine", "batch", "--seeds", "0:2", "--stop", "0.2", "--verify", "0", "--no-progress",
-                 "--jobs", "1", "--out", str(tmp_path / "s")]) == 0
+    monkeypatch.setattr("mwip_fmi.sweep._numpy_noted", False)
+    for out_dir in ("s", "s2"):  # said once per process
+        assert main(["sweep", "--engine", "batch", "--seeds", "0:2", "--stop", "0.2", "--verify", "0",
+                     "--no-progress", "--jobs", "1", "--out", str(tmp_path / out_dir)]) == 0
     out = capsys.readouterr().out
-    assert "numba is not installed" in out and "pip install 'mwip-fmi[batch]'" in out
+    assert out.count("numba is not installed") == 1 and "pip install 'mwip-fmi[batch]'" in out
     assert main(["sweep", "--engine", "batch", "--kernel", "numba", "--seeds", "0:2", "--stop", "0.2",
                  "--out", str(tmp_path / "t")]) == 1
     assert "--kernel numba: numba is not installed (pip install 'mwip-fmi[batch]')" in capsys.readouterr().err
