@@ -9,7 +9,8 @@ Measured side by side in one run (SMC2, Table III disturbances, 5 s runs, a Dask
 1 -> 2 worker scaling efficiency (rate(2) / (2 rate(1))), the batch engine's cost per run-step
 against the number of runs stepped together, and (unless ``--no-map``) a 10,000-run stability
 map of 20 s runs on all cores.  Targets: batch >= 1,000,000 run-steps/s per core and >= 30x
-the reference (both on CPU time, one core, so that a shared machine's load does not count);
+the reference (on CPU time, one core, so that a shared machine's load does not count, and in
+the studies' wall clock with 1 worker);
 the 10,000-run map in < 120 s and >= 80 % scaling efficiency on >= 200 runs (wall clock).
 Exits 1 if a target is missed.  Cluster start-up is not timed.  The batch engine runs its compiled
 step (numba, :mod:`mwip_fmi.kernel`), compiled before the timing starts; the one-off compile and
@@ -159,7 +160,9 @@ def main() -> int:
     # per core and the ratio on CPU time (a shared machine's load does not count against them);
     # the wall-clock rates of the studies are printed and kept as well
     checks = {"batch_per_core": data["batch_cpu_per_core"] >= TARGETS["batch_per_core"],
-              "batch_over_reference": data["batch_over_reference_cpu"] >= TARGETS["batch_over_reference"],
+              # on CPU time and in the studies' wall clock (1 worker) alike
+              "batch_over_reference": min(data["batch_over_reference_cpu"], data["batch_over_reference"])
+              >= TARGETS["batch_over_reference"],
               "scaling": all(v >= TARGETS["scaling"] for e, v in data["scaling"].items() if STUDIES[e] >= 200)}
     if "map" in data:
         checks["map_10000_s"] = data["map"]["wall_s"] <= TARGETS["map_10000_s"]

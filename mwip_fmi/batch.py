@@ -44,7 +44,10 @@ def _column(values: Sequence[Any]) -> Any:
 
 
 class _Runs:
-    """Per-run arrays of the runs still going, and how to drop the ones that stopped."""
+    """Per-run arrays of the runs still going, and how to drop the ones that stopped.
+
+    The noise block is not compacted when runs stop (a copy of samples x 3 x runs at every fall):
+    ``ncol`` holds each run's column in it, compacted like every other per-run array."""
 
     def __init__(self, **cols: Any) -> None:
         self.cols = cols
@@ -56,7 +59,13 @@ class _Runs:
             raise AttributeError(name) from None
 
     def keep(self, mask: np.ndarray) -> None:
-        self.cols = {k: v[..., mask] if isinstance(v, np.ndarray) else v for k, v in self.cols.items()}
+        self.cols = {k: v[..., mask] if isinstance(v, np.ndarray) and k != "noise" else v
+                     for k, v in self.cols.items()}
+
+    def noise_at(self, row: int) -> np.ndarray:
+        """The (3, runs) noise sample of block row ``row`` of the runs still going."""
+        block = self.cols["noise"][row]
+        return block if len(self.ncol) == block.shape[1] else block[:, self.ncol]
 
 
 def measure(q: Sequence[Any], nz: Sequence[Any]) -> Measured:
@@ -102,7 +111,7 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
               tau1_on=np.array([d.tau1_on for d in dists]), t_on=np.array([d.tau1_t_on for d in dists]),
               t_off=np.array([d.tau1_t_off for d in dists]),
               amp=np.array([d.tau1_amplitude for d in draws]),
-              noise=np.zeros((0, 3, n)), **{f"P_{k}": _column([getattr(p, k) for p in real]) for k in _PLANT})
+              noise=np.zeros((0, 3, n)), ncol=np.arange(n), **{f"P_{k}": _column([getattr(p, k) for p in real]) for k in _PLANT})
     if not np.all(upright(tuple(R.Q))):
         raise ValueError("the initial state has already fallen")
     step = _stepper(controller, dth_w_ref, kernel, R, n)
@@ -145,11 +154,12 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             j = sample_index(tp, 0.0, period)
             if j - j_lo >= R.noise.shape[0]:
                 R.cols["noise"], j_lo = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max)), j
+                R.cols["ncol"] = np.arange(len(R.idx))
             record(k, R.Q[1], R.Q[2])
             if k == n_steps:
                 finish(np.ones(len(R.idx), bool), "completed", "", k)
                 break
-            step(t, tp, R.noise[j - j_lo], dt, substeps, k, refuse, fall)
+            step(t, tp, R.noise_at(j - j_lo), dt, substeps, k, refuse, fall)
             controller.advance(h, dth_w_ref)
             tp += h
     return [_row(i, ends[i], int(last_row[i]), tail, rows, peak.value(i, int(last_row[i])), h, dth_w_ref)
@@ -279,7 +289,7 @@ def _noise_block(draws: list[Disturbances], idx: np.ndarray, on: np.ndarray, j: 
     m = j_hi - j + 1
     zero = np.zeros((m, 3))
     per_run = [draws[i].noise_samples(j_hi)[-m:] if on[pos] else zero for pos, i in enumerate(idx)]
-    return np.ascontiguousarray(np.stack(per_run).transpose(1, 2, 0))  # one copy, not a strided write per run
+    return np.stack(per_run, axis=-1)  # one copy into the layout (measured faster than stack + transpose)
 
 
 def _input_error(v: float) -> str:
