@@ -398,6 +398,9 @@ VALUES: dict[str, Callable[[], str]] = {
     "numba.single": lambda: f"{_json('benchmarks/results/numba_vs_numpy.json')['numba_single_run_us_per_run_step']:.2f} us",
     "numba.batch": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
     "numba.compiled": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]),
+    "numba.compiled_over_hand": lambda: "{:.1f}x".format(
+        next(b["us_per_run_step"] for b in _json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]
+             if b["runs"] == 1024) / _json("benchmarks/results/numba_vs_numpy.json")["numba_single_run_us_per_run_step"]),
     # bounds the tests assert
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),

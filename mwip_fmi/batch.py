@@ -10,9 +10,10 @@ mirrors :func:`mwip_fmi.reference.simulate` (Gauss-Seidel sample and hold, RK4 w
 ``substeps``), so every run equals its reference run with either stepper (tests: 1e-12;
 measured 0.0 on x86-64).  Runs that fall or fail leave the arrays at once.
 
-Chosen by measurement (``benchmarks/numba_vs_numpy.py``, ``benchmarks/bench_sweep.py``): the
-compiled step is 1.2-5x faster per run-step than numpy and within 1.5x of a numba loop written
-by hand; numba is an optional extra, and without it the numpy stepper gives the same rows.
+Chosen by measurement (``benchmarks/numba_vs_numpy.py``, ``benchmarks/bench_sweep.py``; the
+README quotes the numbers): the compiled step is faster per run-step than numpy, the more so the
+fewer runs go together, and close to a numba loop written by hand; numba is an optional extra,
+and without it the numpy stepper gives the same rows.
 """
 from __future__ import annotations
 
@@ -287,6 +288,8 @@ def _noise_block(draws: list[Disturbances], idx: np.ndarray, on: np.ndarray, j: 
     """Noise of sample indices j..j_hi for the runs still going: shape (samples, 3, runs), so that
     one sample of every run is one contiguous (3, runs) block."""
     m = j_hi - j + 1
+    if not on.any():  # no noise at all (Table III off): zeros, without building them run by run
+        return np.zeros((m, 3, len(idx)))
     zero = np.zeros((m, 3))
     per_run = [draws[i].noise_samples(j_hi)[-m:] if on[pos] else zero for pos, i in enumerate(idx)]
     return np.stack(per_run, axis=-1)  # one copy into the layout (measured faster than stack + transpose)

@@ -134,7 +134,7 @@ def batch_kernel(kernel: str | None, log: Callable[[str], None] = print) -> str:
     if which == "numpy" and asked == "auto" and not _numpy_noted:
         _numpy_noted = True  # once per process, not once per map of `reproduce`
         log(f"note: numba is not installed, so the batch engine steps the runs with numpy (the same rows, "
-            f"1.2-5x slower); for the compiled step: {INSTALL}")
+            f"slower: see the README's benchmarks); for the compiled step: {INSTALL}")
     return asked
 
 
