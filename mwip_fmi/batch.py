@@ -154,7 +154,8 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             t = 0.0 + k * h
             j = sample_index(tp, 0.0, period)
             if j - j_lo >= R.noise.shape[0]:
-                R.cols["noise"], j_lo = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max)), j
+                j_lo = j
+                R.cols["noise"] = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max))
                 R.cols["ncol"] = np.arange(len(R.idx))
             record(k, R.Q[1], R.Q[2])
             if k == n_steps:

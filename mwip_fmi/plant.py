@@ -108,7 +108,8 @@ class Plant:
                     self.fallen, self.fall_time, self.t = True, t_sub, t_sub
                     return StepReport(False, f"the body fell (non-finite state: the step with tau = "
                                              f"{tau:.6g} N m overflowed) at t = {t_sub:.6g} s")
-                if not upright(self.q) and self._check_fall(t_sub):
+                if not upright(self.q):
+                    self._fell(t_sub)
                     self.t = t_sub
                     return StepReport(False, self._fall_message())
         else:
@@ -134,10 +135,13 @@ class Plant:
     def _check_fall(self, t: float) -> bool:
         if upright(self.q):
             return False
+        self._fell(t)
+        return True
+
+    def _fell(self, t: float) -> None:
         self.fallen = True
         if math.isnan(self.fall_time):
             self.fall_time = t
-        return True
 
     def _fall_message(self) -> str:
         why = "non-finite state" if not all(math.isfinite(v) for v in self.q) else "|th_b| >= 90 deg"

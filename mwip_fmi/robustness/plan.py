@@ -140,7 +140,8 @@ class Plan:
         """JSON form: what a resumed study must match (executors and chunking are not part of it)."""
         from ..outcome import VERSION
 
-        return {"outcome": VERSION, "controller": self.controller, "engine": self.engine, "disturbances": self.disturbances,
+        return {"outcome": VERSION, "controller": self.controller, "engine": self.engine,
+                "disturbances": self.disturbances,
                 "t_stop": self.t_stop, "gains": dict(self.gains), "study_seed": self.study_seed,
                 "seeds": None if self.seeds is None else [self.seeds.start, self.seeds.stop],
                 "axes": [{"name": a.name, "label": a.label, "degrees": a.degrees, "values": list(a.values)}
