@@ -6,8 +6,12 @@
 Needs ``python build_fmu.py`` first.  Plant + SMC2, h = 1 ms, Table III switched off:
 
 * ``master standalone`` / ``master pythonfmu``: ``mwip_fmi.cosim.run`` of
-  ``plant_smc2_standalone.ssp`` / ``plant_smc2.ssp``;
+  ``plant_smc2_standalone.ssp`` / ``plant_smc2.ssp`` with the master's loop in C (how it runs
+  after ``pip install`` with a C compiler), and the same with its loop in Python
+  (``MWIP_FMI_LOOP=python``: no compiler at install);
 * ``reference``: the in-process reference simulator;
+* ``batch``: the batch engine (``mwip_fmi.studies.batch``, its compiled step when numba is
+  installed) on 1024 runs of 2 s stepped together, CPU per run-step;
 * ``fmusim standalone`` / ``fmusim pythonfmu``: the Reference-FMUs' fmusim on the plant alone,
   20 s at 1 ms with a row every step (at rest upright: th_b0 = 0, noise and tau1 off, so that it
   does not fall), CPU time of the child process (user + system).
@@ -44,14 +48,38 @@ def _cpu(f) -> float:
     return time.process_time() - t
 
 
-def per_step_master(ssp: Path, repeat: int) -> float:
-    from mwip_fmi.cosim import run
+def per_step_master(ssp: Path, repeat: int, loop: str = "C") -> float:
+    from mwip_fmi.cosim import cloop, run
 
     def go(stop: float) -> float:
-        return _cpu(lambda: run(ssp, stop=stop, set=QUIET, progress=False))
-    go(SHORT)  # warm: FMUs extracted, code loaded
-    slopes = [(go(LONG) - go(SHORT)) / ((LONG - SHORT) / H) for _ in range(repeat)]
+        res = []
+        cpu = _cpu(lambda: res.append(run(ssp, stop=stop, set=QUIET, progress=False)))
+        assert res[0].ok and res[0].settings["loop"].split()[0] == loop, res[0].settings["loop"]
+        return cpu
+    old = os.environ.pop(cloop.ENV, None)
+    if loop == "Python":
+        os.environ[cloop.ENV] = "python"
+    try:
+        go(SHORT)  # warm: FMUs extracted, code loaded
+        slopes = [(go(LONG) - go(SHORT)) / ((LONG - SHORT) / H) for _ in range(repeat)]
+    finally:
+        os.environ.pop(cloop.ENV, None)
+        if old is not None:
+            os.environ[cloop.ENV] = old
     return min(slopes) * 1e6
+
+
+def per_run_step_batch(repeat: int, runs: int = 1024, t_stop: float = 2.0) -> float:
+    """The batch engine's CPU per run-step, ``runs`` SMC2 runs stepped together (compiled first)."""
+    from mwip_fmi.core.controllers import make_controller
+    from mwip_fmi.core.params import ACTUAL, DisturbanceParams
+    from mwip_fmi.studies.batch import simulate_batch
+
+    def go(n: int) -> float:
+        return _cpu(lambda: simulate_batch(make_controller("smc2"), [ACTUAL] * n, [DisturbanceParams.OFF] * n,
+                                           t_stop=t_stop))
+    go(1)  # compile (or load) the step
+    return min(go(runs) for _ in range(repeat)) / (runs * t_stop / H) * 1e6
 
 
 def per_step_reference(repeat: int) -> float:
@@ -91,11 +119,18 @@ def main(argv: list[str] | None = None) -> int:
     from mwip_fmi.fmu.standalone import standalone_dir
 
     info = machine()
-    res = {"master standalone": per_step_master(standalone_ssp("plant_smc2", DEFAULT_OUT), args.repeat),
-           "master pythonfmu": per_step_master(ssp_path("plant_smc2"), args.repeat),
-           "reference": per_step_reference(args.repeat)}
+    alone, pyfmu = standalone_ssp("plant_smc2", DEFAULT_OUT), ssp_path("plant_smc2")
+    res = {"master standalone": per_step_master(alone, args.repeat),
+           "master pythonfmu": per_step_master(pyfmu, args.repeat),
+           "master standalone, Python loop": per_step_master(alone, args.repeat, "Python"),
+           "master pythonfmu, Python loop": per_step_master(pyfmu, args.repeat, "Python"),
+           "reference": per_step_reference(args.repeat),
+           "batch (per run-step)": per_run_step_batch(args.repeat)}
     ratios = {"pythonfmu / standalone (master)": res["master pythonfmu"] / res["master standalone"],
-              "standalone (master) / reference": res["master standalone"] / res["reference"]}
+              "reference / standalone (master)": res["reference"] / res["master standalone"],
+              "standalone (master) / batch run-step": res["master standalone"] / res["batch (per run-step)"],
+              "Python loop / C loop (standalone)": res["master standalone, Python loop"] / res["master standalone"],
+              "Python loop / C loop (pythonfmu)": res["master pythonfmu, Python loop"] / res["master pythonfmu"]}
     cpu = {}
     if FMUSIM.exists():
         bare = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
@@ -104,9 +139,9 @@ def main(argv: list[str] | None = None) -> int:
                "fmusim pythonfmu": fmusim_cpu(fmu_path("plant"), bare, args.repeat)}
         ratios["fmusim pythonfmu / standalone (CPU)"] = cpu["fmusim pythonfmu"] / cpu["fmusim standalone"]
     for k, v in res.items():
-        print(f"{k:<22} {v:8.2f} us/step (marginal CPU)")
+        print(f"{k:<32} {v:8.2f} us/step (marginal CPU)")
     for k, v in cpu.items():
-        print(f"{k:<22} {v:8.3f} s CPU (20 s at 1 ms, a row every step)")
+        print(f"{k:<32} {v:8.3f} s CPU (20 s at 1 ms, a row every step)")
     for k, v in ratios.items():
         print(f"{k:<40} {v:8.1f}x")
     ok = res["master standalone"] <= TARGET_US and (not cpu or ratios["fmusim pythonfmu / standalone (CPU)"]

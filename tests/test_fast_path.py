@@ -1,9 +1,11 @@
 """The master's fast path: the minimal FMI call sequence per step, the result storage."""
+import ctypes
+
 import numpy as np
 import pytest
 from helpers import QUIET, ensure_built, ssp_path
 
-from mwip_fmi.cosim import CosimError, run
+from mwip_fmi.cosim import CosimError, cloop, run
 from mwip_fmi.cosim.component import FmuComponent
 
 
@@ -12,10 +14,15 @@ def built():
     ensure_built()
 
 
-def _counted(monkeypatch) -> list[tuple[str, str]]:
-    """Wrap every bare FMI function the master takes from a component; record (component, call)."""
+def _counted(monkeypatch, loop: str = "Python") -> list[tuple[str, str]]:
+    """Wrap every bare FMI function the master takes from a component; record (component, call).
+
+    ``loop="C"``: the wrapper is a C function pointer (a ctypes callback with the FMI signature),
+    which the master's loop in C calls as it calls the FMU's own; ``"Python"``: a Python
+    function, so the master runs its loop in Python."""
     calls: list[tuple[str, str]] = []
     original = FmuComponent.fmi
+    thunks = []
 
     def fmi(self, function):
         raw = original(self, function)
@@ -23,7 +30,10 @@ def _counted(monkeypatch) -> list[tuple[str, str]]:
         def counted(*args):
             calls.append((self.name, function))
             return raw(*args)
-        return counted
+        if loop == "Python":
+            return counted
+        thunks.append(ctypes.CFUNCTYPE(raw.restype, *raw.argtypes)(counted))
+        return thunks[-1]
     monkeypatch.setattr(FmuComponent, "fmi", fmi)
     return calls
 
@@ -54,12 +64,20 @@ def _fmi3(seq: list[tuple[str, str]]) -> list[tuple[str, str]]:
     return [(c, names[f]) for c, f in seq]
 
 
+def _loop_used(res, loop: str) -> None:
+    if loop == "C" and cloop.library()[0] is None:
+        pytest.skip(f"the C loop is not available: {cloop.library()[1]}")
+    assert res.settings["loop"].split()[0] == loop
+
+
+@pytest.mark.parametrize("loop", ["C", "Python"])
 @pytest.mark.parametrize("fmi", ["2.0", "3.0"])
 @pytest.mark.parametrize("algorithm,exchange", [("gauss-seidel", GS), ("jacobi", JACOBI)])
-def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange, fmi):
+def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange, fmi, loop):
     """FMI 3.0 too: its plant declares `fallen` held in <Annotations> (FMI 2.0: VendorAnnotations)."""
-    calls = _counted(monkeypatch)
+    calls = _counted(monkeypatch, loop)
     res = run(ssp_path("plant_smc2", fmi=fmi), stop=0.05, algorithm=algorithm, set=QUIET, progress=False)
+    _loop_used(res, loop)
     exchange, step = (exchange, STEP) if fmi == "2.0" else (_fmi3(exchange), _fmi3(STEP))
     steps = _steps(calls, step[-1][1])
     assert res.ok and len(steps) == 49  # 50 steps; the first has the initial exchange before it
@@ -68,13 +86,15 @@ def test_minimal_call_sequence_per_step(monkeypatch, algorithm, exchange, fmi):
     assert calls[-2:] == exchange[-2:]  # the last point: its exchange, no step
 
 
+@pytest.mark.parametrize("loop", ["C", "Python"])
 @pytest.mark.parametrize("algorithm,exchange", [("gauss-seidel", GS), ("jacobi", JACOBI)])
-def test_other_outputs_without_the_annotation_are_read_for_kept_rows(monkeypatch, algorithm, exchange):
+def test_other_outputs_without_the_annotation_are_read_for_kept_rows(monkeypatch, algorithm, exchange, loop):
     """An FMU that does not declare `fallen` held (here: the annotation hidden) gets it read
     for every kept row, and only then."""
     monkeypatch.setattr(FmuComponent, "_held_outputs", lambda self: frozenset())
-    calls = _counted(monkeypatch)
+    calls = _counted(monkeypatch, loop)
     res = run(ssp_path("plant_smc2"), stop=0.05, algorithm=algorithm, set=QUIET, progress=False, record_every=10)
+    _loop_used(res, loop)
     steps = _steps(calls)
     assert len(res.data) == 6 and len(steps) == 49
     for k, seq in enumerate(steps, start=1):

@@ -27,8 +27,8 @@ def built():
 class Slave:
     """An fmpy slave of either FMI version with get/set by name (fmpy's own calls, no master)."""
 
-    def __init__(self, kind: str, fmi: str, tmp_path):
-        path = str(fmu_path(kind, fmi=fmi))
+    def __init__(self, kind: str, fmi: str, tmp_path, path=None):
+        path = str(path or fmu_path(kind, fmi=fmi))
         self.md = read_model_description(path)
         self.fmi3 = fmi == "3.0"
         cls = FMU3Slave if self.fmi3 else FMU2Slave
@@ -95,6 +95,33 @@ def test_outputs_in_initialization_mode_are_the_values_after_it(kind, fmi, tmp_p
         tau, d = core_output(kind, y, REFERENCE_START)
         assert (during["tau"], during[diag]) == (tau, d)
         assert during["tau"] != 0.0
+
+
+@pytest.mark.parametrize("fmi", FMIS)
+@pytest.mark.parametrize("kind", KINDS)
+def test_standalone_fmus_give_the_same_outputs_in_initialization_mode(kind, fmi, tmp_path):
+    """The standalone C FMUs too (libcosim reads them there: before they did, it ran them as a
+    loop without an initial exchange): the pythonfmu FMU's values, bit for bit, also after a
+    value set in Initialization Mode; before exitInitializationMode and after it."""
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.interface import model_name
+    from mwip_fmi.fmu.standalone import standalone_dir
+
+    path = standalone_dir(DEFAULT_OUT, fmi) / f"{model_name(kind)}.fmu"
+    ours, theirs = Slave(kind, fmi, tmp_path / "c", path), Slave(kind, fmi, tmp_path / "py")
+    name, value = ("th_b0", 0.1) if kind == "plant" else ("th_b", 0.05)
+    for s in (ours, theirs):
+        s.enter()
+    first = ours.outputs()
+    assert first == theirs.outputs()
+    for s in (ours, theirs):
+        s.set(name, value)
+    during = ours.outputs()
+    assert during == theirs.outputs() and during != first
+    for s in (ours, theirs):
+        s.fmu.exitInitializationMode()
+    assert ours.outputs() == theirs.outputs() == during
+    ours.close(), theirs.close()
 
 
 REFERENCE_START = next(v.start for v in variables("lqr") if v.name == REFERENCE.name)

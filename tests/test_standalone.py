@@ -228,6 +228,23 @@ def test_standalone_ssp_runs_in_the_master_like_the_pythonfmu_one(kind):
     assert ours.names == theirs.names and np.array_equal(ours.data, theirs.data)
 
 
+@pytest.mark.parametrize("fmi", FMI_VERSIONS)
+def test_a_fall_is_told_in_the_words_of_the_pythonfmu_plant(fmi):
+    """SMC2 falls at 3.894 s with the paper's noise: the master quotes the same message for the
+    standalone plant as for the pythonfmu one (FMI 2.0: the message reaches a logger that takes
+    no C varargs, as fmpy's, whole and not as "%s")."""
+    from mwip_fmi.cosim import run
+    from mwip_fmi.fmu.build import ssp_path
+    from mwip_fmi.fmu.standalone import ssp_path as standalone_ssp
+
+    standalone_built()
+    swap = {"plant": str(standalone(PLANT, fmi)), "controller": str(standalone("smc2", fmi))}
+    ours = run(standalone_ssp("plant_smc2", DEFAULT_OUT), stop=5.0, swap=swap, progress=False)
+    theirs = run(ssp_path("plant_smc2", fmi=fmi), stop=5.0, progress=False)
+    assert ours.status == theirs.status == "fallen"
+    assert ours.message == theirs.message and "the body fell (|th_b| >= 90 deg) at t = 3.894 s" in ours.message
+
+
 def test_info_and_doctor_say_the_standalone_fmus_need_nothing():
     from mwip_fmi.cosim.info import describe
     from mwip_fmi.doctor import diagnose, format_report

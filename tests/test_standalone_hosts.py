@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_chost import _bare_env
+from test_chost import COLUMNS, EXIT_DISCARD, _bare_env, _read_csv, _run_host, host  # noqa: F401 (host: fixture)
 from test_runtime import _host_tool
 from test_standalone import standalone
 
@@ -167,3 +167,53 @@ def test_fuzz_random_call_sequences_under_sanitizers(kind, tmp_path):
     assert counts["sequences"] == 5000 and counts["calls"] > 50000 and counts["errors"] > 1000, counts
     assert counts["silent"] == 0, counts
     print(kind, counts)
+
+
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+def test_standalone_ssp_in_libcosim_equals_the_master(kind):
+    """libcosim runs plant_<kind>_standalone.ssp as it is (its .ssv bindings, Table III on, 3 s):
+    our Jacobi with its initial exchange, to rounding (libcosim reads the outputs the FMUs give
+    in Initialization Mode; measured <= 5e-12)."""
+    from mwip_fmi.cosim import run
+    from mwip_fmi.cosim.external import run_libcosim
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.standalone import ssp_path
+
+    pytest.importorskip("libcosimpy", reason="libcosimpy (the test extra) is not installed")
+    ssp = ssp_path(REGISTRY[kind].system, DEFAULT_OUT)
+    theirs = run_libcosim(ssp, 3.0, 1e-3, {"plant": ["th_b", "dth_w", "m_b"], "controller": ["tau"]})
+    assert np.all(theirs["plant.m_b"] == 310.6)  # the SSP's binding, applied by libcosim
+    ours = run(ssp, stop=3.0, algorithm="jacobi", progress=False)
+    idx = np.round(theirs["time"] / 1e-3).astype(int)
+    assert len(idx) >= 3000
+    for name in ("plant.th_b", "plant.dth_w", "controller.tau"):
+        assert np.abs(theirs[name] - ours[name][idx]).max() <= 1e-9, name
+
+
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+def test_c_host_runs_the_standalone_fmus_with_nothing_installed(kind, host, tmp_path):
+    """chost/mwip_host.c (dlopen, FMI 2.0) on the standalone plant and controller, extracted, with
+    no PATH at all: the master's rows for plant_<kind>_standalone.ssp, bit for bit (the host
+    prints 17 digits), 5 s with Table III on (SMC2 falls at 3.894 s: the host stops there, exit 3)."""
+    from mwip_fmi.cosim import run
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.standalone import ssp_path
+
+    folders = {}
+    for k in (PLANT, kind):
+        folders[k] = tmp_path / k
+        with zipfile.ZipFile(standalone(k)) as z:
+            z.extractall(folders[k])
+    csv = tmp_path / "out.csv"
+    r = _run_host(host, folders[PLANT], folders[kind], NO_PYTHON, "--stop", "5", out=csv)
+    ref = run(ssp_path(REGISTRY[kind].system, DEFAULT_OUT), stop=5.0, progress=False)
+    c = _read_csv(csv)
+    n = len(c["time"])
+    if ref.status == "fallen":
+        assert r.returncode == EXIT_DISCARD and "the body fell" in r.stderr, r.stderr
+        assert n == len(ref.data) - 1  # the master also keeps the row after the refused step
+    else:
+        assert r.returncode == 0 and ref.ok, r.stderr
+        assert n == len(ref.data) == 5001
+    for col in COLUMNS:
+        assert np.array_equal(c[col], ref.data[col][:n]), col

@@ -148,6 +148,7 @@ class FmuComponent:
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
+        self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step
         global pythonfmu_binary_loaded
         pythonfmu_binary_loaded |= not is_native(binary_kind(self.path))
         self.unzipdir = extract(str(self.path))
@@ -191,6 +192,7 @@ class FmuComponent:
         return fmu
 
     def _log(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        self.log_count.value += 1
         self.log.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
                          message.decode("utf-8", "replace")))
 
@@ -336,10 +338,14 @@ class FmuComponent:
     def stepper(self) -> Callable[[float, float], int]:
         """doStep(t, h) as a bare call returning the status (0 OK ... 4 fatal).  An FMI 3.0
         FMU that asks to terminate the simulation gets status 2 (discard): the run stops there with
-        the FMU's message, or a log entry saying so."""
+        the FMU's message, or a log entry saying so.  The function's ``native`` attribute is
+        (C function, instance, FMI 3.0?) for the master's loop in C."""
         raw, comp = self.fmi(self.api.do_step), self.fmu.component
         if not self.api.fmi3:
-            return lambda t, h: raw(comp, t, h, 1)
+            def step2(t: float, h: float) -> int:
+                return raw(comp, t, h, 1)
+            step2.native = (raw, comp, False)  # type: ignore[attr-defined]
+            return step2
         flags = [ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()]
         event, terminate, early, last = (ctypes.byref(f) for f in flags)
 
@@ -347,12 +353,18 @@ class FmuComponent:
             n_log = len(self.log)
             status = raw(comp, t, h, True, event, terminate, early, last)
             if status <= 1 and flags[1].value:
-                if len(self.log) == n_log:  # an FMU that says why (the mwip plant's fall) is quoted alone
-                    self.log.append(("DISCARD", f"{self.name}: the FMU asked to terminate the simulation "
-                                                f"at t = {flags[3].value:.9g} s"))
+                self.asked_to_terminate(n_log, flags[3].value)
                 return 2
             return status
+        step.native = (raw, comp, True)  # type: ignore[attr-defined]
         return step
+
+    def asked_to_terminate(self, n_log: int, last_time: float) -> None:
+        """An FMI 3.0 step set terminateSimulation: an FMU that said why (the mwip plant's fall)
+        is quoted alone, else a log entry says so."""
+        if len(self.log) == n_log:
+            self.log.append(("DISCARD", f"{self.name}: the FMU asked to terminate the simulation "
+                                        f"at t = {last_time:.9g} s"))
 
     def step_failure(self, n_log: int, status: int) -> str:
         """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""

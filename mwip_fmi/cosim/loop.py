@@ -8,11 +8,13 @@ import os
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import cloop
 from .component import FmiCall, FmuComponent
 from .errors import CosimError
 from .results import SimResult
@@ -209,6 +211,17 @@ class _Recorder:
         self._mat[n] = row
         self.n = n + 1
 
+    def room(self, rows: int) -> None:
+        """Make room for ``rows`` more rows (the C loop writes them itself)."""
+        if self.n + rows > self.cap:
+            grow = min(self.expected, self.n + max(self.CHUNK, self.n // 2)) if self.n < self.expected \
+                else self.n + self.CHUNK
+            self._resize(max(grow, self.n + rows))
+
+    def address(self) -> int:
+        """The address of the first of ``cap`` rows (valid until the next resize)."""
+        return self._mat.ctypes.data
+
     def _resize(self, rows: int) -> None:
         width = self._mat.shape[1]
         self._mat = None  # no view may outlive the reallocation
@@ -251,14 +264,31 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
             how = "gauss-seidel"
         _run_ops(row, plan.exchange(gs, how, minimal=False))
     ops = plan.exchange(order, algorithm)
-    hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
-    record_other = plan.record_other
-    recorded = [(c.fn, c.args, c.side, c.spots, c) for c in record_other]
     steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
     rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
-    add = rec.add
+    native, why = cloop.prepare(row, ops, plan.record_other, [s for _, _, s in steppers],
+                                [c.log_count for _, c, _ in steppers], n_steps, record_every, h)
+    settings["loop"] = "C" if native is not None else f"Python ({why})"
     bar = _progress(n_steps, progress)
-    status, message = "completed", ""
+    try:
+        args = (plan, ops, steppers, rec, t0, h, n_steps, record_every, stop_request, bar)
+        status, message = _native_loop(native, *args) if native is not None else _python_loop(*args)
+    finally:
+        if bar is not None:
+            bar.close()
+    stop_time = rec.last_time()
+    return SimResult(rec.finish(), status, stop_time, message, settings)
+
+
+Stepped = tuple[str, FmuComponent, Any]  # (name, component, its stepper)
+
+
+def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Recorder, t0: float, h: float,
+                 n_steps: int, record_every: int, stop_request: InterruptFlag | None, bar: Any) -> tuple[str, str]:
+    row = plan.row
+    hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
+    recorded = [(c.fn, c.args, c.side, c.spots, c) for c in plan.record_other]
+    add = rec.add
     for k in range(n_steps + 1):
         t = t0 + k * h
         for copies, fn, args, call in hot:  # _run_ops, inline and without a frame per call
@@ -277,31 +307,72 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
         if k == n_steps:
             break
         if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
-            status, message = "interrupted", f"interrupted (SIGINT) at t = {t:.9g} s; rows up to there are complete"
-            if k % record_every:  # the last completed point is always kept
-                for read in record_other:
-                    read()
-                row[0] = t
-                rec.add(row)
-            break
+            return _interrupted(plan, rec, k, t, record_every)
         for name, comp, step in steppers:
             n_log = len(comp.log)
             code = step(t, h)
             if code > 1:
-                if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
-                    comp.fatal, comp._alive = True, False
-                status, message = _stopped(plan, name, comp.step_failure(n_log, code), t,
-                                           t0 + (k + 1) * h)  # not t + h: no accumulated sums
-                rec.add(row)
-                break
-        if status != "completed":
-            break
+                return _step_failed(plan, rec, name, comp, n_log, code, t, t0 + (k + 1) * h)
         if bar is not None and k % 200 == 0:
             bar.update(min(200, n_steps - bar.n))
-    if bar is not None:
-        bar.close()
-    stop_time = rec.last_time()
-    return SimResult(rec.finish(), status, stop_time, message, settings)
+    return "completed", ""
+
+
+CHUNK_SECONDS = 0.05
+"""About this long per call of the C loop: Ctrl-C and the progress bar are seen between calls."""
+
+
+def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Recorder,
+                 t0: float, h: float, n_steps: int, record_every: int, stop_request: InterruptFlag | None,
+                 bar: Any) -> tuple[str, str]:
+    loop = native.loop
+    k, chunk, resume = 0, 64, False
+    while True:
+        k_end = min(n_steps, k + chunk)
+        times = t0 + np.arange(k, k_end + 2, dtype=np.float64) * h  # as the Python loop's t0 + k * h
+        rec.room(k_end // record_every - k // record_every + 2)
+        started = time.perf_counter()
+        code = native.run(times, k, k_end, rec.address(), rec.n, resume)
+        elapsed = time.perf_counter() - started
+        rec.n, k_before, k = loop.n_records, k, loop.k
+        if code == cloop.CALL_FAILED:
+            raise ops[loop.failed][1].failed()
+        if code == cloop.RECORD_FAILED:
+            raise plan.record_other[loop.failed].failed()
+        if code == cloop.STEP_FAILED:
+            name, comp, _ = steppers[loop.failed]
+            st = native.steppers[loop.failed]
+            n_log = len(comp.log) - (comp.log_count.value - st.log_before)  # the failed step's messages
+            if st.terminated:
+                comp.asked_to_terminate(n_log, st.last_time)
+            return _step_failed(plan, rec, name, comp, n_log, loop.status, float(times[k - k_before]),
+                                t0 + (k + 1) * h)
+        if bar is not None:
+            bar.update(k - k_before)
+        if code == cloop.DONE:
+            return "completed", ""
+        if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
+            return _interrupted(plan, rec, k, float(times[k - k_before]), record_every)
+        resume = True
+        chunk = int(min(1 << 16, max(64, chunk * CHUNK_SECONDS / max(elapsed, 1e-6))))
+
+
+def _interrupted(plan: _Plan, rec: _Recorder, k: int, t: float, record_every: int) -> tuple[str, str]:
+    if k % record_every:  # the last completed point is always kept
+        for read in plan.record_other:
+            read()
+        plan.row[0] = t
+        rec.add(plan.row)
+    return "interrupted", f"interrupted (SIGINT) at t = {t:.9g} s; rows up to there are complete"
+
+
+def _step_failed(plan: _Plan, rec: _Recorder, name: str, comp: FmuComponent, n_log: int, code: int, t: float,
+                 t_next: float) -> tuple[str, str]:
+    if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
+        comp.fatal, comp._alive = True, False
+    status, message = _stopped(plan, name, comp.step_failure(n_log, code), t, t_next)  # t_next: not t + h
+    rec.add(plan.row)
+    return status, message
 
 
 def _stopped(plan: _Plan, name: str, msg: str, t: float, t_next: float) -> tuple[str, str]:

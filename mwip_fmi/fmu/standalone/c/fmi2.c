@@ -13,10 +13,20 @@ typedef struct {
     fmi2CallbackFunctions cb;
 } fmi2_instance;
 
+/* The message is the format, with every '%' doubled: a printf-style host prints it as is, and a
+ * host that cannot take C varargs (fmpy, any ctypes or cffi logger) gets the whole message
+ * instead of "%s". */
 static void mw_log2(void *env, const char *instance, int status, const char *category, const char *message) {
     fmi2_instance *in = (fmi2_instance *)env;
-    if (in && in->cb.logger) in->cb.logger(in->cb.componentEnvironment, instance, (fmi2Status)status, category, "%s",
-                                           message);
+    char esc[2 * MW_MSG + 1];
+    size_t j = 0;
+    if (!in || !in->cb.logger) return;
+    for (size_t i = 0; message[i] && j + 2 < sizeof esc; i++) {
+        esc[j++] = message[i];
+        if (message[i] == '%') esc[j++] = '%';
+    }
+    esc[j] = 0;
+    in->cb.logger(in->cb.componentEnvironment, instance, (fmi2Status)status, category, esc);
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -28,7 +38,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     (void)visible;
     if (!functions || !functions->logger) return NULL; /* FMI 2.0: the logger is mandatory */
     if (type != fmi2CoSimulation) {
-        functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", "%s",
+        functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
                           "this FMU supports co-simulation only");
         return NULL;
     }
@@ -65,6 +75,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, f
     if (!isfinite(start)) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetupExperiment: start time %g is not finite",
                                                     start);
     IN->s.start_time = start;
+    IN->s.stale = 1; /* the Initialization Mode outputs follow the start time */
     IN->s.time = start;
     return fmi2OK;
 }

@@ -87,6 +87,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolerance_def
     if (!isfinite(start))
         return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3EnterInitializationMode: start time %g is not finite", start);
     IN->s.start_time = start;
+    IN->s.stale = 1; /* the Initialization Mode outputs follow the start time */
     IN->s.time = start;
     IN->s.phase = MW_INIT_MODE;
     return fmi3OK;

@@ -90,9 +90,29 @@ static const mw_var *mw_lookup(mw_instance *in, unsigned vr, int type, const cha
     return &MW_VARS[vr];
 }
 
+/* Before exitInitializationMode: the outputs from the values set so far (FMI 2.0 section
+ * 3.2.3, as the Python FMUs' Model.preview), by initializing a copy of the state as
+ * exitInitializationMode will; again only after a value changed (`stale`).  When the
+ * parameters do not allow it, a warning says why and the outputs keep their start values. */
+static void mw_preview(mw_instance *in) {
+    if ((in->s.phase != MW_INSTANTIATED && in->s.phase != MW_INIT_MODE) || !in->s.stale) return;
+    in->s.stale = 0; /* said once per change of the values */
+    mw_state trial; /* a few kB; per call, as hosts run instances in threads */
+    char msg[MW_MSG];
+    memcpy(&trial, &in->s, sizeof trial);
+    if (mw_initialize(&trial, msg) != MW_OK) {
+        mw_say(in, MW_WARNING, "%s: the outputs cannot be computed in Initialization Mode (%s); they keep their "
+               "start values", in->name, msg);
+        return;
+    }
+    for (int i = 0; i < MW_NVARS; i++)
+        if (MW_VARS[i].causality == MW_OUTPUT) in->s.v[i] = trial.v[i];
+}
+
 static int mw_get(mw_instance *in, const unsigned *vr, size_t n, double *out, int type, const char *fn) {
     if (!in) return MW_ERROR;
     if (n > 0 && (!vr || !out)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    mw_preview(in);
     mw_refresh(&in->s);
     for (size_t i = 0; i < n; i++) {
         if (!mw_lookup(in, vr[i], type, fn)) return MW_ERROR;
