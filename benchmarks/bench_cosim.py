@@ -75,24 +75,36 @@ def _cpu(fn) -> float:
     return time.process_time() - t0
 
 
+def _names(new: str, old: str, *names: str) -> tuple:
+    """``from new import names``, or from ``old``, the module's name in a --base tree from before
+    the layout of issue 20 (mwip_fmi.build, mwip_fmi.params, ...)."""
+    import importlib
+
+    try:
+        module = importlib.import_module(new)
+    except ModuleNotFoundError:
+        module = importlib.import_module(old)
+    return tuple(getattr(module, n) for n in names)
+
+
 def _master(stop: float) -> None:
     from mwip_fmi.cosim import run
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run(ssp_path("plant_smc2"), stop=stop, set=QUIET, progress=False)
 
 
 def _master_fmi3(stop: float) -> None:
     from mwip_fmi.cosim import run
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run(ssp_path("plant_smc2", fmi="3.0"), stop=stop, set=QUIET, progress=False)
 
 
 def _reference(stop: float) -> None:
-    from mwip_fmi.core.controllers import SMC2
-    from mwip_fmi.core.params import DisturbanceParams
-    from mwip_fmi.studies.reference import simulate
+    SMC2, = _names("mwip_fmi.core.controllers", "mwip_fmi.controllers", "SMC2")
+    DisturbanceParams, = _names("mwip_fmi.core.params", "mwip_fmi.params", "DisturbanceParams")
+    simulate, = _names("mwip_fmi.studies.reference", "mwip_fmi.reference", "simulate")
 
     simulate(SMC2(), dist=DisturbanceParams.OFF, t_stop=stop)
 
@@ -154,7 +166,7 @@ def _coupled_loop(a: _Fmu, a_out: list[str], a_in: list[str], b: _Fmu, b_out: li
 
 
 def _bare(stop: float) -> None:
-    from mwip_fmi.fmu.build import fmu_path
+    fmu_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "fmu_path")
 
     quiet = {k.split(".", 1)[1]: False for k in QUIET}
     plant, ctrl = _Fmu(fmu_path("plant"), "plant", quiet), _Fmu(fmu_path("smc2"), "controller")
@@ -214,21 +226,21 @@ def _trivial(stop: float) -> None:
 
 def _fmpy_ssp(stop: float) -> None:
     from mwip_fmi.cosim.external import run_fmpy_ssp
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run_fmpy_ssp(ssp_path("plant_smc2"), stop, H, {k: False for k in QUIET})
 
 
 def _libcosim(stop: float) -> None:
     from mwip_fmi.cosim.external import run_libcosim
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run_libcosim(ssp_path("plant_smc2"), stop, H, {"plant": ["th_b"]}, {k: False for k in QUIET})
 
 
 def _engine(_stop: float) -> None:
-    from mwip_fmi.core.scenarios import Scenario
-    from mwip_fmi.studies.engine import run_scenario
+    Scenario, = _names("mwip_fmi.core.scenarios", "mwip_fmi.scenarios", "Scenario")
+    run_scenario, = _names("mwip_fmi.studies.engine", "mwip_fmi.engine", "run_scenario")
 
     for seed in range(6):
         run_scenario(Scenario(f"bench_{seed}", "bench", "bench", "smc2", dist_overrides={"seed": seed}), "fmu")
@@ -236,15 +248,15 @@ def _engine(_stop: float) -> None:
 
 def _wall_smc1(_stop: float) -> None:
     from mwip_fmi.cosim import run
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run(ssp_path("plant_smc1"), stop=20.0, set=QUIET, progress=False)
 
 
 def _wall_reference(_stop: float) -> None:
-    from mwip_fmi.core.controllers import SMC1
-    from mwip_fmi.core.params import DisturbanceParams
-    from mwip_fmi.studies.reference import simulate
+    SMC1, = _names("mwip_fmi.core.controllers", "mwip_fmi.controllers", "SMC1")
+    DisturbanceParams, = _names("mwip_fmi.core.params", "mwip_fmi.params", "DisturbanceParams")
+    simulate, = _names("mwip_fmi.studies.reference", "mwip_fmi.reference", "simulate")
 
     simulate(SMC1(), dist=DisturbanceParams.OFF, t_stop=20.0)
 
@@ -272,7 +284,7 @@ def worker(kind: str, stops: list[float], repeat: int) -> dict:
 def memory_worker(stop: float) -> dict:
     """Peak RSS growth of one master run, then the tracemalloc peak of a second one."""
     from mwip_fmi.cosim import run
-    from mwip_fmi.fmu.build import ssp_path
+    ssp_path, = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "ssp_path")
 
     run(ssp_path("plant_smc2"), stop=0.01, set=QUIET, progress=False)  # imports, extraction code
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -345,7 +357,7 @@ def main() -> int:
         sys.stdout.flush()
         os._exit(0)  # FMUs with pythonfmu's own binary may crash in their destructors at exit
     where = machine()
-    from mwip_fmi.fmu.build import build_fmus, build_ssps
+    build_fmus, build_ssps = _names("mwip_fmi.fmu.build", "mwip_fmi.build", "build_fmus", "build_ssps")
 
     if not all(i.ok for i in build_fmus()) or not all(i.ok for i in build_ssps()):
         print("the FMUs or SSP archives do not build", file=sys.stderr)

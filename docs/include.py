@@ -307,10 +307,17 @@ def _standalone(key: str, name: str, fmt: str) -> str:
 
 VALUES: dict[str, Callable[[], str]] = {
     # benchmarks/bench_standalone.py
-    "standalone.master_us": lambda: _standalone("us_per_step", "master standalone", ".1f") + " us",
+    "standalone.master_us": lambda: _standalone("us_per_step", "master standalone", ".2f") + " us",
     "standalone.pythonfmu_us": lambda: _standalone("us_per_step", "master pythonfmu", ".1f") + " us",
+    "standalone.python_loop_us": lambda: _standalone("us_per_step", "master standalone, Python loop", ".1f") + " us",
+    "standalone.pythonfmu_python_loop_us": lambda: _standalone("us_per_step", "master pythonfmu, Python loop",
+                                                               ".1f") + " us",
     "standalone.reference_us": lambda: _standalone("us_per_step", "reference", ".1f") + " us",
+    "standalone.batch_us": lambda: _standalone("us_per_step", "batch (per run-step)", ".2f") + " us",
     "standalone.master_ratio": lambda: _standalone("ratios", "pythonfmu / standalone (master)", ".1f") + "x",
+    "standalone.reference_ratio": lambda: _standalone("ratios", "reference / standalone (master)", ".1f") + "x",
+    "standalone.batch_ratio": lambda: _standalone("ratios", "standalone (master) / batch run-step", ".1f") + "x",
+    "standalone.loop_ratio": lambda: _standalone("ratios", "Python loop / C loop (standalone)", ".1f") + "x",
     "standalone.fmusim_ratio": lambda: _standalone("ratios", "fmusim pythonfmu / standalone (CPU)", ".1f") + "x",
     "standalone.load": lambda: conditions(_json("benchmarks/results/bench_standalone.json")["machine"]),
     # benchmarks/bench_cosim.py --json

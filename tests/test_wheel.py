@@ -3,6 +3,8 @@ builds every FMU and SSP archive in an empty folder (writing nothing into site-p
 runs one; the wheel carries LICENSE and the FMU sources."""
 from __future__ import annotations
 
+import json
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -39,6 +41,13 @@ def test_wheel_holds_license_and_fmu_sources(wheel):
                    "mwip_fmi/fmu/runtime/fmi2.c", "mwip_fmi/fmu/templates/slave2.py.tmpl"):
         assert member in names, member
     assert not any(n.startswith(("ssp/", "tests/", "build/")) for n in names)
+    loop = [n for n in names if n.startswith("mwip_fmi/cosim/_cloop")]
+    assert loop or not _compiler(), "a C compiler is here, yet the wheel has no compiled loop"
+
+
+def _compiler() -> str | None:
+    """The C compiler setuptools builds the loop with (CC of this Python's build)."""
+    return shutil.which((sysconfig.get_config_var("CC") or "cc").split()[0])
 
 
 @pytest.mark.slow
@@ -66,5 +75,7 @@ def test_installed_wheel_builds_and_runs_in_an_empty_folder(wheel, tmp_path):
     r = subprocess.run(cli + ["run", "build/ssp/plant_lqr.ssp", "--stop", "1", "--no-progress"], cwd=work,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == exits.OK and "completed at t = 1 s (1001 points)" in r.stdout, r.stdout + r.stderr
+    loop = json.loads((work / "out" / "plant_lqr.json").read_text())["settings"]["loop"]
+    assert loop == "C" or not _compiler(), loop  # the wheel's compiled loop, found where it was installed
     r = subprocess.run(cli + ["--version"], cwd=work, capture_output=True, text=True)
     assert r.stdout.strip() == f"mwip-fmi {__version__}"
