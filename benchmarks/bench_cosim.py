@@ -8,8 +8,9 @@ Plant + SMC2, h = 1 ms, Table III switched off, every engine in its own process:
 
 * ``master``: ``mwip_fmi.cosim.run`` of ``plant_smc2.ssp``; ``master_fmi3``: the same of
   ``plant_smc2_fmi3.ssp`` (the FMI 3.0 FMUs);
-* ``bare``: a bare raw-ctypes loop over the same FMUs (the six FMI calls the coupling needs,
-  no recording): the floor for any master over these FMUs;
+* ``bare``: a bare raw-ctypes loop in Python over the same FMUs (the six FMI calls the coupling
+  needs, no recording): the floor for any master that steps in Python (the master's own loop
+  runs in C, ``mwip_fmi/cosim/cloop.c``, and so costs less);
 * ``trivial``: the same loop over two trivial pythonfmu FMUs (y = k u, x' = u) with the same
   runtime: the floor of any Python FMU;
 * ``fmpy_ssp``: ``fmpy.ssp.simulate_ssp``; ``libcosim``: libcosim's SSP master;
