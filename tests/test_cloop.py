@@ -125,3 +125,13 @@ def test_a_plan_with_a_python_call_runs_in_python(monkeypatch):
     monkeypatch.setattr(FmuComponent, "fmi", lambda self, f: (lambda *a, _r=fmi(self, f): _r(*a)))
     res = run(ssp_path("plant_smc2"), stop=0.01, set=QUIET, progress=False)
     assert res.ok and res.settings["loop"].startswith("Python (component 'plant': fmi2GetReal is not a bare C call")
+
+
+def test_an_unknown_loop_choice_is_refused_by_name(monkeypatch):
+    from mwip_fmi.cosim import CosimError
+
+    monkeypatch.setenv(cloop.ENV, "pyhton")
+    with pytest.raises(CosimError, match=r"MWIP_FMI_LOOP='pyhton': expected 'c' \(the default\) or 'python'"):
+        run(ssp_path("plant_lqr"), stop=0.01, progress=False)
+    monkeypatch.setenv(cloop.ENV, "C")
+    assert run(ssp_path("plant_lqr"), stop=0.01, progress=False).settings["loop"] == "C"

@@ -16,6 +16,7 @@ from functools import lru_cache
 from typing import Any, Sequence
 
 from .component import FmiCall
+from .errors import CosimError
 
 DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED = range(5)
 AS_IS, FROM_INT, FROM_BOOL = range(3)
@@ -62,9 +63,12 @@ def _load() -> tuple[Any, str]:
 
 
 def library() -> tuple[Any, str]:
-    """The compiled loop and "", or None and why not."""
-    if os.environ.get(ENV, "").strip().lower() == "python":
+    """The compiled loop and "", or None and why not (``MWIP_FMI_LOOP``: "c", the default, or "python")."""
+    choice = os.environ.get(ENV, "").strip().lower()
+    if choice == "python":
         return None, f"{ENV}=python"
+    if choice not in ("", "c"):
+        raise CosimError(f"{ENV}={os.environ[ENV]!r}: expected 'c' (the default) or 'python'")
     return _load()
 
 
