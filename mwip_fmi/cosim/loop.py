@@ -206,17 +206,18 @@ class _Recorder:
 
     def add(self, row: ctypes.Array) -> None:
         n = self.n
-        if n == self.cap:  # grow by half (at least a chunk), up to the rows a completed run has
-            self._resize(min(self.expected, n + max(self.CHUNK, n // 2)) if n < self.expected else n + self.CHUNK)
+        if n == self.cap:
+            self.room(1)
         self._mat[n] = row
         self.n = n + 1
 
     def room(self, rows: int) -> None:
-        """Make room for ``rows`` more rows (the C loop writes them itself)."""
-        if self.n + rows > self.cap:
-            grow = min(self.expected, self.n + max(self.CHUNK, self.n // 2)) if self.n < self.expected \
-                else self.n + self.CHUNK
-            self._resize(max(grow, self.n + rows))
+        """Make room for ``rows`` more rows (the C loop writes them itself): grow by half (at least
+        a chunk), up to the rows a completed run has."""
+        n = self.n
+        if n + rows > self.cap:
+            grow = min(self.expected, n + max(self.CHUNK, n // 2)) if n < self.expected else n + self.CHUNK
+            self._resize(max(grow, n + rows))
 
     def address(self) -> int:
         """The address of the first of ``cap`` rows (valid until the next resize)."""
