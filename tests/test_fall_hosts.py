@@ -1,7 +1,7 @@
 """A fall that hosts can live with (issue 21.3): stop (the default) ends the run cleanly in FMI
-2.0 and 3.0, hold (``fall_action = 1``) keeps every step OK with the body lying still."""
+2.0 and 3.0, hold (``fall_action = 1``) keeps every step OK with the body lying still.  The stop
+case of every FMU family (the statuses, fmpy simulate, fmusim) is in tests/test_conformance.py."""
 import ctypes
-import math
 import os
 import shutil
 import subprocess
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Boolean, fmi2Real
 from fmpy.fmi3 import FMU3Slave
 from helpers import ensure_built, fmu_path
@@ -98,23 +98,6 @@ def _until_fall(p: Plant):
 
 
 @pytest.mark.parametrize("fmi", FMIS)
-def test_fall_stops_cleanly_with_the_time_the_outputs_describe(fmi, tmp_path):
-    """FMI 3.0: the fall step returns fmi3OK with terminateSimulation; FMI 2.0: fmi2Discard with
-    fmi2Terminated and lastSuccessfulTime = t + h, the time of the outputs it leaves (the body
-    fallen), not t (which made fmusim write two different rows for t)."""
-    p = Plant(fmi, tmp_path)
-    k, t, status, term, last = _until_fall(p)
-    th_w, th_b, dth_w, dth_b, fallen = p.state()
-    assert fallen and abs(th_b) >= math.pi / 2 and k > 10
-    assert term and last == t + H
-    assert status == (0 if fmi == "3.0" else 2)  # fmi3OK / fmi2Discard
-    again = p.step(t + H)  # a host that steps on is refused; nothing changes
-    assert again[0] == 2 and again[1]
-    assert p.state() == (th_w, th_b, dth_w, dth_b, True)
-    p.close()
-
-
-@pytest.mark.parametrize("fmi", FMIS)
 def test_fall_action_hold_lies_still_and_every_step_is_ok(fmi, tmp_path):
     stop = Plant(fmi, tmp_path / "stop")
     k_stop, _, _, _, _ = _until_fall(stop)
@@ -137,31 +120,6 @@ def _fmusim():
     if exe is None:
         pytest.skip("fmusim not found (.ci/run builds it into ~/.cache/fmi-hosts)")
     return exe
-
-
-@pytest.mark.parametrize("fmi", FMIS)
-def test_fmusim_ends_a_fall_with_exit_0_and_one_row_per_time(fmi, tmp_path):
-    """fmusim (Reference-FMUs) exited 2 on the FMI 3.0 fall and wrote two rows for the fall
-    step's t in FMI 2.0; now it exits 0, every time once, the last row the fallen body."""
-    exe = _fmusim()
-    out = tmp_path / "out.csv"
-    starts = [a for k, v in FALLING.items() for a in ("--start-value", k, str(v).lower())]
-    r = subprocess.run([exe, "--interface-type", "cs", "--stop-time", "2", "--output-interval", str(H),
-                        *starts, "--output-file", str(out), str(fmu_path("plant", fmi=fmi))],
-                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
-    rows = np.genfromtxt(out, delimiter=",", names=True)
-    assert len(rows) < 1000  # it stopped at the fall, long before 2 s
-    assert np.all(np.diff(rows["time"]) > 0)
-    assert rows["fallen"][-1] == 1 and not np.any(rows["fallen"][:-1])
-    assert abs(rows["th_b"][-1]) >= math.pi / 2
-
-
-def test_fmpy_simulate_fmi3_returns_the_rows_up_to_the_fall():
-    res = simulate_fmu(str(fmu_path("plant", fmi="3.0")), stop_time=2.0, output_interval=H,
-                       start_values=FALLING)
-    assert 10 < len(res) < 1000
-    assert res["fallen"][-1] and not np.any(res["fallen"][:-1])
 
 
 def test_master_fall_rows_and_message_are_the_same_in_fmi2_and_fmi3():

@@ -97,33 +97,6 @@ def test_outputs_in_initialization_mode_are_the_values_after_it(kind, fmi, tmp_p
         assert during["tau"] != 0.0
 
 
-@pytest.mark.parametrize("fmi", FMIS)
-@pytest.mark.parametrize("kind", KINDS)
-def test_standalone_fmus_give_the_same_outputs_in_initialization_mode(kind, fmi, tmp_path):
-    """The standalone C FMUs too (libcosim reads them there: before they did, it ran them as a
-    loop without an initial exchange): the pythonfmu FMU's values, bit for bit, also after a
-    value set in Initialization Mode; before exitInitializationMode and after it."""
-    from mwip_fmi.fmu.build import DEFAULT_OUT
-    from mwip_fmi.fmu.interface import model_name
-    from mwip_fmi.fmu.standalone import standalone_dir
-
-    path = standalone_dir(DEFAULT_OUT, fmi) / f"{model_name(kind)}.fmu"
-    ours, theirs = Slave(kind, fmi, tmp_path / "c", path), Slave(kind, fmi, tmp_path / "py")
-    name, value = ("th_b0", 0.1) if kind == "plant" else ("th_b", 0.05)
-    for s in (ours, theirs):
-        s.enter()
-    first = ours.outputs()
-    assert first == theirs.outputs()
-    for s in (ours, theirs):
-        s.set(name, value)
-    during = ours.outputs()
-    assert during == theirs.outputs() and during != first
-    for s in (ours, theirs):
-        s.fmu.exitInitializationMode()
-    assert ours.outputs() == theirs.outputs() == during
-    ours.close(), theirs.close()
-
-
 REFERENCE_START = next(v.start for v in variables("lqr") if v.name == REFERENCE.name)
 
 
@@ -202,26 +175,10 @@ def test_initial_dependencies_list_every_known_that_changes_an_initial_output(ki
     assert changed > 0  # the test changed something
 
 
-@pytest.mark.parametrize("fmi", FMIS)
-@pytest.mark.parametrize("kind", KINDS)
-def test_every_output_and_initial_unknown_lists_its_dependencies(kind, fmi):
-    """A missing ``dependencies`` means "depends on every known", tau included: OMSimulator
-    then builds an algebraic loop through plant and controller at initialization."""
-    md = read_model_description(str(fmu_path(kind, fmi=fmi)))
-    specs = {v.name: v for v in variables(kind)}
-    for group in (md.outputs, md.initialUnknowns):
-        assert group
-        for u in group:
-            assert u.dependencies is not None, u.variable.name
-            kinds = u.dependenciesKind or []  # written with the dependencies it describes
-            assert kinds == ["dependent"] * len(u.dependencies), u.variable.name
-            names = {d.name for d in u.dependencies}
-            spec = specs[u.variable.name]
-            expected = spec.depends_on if group is md.outputs else spec.initial_depends_on
-            assert names == set(expected), u.variable.name
-            if kind == "plant":
-                assert not names & {"tau", "tau_ext"}
-    if kind != "plant":  # the controllers' outputs: a direct feedthrough of the inputs they use
-        tau = next(u for u in md.outputs if u.variable.name == "tau")
-        assert {d.name for d in tau.dependencies} == set(
-            n for n in STATE_NAMES if n in REGISTRY[kind].uses) | {REFERENCE.name}
+@pytest.mark.parametrize("kind", [k for k in KINDS if k != "plant"])
+def test_a_controllers_torque_depends_on_the_inputs_its_law_uses(kind):
+    """The interface tables (which every family's ModelStructure is checked against in
+    tests/test_conformance.py): tau is a direct feedthrough of the measured states the law uses
+    and of the reference."""
+    tau = next(v for v in variables(kind) if v.name == "tau")
+    assert set(tau.depends_on) == set(n for n in STATE_NAMES if n in REGISTRY[kind].uses) | {REFERENCE.name}

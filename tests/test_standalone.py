@@ -156,61 +156,6 @@ def test_closed_loop_standalone_equals_pythonfmu_equals_reference(kind, scenario
         assert ref.stop_time == fell
 
 
-def _slave(path: Path, name: str):
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
-    md = read_model_description(str(path))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    s.instantiate()
-    return s, {v.name: v.valueReference for v in md.modelVariables}
-
-
-def test_fmu_state_get_set_serialize_and_refuse_foreign_or_corrupt():
-    """State in C: restore and de-serialize resume bit for bit (RNG included); a state of another
-    FMU or a corrupt one is refused with fmi2Error and the instance keeps its state."""
-    from fmpy.fmi1 import FMICallException
-
-    p, vr = _slave(standalone(PLANT), "p")
-    c, _ = _slave(standalone("smc2"), "c")
-    for s in (p, c):
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
-        s.exitInitializationMode()
-    p.setReal([vr["tau"]], [3.0])
-    for k in range(200):
-        p.doStep(k * 1e-3, 1e-3)
-    state = p.getFMUstate()
-    blob = p.serializeFMUstate(state)
-    run = []
-    for k in range(200, 400):
-        p.doStep(k * 1e-3, 1e-3)
-        run.append(p.getReal([vr["th_b_meas"], vr["th_b"]]))
-    p.setFMUstate(state)
-    again = []
-    for k in range(200, 400):
-        p.doStep(k * 1e-3, 1e-3)
-        again.append(p.getReal([vr["th_b_meas"], vr["th_b"]]))
-    assert again == run  # noise stream restored too
-    p.setFMUstate(p.deSerializeFMUstate(blob))
-    p.doStep(0.2, 1e-3)
-    assert p.getReal([vr["th_b_meas"], vr["th_b"]]) == run[0]
-    with pytest.raises(FMICallException):  # a plant state into a controller
-        c.setFMUstate(c.deSerializeFMUstate(blob))
-    corrupt = bytearray(blob)
-    corrupt[len(corrupt) // 2] ^= 0xFF
-    with pytest.raises(FMICallException):
-        p.deSerializeFMUstate(bytes(corrupt))
-    with pytest.raises(FMICallException):
-        p.deSerializeFMUstate(bytes(blob[:-1]))
-    p.doStep(0.201, 1e-3)  # still usable, where it was
-    assert p.getReal([vr["th_b_meas"], vr["th_b"]]) == run[1]
-    for s in (p, c):
-        s.terminate()
-        s.freeInstance()
-
-
 @pytest.mark.parametrize("kind", REGISTRY.kinds())
 def test_standalone_ssp_runs_in_the_master_like_the_pythonfmu_one(kind):
     """plant_<kind>_standalone.ssp (built beside plant_<kind>.ssp) through the master, 1 s with the

@@ -126,10 +126,19 @@ def token(pythonfmu_xml: bytes, model: ModelSource) -> str:
     return "{" + str(uuid.UUID(bytes=h[:16], version=5)) + "}"
 
 
-def model_description(xml: bytes, fmi: str, tok: str, constants: tuple[str, ...] = ()) -> bytes:
+def model_description(xml: bytes, fmi: str, tok: str, constants: tuple[str, ...] = (),
+                      source_files: tuple[str, ...] = ()) -> bytes:
     """The pythonfmu FMU's modelDescription.xml with only what must differ changed: no execution
-    tool, the token, the generation tool, and (fixed design) the parameters made constants."""
+    tool, the token, the generation tool, (fixed design) the parameters made constants, and (FMI
+    2.0) the C files of ``sources/`` as ``<SourceFiles>``, which importers compile (FMI 3.0 lists
+    them in ``sources/buildDescription.xml``)."""
     text = xml.decode("utf-8")
+    if source_files:
+        listed = "".join(f'\n\t\t\t<File name="{n}"/>' for n in source_files)
+        text, n = re.subn(r"<CoSimulation(\s[^>]*?)\s*/>", rf"<CoSimulation\1>\n\t\t<SourceFiles>{listed}"
+                          r"\n\t\t</SourceFiles>\n\t</CoSimulation>", text, count=1)
+        if n != 1:
+            raise ValueError("modelDescription: no empty <CoSimulation/> element to list the source files in")
     token_attr = "guid" if fmi == "2.0" else "instantiationToken"
     text = re.sub(rf'\s{token_attr}="[^"]*"', f' {token_attr}="{tok}"', text, count=1)
     text = re.sub(r'\sgenerationTool="[^"]*"', f' generationTool="{GENERATION_TOOL}"', text, count=1)
@@ -209,8 +218,8 @@ def build_one(kind: str, pythonfmu: Path, dest_dir: Path, fmi: str, registry: "R
     _check_references(xml, fmu_variables(kind, fmi, registry))
     tok = token(xml, blank)
     model = source(tok)
-    md = model_description(xml, fmi, tok, model.constants)
     files = sources(model, fmi, kind == PLANT)
+    md = model_description(xml, fmi, tok, model.constants, tuple(c_files(files)) if fmi == "2.0" else ())
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.fmu"
     stamp = dest_dir / f".{name}.stamp"

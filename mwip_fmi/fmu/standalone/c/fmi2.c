@@ -203,7 +203,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     (void)no_prior;
     if (!c) return fmi2Error;
-    return (fmi2Status)mw_do_step(IN, t, h, "fmi2DoStep");
+    return (fmi2Status)mw_do_step(IN, t, h, "fmi2DoStep", MW_DISCARD);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

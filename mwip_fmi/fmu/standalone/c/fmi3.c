@@ -215,10 +215,15 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     if (!c) return fmi3Error;
     if (!event_needed || !terminate || !early_return || !last_time)
         return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3DoStep: NULL output argument");
-    int st = mw_do_step(IN, t, h, "fmi3DoStep");
+    int finished = mw_finished(&IN->s);
+    int st = mw_do_step(IN, t, h, "fmi3DoStep", MW_WARNING);
     *event_needed = fmi3False;
     *early_return = fmi3False;
     *terminate = mw_finished(&IN->s) ? fmi3True : fmi3False; /* after a fall: no further step */
     *last_time = IN->s.time;
+    /* the step in which the body fell was taken and ends the run: fmi3OK with terminateSimulation
+     * (FMI 3.0 section 4.2.1), its outputs those of lastSuccessfulTime, as the pythonfmu FMUs;
+     * a step after the fall stays fmi3Discard */
+    if (st == MW_DISCARD && !finished && *terminate) st = MW_OK;
     return (fmi3Status)st;
 }

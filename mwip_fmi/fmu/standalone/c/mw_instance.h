@@ -196,14 +196,20 @@ static int mw_exit_init(mw_instance *in) {
     return MW_OK;
 }
 
-static int mw_do_step(mw_instance *in, double t, double h, const char *fn) {
+/* A step: MW_OK, MW_DISCARD (refused, or the body fell in it) or MW_ERROR.  The message of the
+ * step in which the body fell is logged with status ``fall_status`` (FMI 2.0: the step's Discard;
+ * FMI 3.0: a Warning, the step being fmi3OK with terminateSimulation, as the pythonfmu FMUs). */
+static int mw_do_step(mw_instance *in, double t, double h, const char *fn, int fall_status) {
     if (in->s.phase != MW_STEP_MODE)
         return mw_say(in, MW_ERROR, "%s: %s called %s", in->name, fn,
                       in->s.phase == MW_TERMINATED ? "after the instance was terminated" : "before initialization");
     if (!in->s.valid) return mw_say(in, MW_DISCARD, "%s: step refused, %s", in->name, in->s.invalid);
+    int finished = mw_finished(&in->s);
     int st = mw_step(&in->s, t, h, in->msg);
-    if (st != MW_OK) return mw_say(in, MW_DISCARD, "%s at t = %.9g s: %s", in->name, t, in->msg);
-    return MW_OK;
+    if (st == MW_OK) return MW_OK;
+    int fell = !finished && mw_finished(&in->s);
+    mw_say(in, fell ? fall_status : MW_DISCARD, "%s at t = %.9g s: %s", in->name, t, in->msg);
+    return MW_DISCARD;
 }
 
 /* FMU states */

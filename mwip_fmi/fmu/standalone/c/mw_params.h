@@ -10,16 +10,20 @@
 static int mw_check_parameter(const mw_state *s, int i, char *msg) {
     const mw_var *var = &MW_VARS[i];
     double x = s->v[i];
+    /* the words of Spec.check, byte for byte: %g is Python's :g, the unit after the value and the
+     * range unless dimensionless (Spec._unit) */
+    const char *sep = var->unit[0] ? " " : "";
     if (var->type == MW_BOOLEAN) return MW_OK; /* stored as 0 / 1 by the setters */
     if (!isfinite(x)) {
-        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g is not finite; allowed range %s", var->name, x,
-                 var->range);
+        /* repr(nan) is "nan" whatever its sign bit; glibc's %g may print "-nan" */
+        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %s is not finite; allowed range %s%s%s", var->name,
+                 isnan(x) ? "nan" : x > 0 ? "inf" : "-inf", var->range, sep, var->unit);
         return MW_ERROR;
     }
     if ((var->has_low && (var->low_open ? x <= var->low : x < var->low)) ||
         (var->has_high && (var->high_open ? x >= var->high : x > var->high))) {
-        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %.17g %s is out of range; allowed %s", var->name, x,
-                 var->unit, var->range);
+        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g%s%s is out of range; allowed %s%s%s", var->name,
+                 x, sep, var->unit, var->range, sep, var->unit);
         return MW_ERROR;
     }
     if (var->type == MW_INTEGER && x != floor(x)) {
