@@ -15,7 +15,8 @@
  * outputs, its tau drives the plant's tau.  Exit status (as mwip_host and every mwip-fmi
  * command): 0 completed, 1 bad input (a missing folder, a .fmu file not extracted, an FMU that
  * cannot load or initialise, runs that differ), 2 usage error (the command line), 3 stopped
- * early (a step was discarded: the body fell).  Not linked with libpython.
+ * early (a step was discarded or set terminateSimulation: the body fell; the CSV holds the rows
+ * up to that step).  Not linked with libpython.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -159,8 +160,9 @@ static void unload(Fmu *f)
     f->lib = NULL;
 }
 
-/* One run: rows of (t, th_b, dth_w, tau); returns the number of rows, or -1 (error) / -3 (discard). */
-static long run(Fmu *plant, Fmu *ctrl, double stop, double h, double *rows)
+/* One run: rows of (t, th_b, dth_w, tau); returns the number of rows, or -1 (error) / -3 (a step
+ * discarded, or terminateSimulation: the body fell), the rows up to that step in *kept. */
+static long run(Fmu *plant, Fmu *ctrl, double stop, double h, double *rows, long *kept)
 {
     fmi3ValueReference meas[NMEAS], in[NMEAS], vtau, ptau, out2[2];
     fmi3Float64 y[NMEAS], tau, st[2];
@@ -194,11 +196,13 @@ static long run(Fmu *plant, Fmu *ctrl, double stop, double h, double *rows)
         }
         rows[3 * k] = t, rows[3 * k + 1] = st[0], rows[3 * k + 2] = st[1];
         rows[3 * (n + 1) + k] = tau;
-        rc = k + 1;
+        rc = *kept = k + 1;
         if (k == n)
             break;
-        if (plant->do_step(plant->c, t, h, fmi3True, &event, &term, &early, &last) > fmi3Warning ||
-            ctrl->do_step(ctrl->c, t, h, fmi3True, &event, &term, &early, &last) > fmi3Warning) {
+        /* FMI 3.0 section 4.2.1: terminateSimulation ends the run after this step (the plant's
+         * fall is fmi3OK with it), as a discarded step does */
+        if (plant->do_step(plant->c, t, h, fmi3True, &event, &term, &early, &last) > fmi3Warning || term ||
+            ctrl->do_step(ctrl->c, t, h, fmi3True, &event, &term, &early, &last) > fmi3Warning || term) {
             rc = -3;
             goto done;
         }
@@ -260,7 +264,7 @@ int main(int argc, char **argv)
     if (!plant.dir || !ctrl.dir || !(h > 0) || !(stop > 0) || repeat < 1 || repeat > 1000) {
         fprintf(stderr, "usage: mwip_host3 [--stop T] [--step H] [--repeat N] [--out FILE] PLANT_DIR CONTROLLER_DIR\n"
                         "exit codes: 0 completed, 1 bad input (a message says which), 2 usage error,\n"
-                        "            3 stopped early (a step was discarded: the body fell)\n");
+                        "            3 stopped early (a step was discarded or asked to terminate: the body fell)\n");
         return 2;
     }
     if (describe(&plant) || describe(&ctrl))
@@ -269,9 +273,12 @@ int main(int argc, char **argv)
     rows = calloc((size_t)(n + 1) * 4, sizeof *rows);
     first = calloc((size_t)(n + 1) * 4, sizeof *first);
     for (r = 0; r < repeat && status == 0; r++) {
-        got = run(&plant, &ctrl, stop, h, rows);
+        long kept = 0;
+        got = run(&plant, &ctrl, stop, h, rows, &kept);
         if (got < 0)
             status = got == -3 ? 3 : 1;
+        if (got == -3)
+            got = kept; /* the rows up to the fall are written */
         else if (r == 0)
             memcpy(first, rows, (size_t)(n + 1) * 4 * sizeof *rows);
         else if (memcmp(first, rows, (size_t)(n + 1) * 4 * sizeof *rows) != 0) {

@@ -115,8 +115,9 @@ def _oms_rows(csv: Path) -> dict[str, np.ndarray]:
     return {".".join(h.split(".")[-2:]) if h != "time" else h: data[last, i] for i, h in enumerate(head)}
 
 
-def _assert_gauss_seidel(theirs: dict[str, np.ndarray], system: str) -> None:
-    ours = run(ssp_path(system), stop=STOP, progress=False)
+def _assert_gauss_seidel(theirs: dict[str, np.ndarray], system: str | Path) -> None:
+    """``theirs`` is the master's Gauss-Seidel run of ``system`` (a name, or an archive's path)."""
+    ours = run(system if isinstance(system, Path) else ssp_path(system), stop=STOP, progress=False)
     assert len(theirs["time"]) == len(ours["time"])
     np.testing.assert_allclose(theirs["time"], ours["time"], rtol=0, atol=1e-12)
     for name in ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"):

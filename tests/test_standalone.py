@@ -156,19 +156,29 @@ def test_closed_loop_standalone_equals_pythonfmu_equals_reference(kind, scenario
         assert ref.stop_time == fell
 
 
+@pytest.mark.parametrize("fmi", FMI_VERSIONS)
 @pytest.mark.parametrize("kind", REGISTRY.kinds())
-def test_standalone_ssp_runs_in_the_master_like_the_pythonfmu_one(kind):
-    """plant_<kind>_standalone.ssp (built beside plant_<kind>.ssp) through the master, 1 s with the
-    paper's disturbances: the same result table, bit for bit."""
+def test_standalone_ssp_runs_in_the_master_like_the_pythonfmu_one(kind, fmi):
+    """plant_<kind>_standalone.ssp and plant_<kind>_standalone_fmi3.ssp (built beside
+    plant_<kind>.ssp and plant_<kind>_fmi3.ssp) through the master, 1 s with the paper's
+    disturbances: the pythonfmu system's result table, bit for bit."""
     from mwip_fmi.cosim import run
     from mwip_fmi.fmu.build import ssp_path
     from mwip_fmi.fmu.standalone import ssp_path as standalone_ssp
 
     standalone_built()
     system = REGISTRY[kind].system
-    assert standalone_ssp(system, DEFAULT_OUT).exists()  # made by the build
-    ours = run(standalone_ssp(system, DEFAULT_OUT), stop=1.0, progress=False)
-    theirs = run(ssp_path(system), stop=1.0, progress=False)
+    path = standalone_ssp(system, DEFAULT_OUT, fmi)
+    assert path.exists() and path.name == f"{system}_standalone{'_fmi3' if fmi == '3.0' else ''}.ssp"
+    import io
+
+    with zipfile.ZipFile(path) as z:  # the standalone FMUs of its FMI version
+        for name in (PLANT, kind):
+            inner = zipfile.ZipFile(io.BytesIO(z.read(f"resources/{model_name(name)}.fmu")))
+            md = inner.read("modelDescription.xml").decode()
+            assert f'fmiVersion="{fmi}"' in md and 'needsExecutionTool="false"' in md, name
+    ours = run(path, stop=1.0, progress=False)
+    theirs = run(ssp_path(system, fmi=fmi), stop=1.0, progress=False)
     assert ours.status == theirs.status == "completed"
     assert ours.names == theirs.names and np.array_equal(ours.data, theirs.data)
 
@@ -183,8 +193,7 @@ def test_a_fall_is_told_in_the_words_of_the_pythonfmu_plant(fmi):
     from mwip_fmi.fmu.standalone import ssp_path as standalone_ssp
 
     standalone_built()
-    swap = {"plant": str(standalone(PLANT, fmi)), "controller": str(standalone("smc2", fmi))}
-    ours = run(standalone_ssp("plant_smc2", DEFAULT_OUT), stop=5.0, swap=swap, progress=False)
+    ours = run(standalone_ssp("plant_smc2", DEFAULT_OUT, fmi), stop=5.0, progress=False)
     theirs = run(ssp_path("plant_smc2", fmi=fmi), stop=5.0, progress=False)
     assert ours.status == theirs.status == "fallen"
     assert ours.message == theirs.message and "the body fell (|th_b| >= 90 deg) at t = 3.894 s" in ours.message

@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from test_chost import COLUMNS, EXIT_DISCARD, _bare_env, _read_csv, _run_host, host  # noqa: F401 (host: fixture)
 from test_runtime import _host_tool
+from test_fmi3 import host3  # noqa: F401 (fixture)
 from test_standalone import standalone
 
 from mwip_fmi.core.controllers import REGISTRY
 from mwip_fmi.fmu.build import fmu_path
-from mwip_fmi.fmu.interface import PLANT
+from mwip_fmi.fmu.interface import PLANT, model_name
 from mwip_fmi.fmu.runtime import fmi_include
 
 KINDS = [PLANT, *REGISTRY.kinds()]
@@ -217,3 +218,61 @@ def test_c_host_runs_the_standalone_fmus_with_nothing_installed(kind, host, tmp_
         assert n == len(ref.data) == 5001
     for col in COLUMNS:
         assert np.array_equal(c[col], ref.data[col][:n]), col
+
+
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+def test_standalone_fmi3_ssp_in_omsimulator_equals_the_master(kind, tmp_path):
+    """OMSimulator's CLI runs plant_<kind>_standalone_fmi3.ssp as it runs the pythonfmu FMI 3.0
+    archives, with its own switch --directionalDerivatives=false (tests/test_judges.py says why):
+    the master's Gauss-Seidel rows to OMSimulator's 12 digits, 1 s with Table III on."""
+    from test_judges import H, STOP, _assert_gauss_seidel, _oms, _oms_rows
+
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.standalone import ssp_path
+
+    exe = _oms("OMSimulator")
+    ssp = ssp_path(REGISTRY[kind].system, DEFAULT_OUT, "3.0")
+    csv = tmp_path / "out.csv"
+    r = subprocess.run([str(exe), str(ssp), f"--stopTime={STOP}", f"--stepSize={H}", f"--intervals={round(STOP / H)}",
+                        f"--resultFile={csv}", "--directionalDerivatives=false"], capture_output=True, text=True,
+                       timeout=600, cwd=tmp_path, env=_bare_env())
+    log = r.stdout + r.stderr
+    assert r.returncode == 0 and "error:" not in log and "warning:" not in log, log[-3000:]
+    _assert_gauss_seidel(_oms_rows(csv), ssp)
+
+
+@pytest.mark.parametrize("kind", REGISTRY.kinds())
+def test_c_host3_runs_the_standalone_fmi3_system_with_nothing_installed(kind, tmp_path, host3):
+    """chost/mwip_host3.c (dlopen, FMI 3.0) on the FMUs of plant_<kind>_standalone_fmi3.ssp,
+    extracted, no PATH at all: the master's rows of that system bit for bit, 5 s with Table III on
+    (SMC2 falls at 3.894 s: fmi3OK with terminateSimulation, the host stops there, exit 3, with the
+    rows up to the fall step)."""
+    import io
+
+    from mwip_fmi.cosim import run
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.standalone import ssp_path
+
+    ssp = ssp_path(REGISTRY[kind].system, DEFAULT_OUT, "3.0")
+    folders = {}
+    with zipfile.ZipFile(ssp) as z:  # the archive's own FMUs
+        for k in (PLANT, kind):
+            folders[k] = tmp_path / k
+            fmu = z.read(f"resources/{model_name(k)}.fmu")
+            zipfile.ZipFile(io.BytesIO(fmu)).extractall(folders[k])
+    csv = tmp_path / "out.csv"
+    r = subprocess.run([str(host3), "--stop", "5", "--out", str(csv), str(folders[PLANT]), str(folders[kind])],
+                       capture_output=True, text=True, timeout=300, env=NO_PYTHON, cwd=tmp_path)
+    ref = run(ssp, stop=5.0, progress=False)
+    theirs = np.genfromtxt(csv, delimiter=",", names=True)
+    n = len(theirs)
+    if ref.status == "fallen":
+        assert r.returncode == EXIT_DISCARD, r.stderr
+        assert "[Warning]" in r.stderr and "the body fell" in r.stderr, r.stderr  # fmi3OK: the fall is a Warning
+        assert n == len(ref.data) - 1  # the master also keeps the row of the fall time
+    else:
+        assert r.returncode == 0 and ref.ok, r.stderr
+        assert n == len(ref.data) == 5001
+    for csv_name, name in (("plantth_b", "plant.th_b"), ("plantdth_w", "plant.dth_w"),
+                           ("controllertau", "controller.tau")):
+        np.testing.assert_array_equal(theirs[csv_name], ref.data[name][:n], err_msg=name)  # %.17g: exact

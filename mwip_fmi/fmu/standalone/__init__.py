@@ -302,33 +302,36 @@ def table(infos: list[StandaloneInfo]) -> str:
     return "\n".join([text, *(f"no {p} binary in the standalone FMUs: {why}" for p, why in missing.items())])
 
 
-def ssp_path(system: str, out: Path) -> Path:
-    """``out/ssp/<system>_standalone.ssp``: the system with the standalone FMI 2.0 FMUs."""
-    return Path(out) / "ssp" / f"{system}_standalone.ssp"
+def ssp_path(system: str, out: Path, fmi: str = "2.0") -> Path:
+    """``out/ssp/<system>_standalone.ssp`` (the system with the standalone FMI 2.0 FMUs) or
+    ``<system>_standalone_fmi3.ssp`` (FMI 3.0), as :func:`mwip_fmi.fmu.build.ssp_path` names them."""
+    return Path(out) / "ssp" / (f"{system}_standalone.ssp" if fmi == "2.0" else f"{system}_standalone_fmi3.ssp")
 
 
 def build_ssps(out: Path, infos: list[StandaloneInfo], registry: "Registry | None" = None,
                sources: Path | None = None) -> list:
-    """Pack each SSP system whose FMUs all have a standalone FMU (FMI 2.0) with those; validated as
-    :func:`mwip_fmi.fmu.build.build_ssps` does (the SSD sources are the ones it generated)."""
+    """Pack each SSP system whose FMUs all have a standalone FMU with those, for each FMI version
+    (the same SSD, as :func:`mwip_fmi.fmu.build.build_ssps`: SSP 1.0's Real stands for FMI 3.0
+    Float64 too); validated as that does (the SSD sources are the ones it generated)."""
     from ...cosim.ssp import read_system
     from ...cosim.writer import pack
-    from ..build import SspInfo, ssp_sources
+    from ..build import FMI_VERSIONS, SspInfo, ssp_sources
     from ..interface import PLANT
     from ..systems import systems
 
-    have = {i.kind for i in infos if i.fmi_version == "2.0" and i.path is not None and i.ok}
     ssps = []
-    for system in systems(registry):
-        if PLANT not in have or system.split("_", 1)[1] not in have:
-            continue
-        path, problems, n_comp, n_conn = ssp_path(system, out), [], 0, 0
-        try:
-            pack(Path(sources or ssp_sources(Path(out))) / f"{system}.ssd", standalone_dir(out), path)
-            desc = read_system(path)
-            n_comp, n_conn = len(desc.components), len(desc.connections)
-            desc.workdir.cleanup()
-        except Exception as e:  # noqa: BLE001 - every problem goes into the table
-            problems.append(str(e))
-        ssps.append(SspInfo(path, n_comp, n_conn, path.stat().st_size if path.exists() else 0, problems, "2.0"))
+    for fmi in FMI_VERSIONS:
+        have = {i.kind for i in infos if i.fmi_version == fmi and i.path is not None and i.ok}
+        for system in systems(registry):
+            if PLANT not in have or system.split("_", 1)[1] not in have:
+                continue
+            path, problems, n_comp, n_conn = ssp_path(system, out, fmi), [], 0, 0
+            try:
+                pack(Path(sources or ssp_sources(Path(out))) / f"{system}.ssd", standalone_dir(out, fmi), path)
+                desc = read_system(path)
+                n_comp, n_conn = len(desc.components), len(desc.connections)
+                desc.workdir.cleanup()
+            except Exception as e:  # noqa: BLE001 - every problem goes into the table
+                problems.append(str(e))
+            ssps.append(SspInfo(path, n_comp, n_conn, path.stat().st_size if path.exists() else 0, problems, fmi))
     return ssps
