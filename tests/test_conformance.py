@@ -51,6 +51,8 @@ noise when it exposes no th_b0)."""
 CLEAN_STOP = 0.5
 """A clean run (no fall: the plant alone with tau = 0 falls at 0.887 s)."""
 NO_PYTHON = {"PATH": "/nonexistent"}
+FMPY = (sys.executable, "-m", "fmpy")
+"""The `fmpy` command of this Python."""
 CONTAINER = ("today's loop FMU is the FMU Manipulation Toolbox's container (embedded pythonfmu FMUs): "
              "issue 29.2 replaces it by a standalone C loop FMU")
 
@@ -488,8 +490,7 @@ def _fall_rows(rows: dict[str, np.ndarray]) -> None:
 def fmpy_simulate(family, fmi, tmp_path):
     with for_kind(family, fmi, "fmpy_simulate", falling(family)):
         out = tmp_path / "out.csv"
-        fmpy = Path(sys.executable).with_name("fmpy")
-        r = subprocess.run([str(fmpy), "simulate", str(fmu(family, falling(family), fmi)), "--stop-time",
+        r = subprocess.run([*FMPY, "simulate", str(fmu(family, falling(family), fmi)), "--stop-time",
                             str(FALL_STOP), "--output-interval", str(H), *_starts(family, fmi, "fmpy"),
                             "--output-file", str(out)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
         assert r.returncode == 0 and out.exists(), r.stdout[-2000:] + r.stderr[-2000:]
@@ -569,7 +570,6 @@ def compiles_from_sources(family, fmi, tmp_path):
 
     if shutil.which("cmake") is None:
         pytest.skip("cmake not installed (fmpy compile builds with CMake; apt-get install cmake)")
-    fmpy = Path(sys.executable).with_name("fmpy")
     for kind, case in each_kind(family, fmi, "compiles_from_sources"):
         with case:
             shipped = fmu(family, kind, fmi)
@@ -581,7 +581,7 @@ def compiles_from_sources(family, fmi, tmp_path):
                 for n in names:
                     if not n.startswith("binaries/"):
                         zout.writestr(n, zin.read(n))
-            r = subprocess.run([str(fmpy), "compile", str(bare)], capture_output=True, text=True, timeout=600,
+            r = subprocess.run([*FMPY, "compile", str(bare)], capture_output=True, text=True, timeout=600,
                                cwd=bare.parent)
             assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
             with zipfile.ZipFile(bare) as z:
@@ -614,7 +614,8 @@ def test_cell(family, fmi, name, tmp_path):
 
 
 def matrix() -> str:
-    """The planned matrix: one row per property, one column per family and FMI version."""
+    """The planned matrix: one row per property, one column per family and FMI version; a cell is
+    run, exempted as failing (run, must fail), or n/a (not run)."""
     cols = [(f, v) for f in FAMILIES for v in FMIS]
     rows = [("property", *(f"{f} {v}" for f, v in cols))]
     for p in PROPERTIES:
@@ -622,8 +623,8 @@ def matrix() -> str:
         for f, v in cols:
             ex = _exemption(f, v, p)
             part = [k for k in kinds(f) if _exemption(f, v, p, k)]
-            cells.append("n/a" if ex and ex[0] == "n/a" else "exempt" if ex else
-                         f"run ({', '.join(part)} exempt)" if part else "run")
+            cells.append("n/a" if ex and ex[0] == "n/a" else "exempt: fails" if ex else
+                         f"run ({', '.join(part)}: fails)" if part else "run")
         rows.append((p, *cells))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths)).rstrip() for r in rows)
