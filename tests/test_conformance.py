@@ -348,8 +348,9 @@ def _bad_parameter(c: FmuComponent) -> str | None:
 
 
 def refused_parameter(family: str, kind: str, fmi: str, name: str | None = None) -> tuple[str, list]:
-    """A negative value of a parameter whose minimum is 0: (its name, the FMU's non-OK log)."""
-    c = FmuComponent("plant" if kind == PLANT else "controller", fmu(family, kind, fmi))
+    """A negative value of a parameter whose minimum is 0 (``name``, or the FMU's first): (its
+    name, the FMU's non-OK log), the instance named 'fmu' in every family."""
+    c = FmuComponent("fmu", fmu(family, kind, fmi))
     name = name or _bad_parameter(c)
     assert name is not None, f"{family} {kind}: no parameter with a lower bound"
     n = len(c.log)
@@ -365,16 +366,16 @@ def refused_parameter(family: str, kind: str, fmi: str, name: str | None = None)
 
 @prop("an out-of-range parameter is refused with the pythonfmu FMU's message, byte for byte")
 def refused_parameter_message(family, fmi, tmp_path):
+    plant_names = {v.name for v in variables(PLANT)}
     for kind, case in each_kind(family, fmi, "refused_parameter_message"):
         with case:
-            ref_kind = PLANT if family == "loop" else kind
-            name, ref = refused_parameter("pythonfmu", ref_kind, fmi)
-            assert ref and all(s == "ERROR" for s, _ in ref) and name in ref[-1][1], ref
-            c = FmuComponent("x", fmu(family, kind, fmi))
-            ours_name = name_in(c, name)
-            c.free()
-            assert ours_name, f"{family} {kind} has no parameter {name}"
-            assert refused_parameter(family, kind, fmi, ours_name)[1] == ref
+            name, ours = refused_parameter(family, kind, fmi)
+            bare = name.split(".", 1)[-1]  # a loop FMU's plant.<name> / controller.<name>
+            owner = PLANT if family == "loop" and bare in plant_names and not name.startswith("controller.") \
+                else kind
+            _, ref = refused_parameter("pythonfmu", owner, fmi, bare)
+            assert ref and all(s == "ERROR" for s, _ in ref) and bare in ref[-1][1], ref
+            assert ours == ref
 
 
 @prop("NaN and inf in every input and an out-of-range parameter are refused (Discard or Error) with a "
