@@ -78,6 +78,15 @@ def falling(family: str) -> str:
     return "smc2" if family == "loop" else PLANT
 
 
+def fall_sets(family: str, fmi: str) -> dict:
+    """The start values of the fall scenario as the falling FMU names them: :data:`FALLING` if it
+    has them all (a loop FMU may not), else none (the paper's disturbances: SMC2 falls at 3.894 s)."""
+    c = FmuComponent("x", fmu(family, falling(family), fmi))
+    names = {k: name_in(c, k) for k in FALLING}
+    c.free()
+    return {names[k]: v for k, v in FALLING.items()} if all(names.values()) else {}
+
+
 def host_env(family: str) -> dict[str, str]:
     """The environment a foreign host runs the family in: nothing at all for the standalone FMUs."""
     return NO_PYTHON if family == "standalone" else _bare_env()
@@ -120,8 +129,9 @@ EXEMPTIONS: dict[tuple, tuple[str, str]] = {
         ("fall", "its fall step is refused without terminateSimulation / fmi2Terminated"),
         ("init_mode_outputs", "its controller outputs in Initialization Mode are not those after it"),
         ("dependencies", "its outputs' dependencies are not listed as the interface's"),
-        ("fall_message", "the fall comes with a second message, an Error (FMI 2.0: both read '%s' in a "
-                         "logger without C varargs, as fmpy's)"),
+        ("fall_message", "the plant's message comes with the container's own (FMI 3.0: a Warning that the FMU "
+                         "asked to end; FMI 2.0: an Error, and both read '%s' in a logger without C varargs, "
+                         "as fmpy's)"),
         ("refused_parameter_message", "it exposes no parameter"),
         ("bad_values_refused", "it exposes no input"),
         ("state_round_trip", "fmi2GetFMUstate / fmi3GetFMUState return Error"),
@@ -217,7 +227,7 @@ def until_fall(c: FmuComponent) -> tuple[int, float, int, bool, float]:
 def fall(family, fmi, tmp_path):
     kind = falling(family)
     with for_kind(family, fmi, "fall", kind):
-        c = component(family, kind, fmi, FALLING)
+        c = component(family, kind, fmi, fall_sets(family, fmi))
         k, t, status, term, last = until_fall(c)
         fell = _state(c)
         assert fell[-1] == 1 and abs(fell[1]) >= math.pi / 2 and k > 10, fell
@@ -294,7 +304,7 @@ def dependencies(family, fmi, tmp_path):
 
 def fall_log(family: str, fmi: str) -> list[tuple[str, str]]:
     """What the falling FMU of ``family`` logs (status, message) from its fall step on, instance 'plant'."""
-    c = component(family, falling(family), fmi, FALLING)
+    c = component(family, falling(family), fmi, fall_sets(family, fmi))
     n = len(c.log)
     until_fall(c)
     log = [(s, m) for s, m in c.log[n:] if s != "OK"]
@@ -329,10 +339,7 @@ def fall_message(family, fmi, tmp_path):
     with for_kind(family, fmi, "fall_message", falling(family)):
         ours = fall_log(family, fmi)
         if family == "loop":  # the same scenario: the pythonfmu plant and controller looped by hand
-            c = FmuComponent("plant", fmu(family, falling(family), fmi))
-            accepted = {k: v for k, v in FALLING.items() if name_in(c, k)}
-            c.free()
-            ref = closed_loop_fall_log(fmi, accepted)
+            ref = closed_loop_fall_log(fmi, FALLING if fall_sets(family, fmi) else {})
         else:
             ref = fall_log("pythonfmu", fmi)
         assert len(ref) == 1 and "the body fell" in ref[0][1], ref
@@ -468,9 +475,7 @@ def _csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def _starts(family: str, fmi: str, style: str) -> list[str]:
-    c = FmuComponent("x", fmu(family, falling(family), fmi))
-    pairs = [(name_in(c, k), str(v).lower()) for k, v in FALLING.items() if name_in(c, k)]
-    c.free()
+    pairs = [(k, str(v).lower()) for k, v in fall_sets(family, fmi).items()]
     if style == "fmusim":
         return [a for k, v in pairs for a in ("--start-value", k, v)]
     return ["--start-values", *(a for p in pairs for a in p)] if pairs else []
