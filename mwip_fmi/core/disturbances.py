@@ -85,12 +85,24 @@ class Disturbances:
         """
         n = upto - self.noise_index
         if n > MAX_DRAWS:  # refused before anything is allocated
-            raise ParameterError(f"the measurement noise would need {n:.3g} samples at once (noise_period = "
-                                 f"{self.params.noise_period:g} s, up to sample {upto:.3g} from {self.noise_index:.3g}); "
-                                 f"at most {MAX_DRAWS:.0e}: choose a larger noise_period or a shorter step")
+            raise self._too_many(n, upto)
         z = self.rng.standard_normal((n, 3)) * self._sd
         self.noise_index = upto
         return z
+
+    def check_draws(self, t: float) -> None:
+        """Raise ParameterError if the noise at time ``t`` would need more than MAX_DRAWS samples
+        at once (a step checks its end before it is taken; the standalone plant does the same)."""
+        if not self.params.noise_on:
+            return
+        k = sample_index(t, self.t0, self.params.noise_period)
+        if k - self.noise_index > MAX_DRAWS:
+            raise self._too_many(k - self.noise_index, k)
+
+    def _too_many(self, n: int, upto: int) -> ParameterError:
+        return ParameterError(f"the measurement noise would need {n:.3g} samples at once (noise_period = "
+                              f"{self.params.noise_period:g} s, up to sample {upto:.3g} from {self.noise_index:.3g}); "
+                              f"at most {MAX_DRAWS:.0e}: choose a larger noise_period or a shorter step")
 
     def get_state(self) -> dict[str, Any]:
         """JSON-serialisable hidden state (RNG position and the held noise sample)."""

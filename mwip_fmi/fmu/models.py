@@ -12,7 +12,7 @@ from typing import Any
 
 from ..core import signals as sig
 from ..core.controllers import REGISTRY, Controller, ControllerRecord, Measured, Registry
-from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, PlantParams
+from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, ParameterError, PlantParams
 from ..core.plant import Plant, StepError
 from .interface import PLANT, Var, variables
 
@@ -127,6 +127,10 @@ class PlantModel(Model):
             self._publish()
             return ""
         self.check_step(h, t)
+        try:  # refused before the step is taken, as the standalone plant does
+            self.plant.dist.check_draws(t + h)
+        except ParameterError as e:
+            raise StepRejected(str(e)) from None
         self.plant.t = t  # the master's communication point is the time base
         try:
             report = self.plant.step(h, self.values["tau"], self.values["tau_ext"])

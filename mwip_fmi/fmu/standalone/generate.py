@@ -77,7 +77,7 @@ def var_table(vars_: Sequence[Var], specs: dict[str, Spec], constants: Sequence[
             c_string(v.name), v.kind.upper(), "MW_CONSTANT" if v.name in constants else causality[v.causality],
             c_double(float(start)), lo is not None, bool(s and s.low_open), hi is not None, bool(s and s.high_open),
             c_double(lo if lo is not None else 0.0), c_double(hi if hi is not None else 0.0),
-            c_string(s.range_text() if s else ""), c_string(s.unit if s and s.unit not in ("", "1") else "")))
+            c_string(s._unit(s.range_text()) if s else ""), c_string(s._unit("") if s else "")))
     return rows
 
 
@@ -129,9 +129,10 @@ def plant_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     tape = Tape("cd")
     raw = symbolic(PlantParams, tape, lambda f: f"par_{f}")
     derived = [tape.operand(getattr(raw, k)) for k in PLANT_NAMES]
-    out += _function("static void plant_derived(const double *par, double *pp)", tape,
-                     [f"pp[{i}] = {_par(index)(d)};" for i, d in enumerate(derived)] + ["(void)err;"],
+    out += _function("static int plant_derived(const double *par, double *pp)", tape,
+                     [f"pp[{i}] = {_par(index)(d)};" for i, d in enumerate(derived)] + ["return err;"],
                      _par(index), "CD", derived)
+    out += [f"#define MW_NPP {len(PLANT_NAMES)}", ""]
     # one substep and the fall test after it
     tape = Tape("cs")
     new, ok = trace_substep(rk4_step, upright, PLANT_NAMES, tape)

@@ -54,22 +54,26 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     }
     in->cb = *functions;
     in->base.env = in;
+    if (!mw_live_add(in)) {
+        free(in);
+        return NULL;
+    }
     return in;
 }
 
-void fmi2FreeInstance(fmi2Component c) { free(c); }
+void fmi2FreeInstance(fmi2Component c) {
+    if (mw_live_remove(c)) free(c); /* a handle that is not live (freed already, foreign) is ignored */
+}
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
-    if (!c) return fmi2Error;
-    if (n > 0 && !categories) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetDebugLogging: NULL categories");
-    IN->logging = on;
-    return fmi2OK;
+    if (!mw_live(c)) return fmi2Error;
+    return (fmi2Status)mw_set_logging(IN, on, n, categories, "fmi2SetDebugLogging");
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
                                fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop) {
     (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (IN->s.phase != MW_INSTANTIATED)
         return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetupExperiment: only before fmi2EnterInitializationMode");
     if (!isfinite(start)) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetupExperiment: start time %g is not finite",
@@ -81,7 +85,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, f
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (IN->s.phase != MW_INSTANTIATED)
         return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2EnterInitializationMode: only once, after fmi2Instantiate");
     IN->s.phase = MW_INIT_MODE;
@@ -89,14 +93,14 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (IN->s.phase != MW_INIT_MODE)
         return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2ExitInitializationMode: not in initialization mode");
     return (fmi2Status)mw_exit_init(IN);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (IN->s.phase != MW_STEP_MODE) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2Terminate: not initialized");
     IN->s.phase = MW_TERMINATED;
     IN->s.valid = 0;
@@ -105,7 +109,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     IN->s.start_time = 0.0;
     mw_reset(&IN->s);
     IN->s.phase = MW_INSTANTIATED;
@@ -126,7 +130,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
     (void)vr, (void)value;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return n == 0 ? fmi2OK : (fmi2Status)mw_say(IN, MW_ERROR, "fmi2GetString: this FMU has no String variables");
 }
 
@@ -144,7 +148,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
     (void)vr, (void)value;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return n == 0 ? fmi2OK : (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetString: this FMU has no String variables");
 }
 
@@ -157,7 +161,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (!state) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2FreeFMUstate: NULL state pointer");
     free(*state);
     *state = NULL;
@@ -165,7 +169,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     if (!state || !size) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SerializedFMUstateSize: NULL argument");
     *size = MW_SERIAL_SIZE;
     return fmi2OK;
@@ -182,37 +186,37 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]) {
     (void)u, (void)nu, (void)z, (void)nz, (void)du, (void)dz;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2GetDirectionalDerivative: not provided by this FMU");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)n, (void)order, (void)value;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)n, (void)order, (void)value;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
     (void)no_prior;
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_do_step(IN, t, h, "fmi2DoStep");
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2CancelStep: steps are never asynchronous here");
 }
 
 static fmi2Status no_status(fmi2Component c, const char *fn) {
-    if (!c) return fmi2Error;
+    if (!mw_live(c)) return fmi2Error;
     return (fmi2Status)mw_say(IN, MW_ERROR, "%s: no asynchronous step status (fmi2DoStep returns at once)", fn);
 }
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
@@ -221,7 +225,7 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
     (void)k;
-    if (c && k == fmi2LastSuccessfulTime && v) {
+    if (mw_live(c) && k == fmi2LastSuccessfulTime && v) {
         *v = IN->s.time;
         return fmi2OK;
     }
@@ -232,7 +236,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Int
     return no_status(c, "fmi2GetIntegerStatus");
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
-    if (c && k == fmi2Terminated && v) { /* after a fall: the plant can take no further step */
+    if (mw_live(c) && k == fmi2Terminated && v) { /* after a fall: the plant can take no further step */
         *v = mw_finished(&IN->s) ? fmi2True : fmi2False;
         return fmi2OK;
     }

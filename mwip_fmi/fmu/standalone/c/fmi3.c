@@ -22,7 +22,7 @@ static void mw_log3(void *env, const char *instance, int status, const char *cat
 }
 
 fmi3Status mw_fmi3_unsupported(fmi3Instance c, const char *what) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     return (fmi3Status)mw_say(IN, MW_ERROR, "%s is not supported by this FMU", what);
 }
 
@@ -57,6 +57,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     in->log = log;
     in->env = env;
     in->base.env = in;
+    if (!mw_live_add(in)) {
+        free(in);
+        return NULL;
+    }
     return in;
 }
 
@@ -69,19 +73,19 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance c) { free(c); }
+void fmi3FreeInstance(fmi3Instance c) {
+    if (mw_live_remove(c)) free(c); /* a handle that is not live (freed already, foreign) is ignored */
+}
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String categories[]) {
-    if (!c) return fmi3Error;
-    if (n > 0 && !categories) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3SetDebugLogging: NULL categories");
-    IN->logging = on;
-    return fmi3OK;
+    if (!mw_live(c)) return fmi3Error;
+    return (fmi3Status)mw_set_logging(IN, on, n, categories, "fmi3SetDebugLogging");
 }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolerance_defined, fmi3Float64 tolerance,
                                        fmi3Float64 start, fmi3Boolean stop_defined, fmi3Float64 stop) {
     (void)tolerance_defined, (void)tolerance, (void)stop_defined, (void)stop;
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (IN->s.phase != MW_INSTANTIATED)
         return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3EnterInitializationMode: only once, after instantiation");
     if (!isfinite(start))
@@ -94,20 +98,20 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolerance_def
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (IN->s.phase != MW_INIT_MODE)
         return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3ExitInitializationMode: not in initialization mode");
     return (fmi3Status)mw_exit_init(IN);
 }
 
 fmi3Status fmi3EnterStepMode(fmi3Instance c) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     return IN->s.phase == MW_STEP_MODE ? fmi3OK
                                        : (fmi3Status)mw_say(IN, MW_ERROR, "fmi3EnterStepMode: not initialized");
 }
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (IN->s.phase != MW_STEP_MODE) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3Terminate: not initialized");
     IN->s.phase = MW_TERMINATED;
     IN->s.valid = 0;
@@ -116,7 +120,7 @@ fmi3Status fmi3Terminate(fmi3Instance c) {
 }
 
 fmi3Status fmi3Reset(fmi3Instance c) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     IN->s.start_time = 0.0;
     mw_reset(&IN->s);
     IN->s.phase = MW_INSTANTIATED;
@@ -129,18 +133,18 @@ static int n_values(fmi3Instance c, size_t nvr, size_t nv, const char *fn) {
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 v[], size_t nv) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (n_values(c, nvr, nv, "fmi3GetFloat64") != MW_OK) return fmi3Error;
     return (fmi3Status)mw_get(IN, vr, nvr, v, MW_REAL, "fmi3GetFloat64");
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 v[], size_t nv) {
-    if (!c || n_values(c, nvr, nv, "fmi3GetInt32") != MW_OK) return fmi3Error;
+    if (!mw_live(c) || n_values(c, nvr, nv, "fmi3GetInt32") != MW_OK) return fmi3Error;
     return (fmi3Status)mw_get_ints(IN, vr, nvr, v, MW_INTEGER, "fmi3GetInt32");
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean v[], size_t nv) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (n_values(c, nvr, nv, "fmi3GetBoolean") != MW_OK) return fmi3Error;
     if (nvr > 0 && (!vr || !v)) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3GetBoolean: NULL array");
     for (size_t i = 0; i < nvr; i++) {
@@ -154,19 +158,19 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 v[],
                           size_t nv) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (n_values(c, nvr, nv, "fmi3SetFloat64") != MW_OK) return fmi3Error;
     return (fmi3Status)mw_set(IN, vr, nvr, v, MW_REAL, "fmi3SetFloat64");
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 v[], size_t nv) {
-    if (!c || n_values(c, nvr, nv, "fmi3SetInt32") != MW_OK) return fmi3Error;
+    if (!mw_live(c) || n_values(c, nvr, nv, "fmi3SetInt32") != MW_OK) return fmi3Error;
     return (fmi3Status)mw_set_ints(IN, vr, nvr, v, MW_INTEGER, "fmi3SetInt32");
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Boolean v[],
                           size_t nv) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (n_values(c, nvr, nv, "fmi3SetBoolean") != MW_OK) return fmi3Error;
     if (nvr > 0 && (!vr || !v)) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3SetBoolean: NULL array");
     int worst = MW_OK;
@@ -187,7 +191,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state) {
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (!state) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3FreeFMUState: NULL state pointer");
     free(*state);
     *state = NULL;
@@ -195,7 +199,7 @@ fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size) {
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (!state || !size) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3SerializedFMUStateSize: NULL argument");
     *size = MW_SERIAL_SIZE;
     return fmi3OK;
@@ -212,7 +216,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte data[], size_t
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean no_prior, fmi3Boolean *event_needed,
                       fmi3Boolean *terminate, fmi3Boolean *early_return, fmi3Float64 *last_time) {
     (void)no_prior;
-    if (!c) return fmi3Error;
+    if (!mw_live(c)) return fmi3Error;
     if (!event_needed || !terminate || !early_return || !last_time)
         return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3DoStep: NULL output argument");
     int st = mw_do_step(IN, t, h, "fmi3DoStep");

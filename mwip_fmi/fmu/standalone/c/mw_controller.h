@@ -52,6 +52,9 @@ void mw_refresh(mw_state *s) {
 
 int mw_finished(const mw_state *s) { (void)s; return 0; }
 
+/* the shared checks (time, flags, parameters); the memory is whatever the law made of its inputs */
+int mw_state_reachable(const mw_state *s, char *msg) { return mw_state_common(s, msg); }
+
 int mw_initialize(mw_state *s, char *msg) {
     if (mw_check_parameters(s, -1, msg) != MW_OK) return MW_ERROR;
     s->time = s->start_time;

@@ -29,6 +29,7 @@ __attribute__((used)) static const char MW_MARKER[] = "mwip-fmi standalone C (ne
 
 #define MW_SERIAL_MAGIC "MWIPSTAT"
 #define MW_SERIAL_SIZE (8 + 4 + 4 + 8 + sizeof(mw_state) + 8)
+#define MW_MAX_COUNT 65536 /* value references or categories of one call (as the native runtime) */
 
 uint64_t mw_hash(const void *data, size_t n, uint64_t h) {
     const unsigned char *p = (const unsigned char *)data;
@@ -39,8 +40,94 @@ uint64_t mw_hash(const void *data, size_t n, uint64_t h) {
 
 static uint64_t mw_token_hash(void) { return mw_hash(MW_TOKEN, strlen(MW_TOKEN), 0); }
 
+/* The serialized state's checksum is keyed with the FMU's token: a blob whose plain FNV-1a was
+ * recomputed after an edit does not pass (the content checks of mw_state_reachable catch the
+ * rest: the key is in the FMU, so it guards against accidents, not against its holder). */
+static uint64_t mw_keyed_sum(const unsigned char *data, size_t n) {
+    static const char salt[] = "mwip-fmi standalone state";
+    return mw_hash(data, n, mw_hash(salt, sizeof salt, mw_token_hash()) | 1u);
+}
+
+/* The live instances: every FMI function looks its handle up here before it reads through it,
+ * so a freed, doubly freed or foreign handle answers Error (or is ignored by FreeInstance)
+ * without touching the memory it points to.  A spin lock (GCC builtins, no threads library):
+ * hosts create and free instances from several threads. */
+static void **mw_live_tab;
+static size_t mw_live_n, mw_live_cap;
+static char mw_live_busy;
+
+static void mw_live_lock(void) {
+    while (__atomic_test_and_set(&mw_live_busy, __ATOMIC_ACQUIRE)) {
+    }
+}
+static void mw_live_unlock(void) { __atomic_clear(&mw_live_busy, __ATOMIC_RELEASE); }
+
+static int mw_live_add(void *c) {
+    int ok = 1;
+    mw_live_lock();
+    if (mw_live_n == mw_live_cap) {
+        size_t cap = mw_live_cap ? 2 * mw_live_cap : 16;
+        void **tab = (void **)realloc(mw_live_tab, cap * sizeof *tab);
+        if (tab) mw_live_tab = tab, mw_live_cap = cap;
+        else ok = 0;
+    }
+    if (ok) mw_live_tab[mw_live_n++] = c;
+    mw_live_unlock();
+    return ok;
+}
+
+/* 1 if c was live (it is not any more) */
+static int mw_live_remove(const void *c) {
+    int found = 0;
+    mw_live_lock();
+    for (size_t i = 0; i < mw_live_n; i++)
+        if (mw_live_tab[i] == c) {
+            mw_live_tab[i] = mw_live_tab[--mw_live_n];
+            found = 1;
+            break;
+        }
+    if (mw_live_n == 0) { /* nothing left for valgrind to call a leak after the last instance */
+        free(mw_live_tab);
+        mw_live_tab = NULL, mw_live_cap = 0;
+    }
+    mw_live_unlock();
+    return found;
+}
+
+/* c as an instance if it is a live one, else NULL */
+static mw_instance *mw_live(const void *c) {
+    void *found = NULL;
+    if (!c) return NULL;
+    mw_live_lock();
+    for (size_t i = 0; i < mw_live_n; i++)
+        if (mw_live_tab[i] == c) {
+            found = mw_live_tab[i];
+            break;
+        }
+    mw_live_unlock();
+    return (mw_instance *)found;
+}
+
 static const char *const MW_CATEGORY[] = {"logStatusOK", "logStatusWarning", "logStatusDiscard", "logStatusError",
                                           "logStatusFatal"};
+
+/* fmiXSetDebugLogging: the categories must be this FMU's (modelDescription.xml's LogCategories) */
+static int mw_say(mw_instance *in, int status, const char *fmt, ...);
+static int mw_set_logging(mw_instance *in, int on, size_t n, const char *const categories[], const char *fn) {
+    if (n > MW_MAX_COUNT) return mw_say(in, MW_ERROR, "%s: %zu logging categories is more than this FMU has", fn, n);
+    if (n > 0 && !categories) return mw_say(in, MW_ERROR, "%s: NULL categories", fn);
+    for (size_t i = 0; i < n; i++) {
+        int known = 0;
+        for (size_t j = 0; categories[i] && j < sizeof MW_CATEGORY / sizeof MW_CATEGORY[0]; j++)
+            known |= strcmp(categories[i], MW_CATEGORY[j]) == 0;
+        if (!known)
+            return mw_say(in, MW_ERROR, "%s: unknown logging category %s%.200s%s (this FMU has logStatusOK, "
+                          "logStatusWarning, logStatusDiscard, logStatusError, logStatusFatal)", fn,
+                          categories[i] ? "'" : "", categories[i] ? categories[i] : "NULL", categories[i] ? "'" : "");
+    }
+    in->logging = on;
+    return MW_OK;
+}
 
 /* Log a message (every warning, discard and error; other messages when logging is on). */
 static int mw_say(mw_instance *in, int status, const char *fmt, ...) {
@@ -55,10 +142,12 @@ static int mw_say(mw_instance *in, int status, const char *fmt, ...) {
 }
 
 static mw_instance *mw_new(const char *name, const char *token, void *env, mw_log_fn log, int logging) {
-    if (!name || !token || strcmp(token, MW_TOKEN) != 0) {
+    if (!name || !name[0] || !token || strcmp(token, MW_TOKEN) != 0) {
         if (log) log(env, name ? name : "?", MW_ERROR, "logStatusError",
-                     token ? "the instantiation token (guid) does not match this FMU's modelDescription.xml"
-                           : "no instantiation token (guid) given");
+                     !name ? "no instance name given (instanceName is NULL)"
+                     : !name[0] ? "no instance name given (instanceName is empty)"
+                     : token ? "the instantiation token (guid) does not match this FMU's modelDescription.xml"
+                             : "no instantiation token (guid) given");
         return NULL;
     }
     mw_instance *in = (mw_instance *)calloc(1, sizeof *in);
@@ -109,9 +198,18 @@ static void mw_preview(mw_instance *in) {
         if (MW_VARS[i].causality == MW_OUTPUT) in->s.v[i] = trial.v[i];
 }
 
+/* MW_OK if a call may read n values through vr and values (live instance, sane count) */
+static int mw_args(mw_instance *in, const unsigned *vr, size_t n, const void *values, const char *fn) {
+    if (n > MW_MAX_COUNT)
+        return mw_say(in, MW_ERROR, "%s: %zu value references is more than this FMU has (%d; at most %d per call)",
+                      fn, n, MW_NVARS, MW_MAX_COUNT);
+    if (n > 0 && (!vr || !values)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    return MW_OK;
+}
+
 static int mw_get(mw_instance *in, const unsigned *vr, size_t n, double *out, int type, const char *fn) {
-    if (!in) return MW_ERROR;
-    if (n > 0 && (!vr || !out)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    if (!mw_live(in)) return MW_ERROR;
+    if (mw_args(in, vr, n, out, fn) != MW_OK) return MW_ERROR;
     mw_preview(in);
     mw_refresh(&in->s);
     for (size_t i = 0; i < n; i++) {
@@ -146,8 +244,8 @@ static int mw_set1(mw_instance *in, unsigned vr, double x, int type, const char 
 }
 
 static int mw_set(mw_instance *in, const unsigned *vr, size_t n, const double *x, int type, const char *fn) {
-    if (!in) return MW_ERROR;
-    if (n > 0 && (!vr || !x)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    if (!mw_live(in)) return MW_ERROR;
+    if (mw_args(in, vr, n, x, fn) != MW_OK) return MW_ERROR;
     int worst = MW_OK;
     for (size_t i = 0; i < n; i++) {
         int st = mw_set1(in, vr[i], x[i], type, fn);
@@ -159,21 +257,22 @@ static int mw_set(mw_instance *in, const unsigned *vr, size_t n, const double *x
 
 /* fmi2GetInteger / fmi2GetBoolean / fmi3GetInt32: the values as ints (booleans as 0 / 1) */
 static int mw_get_ints(mw_instance *in, const unsigned *vr, size_t n, int *out, int type, const char *fn) {
-    if (!in) return MW_ERROR;
-    if (n > 0 && (!vr || !out)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    if (!mw_live(in)) return MW_ERROR;
+    if (mw_args(in, vr, n, out, fn) != MW_OK) return MW_ERROR;
     for (size_t i = 0; i < n; i++) {
         double x;
         int st = mw_get(in, &vr[i], 1, &x, type, fn);
         if (st != MW_OK) return st;
-        out[i] = type == MW_BOOLEAN ? x != 0.0 : (int)x;
+        /* an Integer holds an int (its setter's, or a state's that was checked) */
+        out[i] = type == MW_BOOLEAN ? x != 0.0 : x >= -2147483648.0 && x <= 2147483647.0 ? (int)x : 0;
     }
     return MW_OK;
 }
 
 /* fmi2SetInteger / fmi2SetBoolean / fmi3SetInt32 (a boolean: any non-zero int is true) */
 static int mw_set_ints(mw_instance *in, const unsigned *vr, size_t n, const int *x, int type, const char *fn) {
-    if (!in) return MW_ERROR;
-    if (n > 0 && (!vr || !x)) return mw_say(in, MW_ERROR, "%s: NULL value reference or value array", fn);
+    if (!mw_live(in)) return MW_ERROR;
+    if (mw_args(in, vr, n, x, fn) != MW_OK) return MW_ERROR;
     int worst = MW_OK;
     for (size_t i = 0; i < n; i++) {
         int st = mw_set1(in, vr[i], type == MW_BOOLEAN ? (x[i] ? 1.0 : 0.0) : (double)x[i], type, fn);
@@ -208,6 +307,7 @@ static int mw_do_step(mw_instance *in, double t, double h, const char *fn) {
 
 /* FMU states */
 static int mw_state_fits(mw_instance *in, const mw_state *st, const char *fn) {
+    char why[MW_MSG];
     if (st->magic != MW_STATE_MAGIC || st->version != MW_STATE_VERSION)
         return mw_say(in, MW_ERROR, "%s: not a state of an mwip-fmi standalone FMU of this version (%u); the "
                       "instance keeps its current state", fn, (unsigned)MW_STATE_VERSION);
@@ -217,11 +317,14 @@ static int mw_state_fits(mw_instance *in, const mw_state *st, const char *fn) {
     if (st->phase < MW_INSTANTIATED || st->phase > MW_TERMINATED || st->invalid[MW_MSG - 1] != 0 ||
         st->output_error[MW_MSG - 1] != 0)
         return mw_say(in, MW_ERROR, "%s: a corrupt state; the instance keeps its current state", fn);
+    if (mw_state_reachable(st, why) != MW_OK)
+        return mw_say(in, MW_ERROR, "%s: %s ignored a state it cannot use (%s); the instance keeps its current state",
+                      in->name, fn, why);
     return MW_OK;
 }
 
 static int mw_get_state(mw_instance *in, void **state, const char *fn) {
-    if (!in) return MW_ERROR;
+    if (!mw_live(in)) return MW_ERROR;
     if (!state) return mw_say(in, MW_ERROR, "%s: NULL state pointer", fn);
     mw_state *copy = (mw_state *)(*state ? *state : malloc(sizeof(mw_state)));
     if (!copy) return mw_say(in, MW_ERROR, "%s: out of memory", fn);
@@ -232,7 +335,7 @@ static int mw_get_state(mw_instance *in, void **state, const char *fn) {
 }
 
 static int mw_set_state(mw_instance *in, const void *state, const char *fn) {
-    if (!in) return MW_ERROR;
+    if (!mw_live(in)) return MW_ERROR;
     if (!state) return mw_say(in, MW_ERROR, "%s: NULL state", fn);
     if (mw_state_fits(in, (const mw_state *)state, fn) != MW_OK) return MW_ERROR;
     memcpy(&in->s, state, sizeof in->s);
@@ -240,7 +343,7 @@ static int mw_set_state(mw_instance *in, const void *state, const char *fn) {
 }
 
 static int mw_serialize(mw_instance *in, const void *state, unsigned char *out, size_t size, const char *fn) {
-    if (!in) return MW_ERROR;
+    if (!mw_live(in)) return MW_ERROR;
     if (!state || !out) return mw_say(in, MW_ERROR, "%s: NULL state or buffer", fn);
     if (size < MW_SERIAL_SIZE) return mw_say(in, MW_ERROR, "%s: buffer of %zu bytes, %zu needed", fn, size,
                                              (size_t)MW_SERIAL_SIZE);
@@ -253,13 +356,13 @@ static int mw_serialize(mw_instance *in, const void *state, unsigned char *out, 
     memcpy(p, &n, 4), p += 4;
     memcpy(p, &token, 8), p += 8;
     memcpy(p, state, sizeof(mw_state)), p += sizeof(mw_state);
-    uint64_t sum = mw_hash(out, (size_t)(p - out), 0);
+    uint64_t sum = mw_keyed_sum(out, (size_t)(p - out));
     memcpy(p, &sum, 8);
     return MW_OK;
 }
 
 static int mw_deserialize(mw_instance *in, const unsigned char *data, size_t size, void **state, const char *fn) {
-    if (!in) return MW_ERROR;
+    if (!mw_live(in)) return MW_ERROR;
     if (!data || !state) return mw_say(in, MW_ERROR, "%s: NULL data or state pointer", fn);
     uint32_t version, n;
     uint64_t token, sum;
@@ -275,7 +378,7 @@ static int mw_deserialize(mw_instance *in, const unsigned char *data, size_t siz
                       (unsigned)MW_STATE_VERSION);
     if (token != mw_token_hash())
         return mw_say(in, MW_ERROR, "%s: a serialized state of another FMU (not %s)", fn, MW_MODEL_NAME);
-    if (sum != mw_hash(data, MW_SERIAL_SIZE - 8, 0))
+    if (sum != mw_keyed_sum(data, MW_SERIAL_SIZE - 8))
         return mw_say(in, MW_ERROR, "%s: a corrupt serialized state (checksum mismatch)", fn);
     mw_state tmp;
     memcpy(&tmp, data + 24, sizeof tmp);

@@ -30,8 +30,8 @@ typedef struct {
     double start;    /* outputs: 0 / false until initialized */
     int has_low, low_open, has_high, high_open;
     double low, high;
-    const char *range; /* the range as Python prints it, for messages */
-    const char *unit;
+    const char *range; /* the range and unit as Spec.check prints them ("(0, inf) s"), for messages */
+    const char *unit;  /* " s" after a value, "" for none or "1" (Spec._unit) */
 } mw_var;
 
 typedef struct mw_state {
@@ -56,7 +56,7 @@ typedef struct mw_state {
 } mw_state;
 
 #define MW_STATE_MAGIC 0x4d574950u /* "MWIP" */
-#define MW_STATE_VERSION 1u
+#define MW_STATE_VERSION 2u /* 2: the checksum is keyed */
 
 /* the generated model file defines these */
 extern const mw_var MW_VARS[];
@@ -70,6 +70,7 @@ int mw_initialize(mw_state *s, char *msg);                   /* MW_OK or MW_ERRO
 int mw_step(mw_state *s, double t, double h, char *msg);     /* MW_OK or MW_DISCARD (msg says why) */
 void mw_refresh(mw_state *s);                                /* outputs computed on read */
 int mw_finished(const mw_state *s);                          /* no further step possible (a fall) */
+int mw_state_reachable(const mw_state *s, char *msg);        /* MW_OK, or MW_ERROR: no run reaches it (why) */
 
 uint64_t mw_hash(const void *data, size_t n, uint64_t h);    /* FNV-1a 64 */
 

@@ -6,19 +6,21 @@
 #include <stdio.h>
 #include "mw_model.h"
 
-/* MW_OK, or MW_ERROR with msg naming the parameter and its allowed range */
+/* MW_OK, or MW_ERROR with msg naming the parameter and its allowed range: the texts of
+ * Spec.check (and the "invalid parameter: " the Python FMUs put before a ParameterError), over
+ * the ranges and units the generated MW_VARS took from the core's parameter table */
 static int mw_check_parameter(const mw_state *s, int i, char *msg) {
     const mw_var *var = &MW_VARS[i];
     double x = s->v[i];
     if (var->type == MW_BOOLEAN) return MW_OK; /* stored as 0 / 1 by the setters */
     if (!isfinite(x)) {
-        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g is not finite; allowed range %s", var->name, x,
-                 var->range);
+        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %s is not finite; allowed range %s", var->name,
+                 isnan(x) ? "nan" : x > 0 ? "inf" : "-inf", var->range);
         return MW_ERROR;
     }
     if ((var->has_low && (var->low_open ? x <= var->low : x < var->low)) ||
         (var->has_high && (var->high_open ? x >= var->high : x > var->high))) {
-        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %.17g %s is out of range; allowed %s", var->name, x,
+        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g%s is out of range; allowed %s", var->name, x,
                  var->unit, var->range);
         return MW_ERROR;
     }
@@ -35,6 +37,34 @@ static int mw_check_parameters(const mw_state *s, int first, char *msg) {
     for (int i = 0; i < MW_NVARS; i++)
         if (MW_VARS[i].causality == MW_PARAMETER && i != first && mw_check_parameter(s, i, msg) != MW_OK)
             return MW_ERROR;
+    return MW_OK;
+}
+
+/* What every FMU state must satisfy (mw_state_reachable of the plant and the controllers adds its
+ * own): a finite time, flags that are flags, Integer and Boolean values that are such, and once
+ * initialized parameters a run accepts (mw_check_parameter: noise_period 0, substeps 1e9 or 0 are
+ * refused here, as the Python FMUs refuse "a state no run can reach"). */
+static int mw_state_common(const mw_state *s, char *msg) {
+    if (!isfinite(s->time) || !isfinite(s->start_time)) {
+        snprintf(msg, MW_MSG, "its time %g is not finite", isfinite(s->time) ? s->start_time : s->time);
+        return MW_ERROR;
+    }
+    if (((s->valid | s->stale | s->fallen) & ~1) || (s->valid && s->phase != MW_STEP_MODE)) {
+        snprintf(msg, MW_MSG, "not a state of a run: flags %d %d %d in phase %d", s->valid, s->stale, s->fallen,
+                 s->phase);
+        return MW_ERROR;
+    }
+    for (int i = 0; i < MW_NVARS; i++) {
+        const mw_var *var = &MW_VARS[i];
+        double x = s->v[i];
+        if ((var->type == MW_BOOLEAN && x != 0.0 && x != 1.0) ||
+            (var->type == MW_INTEGER && !(x == floor(x) && x >= -2147483648.0 && x <= 2147483647.0))) {
+            snprintf(msg, MW_MSG, "not a state of a run: %s = %.17g is not %s", var->name, x,
+                     var->type == MW_BOOLEAN ? "a Boolean" : "an Integer");
+            return MW_ERROR;
+        }
+        if (s->valid && var->causality == MW_PARAMETER && mw_check_parameter(s, i, msg) != MW_OK) return MW_ERROR;
+    }
     return MW_OK;
 }
 

@@ -18,12 +18,33 @@ void mw_reset(mw_state *s) {
     snprintf(s->invalid, MW_MSG, "not initialized");
 }
 
-/* Disturbances.measurement_noise: the held noise triple at time t, drawing up to t's sample index */
+#define MW_MAX_DRAWS 5000000 /* core/disturbances.py MAX_DRAWS */
+
+/* sample_index(t, t0, noise_period) as a double (no cast: it may be huge or not a number) */
+static double plant_sample_index(const mw_state *s, double t) {
+    return floor((t - s->t0 + MW_TIME_EPS) / s->v[IX_noise_period]);
+}
+
+/* Disturbances.noise_samples' limit: MW_OK, or MW_ERROR with its message when reaching t's
+ * sample index would draw more than MW_MAX_DRAWS samples (checked before anything is drawn) */
+static int plant_noise_bound(const mw_state *s, double t, char *msg) {
+    if (s->v[IX_noise_on] == 0.0) return MW_OK;
+    double k = plant_sample_index(s, t), from = (double)s->noise_index, n = k - from;
+    if (k <= from || (n <= MW_MAX_DRAWS && k < 9e18)) return MW_OK; /* 9e18: k fits an int64_t */
+    snprintf(msg, MW_MSG, "the measurement noise would need %.3g samples at once (noise_period = %g s, up to sample "
+             "%.3g from %.3g); at most %.0e: choose a larger noise_period or a shorter step", n,
+             s->v[IX_noise_period], k, from, (double)MW_MAX_DRAWS);
+    return MW_ERROR;
+}
+
+/* Disturbances.measurement_noise: the held noise triple at time t, drawing up to t's sample
+ * index (plant_noise_bound passed for t: at most MW_MAX_DRAWS draws, the index fits) */
 static void plant_noise(mw_state *s, double t, double n[3]) {
     n[0] = n[1] = n[2] = 0.0;
     if (s->v[IX_noise_on] == 0.0) return;
-    int64_t k = (int64_t)floor((t - s->t0 + MW_TIME_EPS) / s->v[IX_noise_period]);
-    if (k > s->noise_index) {
+    double kd = plant_sample_index(s, t);
+    if (kd > (double)s->noise_index && kd - (double)s->noise_index <= MW_MAX_DRAWS && kd < 9e18) {
+        int64_t k = (int64_t)kd;
         double z[3] = {0.0, 0.0, 0.0};
         for (int64_t j = s->noise_index; j < k; j++)
             for (int c = 0; c < 3; c++) z[c] = mwip_rng_standard_normal(&s->rng) * s->sd[c];
@@ -46,8 +67,22 @@ static void plant_publish(mw_state *s) {
     s->v[IX_fallen] = s->fallen ? 1.0 : 0.0;
 }
 
+/* The derived parameters rk4_step reads, from the raw ones with the realised damping; MW_ERROR
+ * where Python's arithmetic raises (an overflowing power: r = 1e200), as PlantParams does */
+static int plant_parameters(const mw_state *s, double D_w, double D_b, double pp[MW_MAXP], char *msg) {
+    double par[MW_MAXV];
+    memcpy(par, s->v, sizeof par);
+    par[IX_D_w] = D_w;
+    par[IX_D_b] = D_b;
+    if (plant_derived(par, pp)) {
+        snprintf(msg, MW_MSG, "OverflowError: (34, 'Numerical result out of range')");
+        return MW_ERROR;
+    }
+    return MW_OK;
+}
+
 int mw_initialize(mw_state *s, char *msg) {
-    double par[MW_MAXV], z[3];
+    double z[3];
     if (mw_check_parameters(s, IX_substeps, msg) != MW_OK) return MW_ERROR;
     if (s->v[IX_tau1_t_off] < s->v[IX_tau1_t_on]) {
         snprintf(msg, MW_MSG, "invalid parameter: parameter tau1_t_off = %g s must be >= tau1_t_on = %g s",
@@ -75,10 +110,7 @@ int mw_initialize(mw_state *s, char *msg) {
     s->noise[0] = s->noise[1] = s->noise[2] = 0.0;
     s->t0 = s->start_time;
     /* Plant.__init__: the parameters with the realised damping */
-    memcpy(par, s->v, sizeof par);
-    par[IX_D_w] = s->D_w;
-    par[IX_D_b] = s->D_b;
-    plant_derived(par, s->pp);
+    if (plant_parameters(s, s->D_w, s->D_b, s->pp, msg) != MW_OK) return MW_ERROR;
     s->t = s->start_time;
     s->q[0] = s->v[IX_th_w0];
     s->q[1] = s->v[IX_th_b0];
@@ -91,6 +123,12 @@ int mw_initialize(mw_state *s, char *msg) {
     if (plant_upright(s->q) == 0.0) {
         s->fallen = 1;
         s->fall_time = s->t;
+    }
+    if (plant_noise_bound(s, s->t, msg) != MW_OK) { /* a ParameterError in Python, said as the Python FMU does */
+        char why[MW_MSG];
+        memcpy(why, msg, MW_MSG);
+        snprintf(msg, MW_MSG, "invalid parameter: %.*s", MW_MSG - 32, why);
+        return MW_ERROR;
     }
     plant_publish(s);
     return MW_OK;
@@ -114,6 +152,7 @@ int mw_step(mw_state *s, double t, double h, char *msg) {
     }
     if (!isfinite(tau)) return plant_reject(msg, "input tau = %g is not finite", tau);
     if (!isfinite(tau_ext)) return plant_reject(msg, "input tau_ext = %g is not finite", tau_ext);
+    if (plant_noise_bound(s, t + h, msg) != MW_OK) return MW_DISCARD; /* before anything changes */
     s->t = t;
     /* Disturbances.tau1 at the step's start, plus the external torque */
     int on = s->v[IX_tau1_on] != 0.0 && s->v[IX_tau1_t_on] <= t + MW_TIME_EPS && t + MW_TIME_EPS < s->v[IX_tau1_t_off];
@@ -154,5 +193,44 @@ int mw_step(mw_state *s, double t, double h, char *msg) {
 }
 
 void mw_refresh(mw_state *s) { (void)s; }
+
+static int plant_unreachable(char *msg, const char *why, double x) {
+    snprintf(msg, MW_MSG, "not a state of a run of this plant: %s %.17g", why, x);
+    return MW_ERROR;
+}
+
+/* Plant.set_state and Disturbances.set_state's checks, and what ties the C state together
+ * (the derived parameters, the noise's spread, the sample index at the plant's time) */
+int mw_state_reachable(const mw_state *s, char *msg) {
+    if (mw_state_common(s, msg) != MW_OK) return MW_ERROR;
+    if (!s->valid) return MW_OK; /* not initialized: only the values, checked at initialization */
+    const double f[] = {s->t, s->t0, s->tau1_applied, s->th_w0, s->q[0], s->q[1], s->q[2], s->q[3],
+                        s->noise[0], s->noise[1], s->noise[2]};
+    static const char *const fn[] = {"t", "t0", "tau1_applied", "th_w0", "q[0]", "q[1]", "q[2]", "q[3]",
+                                     "noise[0]", "noise[1]", "noise[2]"};
+    for (size_t i = 0; i < sizeof f / sizeof f[0]; i++)
+        if (!isfinite(f[i])) return plant_unreachable(msg, fn[i], f[i]);
+    if (!(isfinite(s->D_w) && s->D_w >= 0)) return plant_unreachable(msg, "realised D_w", s->D_w);
+    if (!(isfinite(s->D_b) && s->D_b >= 0)) return plant_unreachable(msg, "realised D_b", s->D_b);
+    double mean = s->v[IX_tau1_mean], spread = 10 * sqrt(s->v[IX_tau1_var]) + 1e-9 * fmax(1.0, fabs(mean));
+    if (!(fabs(s->tau1_amplitude - mean) <= spread))
+        return plant_unreachable(msg, "tau1 amplitude (more than 10 standard deviations from tau1_mean)",
+                                 s->tau1_amplitude);
+    if (!(isnan(s->fall_time) || isfinite(s->fall_time))) return plant_unreachable(msg, "fall_time", s->fall_time);
+    if (s->noise_index < -1) return plant_unreachable(msg, "noise_index (before the first sample)",
+                                                      (double)s->noise_index);
+    if (s->v[IX_noise_on] != 0.0 && (double)s->noise_index > fmax(-1.0, plant_sample_index(s, s->t)))
+        return plant_unreachable(msg, "noise_index (after the sample of the plant's time)", (double)s->noise_index);
+    const double sd[3] = {sqrt(s->v[IX_noise_var_th_b]), sqrt(s->v[IX_noise_var_dth_w]),
+                          sqrt(s->v[IX_noise_var_dth_b])};
+    for (int i = 0; i < 3; i++)
+        if (s->sd[i] != sd[i]) return plant_unreachable(msg, "noise standard deviation", s->sd[i]);
+    double pp[MW_MAXP];
+    if (plant_parameters(s, s->D_w, s->D_b, pp, msg) != MW_OK) return MW_ERROR;
+    for (int i = 0; i < MW_NPP; i++)
+        if (memcmp(&pp[i], &s->pp[i], sizeof pp[i]) != 0) /* bits: NaN and inf as Python computes them */
+            return plant_unreachable(msg, "derived parameter (not those of its parameters)", s->pp[i]);
+    return MW_OK;
+}
 
 int mw_finished(const mw_state *s) { return s->fallen; }
