@@ -183,7 +183,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
     if result.status == "interrupted":
-        return exits.INTERRUPTED
+        return exits.TERMINATED if ref.get("signal") == "SIGTERM" else exits.INTERRUPTED
     return exits.OK if result.ok else exits.STOPPED  # a fall or an FMU error; the results are written
 
 

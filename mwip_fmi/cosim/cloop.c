@@ -7,7 +7,8 @@
  * it gets compiled on `pip install`).  The semantics are those of the Python loop in loop.py
  * (tests/test_cloop.py checks that both give the same bits): per step the planned calls (copies,
  * then one get or set), the record of the row, then doStep of every component in order; a status
- * above fmiXWarning stops it and says where. */
+ * above fmiXWarning stops it and says where; so does one that is not an FMI status at all (99,
+ * -1: reported as it is, the run ends as for an Error). */
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -65,15 +66,17 @@ typedef struct {
     int64_t k;        /* in/out: the communication point reached */
     int32_t failed;   /* out: the index of the failed call or stepper */
     int32_t status;   /* out: its FMI status */
+    int64_t records_cap; /* rows `records` has room for: never written beyond */
 } mwc_loop;
 
-enum { MWC_DONE = 0, MWC_PAUSED = 1, MWC_CALL_FAILED = 2, MWC_RECORD_FAILED = 3, MWC_STEP_FAILED = 4 };
+enum { MWC_DONE = 0, MWC_PAUSED = 1, MWC_CALL_FAILED = 2, MWC_RECORD_FAILED = 3, MWC_STEP_FAILED = 4,
+       MWC_NO_ROOM = 5, MWC_BAD_LOOP = 6 };
 
 static int mwc_invoke(const mwc_call *c, double *row) {
     for (int32_t i = 0; i < c->n_copies; i++) row[c->copies[2 * i]] = row[c->copies[2 * i + 1]];
     int status = c->fmi3 ? ((mwc_get3)c->fn)(c->instance, c->vr, c->n, c->values, c->n)
                          : ((mwc_get2)c->fn)(c->instance, c->vr, c->n, c->values);
-    if (status > 1) return status;
+    if (status < 0 || status > 1) return status;
     if (c->convert == MWC_FROM_INT)
         for (size_t i = 0; i < c->n; i++) row[c->first + i] = (double)((const int *)c->values)[i];
     else if (c->convert == MWC_FROM_BOOL)
@@ -88,7 +91,7 @@ static int mwc_do_step(mwc_stepper *s, double t, double h) {
     double last = t;
     int status = ((mwc_step3)s->fn)(s->instance, t, h, true, &event, &terminate, &early, &last);
     s->last_time = last;
-    if (status <= 1 && terminate) {
+    if (status >= 0 && status <= 1 && terminate) {
         s->terminated = 1;
         return 2;
     }
@@ -101,13 +104,19 @@ static int mwc_do_step(mwc_stepper *s, double t, double h) {
  * computed by the caller as the Python loop does (t0 + k * h), so that both loops step at the
  * same times to the bit. */
 MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_t k_end, int resume) {
+    /* every size is checked before it is used (cloop.py checks them too) */
+    if (!L || !times || !L->row || !L->records || L->width < 1 || L->n_hot < 0 || L->n_record < 0 ||
+        L->n_steppers < 0 || (L->n_hot && !L->hot) || (L->n_record && !L->record) ||
+        (L->n_steppers && !L->steppers) || L->n_steps < 0 || L->record_every < 1 || L->n_records < 0 ||
+        L->n_records > L->records_cap || k_first < 0 || L->k < k_first || k_end < L->k || k_end > L->n_steps)
+        return MWC_BAD_LOOP;
     int64_t k = L->k;
     double *row = L->row;
     if (resume) goto step;
     for (;;) {
         for (int32_t i = 0; i < L->n_hot; i++) {
             int status = mwc_invoke(&L->hot[i], row);
-            if (status > 1) {
+            if (status < 0 || status > 1) {
                 L->k = k, L->failed = i, L->status = status;
                 return MWC_CALL_FAILED;
             }
@@ -115,12 +124,16 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
         if (k % L->record_every == 0 || k == L->n_steps) {
             for (int32_t i = 0; i < L->n_record; i++) {
                 int status = mwc_invoke(&L->record[i], row);
-                if (status > 1) {
+                if (status < 0 || status > 1) {
                     L->k = k, L->failed = i, L->status = status;
                     return MWC_RECORD_FAILED;
                 }
             }
             row[0] = times[k - k_first];
+            if (L->n_records >= L->records_cap) {
+                L->k = k;
+                return MWC_NO_ROOM;
+            }
             memcpy(L->records + L->n_records * L->width, row, sizeof(double) * (size_t)L->width);
             L->n_records++;
         }
@@ -135,7 +148,7 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
     step:
         for (int32_t i = 0; i < L->n_steppers; i++) {
             int status = mwc_do_step(&L->steppers[i], times[k - k_first], L->h);
-            if (status > 1) {
+            if (status < 0 || status > 1) {
                 L->k = k, L->failed = i, L->status = status;
                 return MWC_STEP_FAILED;
             }

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 from .component import FmiCall
 from .errors import CosimError
 
-DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED = range(5)
+DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED, NO_ROOM, BAD_LOOP = range(7)
 AS_IS, FROM_INT, FROM_BOOL = range(3)
 ENV = "MWIP_FMI_LOOP"
 
@@ -43,7 +43,8 @@ class Loop(ctypes.Structure):
                 ("steppers", ctypes.POINTER(Stepper)), ("n_steps", ctypes.c_int64),
                 ("record_every", ctypes.c_int64), ("h", ctypes.c_double),
                 ("records", ctypes.POINTER(ctypes.c_double)), ("n_records", ctypes.c_int64),
-                ("k", ctypes.c_int64), ("failed", ctypes.c_int32), ("status", ctypes.c_int32)]
+                ("k", ctypes.c_int64), ("failed", ctypes.c_int32), ("status", ctypes.c_int32),
+                ("records_cap", ctypes.c_int64)]
 
 
 @lru_cache(maxsize=None)
@@ -104,6 +105,9 @@ class NativeLoop:
     def __init__(self, lib: Any, row: ctypes.Array, hot: list[Call], record: list[Call],
                  steppers: list[Stepper], n_steps: int, record_every: int, h: float,
                  keep: list[Any]) -> None:
+        for what, value in (("steps", n_steps), ("record_every", record_every)):
+            if not 0 <= value < 2**63 or (what == "record_every" and value < 1):  # the C fields are int64
+                raise CosimError(f"the C loop cannot take {what} = {value}")
         self.lib, self._keep = lib, keep
         self.hot = (Call * max(1, len(hot)))(*hot)
         self.record = (Call * max(1, len(record)))(*record)
@@ -112,11 +116,15 @@ class NativeLoop:
                          n_record=len(record), n_steppers=len(steppers), hot=self.hot, record=self.record,
                          steppers=self.steppers, n_steps=n_steps, record_every=record_every, h=h)
 
-    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, resume: bool) -> int:
+    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, cap: int, resume: bool) -> int:
         """Steps from point ``loop.k`` to ``k_end`` (see ``mwc_run``); ``times`` is a float64
-        array of the times of points ``k_first ...``, ``records`` the address of the rows."""
+        array of the times of points ``k_first ...``, ``records`` the address of ``cap`` rows
+        (the C writes none beyond them)."""
+        if len(times) < k_end - k_first + 1:
+            raise CosimError(f"the C loop needs the times of points {k_first} .. {k_end}, got {len(times)}")
         self.loop.records = ctypes.cast(records, ctypes.POINTER(ctypes.c_double))
         self.loop.n_records = n_records
+        self.loop.records_cap = cap
         return self.lib.mwc_run(ctypes.byref(self.loop), times.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
                                 k_first, k_end, int(resume))
 

@@ -21,6 +21,16 @@ from .errors import CosimError, SSPError
 from .units import ssp_type
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+def status_name(status: int) -> str:
+    """"ERROR" for 3; a value that is no FMI status (99, -1) says so (the master treats it as an error)."""
+    return _STATUS[status] if 0 <= status < len(_STATUS) else f"{status} (not an FMI status)"
+
+
+def failed(status: int) -> bool:
+    """Above Warning, or no FMI status at all."""
+    return not 0 <= status <= 1
 TOOL = "mwip-fmi"  # the tool name of our vendor annotations in a model description
 # set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
 # is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
@@ -76,7 +86,7 @@ class FmiCall:
     row: ctypes.Array | None = None
 
     def __call__(self) -> None:
-        if self.fn(*self.args) > 1:
+        if failed(self.fn(*self.args)):
             raise self.failed()
         for i, j in self.spots:
             self.row[i] = self.side[j]  # the int (or bool) as a double
@@ -288,7 +298,7 @@ class FmuComponent:
         fname = self.api.get[kind]
 
         def read():
-            if call() > 1:
+            if failed(call()):
                 raise CosimError(f"component {self.name!r}: {fname} failed{self.last_log()}")
             return val
         return read
@@ -352,7 +362,7 @@ class FmuComponent:
         def step(t: float, h: float) -> int:
             n_log = len(self.log)
             status = raw(comp, t, h, True, event, terminate, early, last)
-            if status <= 1 and flags[1].value:
+            if 0 <= status <= 1 and flags[1].value:
                 self.asked_to_terminate(n_log, flags[3].value)
                 return 2
             return status
@@ -368,7 +378,9 @@ class FmuComponent:
 
     def step_failure(self, n_log: int, status: int) -> str:
         """The FMU's log messages since log entry ``n_log``, for a step that returned ``status``."""
-        msgs = [m for s, m in self.log[n_log:]] or [f"doStep returned {_STATUS[status]}"]
+        msgs = [m for s, m in self.log[n_log:]]
+        if not msgs or not 0 <= status < len(_STATUS):  # a status that is none is said, whatever was logged
+            msgs.append(f"doStep returned {status_name(status)}")
         return " | ".join(msgs)
 
     def setter(self, names: list[str]):
@@ -382,7 +394,7 @@ class FmuComponent:
         def put(values: list[float]) -> None:
             for i, x in enumerate(values):
                 val[i] = x
-            if call() > 1:
+            if failed(call()):
                 raise CosimError(f"component {self.name!r}: {fname} of {', '.join(names)} failed"
                                  f"{self.last_log()}")
         return put
@@ -423,7 +435,7 @@ class FmuComponent:
         """Step; returns (ok, message from the FMU's log when not ok)."""
         n_log = len(self.log)
         status = self._step(t, h)
-        if status <= 1:
+        if not failed(status):
             return True, ""
         if status == 4:
             self.fatal, self._alive = True, False
@@ -433,7 +445,7 @@ class FmuComponent:
         """fmiXReset (then fmi2SetupExperiment): the instance is as if just instantiated (every
         variable at its start value), ready for parameters and initialization again."""
         status = self.fmi(self.api.reset)(self.fmu.component)
-        if status > 1:
+        if failed(status):
             raise CosimError(f"component {self.name!r}: {self.api.reset} failed{self.last_log()}")
         self.log.clear()
         self.start_time = start_time

@@ -17,6 +17,8 @@ STOPPED = 3
 written."""
 INTERRUPTED = 130
 """Interrupted (Ctrl-C, SIGINT); what was finished is kept (sweeps and maps resume)."""
+TERMINATED = 143
+"""Stopped by SIGTERM (128 + 15): as for Ctrl-C, what was finished is written first."""
 PIPE_CLOSED = 141
 """The reader of the output went away (``mwip-fmi info X | head``): 128 + SIGPIPE, as any Unix tool."""
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import cloop
-from .component import FmiCall, FmuComponent
+from .component import FmiCall, FmuComponent, status_name
 from .errors import CosimError
 from .results import SimResult
 
@@ -43,32 +43,42 @@ class Node:
 
 
 class InterruptFlag:
-    """Ctrl-C during a run sets a flag instead of raising KeyboardInterrupt.
+    """Ctrl-C (SIGINT) or SIGTERM during a run sets a flag instead of raising KeyboardInterrupt
+    or ending the process.
 
     The signal arrives while Python code inside an FMU may be running; an exception there
     would become fmi2Fatal (after which no FMU call is safe).  The loop checks the flag
-    between steps and stops with status "interrupted".  Only in the main thread, and only
-    when SIGINT has Python's default handler (a caller's own handler is left alone).
+    between steps (the C loop between chunks of about 50 ms) and stops with status
+    "interrupted", the rows kept.  Only in the main thread, and only for a signal that has its
+    default handler (a caller's own handler is left alone).
     """
 
     def __init__(self) -> None:
         self.hit = False
-        self._old = None
-        if threading.current_thread() is threading.main_thread() and \
-                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            self._old = signal.signal(signal.SIGINT, self._handle)
+        self.signum = 0  # the signal that stopped the run
+        self._old: dict[int, Any] = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL)):
+            if signal.getsignal(sig) is default:
+                self._old[sig] = signal.signal(sig, self._handle)
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.hit = True
+        self.signum = self.signum or signum
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum else "SIGINT"
 
     def check(self) -> None:
         if self.hit:
             raise KeyboardInterrupt
 
     def restore(self) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-            self._old = None
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
 
 
 def result_memory_limit() -> float:
@@ -244,6 +254,8 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
           settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
           record_every: int = 1, stop_request: InterruptFlag | None = None) -> SimResult:
     columns = exchange_layout(nodes, order, algorithm)
+    # every K > n_steps keeps the same rows (the first and the last): so it fits the C loop's int64
+    record_every = min(record_every, n_steps + 1)
     rows = n_steps // record_every + 2
     if rows * len(columns) * 8 > result_memory_limit():
         raise CosimError(f"the results would hold {rows:.3g} rows of {len(columns)} columns "
@@ -295,12 +307,14 @@ def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Reco
         for copies, fn, args, call in hot:  # _run_ops, inline and without a frame per call
             for dst, src in copies:
                 row[dst] = row[src]
-            if fn(*args) > 1:
-                raise call.failed()
+            code = fn(*args)
+            if not 0 <= code <= 1:
+                return _call_failed(rec, call, code, t)
         if k % record_every == 0 or k == n_steps:
             for fn, args, side, spots, call in recorded:  # the other outputs, for the record only
-                if fn(*args) > 1:
-                    raise call.failed()
+                code = fn(*args)
+                if not 0 <= code <= 1:
+                    return _call_failed(rec, call, code, t)
                 for i, j in spots:
                     row[i] = side[j]
             row[0] = t
@@ -308,12 +322,12 @@ def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Reco
         if k == n_steps:
             break
         if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
-            return _interrupted(plan, rec, k, t, record_every)
+            return _interrupted(plan, rec, k, t, record_every, stop_request)
         for name, comp, step in steppers:
             n_log = len(comp.log)
             code = step(t, h)
-            if code > 1:
-                return _step_failed(plan, rec, name, comp, n_log, code, t, t0 + (k + 1) * h)
+            if not 0 <= code <= 1:  # 99 or -1 is no FMI status: an error
+                return _step_failed(plan, rec, name, comp, n_log, code, t, t0 + (k + 1) * h, k % record_every == 0)
         if bar is not None and k % 200 == 0:
             bar.update(min(200, n_steps - bar.n))
     return "completed", ""
@@ -333,13 +347,16 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
         times = t0 + np.arange(k, k_end + 2, dtype=np.float64) * h  # as the Python loop's t0 + k * h
         rec.room(k_end // record_every - k // record_every + 2)
         started = time.perf_counter()
-        code = native.run(times, k, k_end, rec.address(), rec.n, resume)
+        code = native.run(times, k, k_end, rec.address(), rec.n, rec.cap, resume)
         elapsed = time.perf_counter() - started
         rec.n, k_before, k = loop.n_records, k, loop.k
+        if code in (cloop.NO_ROOM, cloop.BAD_LOOP):  # a bug of this module, said so, rows kept
+            raise CosimError(f"the C loop refused its arguments at step {k} ({'no room for a row' if code == cloop.NO_ROOM else 'a size out of range'}); "
+                             f"rerun with {cloop.ENV}=python and report this")
         if code == cloop.CALL_FAILED:
-            raise ops[loop.failed][1].failed()
+            return _call_failed(rec, ops[loop.failed][1], loop.status, float(times[k - k_before]))
         if code == cloop.RECORD_FAILED:
-            raise plan.record_other[loop.failed].failed()
+            return _call_failed(rec, plan.record_other[loop.failed], loop.status, float(times[k - k_before]))
         if code == cloop.STEP_FAILED:
             name, comp, _ = steppers[loop.failed]
             st = native.steppers[loop.failed]
@@ -347,38 +364,62 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
             if st.terminated:
                 comp.asked_to_terminate(n_log, st.last_time)
             return _step_failed(plan, rec, name, comp, n_log, loop.status, float(times[k - k_before]),
-                                t0 + (k + 1) * h)
+                                t0 + (k + 1) * h, k % record_every == 0)
         if bar is not None:
             bar.update(k - k_before)
         if code == cloop.DONE:
             return "completed", ""
         if stop_request is not None and stop_request.hit:  # Ctrl-C: stop between steps
-            return _interrupted(plan, rec, k, float(times[k - k_before]), record_every)
+            return _interrupted(plan, rec, k, float(times[k - k_before]), record_every, stop_request)
         resume = True
         chunk = int(min(1 << 16, max(64, chunk * CHUNK_SECONDS / max(elapsed, 1e-6))))
 
 
-def _interrupted(plan: _Plan, rec: _Recorder, k: int, t: float, record_every: int) -> tuple[str, str]:
+def _interrupted(plan: _Plan, rec: _Recorder, k: int, t: float, record_every: int,
+                 stop_request: InterruptFlag) -> tuple[str, str]:
     if k % record_every:  # the last completed point is always kept
-        for read in plan.record_other:
-            read()
+        try:
+            for read in plan.record_other:
+                read()
+        except CosimError:
+            pass  # the row keeps what it had: the Real outputs of that point are in it
         plan.row[0] = t
         rec.add(plan.row)
-    return "interrupted", f"interrupted (SIGINT) at t = {t:.9g} s; rows up to there are complete"
+    return "interrupted", (f"interrupted ({getattr(stop_request, 'name', 'SIGINT')}) at t = {t:.9g} s; "
+                           "rows up to there are complete")
+
+
+def _call_failed(rec: _Recorder, call: FmiCall, code: int, t: float) -> tuple[str, str]:
+    """A get or set that failed (or returned no FMI status) at the exchange of point ``t``: the
+    run stops there as for a failed doStep; the rows before it are kept."""
+    if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
+        call.comp.fatal, call.comp._alive = True, False
+    return "error", (f"{call.what} returned {status_name(code)} at t = {t:.9g} s{call.comp.last_log()} "
+                     "(the run stopped there; the rows before it are complete)")
 
 
 def _step_failed(plan: _Plan, rec: _Recorder, name: str, comp: FmuComponent, n_log: int, code: int, t: float,
-                 t_next: float) -> tuple[str, str]:
+                 t_next: float, recorded: bool) -> tuple[str, str]:
+    """A doStep that returned ``code`` > Warning (or no FMI status) in the step from ``t``.  A
+    refused step (Discard: the plant's fall) adds a row at ``t_next`` (not t + h) with the state
+    it reached; after an Error, or a status that is none, the FMU is still at ``t``: the row of
+    ``t`` is kept (added when ``recorded`` says it was not)."""
     if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
         comp.fatal, comp._alive = True, False
-    status, message = _stopped(plan, name, comp.step_failure(n_log, code), t, t_next)  # t_next: not t + h
+    msg = f"{comp.step_failure(n_log, code)} (in the step from t = {t:.9g} s to {t_next:.9g} s; the run stopped there)"
+    if code != 2:
+        if not recorded:
+            plan.row[0] = t
+            rec.add(plan.row)
+        return "error", msg
+    status = _stopped(plan, name, t_next)
     rec.add(plan.row)
-    return status, message
+    return status, msg
 
 
-def _stopped(plan: _Plan, name: str, msg: str, t: float, t_next: float) -> tuple[str, str]:
-    """Fill the row with the failing component's outputs at the time it reached (the rest
-    NaN); say why it stopped."""
+def _stopped(plan: _Plan, name: str, t_next: float) -> str:
+    """Fill the row with the failing component's outputs at the time it reached (the rest NaN);
+    "fallen" or "error"."""
     node, row = plan.nodes[name], plan.row
     for i in range(len(row)):
         row[i] = math.nan
@@ -393,8 +434,7 @@ def _stopped(plan: _Plan, name: str, msg: str, t: float, t_next: float) -> tuple
             row[node.col + i] = math.nan
     names = node.out_names
     fallen = "fallen" in names and row[node.col + names.index("fallen")] == 1.0
-    status = "fallen" if fallen else "error"
-    return status, f"{msg} (in the step from t = {t:.9g} s to {t_next:.9g} s; the run stopped there)"
+    return "fallen" if fallen else "error"
 
 
 def _progress(n_steps: int, progress: bool | None):

@@ -122,7 +122,9 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
         raise CosimError(f"(stop - start) / step = {steps:.4g} communication steps, more than the limit of "
                          f"{MAX_STEPS:.0e}; shorten the run or use a larger step")
     n_steps = int(round(steps))
-    if n_steps < 1 or t0 + n_steps * h == t0 + (n_steps - 1) * h:
+    if n_steps < 1:
+        raise CosimError(f"communication step {h!r} s is longer than the run (stop - start = {t1 - t0!r} s)")
+    if t0 + n_steps * h == t0 + (n_steps - 1) * h:
         raise CosimError(f"communication step {h!r} s is too small to advance time from {t0!r} s")
     if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
@@ -157,8 +159,11 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
         settings["initial_exchange"] = initial_exchange
         settings["record_every"] = record_every
         stop_request.check()  # Ctrl-C before the first step: nothing recorded yet
-        return step_loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
-                     record_every, stop_request)
+        result = step_loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
+                           record_every, stop_request)
+        if result.status == "interrupted":
+            settings["signal"] = getattr(stop_request, "name", "SIGINT")  # SIGINT or SIGTERM: the exit code follows it
+        return result
     finally:
         for c in comps.values():
             if pool is not None:
@@ -277,7 +282,9 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
             raise UnknownVariable(f"--set {key}: component {name!r} ({comp.path.name}) has no variable {var!r}"
                                   f"{did_you_mean(var, settable, settable)}", component=name, variable=var)
         if comp.vars[var].causality not in ("parameter", "input"):
-            raise CosimError(f"--set {key}: {var!r} is an {comp.vars[var].causality}, not a parameter or input")
+            causality = comp.vars[var].causality
+            article = "an" if causality[:1] in "aeiou" else "a"
+            raise CosimError(f"--set {key}: {var!r} is {article} {causality} variable, not a parameter or input")
         comp.set(var, value)
 
 

@@ -40,17 +40,21 @@ def write_run(result: SimResult, out: str | Path, name: str = "results", plot: b
 
 @contextlib.contextmanager
 def _sigint_deferred():
-    """Ctrl-C while the results are written waits until they are (then KeyboardInterrupt: exit
-    130 with every row on disk); only the main thread can hold a signal back."""
+    """Ctrl-C (or SIGTERM) while the results are written waits until they are (then
+    KeyboardInterrupt: exit 130, or exit 143, with every row on disk); only the main thread can
+    hold a signal back."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    hit = []
-    old = signal.signal(signal.SIGINT, lambda *a: hit.append(True))
+    hit: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, frame: hit.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    if signal.SIGTERM in hit:  # SIGTERM waits too (no half-written file), then ends as it would have
+        raise SystemExit(128 + signal.SIGTERM)
     if hit:
         raise KeyboardInterrupt
 

@@ -1,0 +1,170 @@
+"""Issue 31's attacks on the master's stepping loops, the C one (cloop.c) and the Python one
+alike: a --record-every that wraps when handed to C, an FMU whose doStep returns no FMI status
+(99, -1), a getter that fails mid-run, a doStep Error's last row, SIGTERM during `run`, wording."""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from helpers import QUIET, ensure_built
+
+from mwip_fmi.cosim import cloop, run
+from mwip_fmi.cosim.component import FmuComponent
+from mwip_fmi.cosim.errors import CosimError
+from mwip_fmi.fmu.build import DEFAULT_OUT
+from mwip_fmi.fmu.standalone import ssp_path as standalone_ssp
+
+LIB, WHY = cloop.library()
+LOOPS = ["C", "python"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built():
+    ensure_built()
+    from test_standalone import standalone_built
+
+    standalone_built()
+
+
+def _system():
+    return standalone_ssp("plant_lqr", DEFAULT_OUT)
+
+
+def _loop(monkeypatch, which: str) -> None:
+    if which == "C" and LIB is None:
+        pytest.skip(f"the C loop is not available: {WHY}")
+    if which == "python":
+        monkeypatch.setenv(cloop.ENV, "python")
+    else:
+        monkeypatch.delenv(cloop.ENV, raising=False)
+
+
+@pytest.mark.parametrize("which", LOOPS)
+@pytest.mark.parametrize("every", [2**64 + 1, 2**64, 2**63, 2**63 - 1, 10**30])
+def test_a_huge_record_every_keeps_the_first_and_the_last_row(monkeypatch, which, every):
+    """2^64 + 1 wrapped to 1 in C (a heap overflow), 2^64 to 0 (SIGFPE): every K beyond the run
+    keeps the rows K = n_steps + 1 keeps, in either loop."""
+    _loop(monkeypatch, which)
+    res = run(_system(), stop=0.5, set=QUIET, progress=False, record_every=every)
+    ref = run(_system(), stop=0.5, set=QUIET, progress=False, record_every=501)
+    assert res.status == "completed" and res.settings["loop"].startswith(which if which == "C" else "Python")
+    assert len(res.data) == 2 and res.data.tobytes() == ref.data.tobytes()
+    assert list(res.data["time"]) == [0.0, 0.5]
+
+
+def test_the_c_loop_checks_what_it_is_given():
+    """cloop.c refuses a loop whose sizes do not fit (record_every 0, no room for a row) instead
+    of dividing by zero or writing past the rows."""
+    if LIB is None:
+        pytest.skip(f"the C loop is not available: {WHY}")
+    row = (ctypes.c_double * 3)()
+    native = cloop.NativeLoop(LIB, row, [], [], [], 10, 1, 0.1, [])
+    times = np.arange(12, dtype=np.float64)
+    rows = np.zeros((4, 3))
+    native.loop.record_every = 0
+    assert native.run(times, 0, 10, rows.ctypes.data, 0, 4, False) == cloop.BAD_LOOP
+    native.loop.record_every = 1
+    assert native.run(times, 0, 10, rows.ctypes.data, 0, 4, False) == cloop.NO_ROOM
+    assert native.loop.n_records == 4  # exactly the room it had
+    with pytest.raises(CosimError, match="record_every = 0"):
+        cloop.NativeLoop(LIB, row, [], [], [], 10, 0, 0.1, [])
+    with pytest.raises(CosimError, match="steps = 18446744073709551616"):
+        cloop.NativeLoop(LIB, row, [], [], [], 2**64, 1, 0.1, [])
+
+
+STEP2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+GET2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                        ctypes.POINTER(ctypes.c_double))
+
+
+def _hostile(monkeypatch, function: str, make):
+    """FmuComponent.fmi(function) of the plant replaced by a C-callable wrapper (so the C loop
+    still runs it) from ``make(real)``."""
+    keep = []
+    real_fmi = FmuComponent.fmi
+
+    def fmi(self, name):
+        raw = real_fmi(self, name)
+        if name != function or self.name != "plant":
+            return raw
+        wrapped = make(raw)
+        keep.append(wrapped)
+        return wrapped
+    monkeypatch.setattr(FmuComponent, "fmi", fmi)
+    return keep
+
+
+@pytest.mark.parametrize("which", LOOPS)
+@pytest.mark.parametrize("status", [99, -1, 3])
+def test_a_dostep_status_that_is_none_stops_as_an_error(monkeypatch, which, status):
+    """doStep returning 99 or -1 from the 100th step on: the run stops there as for an Error
+    (rows kept, the time named, status "error"); the last row holds the values of the time it is
+    labelled with (t = 0.099 s, not 0.1 s)."""
+    _loop(monkeypatch, which)
+    ref = run(_system(), stop=0.5, set=QUIET, progress=False)
+    calls = [0]
+
+    def make(real):
+        def step(c, t, h, flag):
+            calls[0] += 1
+            return status if calls[0] >= 100 else real(c, t, h, flag)
+        return STEP2(step)
+    _hostile(monkeypatch, "fmi2DoStep", make)
+    res = run(_system(), stop=0.5, set=QUIET, progress=False)
+    assert res.status == "error" and res.settings["loop"].startswith("C" if which == "C" else "Python")
+    name = {99: "99 (not an FMI status)", -1: "-1 (not an FMI status)", 3: "ERROR"}[status]
+    assert f"doStep returned {name}" in res.message and "from t = 0.099 s to 0.1 s" in res.message
+    assert len(res.data) == 100 and res.data["time"][-1] == pytest.approx(0.099)
+    assert res.data.tobytes() == ref.data[:100].tobytes()
+
+
+@pytest.mark.parametrize("which", LOOPS)
+def test_a_getter_failing_mid_run_keeps_the_rows_and_names_the_time(monkeypatch, which):
+    """fmi2GetReal of the plant returns Error from its 300th call on: status "error", the rows
+    before kept, the message names the call and the time (exit 3 in `run`)."""
+    _loop(monkeypatch, which)
+    calls = [0]
+
+    def make(real):
+        def get(c, vr, n, values):
+            calls[0] += 1
+            return 3 if calls[0] >= 300 else real(c, vr, n, values)
+        return GET2(get)
+    _hostile(monkeypatch, "fmi2GetReal", make)
+    res = run(_system(), stop=0.5, set=QUIET, progress=False)
+    assert res.status == "error", res.message
+    assert "component 'plant': fmi2GetReal returned ERROR at t = " in res.message
+    t = float(res.message.split(" at t = ")[1].split(" s")[0])
+    assert 0.2 < t < 0.3 and len(res.data) > 200 and res.data["time"][-1] < t
+
+
+def test_sigterm_during_run_stops_like_ctrl_c(tmp_path):
+    """SIGTERM while `run` steps: the rows so far written (CSV and JSON), no .part file, exit 143."""
+    out = tmp_path / "out"
+    out.mkdir()
+    code = ("import sys; from mwip_fmi.cli import main; sys.exit(main(sys.argv[1:]))")
+    p = subprocess.Popen([sys.executable, "-c", code, "run", str(_system()), "--stop", "20000", "--record-every", "100",
+                          "--no-progress",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(float(os.environ.get("MWIP_TEST_SIGTERM_AFTER", "6")))
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 143, stderr[-2000:]
+    names = sorted(f.name for f in out.iterdir())
+    assert not [n for n in names if "part" in n], names
+    csv = [n for n in names if n.endswith(".csv")]
+    assert csv and any(n.endswith(".json") for n in names), names
+    assert "interrupted (SIGTERM)" in (out / [n for n in names if n.endswith(".json")][0]).read_text()
+
+
+def test_wording(monkeypatch):
+    with pytest.raises(CosimError, match=r"communication step 7\.0 s is longer than the run"):
+        run(_system(), stop=1.0, step=7.0, progress=False)
+    with pytest.raises(CosimError, match=r"'q_th_b' is a local variable, not a parameter or input"):
+        run(_system(), stop=0.1, set=["controller.q_th_b=1"], progress=False)
