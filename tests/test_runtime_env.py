@@ -122,3 +122,42 @@ def test_a_deleted_build_python_is_not_replaced_silently(host, folders, tmp_path
     assert r.returncode == 0, r.stderr
     assert "runs on another Python than the one recorded at build time" in r.stderr, r.stderr
     assert "/nonexistent/venv/bin/python does not exist" in r.stderr
+
+
+def _without_record(folder: Path, tmp: Path) -> Path:
+    """A copy of an extracted FMU whose record names no Python (a build without --record-python)."""
+    import shutil
+
+    d = tmp / f"{folder.name}_norecord"
+    shutil.copytree(folder, d)
+    rec = d / "resources" / "mwip_python.txt"
+    keep = ("#", "fmu=", "requires=", "guid=")
+    rec.write_text("".join(line for line in rec.read_text().splitlines(True) if line.startswith(keep)))
+    return d
+
+
+@pytest.mark.parametrize("how", ["MWIP_FMI_PYTHON", "no record, python3 on PATH"])
+@pytest.mark.parametrize("name,value", [("PYTHONIOENCODING", "bogus"), ("PYTHONHOME", "/junk"),
+                                        ("PYTHONMALLOC", "bogus")])
+def test_a_breaking_variable_is_named_for_every_candidate(host, folders, tmp_path, how, name, value):  # noqa: F811
+    """Issue 31: also when the Python is asked about itself (MWIP_FMI_PYTHON, or python3 on PATH for
+    an FMU that recorded none), the reason is Python's own and the variable that breaks it is
+    named; no "recorded at build time ()" candidate, no "(none recorded)", and the version hint
+    is the runtime's floor."""
+    from mwip_fmi.fmu.runtime import PYTHON_FLOOR
+
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    (bindir / "python3").symlink_to(sys.executable)
+    env = _bare_env(**{name: value})
+    if how == "MWIP_FMI_PYTHON":
+        env["MWIP_FMI_PYTHON"] = sys.executable
+        plant, ctrl = folders["plant"], folders["smc2"]
+    else:
+        env["PATH"] = f"{bindir}:{env['PATH']}"
+        plant, ctrl = _without_record(folders["plant"], tmp_path), _without_record(folders["smc2"], tmp_path)
+    r = _run_host(host, plant, ctrl, env, "--stop", "0.01", out=tmp_path / "x.csv")
+    assert r.returncode == EXIT_PYTHON, r.stderr
+    assert "does not start in this environment" in r.stderr and name in r.stderr, r.stderr
+    assert "recorded at build time ()" not in r.stderr and "(none recorded)" not in r.stderr, r.stderr
+    assert "3.8 or newer" not in r.stderr and f">= {PYTHON_FLOOR[0]}.{PYTHON_FLOOR[1]}" in r.stderr, r.stderr
