@@ -168,3 +168,41 @@ def test_wording(monkeypatch):
         run(_system(), stop=1.0, step=7.0, progress=False)
     with pytest.raises(CosimError, match=r"'q_th_b' is a local variable, not a parameter or input"):
         run(_system(), stop=0.1, set=["controller.q_th_b=1"], progress=False)
+
+
+@pytest.mark.parametrize("what", ["garbage", "another library", "missing"])
+def test_an_unusable_c_loop_is_said_and_refused_when_asked_for(monkeypatch, tmp_path, what):
+    """A garbage or foreign _cloop library (or none): the Python loop runs with the reason in the
+    settings; with MWIP_FMI_LOOP=c the run is refused with the reason, never a traceback."""
+    import ctypes.util
+    import importlib.machinery
+    import importlib.util
+
+    if what == "garbage":
+        lib = tmp_path / "_cloop.so"
+        lib.write_bytes(b"\x7fELF" + os.urandom(4000))
+    elif what == "another library":
+        found = ctypes.util.find_library("m")
+        if found is None:
+            pytest.skip("no libm to stand in for a foreign library")
+        lib = found
+    real = importlib.util.find_spec
+
+    def find_spec(name, *a, **k):
+        if name != "mwip_fmi.cosim._cloop":
+            return real(name, *a, **k)
+        return None if what == "missing" else importlib.machinery.ModuleSpec(name, None, origin=str(lib))
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    cloop._load.cache_clear()
+    try:
+        monkeypatch.delenv(cloop.ENV, raising=False)
+        res = run(_system(), stop=0.1, set=QUIET, progress=False)
+        assert res.status == "completed" and res.settings["loop"].startswith("Python (")
+        why = {"garbage": "cannot load", "another library": "no mwc_abi", "missing": "was not compiled"}[what]
+        assert why in res.settings["loop"]
+        monkeypatch.setenv(cloop.ENV, "c")
+        with pytest.raises(CosimError, match=f"MWIP_FMI_LOOP=c but the C loop cannot be used: .*{why}"):
+            run(_system(), stop=0.1, set=QUIET, progress=False)
+    finally:
+        monkeypatch.undo()
+        cloop._load.cache_clear()

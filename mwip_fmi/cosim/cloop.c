@@ -157,6 +157,10 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
     }
 }
 
+/* What cloop.py checks before it uses this library: the size of the loop structure it fills
+ * in (a library compiled from another version of this file is refused, not written past). */
+MWC_EXPORT int64_t mwc_abi(void) { return (int64_t)sizeof(mwc_loop) * 1000 + (int64_t)sizeof(mwc_call); }
+
 /* Never called: setuptools' build of an extension module exports this name (on Windows it must
  * exist).  Importing the library as a module fails; cloop.py loads it with ctypes instead. */
 MWC_EXPORT void *PyInit__cloop(void) { return NULL; }

@@ -57,6 +57,14 @@ def _load() -> tuple[Any, str]:
         lib = ctypes.CDLL(spec.origin)  # releases the GIL: the FMUs that run Python take it per call
     except OSError as e:
         return None, f"cannot load {spec.origin}: {e}"
+    try:
+        lib.mwc_abi.restype = ctypes.c_int64
+        abi, want = lib.mwc_abi(), ctypes.sizeof(Loop) * 1000 + ctypes.sizeof(Call)
+    except AttributeError:
+        return None, f"{spec.origin} is not the loop library of this mwip-fmi (no mwc_abi): reinstall mwip-fmi"
+    if abi != want:
+        return None, (f"{spec.origin} was compiled from another version of cloop.c (layout {abi}, this one "
+                      f"needs {want}): reinstall mwip-fmi (`pip install -e .` in a checkout)")
     lib.mwc_run.argtypes = [ctypes.POINTER(Loop), ctypes.POINTER(ctypes.c_double), ctypes.c_int64,
                             ctypes.c_int64, ctypes.c_int]
     lib.mwc_run.restype = ctypes.c_int
@@ -64,13 +72,18 @@ def _load() -> tuple[Any, str]:
 
 
 def library() -> tuple[Any, str]:
-    """The compiled loop and "", or None and why not (``MWIP_FMI_LOOP``: "c", the default, or "python")."""
+    """The compiled loop and "", or None and why not (``MWIP_FMI_LOOP``: "c", the default, or "python").
+    With ``MWIP_FMI_LOOP=c`` a loop that cannot be used is an error (unset, the Python loop runs
+    and the results' settings say why)."""
     choice = os.environ.get(ENV, "").strip().lower()
     if choice == "python":
         return None, f"{ENV}=python"
     if choice not in ("", "c"):
         raise CosimError(f"{ENV}={os.environ[ENV]!r}: expected 'c' (the default) or 'python'")
-    return _load()
+    lib, why = _load()
+    if lib is None and choice == "c":  # asked for by name: no silent fallback
+        raise CosimError(f"{ENV}=c but the C loop cannot be used: {why}")
+    return lib, why
 
 
 def _bare(call: FmiCall) -> Call | None:
