@@ -58,6 +58,7 @@
 #define EXIT_FMI 1     /* bad input: the FMU cannot load, instantiate or initialise */
 #define EXIT_INPUT 1   /* bad input: a file, name or value */
 #define EXIT_USAGE 2   /* the command line */
+#define MAX_STEPS 1e8 /* communication steps of one run, as mwip_fmi.cosim.master.MAX_STEPS */
 #define EXIT_DISCARD 3 /* stopped early: an FMU discarded a step (the body fell) */
 #define EXIT_STOPPED 3 /* stopped early: an FMU error during the run; rows written */
 #define EXIT_PYTHON 1  /* bad input: the FMU's Python runtime is missing (the message says so) */
@@ -899,7 +900,12 @@ int main(int argc, char **argv)
                 t1, h);
         return EXIT_INPUT;
     }
-    /* The same whole-number-of-steps rule as the fmpy master. */
+    /* The same step limit and whole-number-of-steps rule as the fmpy master (MAX_STEPS). */
+    if (!((t1 - t0) / h <= MAX_STEPS)) {
+        fprintf(stderr, "mwip_host: (stop - start) / step = %.4g communication steps, more than the limit of %.0e; "
+                "shorten the run or use a larger step\n", (t1 - t0) / h, MAX_STEPS);
+        return EXIT_INPUT;
+    }
     n_steps = llround((t1 - t0) / h);
     if (fabs((double)n_steps * h - (t1 - t0)) > 1e-9 * fmax(1.0, fabs(t1))) {
         fprintf(stderr, "mwip_host: (stop - start) = %.17g s is not a whole number of steps of %.17g s\n", t1 - t0, h);

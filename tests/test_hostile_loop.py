@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from helpers import QUIET, ensure_built
+from test_chost import built, folders, host  # noqa: F401 - fixtures
 
 from mwip_fmi.cosim import cloop, run
 from mwip_fmi.cosim.component import FmuComponent
@@ -25,7 +26,7 @@ LOOPS = ["C", "python"]
 
 
 @pytest.fixture(scope="module", autouse=True)
-def built():
+def _standalone_ready():
     ensure_built()
     from test_standalone import standalone_built
 
@@ -206,3 +207,37 @@ def test_an_unusable_c_loop_is_said_and_refused_when_asked_for(monkeypatch, tmp_
     finally:
         monkeypatch.undo()
         cloop._load.cache_clear()
+
+
+def test_the_c_host_has_the_masters_step_limit(host, folders, tmp_path):  # noqa: F811
+    """chost/mwip_host --stop 1e9 --step 1e-9 (1e18 steps) is refused at once, with the master's text."""
+    from test_chost import _bare_env, _run_host
+
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--stop", "1e9", "--step", "1e-9",
+                  out=tmp_path / "x.csv")
+    assert r.returncode == 1, r.stderr
+    with pytest.raises(CosimError) as master:
+        run(_system(), stop=1e9, step=1e-9, progress=False)
+    text = str(master.value)
+    assert "more than the limit of 1e+08" in text and text in r.stderr, (text, r.stderr)
+
+
+@pytest.mark.parametrize("which", LOOPS)
+def test_out_of_memory_keeps_the_rows(monkeypatch, which):
+    """The recorder cannot grow (MemoryError, as under `ulimit -v`): the run stops as an error
+    with every row recorded so far, and says why."""
+    from mwip_fmi.cosim import loop
+
+    _loop(monkeypatch, which)
+    real = loop._Recorder._resize
+
+    def resize(self, rows):
+        if rows > 3000 and rows > self.cap:
+            raise MemoryError
+        real(self, rows)
+    monkeypatch.setattr(loop._Recorder, "_resize", resize)
+    res = run(_system(), stop=5.0, set=QUIET, progress=False)
+    assert res.status == "error" and res.message.startswith("out of memory after "), res.message
+    n = int(res.message.split("after ")[1].split(" rows")[0])
+    assert 0 < n <= 3000 and len(res.data) == n
+    assert np.all(np.diff(res.data["time"]) > 0)

@@ -285,7 +285,12 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
     bar = _progress(n_steps, progress)
     try:
         args = (plan, ops, steppers, rec, t0, h, n_steps, record_every, stop_request, bar)
-        status, message = _native_loop(native, *args) if native is not None else _python_loop(*args)
+        try:
+            status, message = _native_loop(native, *args) if native is not None else _python_loop(*args)
+        except MemoryError:  # the recorder could not grow: what it holds is complete and is kept
+            status, message = "error", (f"out of memory after {rec.n} rows (t = {rec.last_time():.9g} s); the rows "
+                                        "up to there are complete: keep fewer with record_every (--record-every) "
+                                        "or shorten the run")
     finally:
         if bar is not None:
             bar.close()
