@@ -95,8 +95,9 @@ class Disturbances:
         at once (a step checks its end before it is taken; the standalone plant does the same)."""
         if not self.params.noise_on:
             return
-        k = sample_index(t, self.t0, self.params.noise_period)
-        if k - self.noise_index > MAX_DRAWS:
+        q = (t - self.t0 + TIME_EPS) / self.params.noise_period  # inf for noise_period = 5e-324
+        k = math.floor(q) if math.isfinite(q) else q
+        if not k - self.noise_index <= MAX_DRAWS:
             raise self._too_many(k - self.noise_index, k)
 
     def _too_many(self, n: int, upto: int) -> ParameterError:

@@ -104,6 +104,7 @@ class PlantModel(Model):
         self.hold = FALL_ACTIONS[SPECS["fall_action"].check(self.values["fall_action"])] == "hold"
         self.plant = Plant(self._pick(PlantParams), self._pick(DisturbanceParams),
                            self._pick(InitialState), substeps=substeps, t0=start_time)
+        self.plant.dist.check_draws(start_time)  # a ParameterError, as the standalone plant says it
         self._publish()
 
     def _publish(self) -> None:

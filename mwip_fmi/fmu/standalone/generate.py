@@ -192,6 +192,19 @@ def _trace_controller(rec: ControllerRecord, parametric: bool, registry: Any = N
     return out_tape, names, adv_tape, mem, ref0, mem0
 
 
+def _nominal_check(rename: Any, parametric: bool) -> list[str]:
+    """``ctl_nominal``: the nominal model's derived parameters a controller computes when it is made
+    (Controller.__init__: PlantParams.m11 ... Mt), traced; non-zero where Python raises there (an
+    overflowing power: r = 1e300), so that initialization refuses what the Python FMU refuses."""
+    if not parametric:  # the design's parameters are constants: it was made at build time
+        return ["static int ctl_nominal(const double *par) { (void)par; return 0; }", ""]
+    tape = Tape("cn")
+    nominal = symbolic(PlantParams, tape, lambda f: f"par_{f}", fixed={"alpha": 0.0})
+    derived = [tape.operand(getattr(nominal, k)) for k in PLANT_NAMES if k != "alpha"]
+    body = [*(f"(void){d};" for d in derived if d[:1] == "v" and d[1:].isdigit()), "return err;"]  # the unused results
+    return _function("static int ctl_nominal(const double *par)", tape, ["(void)par;", *body], rename, "CN", derived)
+
+
 def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", registry: Any = None) -> ModelSource:
     """A controller's model file; raises :class:`Untraceable`."""
     why = []
@@ -221,6 +234,7 @@ def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", regis
     out += _function("static int ctl_advance(const double *par, double h, double ref, double *mem)", adv_tape,
                      ["(void)par, (void)h, (void)ref;", *(f"const double m{i} = {ren(m)};" for i, m in enumerate(mem)),
                       *(f"mem[{i}] = m{i};" for i in range(len(mem))), "(void)mem;", "return err;"], ren, "CA", mem)
+    out += _nominal_check(ren, parametric)
     y_ix = ", ".join(f"IX_{n}" for n in sig.STATE_NAMES)
     out += [f"static const int IX_Y[4] = {{{y_ix}}};", f"#define IX_REF IX_{sig.REFERENCE.name}",
             f"#define IX_TAU IX_{sig.TORQUE.name}", f"#define IX_DIAG IX_{rec.diagnostic.name}",

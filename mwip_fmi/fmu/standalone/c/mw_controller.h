@@ -1,7 +1,7 @@
 /* A controller FMU's step logic (as mwip_fmi/fmu/models.py ControllerModel), written once;
  * included at the end of a generated controller model file, which defines IX_Y (the measured
  * inputs), IX_REF, IX_TAU, IX_DIAG, CTL_NMEM, CTL_MEM0, CTL_FIXED, CTL_DESIGN_REF and the traced
- * ctl_output and ctl_advance. */
+ * ctl_output, ctl_advance and ctl_nominal. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -57,6 +57,10 @@ int mw_state_reachable(const mw_state *s, char *msg) { return mw_state_common(s,
 
 int mw_initialize(mw_state *s, char *msg) {
     if (mw_check_parameters(s, -1, msg) != MW_OK) return MW_ERROR;
+    if (ctl_nominal(s->v)) { /* Controller.__init__ raised on the nominal model (r = 1e300) */
+        snprintf(msg, MW_MSG, "OverflowError: (34, 'Numerical result out of range')");
+        return MW_ERROR;
+    }
     s->time = s->start_time;
     if (CTL_FIXED && s->v[IX_REF] != CTL_DESIGN_REF) {
         snprintf(msg, MW_MSG, "ValueError: this standalone FMU's design was made at build time for dth_w_ref = "
