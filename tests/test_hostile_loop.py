@@ -79,6 +79,21 @@ def test_the_c_loop_checks_what_it_is_given():
         cloop.NativeLoop(LIB, row, [], [], [], 2**64, 1, 0.1, [])
 
 
+def _swap(fmi: str) -> dict[str, str]:
+    """Both components as their FMI ``fmi`` standalone FMUs."""
+    if fmi == "2.0":
+        return {}
+    from mwip_fmi.fmu.standalone import standalone_dir
+
+    d = standalone_dir(DEFAULT_OUT, "3.0")
+    return {"plant": str(d / "MwipPlant.fmu"), "controller": str(d / "MwipLQR.fmu")}
+
+
+B = ctypes.POINTER(ctypes.c_bool)
+STEP3 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_bool, B, B, B,
+                         ctypes.POINTER(ctypes.c_double))
+GET3 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                        ctypes.POINTER(ctypes.c_double), ctypes.c_size_t)
 STEP2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 GET2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
                         ctypes.POINTER(ctypes.c_double))
@@ -101,23 +116,24 @@ def _hostile(monkeypatch, function: str, make):
     return keep
 
 
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
 @pytest.mark.parametrize("which", LOOPS)
 @pytest.mark.parametrize("status", [99, -1, 3])
-def test_a_dostep_status_that_is_none_stops_as_an_error(monkeypatch, which, status):
+def test_a_dostep_status_that_is_none_stops_as_an_error(monkeypatch, which, status, fmi):
     """doStep returning 99 or -1 from the 100th step on: the run stops there as for an Error
     (rows kept, the time named, status "error"); the last row holds the values of the time it is
     labelled with (t = 0.099 s, not 0.1 s)."""
     _loop(monkeypatch, which)
-    ref = run(_system(), stop=0.5, set=QUIET, progress=False)
+    ref = run(_system(), stop=0.5, set=QUIET, progress=False, swap=_swap(fmi))
     calls = [0]
 
     def make(real):
-        def step(c, t, h, flag):
+        def step(c, t, h, *flags):
             calls[0] += 1
-            return status if calls[0] >= 100 else real(c, t, h, flag)
-        return STEP2(step)
-    _hostile(monkeypatch, "fmi2DoStep", make)
-    res = run(_system(), stop=0.5, set=QUIET, progress=False)
+            return status if calls[0] >= 100 else real(c, t, h, *flags)
+        return (STEP2 if fmi == "2.0" else STEP3)(step)
+    _hostile(monkeypatch, "fmi2DoStep" if fmi == "2.0" else "fmi3DoStep", make)
+    res = run(_system(), stop=0.5, set=QUIET, progress=False, swap=_swap(fmi))
     assert res.status == "error" and res.settings["loop"].startswith("C" if which == "C" else "Python")
     name = {99: "99 (not an FMI status)", -1: "-1 (not an FMI status)", 3: "ERROR"}[status]
     assert f"doStep returned {name}" in res.message and "from t = 0.099 s to 0.1 s" in res.message
@@ -125,22 +141,24 @@ def test_a_dostep_status_that_is_none_stops_as_an_error(monkeypatch, which, stat
     assert res.data.tobytes() == ref.data[:100].tobytes()
 
 
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
 @pytest.mark.parametrize("which", LOOPS)
-def test_a_getter_failing_mid_run_keeps_the_rows_and_names_the_time(monkeypatch, which):
+def test_a_getter_failing_mid_run_keeps_the_rows_and_names_the_time(monkeypatch, which, fmi):
     """fmi2GetReal of the plant returns Error from its 300th call on: status "error", the rows
     before kept, the message names the call and the time (exit 3 in `run`)."""
     _loop(monkeypatch, which)
     calls = [0]
 
     def make(real):
-        def get(c, vr, n, values):
+        def get(c, vr, n, values, *nv):
             calls[0] += 1
-            return 3 if calls[0] >= 300 else real(c, vr, n, values)
-        return GET2(get)
-    _hostile(monkeypatch, "fmi2GetReal", make)
-    res = run(_system(), stop=0.5, set=QUIET, progress=False)
+            return 3 if calls[0] >= 300 else real(c, vr, n, values, *nv)
+        return (GET2 if fmi == "2.0" else GET3)(get)
+    getter = "fmi2GetReal" if fmi == "2.0" else "fmi3GetFloat64"
+    _hostile(monkeypatch, getter, make)
+    res = run(_system(), stop=0.5, set=QUIET, progress=False, swap=_swap(fmi))
     assert res.status == "error", res.message
-    assert "component 'plant': fmi2GetReal returned ERROR at t = " in res.message
+    assert f"component 'plant': {getter} returned ERROR at t = " in res.message
     t = float(res.message.split(" at t = ")[1].split(" s")[0])
     assert 0.2 < t < 0.3 and len(res.data) > 200 and res.data["time"][-1] < t
 

@@ -29,7 +29,9 @@ def sanitized_harness(fmu: Path, tmp: Path, fmi: str, harness: str = "standalone
                 z.extract(n, tmp)
     src = tmp / "sources"
     exe = tmp / "harness"
-    files = sorted(str(p) for p in src.glob("*.c"))
+    # a harness that includes the FMI layer (to reach its statics) is linked without it
+    layer = {"fmi2.c"} if '#include "fmi2.c"' in (HERE / harness).read_text() else set()
+    files = sorted(str(p) for p in src.glob("*.c") if p.name not in layer)
     r = subprocess.run([cc, "-std=c99", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                         "-fno-sanitize-recover=all", "-ffp-contract=off", *(["-DMW_FMI3"] if fmi == "3.0" else []),
                         f"-I{src}", str(HERE / harness), *files, "-o", str(exe), "-lm"],
@@ -138,3 +140,19 @@ def test_plant_noise_and_steps_are_bounded(fmi, tmp_path):
     for case in ("h-0", "h--1", "h-nan"):
         _expect(out, case, DISCARD, "must be finite and > 0")
     _expect(out, "r-1e200", ERROR, "initialization failed: OverflowError")
+
+
+@pytest.mark.parametrize("kind", [PLANT, "smc2"])
+def test_state_deserializer_and_setters_fuzz(kind, tmp_path):
+    """A short random-sequence fuzz (4,000 cases; seed corpus tests/corpus/standalone_states.txt)
+    of the state deserializer with validly keyed, mutated states and of the parameter setters,
+    under ASan + UBSan: no report, every refusal logged, and states and parameter sets both
+    accepted and refused (the measured split for the plant: 522 accepted of 3,000)."""
+    fmu = standalone(kind)
+    exe = sanitized_harness(fmu, tmp_path, "2.0", "standalone_state_fuzz.c")
+    r = subprocess.run([str(exe), _token(fmu), str(HERE / "corpus" / "standalone_states.txt"), "31", "4000"],
+                       capture_output=True, text=True, timeout=300, env=SANITIZER_ENV)
+    assert r.returncode == 0 and r.stderr == "", r.stderr[-4000:]
+    counts = dict(zip(r.stdout.split()[::2], map(int, r.stdout.split()[1::2])))
+    assert counts["cases"] == 4000 and counts["silent"] == 0, counts
+    assert counts["accepted"] > 100 and counts["refused"] > 1000, counts
