@@ -407,12 +407,12 @@ def _step_failed(plan: _Plan, rec: _Recorder, name: str, comp: FmuComponent, n_l
                  t_next: float, recorded: bool) -> tuple[str, str]:
     """A doStep that returned ``code`` > Warning (or no FMI status) in the step from ``t``.  A
     refused step (Discard: the plant's fall) adds a row at ``t_next`` (not t + h) with the state
-    it reached; after an Error, or a status that is none, the FMU is still at ``t``: the row of
-    ``t`` is kept (added when ``recorded`` says it was not)."""
+    it reached, Fatal one of NaN (nothing can be read); after an Error, or a status that is none,
+    the FMU is still at ``t``: the row of ``t`` is kept (added when ``recorded`` says it was not)."""
     if code == 4:  # after fmi2Fatal no FMU call is allowed, not even fmi2FreeInstance
         comp.fatal, comp._alive = True, False
     msg = f"{comp.step_failure(n_log, code)} (in the step from t = {t:.9g} s to {t_next:.9g} s; the run stopped there)"
-    if code != 2:
+    if code not in (2, 4):  # after Fatal nothing can be read: the row of t_next says so with NaN
         if not recorded:
             plan.row[0] = t
             rec.add(plan.row)
