@@ -101,3 +101,27 @@ def test_every_parameter_edge_is_judged_alike(kind, fmi):
     finally:
         py.free()
         c.free()
+
+
+STEPS = [(0.0, 0.0), (0.0, -1.0), (0.0, math.nan), (0.0, math.inf), (math.nan, 1e-3), (math.inf, 1e-3),
+         (-5.0, 1e-3), (0.0, 1e-3)]
+"""(t, h) of a doStep: h 0, negative, NaN, inf; t NaN, inf, back in time; a good one."""
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+@pytest.mark.parametrize("kind", KINDS)
+def test_step_arguments_are_judged_alike(kind, fmi):
+    """The doStep checks (Model.check_step in Python, mw_check_step of the C instance layer, which
+    every standalone model file, the loop FMU's included, goes through): same outcome and text."""
+    ensure_built()
+    comps = [FmuComponent("c", fmu_path(kind, fmi=fmi)), FmuComponent("c", standalone(kind, fmi))]
+    try:
+        for c in comps:
+            c.initialize()
+            assert c.do_step(0.0, 1e-3)[0]
+        for t, h in STEPS:
+            a, b = (c.do_step(t + (1e-3 if t == 0.0 else 0.0), h) for c in comps)
+            assert a == b, (kind, fmi, t, h, a, b)
+    finally:
+        for c in comps:
+            c.free()

@@ -76,20 +76,7 @@ int mw_initialize(mw_state *s, char *msg) {
 }
 
 int mw_step(mw_state *s, double t, double h, char *msg) {
-    if (!(isfinite(h) && h > 0)) {
-        snprintf(msg, MW_MSG, "communication step size %.17g must be finite and > 0", h);
-        return MW_DISCARD;
-    }
-    if (!isfinite(t)) {
-        snprintf(msg, MW_MSG, "communication point %.17g is not finite", t);
-        return MW_DISCARD;
-    }
-    double a = fabs(s->time);
-    if (t < s->time - 1e-9 * (a > 1.0 ? a : 1.0)) {
-        snprintf(msg, MW_MSG, "communication point t = %.17g s goes back in time (this instance is at t = %.17g s; "
-                 "restore an FMU state to go back)", t, s->time);
-        return MW_DISCARD;
-    }
+    if (mw_check_step(s, t, h, msg) != MW_OK) return MW_DISCARD;
     for (int i = 0; i < MW_NVARS; i++)
         if (MW_VARS[i].causality == MW_INPUT && !isfinite(s->v[i])) {
             snprintf(msg, MW_MSG, "input %s = %g is not finite", MW_VARS[i].name, s->v[i]);

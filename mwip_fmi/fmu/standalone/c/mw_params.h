@@ -4,6 +4,8 @@
 
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 #include "mw_model.h"
 
 /* MW_OK, or MW_ERROR with msg naming the parameter and its allowed range: the texts of
@@ -64,6 +66,40 @@ static int mw_state_common(const mw_state *s, char *msg) {
             return MW_ERROR;
         }
         if (s->valid && var->causality == MW_PARAMETER && mw_check_parameter(s, i, msg) != MW_OK) return MW_ERROR;
+    }
+    return MW_OK;
+}
+
+/* x as Python's repr prints it for the values a message meets (0.0, -1.0, 0.001, nan, inf):
+ * the shortest %g that reads back as x, with ".0" after a whole number */
+static const char *mw_repr(double x, char buf[40]) {
+    if (isnan(x)) return "nan";
+    if (isinf(x)) return x > 0 ? "inf" : "-inf";
+    for (int p = 1; p <= 17; p++) {
+        snprintf(buf, 40, "%.*g", p, x);
+        if (strtod(buf, NULL) == x) break;
+    }
+    if (!strpbrk(buf, ".e")) strcat(buf, ".0");
+    return buf;
+}
+
+/* Model.check_step: the communication point and step a doStep is given, for every model (the
+ * plant, the controllers and any model file that includes this); MW_OK, or MW_DISCARD and why */
+static int mw_check_step(const mw_state *s, double t, double h, char *msg) {
+    char a[40], b[40];
+    if (!(isfinite(h) && h > 0)) {
+        snprintf(msg, MW_MSG, "communication step size %s must be finite and > 0", mw_repr(h, a));
+        return MW_DISCARD;
+    }
+    if (!isfinite(t)) {
+        snprintf(msg, MW_MSG, "communication point %s is not finite", mw_repr(t, a));
+        return MW_DISCARD;
+    }
+    double at = fabs(s->time);
+    if (t < s->time - 1e-9 * (at > 1.0 ? at : 1.0)) {
+        snprintf(msg, MW_MSG, "communication point t = %s s goes back in time (this instance is at t = %s s; "
+                 "restore an FMU state to go back)", mw_repr(t, a), mw_repr(s->time, b));
+        return MW_DISCARD;
     }
     return MW_OK;
 }

@@ -142,14 +142,7 @@ static int plant_reject(char *msg, const char *why, double t) {
 int mw_step(mw_state *s, double t, double h, char *msg) {
     double tau = s->v[IX_tau], tau_ext = s->v[IX_tau_ext];
     if (s->fallen) return plant_reject(msg, "the body fell at t = %.6g s; no further steps", s->fall_time);
-    if (!(isfinite(h) && h > 0)) return plant_reject(msg, "communication step size %.17g must be finite and > 0", h);
-    if (!isfinite(t)) return plant_reject(msg, "communication point %.17g is not finite", t);
-    double a = fabs(s->time);
-    if (t < s->time - 1e-9 * (a > 1.0 ? a : 1.0)) {
-        snprintf(msg, MW_MSG, "communication point t = %.17g s goes back in time (this instance is at t = %.17g s; "
-                 "restore an FMU state to go back)", t, s->time);
-        return MW_DISCARD;
-    }
+    if (mw_check_step(s, t, h, msg) != MW_OK) return MW_DISCARD;
     if (!isfinite(tau)) return plant_reject(msg, "input tau = %g is not finite", tau);
     if (!isfinite(tau_ext)) return plant_reject(msg, "input tau_ext = %g is not finite", tau_ext);
     if (plant_noise_bound(s, t + h, msg) != MW_OK) return MW_DISCARD; /* before anything changes */
