@@ -128,7 +128,8 @@ int main(int argc, char **argv) {
         mw_state *body = (mw_state *)malloc(sizeof *body);
         memcpy(body, blob + 24, sizeof *body);
         apply_line(body, lines[pick(nlines)]);
-        for (int k = 0, m = pick(4); k < m; k++) ((unsigned char *)body)[pick((int)sizeof *body)] ^= (unsigned char)(1 + pick(255));
+        for (int k = 0, m = pick(4); k < m; k++)
+            ((unsigned char *)body)[pick((int)sizeof *body)] ^= (unsigned char)(1 + pick(255));
         memcpy(blob + 24, body, sizeof *body);
         free(body);
         uint64_t sum = mw_keyed_sum(blob, MW_SERIAL_SIZE - 8);

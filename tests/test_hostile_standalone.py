@@ -129,7 +129,8 @@ def test_plant_noise_and_steps_are_bounded(fmi, tmp_path):
     fmu = standalone(PLANT, fmi)
     out = _run(sanitized_harness(fmu, tmp_path, fmi), _token(fmu))
     too_many = "samples at once (noise_period = "
-    _expect(out, "noise-period-1e-30", ERROR, "initialization failed: invalid parameter: the measurement noise would need 1e+21 " + too_many)
+    _expect(out, "noise-period-1e-30", ERROR,
+            "initialization failed: invalid parameter: the measurement noise would need 1e+21 " + too_many)
     _expect(out, "noise-period-1e-300", ERROR, "would need 1e+291 " + too_many)
     _expect(out, "noise-period-1e-12", DISCARD, "would need 1e+09 " + too_many, "at most 5e+06")
     _expect(out, "noise-period-0", ERROR, "parameter noise_period = 0 s is out of range")

@@ -3,12 +3,12 @@ of the plant and of each parametric controller, walked over its edge values (0, 
 +-inf, 1e300, its range limits and the values just outside), is accepted or refused alike by the
 pythonfmu FMU and the standalone C FMU, with the same message; and where it is accepted the first
 step has the same outcome and message (a control law that fails names its exception in Python,
-"a math domain error or overflow" in C: the one text that differs).  The C takes its ranges, units and texts from the core's
-parameter table (mwip_fmi.core.params, through generate.var_table): a change there changes both."""
+"a math domain error or overflow" in C: the one text that differs).  The C takes its ranges,
+units and texts from the core's parameter table (mwip_fmi.core.params, through
+generate.var_table): a change there changes both."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 from helpers import ensure_built

@@ -356,7 +356,8 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
         elapsed = time.perf_counter() - started
         rec.n, k_before, k = loop.n_records, k, loop.k
         if code in (cloop.NO_ROOM, cloop.BAD_LOOP):  # a bug of this module, said so, rows kept
-            raise CosimError(f"the C loop refused its arguments at step {k} ({'no room for a row' if code == cloop.NO_ROOM else 'a size out of range'}); "
+            what = "no room for a row" if code == cloop.NO_ROOM else "a size out of range"
+            raise CosimError(f"the C loop refused its arguments at step {k} ({what}); "
                              f"rerun with {cloop.ENV}=python and report this")
         if code == cloop.CALL_FAILED:
             return _call_failed(rec, ops[loop.failed][1], loop.status, float(times[k - k_before]))
