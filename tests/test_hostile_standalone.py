@@ -13,6 +13,7 @@ import pytest
 from test_standalone import standalone
 
 from mwip_fmi.fmu.interface import PLANT
+from test_binaries import wine  # noqa: F401 - fixture
 
 HERE = Path(__file__).parent
 OK, DISCARD, ERROR = 0, 2, 3
@@ -157,3 +158,36 @@ def test_state_deserializer_and_setters_fuzz(kind, tmp_path):
     counts = dict(zip(r.stdout.split()[::2], map(int, r.stdout.split()[1::2])))
     assert counts["cases"] == 4000 and counts["silent"] == 0, counts
     assert counts["accepted"] > 100 and counts["refused"] > 1000, counts
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_the_win64_build_answers_alike_under_wine(fmi, tmp_path, wine):  # noqa: F811
+    """The same attacks against the FMU's sources built for win64 (mingw-w64, as the shipped DLL)
+    and run under wine: every case gives the Linux build's status and message (the win64 DLL used
+    to survive a double free silently and answer OK after FreeInstance)."""
+    from mwip_fmi.fmu.runtime import compiler
+
+    cc = compiler("win64")
+    if cc is None:
+        pytest.skip("no mingw-w64 (x86_64-w64-mingw32-gcc)")
+    fmu = standalone(PLANT, fmi)
+    linux = _run(sanitized_harness(fmu, tmp_path / "linux", fmi), _token(fmu))
+    with zipfile.ZipFile(fmu) as z:
+        for n in z.namelist():
+            if n.startswith("sources/"):
+                z.extract(n, tmp_path / "win")
+    src = tmp_path / "win" / "sources"
+    exe = tmp_path / "hostile.exe"
+    r = subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-D__USE_MINGW_ANSI_STDIO=1",
+                        *(["-DMW_FMI3"] if fmi == "3.0" else []), f"-I{src}", str(HERE / "standalone_hostile.c"),
+                        *sorted(str(p) for p in src.glob("*.c")), "-o", str(exe), "-static-libgcc"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    r = subprocess.run(["wine", str(exe), _token(fmu)], capture_output=True, text=True, timeout=300, env=wine)
+    lines = r.stdout.replace("\r\n", "\n").splitlines()
+    assert r.returncode == 0 and lines and lines[-1] == "done", (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    win: dict[str, list[tuple[int, str]]] = {}
+    for line in lines[:-1]:
+        case, status, message = (line.strip().split(" ", 2) + [""])[:3]
+        win.setdefault(case, []).append((int(status), message))
+    assert win == linux
