@@ -47,7 +47,8 @@ def _sigint_deferred():
         yield
         return
     hit: list[int] = []
-    old = {sig: signal.signal(sig, lambda signum, frame: hit.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    held = [signal.SIGINT] + ([signal.SIGTERM] if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL else [])
+    old = {sig: signal.signal(sig, lambda signum, frame: hit.append(signum)) for sig in held}  # a caller's own: kept
     try:
         yield
     finally:
