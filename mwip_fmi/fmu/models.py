@@ -12,7 +12,7 @@ from typing import Any
 
 from ..core import signals as sig
 from ..core.controllers import REGISTRY, Controller, ControllerRecord, Measured, Registry
-from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, PlantParams
+from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, ParameterError, PlantParams
 from ..core.plant import Plant, StepError
 from .interface import PLANT, Var, variables
 
@@ -104,6 +104,7 @@ class PlantModel(Model):
         self.hold = FALL_ACTIONS[SPECS["fall_action"].check(self.values["fall_action"])] == "hold"
         self.plant = Plant(self._pick(PlantParams), self._pick(DisturbanceParams),
                            self._pick(InitialState), substeps=substeps, t0=start_time)
+        self.plant.dist.check_draws(start_time)  # a ParameterError, as the standalone plant says it
         self._publish()
 
     def _publish(self) -> None:
@@ -127,6 +128,10 @@ class PlantModel(Model):
             self._publish()
             return ""
         self.check_step(h, t)
+        try:  # refused before the step is taken, as the standalone plant does
+            self.plant.dist.check_draws(t + h)
+        except ParameterError as e:
+            raise StepRejected(str(e)) from None
         self.plant.t = t  # the master's communication point is the time base
         try:
             report = self.plant.step(h, self.values["tau"], self.values["tau_ext"])

@@ -1,7 +1,7 @@
 /* A controller FMU's step logic (as mwip_fmi/fmu/models.py ControllerModel), written once;
  * included at the end of a generated controller model file, which defines IX_Y (the measured
  * inputs), IX_REF, IX_TAU, IX_DIAG, CTL_NMEM, CTL_MEM0, CTL_FIXED, CTL_DESIGN_REF and the traced
- * ctl_output and ctl_advance. */
+ * ctl_output, ctl_advance and ctl_nominal. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -52,8 +52,15 @@ void mw_refresh(mw_state *s) {
 
 int mw_finished(const mw_state *s) { (void)s; return 0; }
 
+/* the shared checks (time, flags, parameters); the memory is whatever the law made of its inputs */
+int mw_state_reachable(const mw_state *s, char *msg) { return mw_state_common(s, msg); }
+
 int mw_initialize(mw_state *s, char *msg) {
     if (mw_check_parameters(s, -1, msg) != MW_OK) return MW_ERROR;
+    if (ctl_nominal(s->v)) { /* Controller.__init__ raised on the nominal model (r = 1e300) */
+        snprintf(msg, MW_MSG, "OverflowError: (34, 'Numerical result out of range')");
+        return MW_ERROR;
+    }
     s->time = s->start_time;
     if (CTL_FIXED && s->v[IX_REF] != CTL_DESIGN_REF) {
         snprintf(msg, MW_MSG, "ValueError: this standalone FMU's design was made at build time for dth_w_ref = "
@@ -69,20 +76,7 @@ int mw_initialize(mw_state *s, char *msg) {
 }
 
 int mw_step(mw_state *s, double t, double h, char *msg) {
-    if (!(isfinite(h) && h > 0)) {
-        snprintf(msg, MW_MSG, "communication step size %.17g must be finite and > 0", h);
-        return MW_DISCARD;
-    }
-    if (!isfinite(t)) {
-        snprintf(msg, MW_MSG, "communication point %.17g is not finite", t);
-        return MW_DISCARD;
-    }
-    double a = fabs(s->time);
-    if (t < s->time - 1e-9 * (a > 1.0 ? a : 1.0)) {
-        snprintf(msg, MW_MSG, "communication point t = %.17g s goes back in time (this instance is at t = %.17g s; "
-                 "restore an FMU state to go back)", t, s->time);
-        return MW_DISCARD;
-    }
+    if (mw_check_step(s, t, h, msg) != MW_OK) return MW_DISCARD;
     for (int i = 0; i < MW_NVARS; i++)
         if (MW_VARS[i].causality == MW_INPUT && !isfinite(s->v[i])) {
             snprintf(msg, MW_MSG, "input %s = %g is not finite", MW_VARS[i].name, s->v[i]);
