@@ -167,7 +167,7 @@ def _run(args: argparse.Namespace) -> int:
             system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
             result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
                          set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None,
-                         record_every=args.record_every)
+                         record_every=args.record_every, set_at=args.set_at)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
     paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
@@ -235,6 +235,9 @@ def parser() -> argparse.ArgumentParser:
                         "(a one-step delay)")
     r.add_argument("--set", action="append", metavar="COMP.NAME=VALUE",
                    help="override a parameter or input start value, e.g. plant.m_b=200 (repeatable)")
+    r.add_argument("--set-at", action="append", metavar="TIME:COMP.NAME=VALUE",
+                   help="change a tunable parameter (a controller gain) or an unconnected input during the run, "
+                        "e.g. 5:controller.mu1=2: from t = 5 s on (repeatable)")
     r.add_argument("--swap", action="append", metavar="COMP=PATH.fmu",
                    help="replace a component's FMU, e.g. controller=build/fmus/MwipLQR.fmu (repeatable)")
     r.add_argument("--ssv", action="append", metavar="COMP=FILE.ssv",

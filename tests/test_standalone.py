@@ -86,15 +86,15 @@ def test_every_kind_has_a_standalone_fmu_with_zero_problems():
     for i in infos:
         assert i.path is not None and i.path.exists(), i.note
         assert i.ok, (i.path, i.problems)
-    assert {i.kind: i.mode for i in infos}["lqr"] == "fixed design"  # K from Q, R at build time
-    assert {i.kind: i.mode for i in infos}["smc2"] == "parametric"
+    # every registered controller, the LQR too (its Riccati equation solved in C, mw_care.c)
+    assert {i.kind: i.mode for i in infos if i.kind != PLANT} == {k: "parametric" for k in REGISTRY.kinds()}
 
 
 @pytest.mark.parametrize("fmi", FMI_VERSIONS)
 @pytest.mark.parametrize("kind", [PLANT, *REGISTRY.kinds()])
 def test_interface_is_the_pythonfmu_fmus(kind, fmi):
     """Every variable with the same attributes; only the execution tool, the token and the
-    generation tool differ (and the LQR's design parameters, constants of the standalone FMU)."""
+    generation tool differ (and the parameters of a fixed design, constants of the standalone FMU)."""
     from fmpy import read_model_description
 
     standalone_built()

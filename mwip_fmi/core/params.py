@@ -14,7 +14,7 @@ from functools import cached_property
 from typing import Any, ClassVar, Iterator
 
 __all__ = [
-    "Spec", "SPECS", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
+    "Spec", "SPECS", "Relation", "ParameterError", "ParamSet", "PlantParams", "DisturbanceParams",
     "InitialState", "SMC1Params", "SMC2Params", "LQRParams", "PIDParams", "ACTUAL", "NOMINAL", "READINGS",
 ]
 
@@ -41,6 +41,7 @@ class Spec:
     high_open: bool = False
     kind: str = "Real"  # Real | Integer | Boolean
     nominal: float | None = None
+    tunable: bool = False  # a controller gain: may change during a run (variability="tunable")
 
     def range_text(self) -> str:
         lo = "(" if self.low_open else "["
@@ -134,31 +135,36 @@ _S: list[Spec] = [
          "1 = hold (the body lies still where it fell, fallen stays true, every step returns OK)",
          0, 0, len(FALL_ACTIONS) - 1, kind="Integer"),
     # SMC1 (5), (14), (15)
-    Spec("lam1", "1/s", "SMC1 sliding-surface gain on th_b (5)", 5.0, 0.0, None, low_open=True),
-    Spec("lam2", "1", "SMC1 sliding-surface gain on dth_w (5)", 0.1, 0.0, None, low_open=True),
-    Spec("beta1", "1", "SMC1 bound on the input-gain uncertainty |Delta| (13)", 0.1, 0.0, 1.0, high_open=True),
+    Spec("lam1", "1/s", "SMC1 sliding-surface gain on th_b (5)", 5.0, 0.0, None, low_open=True, tunable=True),
+    Spec("lam2", "1", "SMC1 sliding-surface gain on dth_w (5)", 0.1, 0.0, None, low_open=True, tunable=True),
+    Spec("beta1", "1", "SMC1 bound on the input-gain uncertainty |Delta| (13)", 0.1, 0.0, 1.0, high_open=True,
+         tunable=True),
     # SMC2 (32)-(38)
-    Spec("mu1", "1/s", "SMC2 sliding-surface gain on th_b (32)", 1.5, 0.0, None, low_open=True),
-    Spec("mu2", "1/s", "SMC2 sliding-surface gain on the wheel-angle error (32)", 0.01, 0.0, None, low_open=True),
-    Spec("mu3", "1", "SMC2 sliding-surface gain on the wheel-rate error (32)", 0.05, 0.0, None, low_open=True),
-    Spec("beta2", "1", "SMC2 bound on the input-gain uncertainty |Delta~| (36)", 0.1, 0.0, 1.0, high_open=True),
+    Spec("mu1", "1/s", "SMC2 sliding-surface gain on th_b (32)", 1.5, 0.0, None, low_open=True, tunable=True),
+    Spec("mu2", "1/s", "SMC2 sliding-surface gain on the wheel-angle error (32)", 0.01, 0.0, None,
+         low_open=True, tunable=True),
+    Spec("mu3", "1", "SMC2 sliding-surface gain on the wheel-rate error (32)", 0.05, 0.0, None, low_open=True,
+         tunable=True),
+    Spec("beta2", "1", "SMC2 bound on the input-gain uncertainty |Delta~| (36)", 0.1, 0.0, 1.0, high_open=True,
+         tunable=True),
     # shared by both SMCs
-    Spec("eta", "1/s2", "reaching-condition margin eta in s ds/dt <= -eta |s| (7)", 1.0, 0.0, None, low_open=True),
-    Spec("F_gain", "1", "model-error bound factor: F = F_gain |f^| (12), (35)", 0.1, 0.0, None),
-    Spec("phi", "rad/s", "boundary-layer width: sgn(s) -> sat(s/phi)", 0.05, 0.0, None, low_open=True),
+    Spec("eta", "1/s2", "reaching-condition margin eta in s ds/dt <= -eta |s| (7)", 1.0, 0.0, None,
+         low_open=True, tunable=True),
+    Spec("F_gain", "1", "model-error bound factor: F = F_gain |f^| (12), (35)", 0.1, 0.0, None, tunable=True),
+    Spec("phi", "rad/s", "boundary-layer width: sgn(s) -> sat(s/phi)", 0.05, 0.0, None, low_open=True, tunable=True),
     # LQR baseline
-    Spec("q_th_b", "1/rad2", "LQR state weight on th_b - x^1*", 100.0, 0.0, None),
-    Spec("q_dth_w", "s2/rad2", "LQR state weight on dth_w - x^2*", 1.0, 0.0, None),
-    Spec("q_dth_b", "s2/rad2", "LQR state weight on dth_b", 1.0, 0.0, None),
-    Spec("r_tau", "1/(N.m)2", "LQR input weight on tau - tau^*", 0.01, 0.0, None, low_open=True),
+    Spec("q_th_b", "1/rad2", "LQR state weight on th_b - x^1*", 100.0, 0.0, None, tunable=True),
+    Spec("q_dth_w", "s2/rad2", "LQR state weight on dth_w - x^2*", 1.0, 0.0, None, tunable=True),
+    Spec("q_dth_b", "s2/rad2", "LQR state weight on dth_b", 1.0, 0.0, None, tunable=True),
+    Spec("r_tau", "1/(N.m)2", "LQR input weight on tau - tau^*", 0.01, 0.0, None, low_open=True, tunable=True),
     # cascaded PID baseline (controllers/pid.py); defaults place the poles of the nominal
     # linearisation at -0.5, -1, -4, -6 1/s (rounded to 3 digits; tests/test_pid.py)
-    Spec("kp_v", "s", "PID outer loop: body-angle set point per wheel-rate error", 0.043, 0.0, None),
+    Spec("kp_v", "s", "PID outer loop: body-angle set point per wheel-rate error", 0.043, 0.0, None, tunable=True),
     Spec("ki_v", "1", "PID outer loop: body-angle set point per wheel-angle error th_w - th_w_ref", 0.0143,
-         0.0, None),
+         0.0, None, tunable=True),
     Spec("kp_b", "N.m/rad", "PID inner loop: torque per body-angle error th_b - th_b_sp", 987.0, 0.0, None,
-         low_open=True),
-    Spec("kd_b", "N.m.s/rad", "PID inner loop: torque per body rate dth_b", 338.0, 0.0, None),
+         low_open=True, tunable=True),
+    Spec("kd_b", "N.m.s/rad", "PID inner loop: torque per body rate dth_b", 338.0, 0.0, None, tunable=True),
 ]
 SPECS: dict[str, Spec] = {s.name: s for s in _S}
 
@@ -169,6 +175,18 @@ def _default(name: str, nominal: bool = False, specs: dict[str, Spec] = SPECS) -
     return dataclasses.field(default=value)
 
 
+@dataclass(frozen=True)
+class Relation:
+    """A cross-field condition of a parameter set: ``holds(*values of names)`` must be true.
+
+    ``holds`` is straight-line arithmetic (a comparison, no ``if``), so that the standalone
+    generator traces it into C, which refuses with the same ``message``."""
+
+    names: tuple[str, ...]
+    holds: Any
+    message: str
+
+
 class ParamSet:
     """Frozen dataclass whose fields are validated against :data:`SPECS`.
 
@@ -177,6 +195,7 @@ class ParamSet:
     """
 
     specs: ClassVar[dict[str, Spec]] = SPECS
+    relations: ClassVar[tuple[Relation, ...]] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):  # type: ignore[arg-type]
@@ -188,7 +207,10 @@ class ParamSet:
         return cls.specs[name]
 
     def _check_relations(self) -> None:
-        """Cross-field checks; overridden where there are any."""
+        """Cross-field checks: the :attr:`relations` (overridden where a check needs more)."""
+        for rel in self.relations:
+            if not rel.holds(*(getattr(self, n) for n in rel.names)):
+                raise ParameterError(rel.message)
 
     def replace(self, **changes: Any):
         """A copy with ``changes`` applied (validated)."""
@@ -354,9 +376,9 @@ class LQRParams(ParamSet):
     q_dth_b: float = _default("q_dth_b")
     r_tau: float = _default("r_tau")
 
-    def _check_relations(self) -> None:
-        if self.q_th_b + self.q_dth_w + self.q_dth_b <= 0:
-            raise ParameterError("parameters q_th_b, q_dth_w, q_dth_b: at least one weight must be > 0")
+    relations: ClassVar[tuple[Relation, ...]] = (
+        Relation(("q_th_b", "q_dth_w", "q_dth_b"), lambda a, b, c: a + b + c > 0,
+                 "parameters q_th_b, q_dth_w, q_dth_b: at least one weight must be > 0"),)
 
 
 @dataclass(frozen=True)

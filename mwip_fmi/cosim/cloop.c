@@ -97,12 +97,14 @@ static int mwc_do_step(mwc_stepper *s, double t, double h) {
 
 /* From point L->k (its exchange and record already done when `resume`) on: step, exchange,
  * record, up to point `k_end` (exchanged and recorded, not stepped: MWC_PAUSED) or the last
- * point (MWC_DONE).  `times[j]` is the time of point k_first + j (k_first <= L->k <= k_end),
+ * point (MWC_DONE).  `resume` = 2: only the step from point L->k, then MWC_PAUSED at the next
+ * point before its exchange (the master sets a value there: --set-at).  `times[j]` is the time of point k_first + j (k_first <= L->k <= k_end),
  * computed by the caller as the Python loop does (t0 + k * h), so that both loops step at the
  * same times to the bit. */
 MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_t k_end, int resume) {
     int64_t k = L->k;
     double *row = L->row;
+    int step_only = resume == 2;
     if (resume) goto step;
     for (;;) {
         for (int32_t i = 0; i < L->n_hot; i++) {
@@ -141,6 +143,10 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
             }
         }
         k++;
+        if (step_only) {
+            L->k = k;
+            return MWC_PAUSED;
+        }
     }
 }
 

@@ -20,6 +20,8 @@ from .errors import CosimError
 
 DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED = range(5)
 AS_IS, FROM_INT, FROM_BOOL = range(3)
+STEP_ONLY = 2
+"""``resume`` of ``mwc_run``: one step, then a pause before the exchange (a value set at that point)."""
 ENV = "MWIP_FMI_LOOP"
 
 
@@ -112,9 +114,10 @@ class NativeLoop:
                          n_record=len(record), n_steppers=len(steppers), hot=self.hot, record=self.record,
                          steppers=self.steppers, n_steps=n_steps, record_every=record_every, h=h)
 
-    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, resume: bool) -> int:
+    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, resume: bool | int) -> int:
         """Steps from point ``loop.k`` to ``k_end`` (see ``mwc_run``); ``times`` is a float64
-        array of the times of points ``k_first ...``, ``records`` the address of the rows."""
+        array of the times of points ``k_first ...``, ``records`` the address of the rows;
+        ``resume`` = :data:`STEP_ONLY`: only the step from ``loop.k``, paused before the next exchange."""
         self.loop.records = ctypes.cast(records, ctypes.POINTER(ctypes.c_double))
         self.loop.n_records = n_records
         return self.lib.mwc_run(ctypes.byref(self.loop), times.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),

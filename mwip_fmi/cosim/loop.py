@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -240,9 +240,13 @@ class _Recorder:
         return self.data
 
 
+SetAt = dict[int, list[Callable[[], None]]]
+"""Values set during a run: at communication point k (after the step into it, before its exchange)."""
+
+
 def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: float, h: float, n_steps: int,
           settings: dict[str, Any], progress: bool | None, initial_exchange: bool,
-          record_every: int = 1, stop_request: InterruptFlag | None = None) -> SimResult:
+          record_every: int = 1, stop_request: InterruptFlag | None = None, set_at: SetAt | None = None) -> SimResult:
     columns = exchange_layout(nodes, order, algorithm)
     rows = n_steps // record_every + 2
     if rows * len(columns) * 8 > result_memory_limit():
@@ -272,7 +276,7 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
     settings["loop"] = "C" if native is not None else f"Python ({why})"
     bar = _progress(n_steps, progress)
     try:
-        args = (plan, ops, steppers, rec, t0, h, n_steps, record_every, stop_request, bar)
+        args = (plan, ops, steppers, rec, t0, h, n_steps, record_every, stop_request, bar, set_at or {})
         status, message = _native_loop(native, *args) if native is not None else _python_loop(*args)
     finally:
         if bar is not None:
@@ -285,13 +289,16 @@ Stepped = tuple[str, FmuComponent, Any]  # (name, component, its stepper)
 
 
 def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Recorder, t0: float, h: float,
-                 n_steps: int, record_every: int, stop_request: InterruptFlag | None, bar: Any) -> tuple[str, str]:
+                 n_steps: int, record_every: int, stop_request: InterruptFlag | None, bar: Any,
+                 set_at: SetAt) -> tuple[str, str]:
     row = plan.row
     hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
     recorded = [(c.fn, c.args, c.side, c.spots, c) for c in plan.record_other]
     add = rec.add
     for k in range(n_steps + 1):
         t = t0 + k * h
+        for apply in set_at.get(k, ()):
+            apply()
         for copies, fn, args, call in hot:  # _run_ops, inline and without a frame per call
             for dst, src in copies:
                 row[dst] = row[src]
@@ -325,11 +332,30 @@ CHUNK_SECONDS = 0.05
 
 def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Recorder,
                  t0: float, h: float, n_steps: int, record_every: int, stop_request: InterruptFlag | None,
-                 bar: Any) -> tuple[str, str]:
+                 bar: Any, set_at: SetAt) -> tuple[str, str]:
     loop = native.loop
     k, chunk, resume = 0, 64, False
+    points = sorted(p for p in set_at if p > 0)
+    for apply in set_at.get(0, ()):
+        apply()
     while True:
-        k_end = min(n_steps, k + chunk)
+        later = [p for p in points if p > k]
+        nxt = later[0] if later else None
+        if resume and nxt == k + 1:
+            # a value is set at the next point: step into it alone, set, then exchange there (as
+            # the Python loop does at the top of point k)
+            times = t0 + np.arange(k, k + 2, dtype=np.float64) * h
+            code = native.run(times, k, k, rec.address(), rec.n, cloop.STEP_ONLY)
+            if code == cloop.STEP_FAILED:
+                return _native_step_failed(native, plan, steppers, rec, times, k, k, t0, h)
+            k = loop.k
+            if bar is not None:
+                bar.update(1)
+            for apply in set_at[k]:
+                apply()
+            resume = False
+            continue
+        k_end = min(n_steps, k + chunk, *([nxt - 1] if nxt is not None else []))
         times = t0 + np.arange(k, k_end + 2, dtype=np.float64) * h  # as the Python loop's t0 + k * h
         rec.room(k_end // record_every - k // record_every + 2)
         started = time.perf_counter()
@@ -341,13 +367,7 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
         if code == cloop.RECORD_FAILED:
             raise plan.record_other[loop.failed].failed()
         if code == cloop.STEP_FAILED:
-            name, comp, _ = steppers[loop.failed]
-            st = native.steppers[loop.failed]
-            n_log = len(comp.log) - (comp.log_count.value - st.log_before)  # the failed step's messages
-            if st.terminated:
-                comp.asked_to_terminate(n_log, st.last_time)
-            return _step_failed(plan, rec, name, comp, n_log, loop.status, float(times[k - k_before]),
-                                t0 + (k + 1) * h)
+            return _native_step_failed(native, plan, steppers, rec, times, k, k_before, t0, h)
         if bar is not None:
             bar.update(k - k_before)
         if code == cloop.DONE:
@@ -356,6 +376,18 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
             return _interrupted(plan, rec, k, float(times[k - k_before]), record_every)
         resume = True
         chunk = int(min(1 << 16, max(64, chunk * CHUNK_SECONDS / max(elapsed, 1e-6))))
+
+
+def _native_step_failed(native: cloop.NativeLoop, plan: _Plan, steppers: list[Stepped], rec: _Recorder,
+                        times: np.ndarray, k: int, k_first: int, t0: float, h: float) -> tuple[str, str]:
+    """The C loop's doStep at point ``k`` failed: its messages, as the Python loop reports them."""
+    loop = native.loop
+    name, comp, _ = steppers[loop.failed]
+    st = native.steppers[loop.failed]
+    n_log = len(comp.log) - (comp.log_count.value - st.log_before)  # the failed step's messages
+    if st.terminated:
+        comp.asked_to_terminate(n_log, st.last_time)
+    return _step_failed(plan, rec, name, comp, n_log, loop.status, float(times[k - k_first]), t0 + (k + 1) * h)
 
 
 def _interrupted(plan: _Plan, rec: _Recorder, k: int, t: float, record_every: int) -> tuple[str, str]:

@@ -63,6 +63,30 @@ def parse_assignments(items: list[str] | tuple[str, ...] | dict[str, Any] | None
     return out
 
 
+def parse_set_at(items: Any) -> list[tuple[float, str, Any]]:
+    """``["5:controller.mu1=2", ...]`` (or ``(5.0, "controller.mu1", 2)`` tuples) -> ``[(5.0,
+    "controller.mu1", "2"), ...]`` in time order, with a clear error on bad syntax."""
+    if not items:
+        return []
+    if isinstance(items, (str, bytes, dict)):
+        raise CosimError(f"--set-at: expected a list of TIME:COMPONENT.NAME=VALUE strings, not {items!r}")
+    out = []
+    for item in items:
+        if isinstance(item, (tuple, list)) and len(item) == 3:
+            t, key, value = item
+        elif isinstance(item, str):
+            when, sep, rest = item.partition(":")
+            key, sep2, value = rest.partition("=")
+            if not (sep and sep2 and when.strip() and key.strip() and value.strip()):
+                raise CosimError(f"--set-at {item!r}: expected TIME:COMPONENT.NAME=VALUE, e.g. 5:controller.mu1=2")
+            t, key, value = when.strip(), key.strip(), value.strip()
+        else:
+            raise CosimError(f"--set-at {item!r}: expected a TIME:COMPONENT.NAME=VALUE string or a "
+                             "(time, name, value) tuple")
+        out.append((_time(t, f"--set-at {key}: time"), str(key), value))
+    return sorted(out, key=lambda x: x[0])
+
+
 MAX_STEPS = 100_000_000
 """Communication steps of one run (1e5 s at 1 ms): beyond that a run is surely a typo."""
 
@@ -71,7 +95,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         step: float | None = None, algorithm: str = "gauss-seidel",
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
         ssv: list[str] | None = None, initial_exchange: bool = True,
-        progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None) -> SimResult:
+        progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None,
+        set_at: list[str] | list[tuple[float, str, Any]] | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
@@ -79,6 +104,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     extra parameter sets (``"plant=resources/slope_p5.ssv"``, a path inside the SSP or on
     disk) after the SSD's own bindings.  Precedence: the component's SSD bindings < the
     system's < ``ssv`` < ``set``.
+    ``set_at`` changes a tunable parameter (a controller's gain) or an unconnected input during the
+    run: ``"5:controller.mu1=2"`` sets it at the communication point t = 5 s, after the step into
+    it and before its exchange, so the outputs of t = 5 s and the step from it use the new value.
     ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
     their start values (a master that reads no outputs in Initialization Mode).
     ``record_every=K`` keeps every K-th communication point (and the last one); the loop
@@ -95,7 +123,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     desc = system if isinstance(system, SystemDescription) else read_system(system)
     try:
         return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every,
-                    pool)
+                    pool, set_at)
     finally:  # an archive extracted here is removed however the run ends
         if desc.workdir is not None and not isinstance(system, SystemDescription):
             desc.workdir.cleanup()
@@ -103,8 +131,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
 
 def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
          set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None,
-         record_every: int, pool: ComponentPool | None = None) -> SimResult:
+         record_every: int, pool: ComponentPool | None = None, set_at: Any = None) -> SimResult:
     sets = parse_assignments(set, "--set")
+    timed = parse_set_at(set_at)
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
     t0 = desc.start_time if start is None else _time(start, "start time")
     t1 = desc.stop_time if stop is None else _time(stop, "stop time")
@@ -142,6 +171,7 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
     settings: dict[str, Any] = dict(system=str(desc.label), start=t0, stop=t1, step=h,
                                     algorithm=algorithm, sets=sets, swaps={k: str(v) for k, v in swaps.items()},
                                     ssv=bound, dropped_parameters={})
+    timed_points = _set_at_points(timed, desc, t0, t1, h, n_steps)
     stop_request = InterruptFlag()
     try:
         for name, cd in desc.components.items():
@@ -153,12 +183,13 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
         for c in comps.values():
             c.initialize()
         nodes = _wire(desc, comps)
+        changes = _set_at_calls(timed, timed_points, comps, nodes, settings)
         order = dependency_order(nodes) if algorithm == "gauss-seidel" else list(nodes)
         settings["initial_exchange"] = initial_exchange
         settings["record_every"] = record_every
         stop_request.check()  # Ctrl-C before the first step: nothing recorded yet
         return step_loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
-                     record_every, stop_request)
+                         record_every, stop_request, changes)
     finally:
         for c in comps.values():
             if pool is not None:
@@ -166,6 +197,62 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
             else:
                 c.free()
         stop_request.restore()  # only now: freeing runs FMU code too
+
+
+def _set_at_points(timed: list[tuple[float, str, Any]], desc: SystemDescription, t0: float, t1: float, h: float,
+                   n_steps: int) -> list[int]:
+    """The communication point of each ``--set-at`` (its time must be one, in [start, stop))."""
+    points = []
+    for t, key, value in timed:
+        comp = key.partition(".")[0]
+        if comp not in desc.components or "." not in key:
+            hint = did_you_mean(comp, desc.components) if "." in key else ""
+            raise CosimError(f"--set-at {t:g}:{key}: expected COMPONENT.PARAMETER with COMPONENT one of "
+                             f"{', '.join(desc.components)}{hint}")
+        k = round((t - t0) / h)
+        if not (t0 <= t < t1) or abs(t0 + k * h - t) > 1e-9 * max(1.0, abs(t)) or not 0 <= k < n_steps:
+            raise CosimError(f"--set-at {t:g}:{key}: t = {t!r} s is not a communication point of this run "
+                             f"(t0 + k h with t0 = {t0:g} s, h = {h:g} s, before the stop time {t1:g} s)")
+        points.append(k)
+    return points
+
+
+def _set_at_calls(timed: list[tuple[float, str, Any]], points: list[int], comps: dict[str, FmuComponent],
+                  nodes: dict[str, Any], settings: dict[str, Any]) -> dict[int, list[Any]]:
+    """The values to set during the run, checked now: a tunable parameter, or an input no connection
+    feeds; a fixed parameter is refused saying so.  Recorded in ``settings["set_at"]``."""
+    calls: dict[int, list[Any]] = {}
+    settings["set_at"] = []
+    for (t, key, value), k in zip(timed, points):
+        name, _, var = key.partition(".")
+        comp = comps[name]
+        if var not in comp.vars:
+            settable = {n: v.description for n, v in comp.vars.items()
+                        if v.causality == "input" or v.variability == "tunable"}
+            raise UnknownVariable(f"--set-at {t:g}:{key}: component {name!r} ({comp.path.name}) has no variable "
+                                  f"{var!r}{did_you_mean(var, settable, settable)}", component=name, variable=var)
+        v = comp.vars[var]
+        if v.causality == "parameter" and v.variability != "tunable":
+            raise CosimError(f"--set-at {t:g}:{key}: {var} is a {v.variability} parameter of {comp.path.name}: it "
+                             "cannot change during a run (set it for the whole run with --set)")
+        if v.causality == "input" and var in nodes[name].wired_names:
+            raise CosimError(f"--set-at {t:g}:{key}: input {var} is fed by a connection at every step")
+        if v.causality not in ("parameter", "input"):
+            raise CosimError(f"--set-at {t:g}:{key}: {var!r} is an {v.causality}, not a parameter or input")
+        calls.setdefault(k, []).append(_setter(comp, var, value, f"--set-at {t:g}:{key}={value}"))
+        settings["set_at"].append({"time": t, "variable": key, "value": value, "step": k})
+    return calls
+
+
+def _setter(comp: FmuComponent, var: str, value: Any, what: str) -> Any:
+    def apply() -> None:
+        try:
+            comp.set(var, value)
+        except CosimError:
+            raise
+        except Exception as e:  # fmpy raises on an FMI status above Warning
+            raise CosimError(f"{what}: the FMU refused it ({type(e).__name__}: {e}){comp.last_log()}") from None
+    return apply
 
 
 def _time(value: Any, what: str) -> float:

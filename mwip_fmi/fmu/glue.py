@@ -64,7 +64,19 @@ def _getter(model: Model, name: str, computed: bool):
 
 
 def _setter(slave: Any, model: Model, name: str, causality: str):
+    tunable = name in model.tunable
+
     def set_value(value: Any) -> None:
+        if tunable and not model.invalid:
+            # a controller's gain: checked as at initialization, then used from the next step on
+            old = model.values[name]
+            why = model.tune(name, value)
+            if why:
+                # %.17g as the standalone FMUs print it (mw_instance.h), so that the message is theirs
+                slave.log(f"{slave.instance_name}: parameter {name} = {_g17(value)} refused ({why}); "
+                          f"it stays {_g17(old)}", Fmi2Status.error)
+                model.refused += 1
+            return
         if causality == "parameter" and not model.invalid:
             # fixed parameters shape the core objects built at initialisation: a later change
             # would be silently ignored, so it is refused with a message instead
@@ -75,6 +87,14 @@ def _setter(slave: Any, model: Model, name: str, causality: str):
         model.values[name] = value
         model.stale = True
     return set_value
+
+
+def _g17(x: Any) -> str:
+    """C's %.17g of a number (a boolean or integer parameter is a double in the standalone FMUs)."""
+    try:
+        return "%.17g" % float(x)
+    except (TypeError, ValueError):
+        return repr(x)
 
 
 def value_io(slave: Any, model: Model, kind: str) -> tuple[Callable[[Any], list[Any]], Callable[[Any, Any], None]]:
@@ -238,12 +258,14 @@ def terminate(slave: Any, model: Model) -> None:
 def set_values(slave: Any, model: Model, set_many: Any, vrs: Any, values: Any) -> Fmi2Status | None:
     """fmi2Set*: fmi2Warning when a value was ignored (and logged), for a runtime that passes a
     status on; anything that would raise is logged as an error instead."""
-    n = model.ignored
+    n, refused = model.ignored, model.refused
     try:
         set_many(vrs, values)
     except Exception as e:  # noqa: BLE001 - see the note above
         slave.log(f"{slave.instance_name}: {api(slave, 'fmi2Set*')} refused: {type(e).__name__}: {e}",
                   Fmi2Status.error)
+        return Fmi2Status.error
+    if model.refused != refused:  # a tunable value refused (its message is logged)
         return Fmi2Status.error
     return Fmi2Status.warning if model.ignored != n else None
 

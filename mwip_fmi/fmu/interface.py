@@ -43,7 +43,10 @@ class Var:
         return "calculated" if self.causality == "output" else None
 
 
-def _param(name: str, start: Any, description: str | None = None, spec: Spec | None = None) -> Var:
+def _param(name: str, start: Any, description: str | None = None, spec: Spec | None = None,
+           tunable: bool | None = None) -> Var:
+    """A parameter variable from its spec: ``variability="tunable"`` where the spec says so (a
+    controller's gains) or ``tunable`` is given, else "fixed"."""
     s = spec or SPECS[name]
     doc = description or s.description
     lo = hi = None
@@ -52,7 +55,8 @@ def _param(name: str, start: Any, description: str | None = None, spec: Spec | N
         # when the FMU is initialised, so the description states the exact range
         lo, hi = s.low, s.high
         doc += f"; valid range {s.range_text()}"
-    return Var(name, "parameter", s.kind, s.unit, doc, start, lo, hi, variability="fixed")
+    tune = s.tunable if tunable is None else tunable
+    return Var(name, "parameter", s.kind, s.unit, doc, start, lo, hi, variability="tunable" if tune else "fixed")
 
 
 MEASURED = sig.STATE_NAMES  # the controllers' measured inputs
@@ -63,7 +67,7 @@ def plant_variables() -> list[Var]:
     v: list[Var] = []
     plant = PlantParams()
     for name in PlantParams.names():
-        v.append(_param(name, getattr(plant, name), f"actual {SPECS[name].description}"))
+        v.append(_param(name, getattr(plant, name), f"actual {SPECS[name].description}", tunable=False))
     for cls in (DisturbanceParams, InitialState):
         inst = cls()
         v += [_param(n, getattr(inst, n)) for n in cls.names()]
@@ -92,7 +96,8 @@ def controller_variables(kind: str, registry: Registry | None = None) -> list[Va
     v = [_param(n, getattr(gains, n), spec=rec.params.spec(n)) for n in rec.params.names()]
     for name in PlantParams.names():
         if name != "alpha":  # the nominal model is flat ground by definition
-            v.append(_param(name, getattr(NOMINAL, name), f"nominal {SPECS[name].description}"))
+            # the controller's assumption, a design choice like its gains: tunable (the LQR redesigns)
+            v.append(_param(name, getattr(NOMINAL, name), f"nominal {SPECS[name].description}", tunable=True))
     # every controller has the same inputs, so one can replace another in an SSP (--swap);
     # the ModelStructure says which inputs each output depends on (rec.uses)
     used = tuple(n for n in MEASURED if n in rec.uses)

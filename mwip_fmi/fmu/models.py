@@ -12,7 +12,7 @@ from typing import Any
 
 from ..core import signals as sig
 from ..core.controllers import REGISTRY, Controller, ControllerRecord, Measured, Registry
-from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, PlantParams
+from ..core.params import FALL_ACTIONS, SPECS, DisturbanceParams, InitialState, ParameterError, PlantParams
 from ..core.plant import Plant, StepError
 from .interface import PLANT, Var, variables
 
@@ -43,6 +43,8 @@ class Model:
         self.time = 0.0
         self.invalid = NOT_INITIALIZED  # why steps are refused; "" once initialized
         self.ignored = 0  # values set and ignored (logged), so that the setter can warn
+        self.refused = 0  # tunable values set and refused (logged), so that the setter can say Error
+        self.tunable = {v.name for v in self.vars if v.variability == "tunable"}
         self.stale = True  # a value, the time or the memory changed since outputs were computed
 
     def preview(self, start_time: float) -> str:
@@ -78,6 +80,11 @@ class Model:
 
     def get_state(self) -> dict[str, Any]:
         return {"values": dict(self.values), "time": self.time}
+
+    def tune(self, name: str, value: Any) -> str:
+        """A tunable parameter set after initialization; "" when taken, else why it is refused
+        (the value then stays).  No model but a controller has tunable parameters."""
+        return f"{name} is not tunable"
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore values and rebuild the core objects from the restored parameters, so a
@@ -198,6 +205,27 @@ class ControllerModel(Model):
             raise StepRejected(f"the control law failed: {self.output_error}")
         self.controller.advance(h, self.values[sig.REFERENCE.name])
         self.time = t + h
+        self.stale = True
+        return ""
+
+    def tune(self, name: str, value: Any) -> str:
+        """A new gain, or nominal-model value, from now on (the outputs on read, the next step): the
+        controller is made again from the parameters, as at initialization, with its memory kept
+        (the LQR designs again here).  Refused, and nothing changes, where initialization would fail."""
+        old, memory = self.values[name], self.controller.memory()
+        self.values[name] = value
+        try:
+            nominal = PlantParams(**{n: self.values[n] for n in PlantParams.names() if n != "alpha"})
+            controller = self.record.make(self._pick(self.record.params), nominal)
+            controller.set_memory(memory)
+            controller.start(self.values[sig.REFERENCE.name])
+        except ParameterError as e:
+            self.values[name] = old
+            return f"invalid parameter: {e}"
+        except (ValueError, ArithmeticError) as e:  # no equilibrium (6), no stabilising design
+            self.values[name] = old
+            return f"{type(e).__name__}: {e}"
+        self.controller = controller
         self.stale = True
         return ""
 

@@ -1,8 +1,11 @@
 """LQR baseline designed on the linearised nominal flat-ground model (Section V)."""
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import numpy as np
 
+from ..care import care
 from ..dynamics import compact
 from ..equilibria import holding_torque, x_hat_star
 from ..params import NOMINAL, LQRParams, PlantParams
@@ -11,22 +14,56 @@ from .base import Controller, ControlOutput, Measured
 from .registry import ControllerRecord, GainSet
 
 
-def reduced_derivative(p: PlantParams, x: np.ndarray, tau: float) -> np.ndarray:
-    """dx/dt of the reduced state x = (x1, x2, x3), eq. (10)."""
-    cm = compact(p, float(x[0]), float(x[1]), float(x[2]))
-    return np.array([x[2], (cm.M2 * tau - cm.b) / cm.Mbar, (-cm.M1 * tau - cm.a) / cm.Mbar])
+def reduced_derivative(p: PlantParams, x: Sequence[Any], tau: Any) -> list[Any]:
+    """dx/dt of the reduced state x = (x1, x2, x3), eq. (10) (floats, or traced values)."""
+    cm = compact(p, x[0], x[1], x[2])
+    return [x[2], (cm.M2 * tau - cm.b) / cm.Mbar, (-cm.M1 * tau - cm.a) / cm.Mbar]
+
+
+def linear_model(p: PlantParams, x_eq: Sequence[Any], tau_eq: Any, eps: float = 1e-6
+                 ) -> tuple[list[Any], list[Any]]:
+    """A (row-major, 9 values) and B (3) of dx/dt about (x_eq, tau_eq) by central differences
+    (error O(eps^2)), in scalar operations: the LQR's design runs it on floats and the standalone
+    generator traces it into C (the same operations)."""
+    cols = []
+    for j in range(3):
+        xp, xm = list(x_eq), list(x_eq)
+        xp[j], xm[j] = x_eq[j] + eps, x_eq[j] - eps
+        fp, fm = reduced_derivative(p, xp, tau_eq), reduced_derivative(p, xm, tau_eq)
+        cols.append([(fp[i] - fm[i]) / (2 * eps) for i in range(3)])
+    fp, fm = reduced_derivative(p, x_eq, tau_eq + eps), reduced_derivative(p, x_eq, tau_eq - eps)
+    return [cols[j][i] for i in range(3) for j in range(3)], [(fp[i] - fm[i]) / (2 * eps) for i in range(3)]
 
 
 def linearize(p: PlantParams, x_eq: np.ndarray, tau_eq: float, eps: float = 1e-6
               ) -> tuple[np.ndarray, np.ndarray]:
-    """A, B of dx/dt about (x_eq, tau_eq), by central differences (error O(eps^2))."""
-    A = np.empty((3, 3))
-    for j in range(3):
-        d = np.zeros(3)
-        d[j] = eps
-        A[:, j] = (reduced_derivative(p, x_eq + d, tau_eq) - reduced_derivative(p, x_eq - d, tau_eq)) / (2 * eps)
-    B = (reduced_derivative(p, x_eq, tau_eq + eps) - reduced_derivative(p, x_eq, tau_eq - eps)) / (2 * eps)
-    return A, B.reshape(3, 1)
+    """A, B of dx/dt about (x_eq, tau_eq) as arrays (:func:`linear_model`)."""
+    A, B = linear_model(p, [float(v) for v in x_eq], float(tau_eq), eps)
+    return np.array(A).reshape(3, 3), np.array(B).reshape(3, 1)
+
+
+def design_problem(nominal: PlantParams, w: LQRParams, dth_w_ref: Any) -> tuple[Any, ...]:
+    """What the LQR's Riccati equation is solved for at the reference: x^* (6), tau^*, A, B of the
+    nominal linearisation about them, Q's diagonal and R, as a flat tuple
+    (x1*, x2*, x3*, tau*, A (9), B (3), q (3), r).  Straight-line (traceable): the standalone LQR
+    computes it in C from the same operations, then solves the equation with ``mw_care.c``."""
+    x_eq = x_hat_star(nominal, dth_w_ref)
+    tau_eq = holding_torque(nominal, dth_w_ref)
+    A, B = linear_model(nominal, x_eq, tau_eq)
+    return (*x_eq, tau_eq, *A, *B, w.q_th_b, w.q_dth_w, w.q_dth_b, w.r_tau)
+
+
+PLAN = ("K1", "K2", "K3", "x1_eq", "x2_eq", "x3_eq", "tau_eq")
+"""The LQR's design at one reference, what its law reads (:meth:`LQR.law`)."""
+
+
+def solve_plan(problem: Sequence[float]) -> tuple[float, ...]:
+    """:data:`PLAN` from :func:`design_problem`'s values: K by :func:`mwip_fmi.core.care.care`
+    (raises :class:`~mwip_fmi.core.care.CareError` without a stabilising solution)."""
+    x_eq, tau_eq = problem[0:3], problem[3]
+    A, B, q, r = problem[4:13], problem[13:16], problem[16:19], problem[19]
+    K, _ = care(A, B, q, r)
+    return (*K, *x_eq, tau_eq)
 
 
 def solve_care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, refine: int = 2) -> np.ndarray:
@@ -80,15 +117,15 @@ class LQR(Controller):
         self._design_ref: float | None = None
 
     def design(self, dth_w_ref: float) -> None:
-        """Linearise the nominal model at x^*(dth_w_ref) and solve the Riccati equation."""
-        w = self.weights
-        self.x_eq = np.array(x_hat_star(self.nominal, dth_w_ref))
-        self.tau_eq = holding_torque(self.nominal, dth_w_ref)
-        self.A, self.B = linearize(self.nominal, self.x_eq, self.tau_eq)
-        Q = np.diag([w.q_th_b, w.q_dth_w, w.q_dth_b])
-        self.K, _ = lqr(self.A, self.B, Q, np.array([[w.r_tau]]))
-        self._k = tuple(float(v) for v in self.K.ravel())
-        self._xe = tuple(float(v) for v in self.x_eq)
+        """Linearise the nominal model at x^*(dth_w_ref) and solve the Riccati equation
+        (:func:`design_problem`, :func:`solve_plan`: plain float operations, as the standalone
+        LQR's C, so that both design the same bits)."""
+        problem = design_problem(self.nominal, self.weights, dth_w_ref)
+        self.plan = solve_plan(problem)
+        self.x_eq = np.array(self.plan[3:6])
+        self.tau_eq = self.plan[6]
+        self.A, self.B = np.array(problem[4:13]).reshape(3, 3), np.array(problem[13:16]).reshape(3, 1)
+        self.K = np.array(self.plan[0:3]).reshape(1, 3)
         self._design_ref = dth_w_ref
 
     def start(self, dth_w_ref: float) -> None:
@@ -98,9 +135,18 @@ class LQR(Controller):
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
         if dth_w_ref != self._design_ref:
             self.design(dth_w_ref)
-        k, xe = self._k, self._xe
-        tau = self.tau_eq - (k[0] * (y.th_b - xe[0]) + k[1] * (y.dth_w - xe[1]) + k[2] * (y.dth_b - xe[2]))
+        return self.law(y, dth_w_ref, self.plan)
+
+    @staticmethod
+    def law(y: Measured, dth_w_ref: Any, plan: Sequence[Any]) -> ControlOutput:
+        """tau = tau^* - K (x - x^*) with the design ``plan`` (:data:`PLAN`)."""
+        k1, k2, k3, x1, x2, x3, tau_eq = plan
+        tau = tau_eq - (k1 * (y.th_b - x1) + k2 * (y.dth_w - x2) + k3 * (y.dth_b - x3))
         return ControlOutput(tau, y.dth_w - dth_w_ref)
+
+    # what the standalone generator traces (generate.py): the problem, then the law over the plan
+    problem = staticmethod(design_problem)
+    plan_names = PLAN
 
 
 def design_parameters(dth_w_ref: float = 7.0) -> dict[str, float]:

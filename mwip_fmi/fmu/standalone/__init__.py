@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 C_DIR = Path(__file__).resolve().parent / "c"
 COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mwip_rng.h", "mwip_rng.c",
-          "mwip_rng_tables.h")
+          "mwip_rng_tables.h", "mw_care.h", "mw_care.c")
 LAYER = {"2.0": "fmi2.c", "3.0": "fmi3.c"}
 ADAPTER = {True: "mw_plant.h", False: "mw_controller.h"}
 FMI_HEADERS = {"2.0": ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),

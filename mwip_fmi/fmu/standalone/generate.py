@@ -19,6 +19,7 @@ from typing import Any, Sequence
 
 from ...core import signals as sig
 from ...core.controllers import ControllerRecord
+from ...core.care import NO_SOLUTION, CareError
 from ...core.controllers.base import Measured
 from ...core.dynamics import rk4_step
 from ...core.params import SPECS, ParamSet, PlantParams, Spec
@@ -73,11 +74,12 @@ def var_table(vars_: Sequence[Var], specs: dict[str, Spec], constants: Sequence[
         start = v.start if v.start is not None else 0.0
         lo = s.low if s is not None and s.low is not None else None
         hi = s.high if s is not None and s.high is not None else None
-        rows.append("    {%s, MW_%s, %s, %s, %d, %d, %d, %d, %s, %s, %s, %s}," % (
+        rows.append("    {%s, MW_%s, %s, %s, %d, %d, %d, %d, %s, %s, %s, %s, %d}," % (
             c_string(v.name), v.kind.upper(), "MW_CONSTANT" if v.name in constants else causality[v.causality],
             c_double(float(start)), lo is not None, bool(s and s.low_open), hi is not None, bool(s and s.high_open),
             c_double(lo if lo is not None else 0.0), c_double(hi if hi is not None else 0.0),
-            c_string(s.range_text() if s else ""), c_string(s.unit if s and s.unit not in ("", "1") else "")))
+            c_string(s.range_text() if s else ""), c_string(s.unit if s and s.unit not in ("", "1") else ""),
+            v.variability == "tunable"))
     return rows
 
 
@@ -164,9 +166,16 @@ def _overrides_relations(cls: type[ParamSet]) -> bool:
     return cls._check_relations is not ParamSet._check_relations
 
 
+def designed(rec: ControllerRecord) -> bool:
+    """Does ``rec``'s law read a design solved from a Riccati equation (the LQR: ``problem``,
+    ``law``, ``plan_names``), which the standalone FMU solves in C (``mw_care.c``)?"""
+    return all(hasattr(rec.cls, a) for a in ("problem", "law", "plan_names"))
+
+
 def _trace_controller(rec: ControllerRecord, parametric: bool, registry: Any = None
-                      ) -> tuple[Tape, tuple[str, str], Tape, list[str], float, list[float]]:
-    """Trace ``rec``'s output and memory update; raises TraceError (or another error of the law)."""
+                      ) -> tuple[Tape, tuple[str, str], Tape, list[str], float, list[float], Tape | None, list[str]]:
+    """Trace ``rec``'s output and memory update (and, for a designed law, its design problem);
+    raises TraceError (or another error of the law)."""
     ref0 = float(next(v.start for v in variables(rec.kind, registry) if v.name == sig.REFERENCE.name))
 
     def make(tape: Tape):
@@ -185,10 +194,32 @@ def _trace_controller(rec: ControllerRecord, parametric: bool, registry: Any = N
     out_tape, adv_tape = Tape("co"), Tape("ca")
     c, ref = make(out_tape)
     y = Measured(*out_tape.inputs("y0", "y1", "y2", "y3"))
-    names = trace_output(c, y, ref, out_tape)
+    problem_tape, problem = None, []
+    if parametric and designed(rec):
+        # the law over the design (plan[i]); the design's problem from the parameters and the reference
+        plan = out_tape.inputs(*(f"plan[{i}]" for i in range(len(rec.cls.plan_names))))
+        o = rec.cls.law(y, ref, plan)
+        names = (out_tape.operand(o[0]), out_tape.operand(o[1]))
+        problem_tape = Tape("cp")
+        pc, pref = make(problem_tape)
+        problem = [problem_tape.operand(v) for v in rec.cls.problem(pc.nominal, pc.weights, pref)]
+    else:
+        names = trace_output(c, y, ref, out_tape)
     c2, _ = make(adv_tape)
     mem = trace_advance(c2, Sym(adv_tape, "ref"), adv_tape)
-    return out_tape, names, adv_tape, mem, ref0, mem0
+    return out_tape, names, adv_tape, mem, ref0, mem0, problem_tape, problem
+
+
+def _relations(rec: ControllerRecord, ren: Any) -> list[str]:
+    """``ctl_relations``: the parameter set's :attr:`~mwip_fmi.core.params.ParamSet.relations` in C,
+    each refused with its message, as ParamSet refuses it."""
+    tape = Tape("cr")
+    gains = symbolic(rec.params, tape, lambda f: f"par_{f}")
+    held = [tape.operand(rel.holds(*(getattr(gains, n) for n in rel.names))) for rel in rec.params.relations]
+    checks = [f'if (!({ren(h)} != 0.0)) {{ snprintf(msg, MW_MSG, "invalid parameter: %s", '
+              f'{c_string(rel.message)}); return 1; }}' for h, rel in zip(held, rec.params.relations)]
+    return _function("static int ctl_relations(const double *par, char *msg)", tape,
+                     ["(void)par, (void)msg, (void)err;", *checks, "return 0;"], ren, "CR", held)
 
 
 def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", registry: Any = None) -> ModelSource:
@@ -199,7 +230,8 @@ def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", regis
             why.append(f"parametric: {rec.params.__name__} has cross-field checks")
             continue
         try:
-            out_tape, (tau, diag), adv_tape, mem, ref0, mem0 = _trace_controller(rec, parametric, registry)
+            out_tape, (tau, diag), adv_tape, mem, ref0, mem0, problem_tape, problem = _trace_controller(
+                rec, parametric, registry)
             break
         except (TraceError, TypeError, ValueError, ArithmeticError, AttributeError) as e:
             why.append(f"{'parametric' if parametric else 'fixed design'}: {type(e).__name__}: {e}")
@@ -212,9 +244,15 @@ def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", regis
     out = _header(rec.kind, rec.model_name, token, vars_, var_table(vars_, specs, constants))
     ren = _par(index)
     ynames = {f"y{i}": f"y[{i}]" for i in range(4)}
+    nplan = len(rec.cls.plan_names) if problem_tape is not None else 0
+    if problem_tape is not None:
+        out += _function("static int ctl_problem(const double *par, double ref, double *prob)", problem_tape,
+                         ["(void)par, (void)ref;", *(f"prob[{i}] = {ren(v)};" for i, v in enumerate(problem)),
+                          "return err;"], ren, "CP", problem)
+    out += _relations(rec, ren) if parametric else []
     out += _function("static int ctl_output(const double *par, const double *y, double ref, double t, "
-                     "const double *mem, double *tau, double *diag)", out_tape,
-                     ["(void)par, (void)y, (void)ref, (void)t, (void)mem;",
+                     "const double *mem, const double *plan, double *tau, double *diag)", out_tape,
+                     ["(void)par, (void)y, (void)ref, (void)t, (void)mem, (void)plan;",
                       f"*tau = {ynames.get(tau, ren(tau))};", f"*diag = {ynames.get(diag, ren(diag))};", "return err;"],
                      lambda n: ynames.get(n, ren(n)), "CO", [tau, diag])
     out += _function("static int ctl_advance(const double *par, double h, double ref, double *mem)", adv_tape,
@@ -226,8 +264,13 @@ def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", regis
             f"#define CTL_NMEM {len(mem0)}",
             f"static const double CTL_MEM0[] = {{{', '.join(map(c_double, mem0)) or '0.0'}}};",
             f"#define CTL_FIXED {0 if parametric else 1}", f"#define CTL_DESIGN_REF {c_double(ref0)}",
+            f"#define CTL_NPLAN {nplan}", f"#define CTL_NPROBLEM {len(problem)}",
+            f"#define CTL_DESIGN_FAILED {c_string(f'{CareError.__name__}: {NO_SOLUTION}')}",
             '#include "mw_controller.h"', ""]
-    if parametric:
+    if parametric and nplan:
+        note = ("traced: design problem, law over the design, advance; the Riccati equation solved in C "
+                "(mw_care.c) at initialization and when a gain, the nominal model or dth_w_ref changes")
+    elif parametric:
         note = "traced: output, advance (gains, nominal model and dth_w_ref stay parameters / an input)"
     else:
         note = (f"fixed design: designed at build time for {sig.REFERENCE.name} = {ref0:g} (which must stay so), "

@@ -134,6 +134,14 @@ static int mw_set1(mw_instance *in, unsigned vr, double x, int type, const char 
         return mw_say(in, MW_ERROR, "%s: %s is %s and cannot be set", fn, var->name,
                       var->causality == MW_OUTPUT ? "an output"
                       : var->causality == MW_CONSTANT ? "a constant" : "the independent variable");
+    if (var->causality == MW_PARAMETER && in->s.valid && var->tunable) {
+        /* as the Python FMUs (ControllerModel.tune): checked, then used from the next step on */
+        double old = in->s.v[vr];
+        if (mw_tune(&in->s, (int)vr, x, in->msg) != MW_OK)
+            return mw_say(in, MW_ERROR, "%s: parameter %s = %.17g refused (%s); it stays %.17g", in->name, var->name,
+                          x, in->msg, old);
+        return MW_OK;
+    }
     if (var->causality == MW_PARAMETER && in->s.valid) {
         /* as the Python FMUs: a fixed parameter set after initialization is refused and logged */
         mw_say(in, MW_ERROR, "%s: parameter %s is fixed after initialization; %.17g ignored (it stays %.17g)",

@@ -15,6 +15,7 @@
 #define MW_MAXV 64   /* variables per FMU */
 #define MW_MAXP 16   /* derived plant parameters */
 #define MW_MAXMEM 8  /* controller memory values */
+#define MW_MAXPLAN 8 /* a designed controller's plan (the LQR's K, x*, tau*) */
 #define MW_MSG 512
 
 enum { MW_REAL = 0, MW_INTEGER = 1, MW_BOOLEAN = 2 };
@@ -32,6 +33,7 @@ typedef struct {
     double low, high;
     const char *range; /* the range as Python prints it, for messages */
     const char *unit;
+    int tunable;       /* a parameter that may change after initialization (mw_tune) */
 } mw_var;
 
 typedef struct mw_state {
@@ -51,12 +53,13 @@ typedef struct mw_state {
     mwip_rng rng;
     /* controller */
     double mem[MW_MAXMEM];
+    double plan[MW_MAXPLAN], plan_ref; /* a designed law's plan and the reference it is for */
     int output_failed;
     char output_error[MW_MSG];
 } mw_state;
 
 #define MW_STATE_MAGIC 0x4d574950u /* "MWIP" */
-#define MW_STATE_VERSION 1u
+#define MW_STATE_VERSION 2u
 
 /* the generated model file defines these */
 extern const mw_var MW_VARS[];
@@ -70,6 +73,7 @@ int mw_initialize(mw_state *s, char *msg);                   /* MW_OK or MW_ERRO
 int mw_step(mw_state *s, double t, double h, char *msg);     /* MW_OK or MW_DISCARD (msg says why) */
 void mw_refresh(mw_state *s);                                /* outputs computed on read */
 int mw_finished(const mw_state *s);                          /* no further step possible (a fall) */
+int mw_tune(mw_state *s, int vr, double x, char *msg);       /* a tunable parameter: MW_OK or MW_ERROR */
 
 uint64_t mw_hash(const void *data, size_t n, uint64_t h);    /* FNV-1a 64 */
 

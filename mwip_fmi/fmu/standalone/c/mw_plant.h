@@ -156,3 +156,10 @@ int mw_step(mw_state *s, double t, double h, char *msg) {
 void mw_refresh(mw_state *s) { (void)s; }
 
 int mw_finished(const mw_state *s) { return s->fallen; }
+
+/* the plant has no tunable parameter (its masses and geometry shape the run) */
+int mw_tune(mw_state *s, int vr, double x, char *msg) {
+    (void)s, (void)x;
+    snprintf(msg, MW_MSG, "%s is not tunable", MW_VARS[vr].name);
+    return MW_ERROR;
+}
