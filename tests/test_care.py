@@ -19,6 +19,8 @@ WEIGHTS = [w for w in itertools.product([0.0, 1.0, 100.0, 1e4], [0.0, 1e-2, 100.
                                         [1e-4, 1e-2, 100.0]) if sum(w[:3]) > 0]
 MASSES = [(20.0, 10.0), (137.6, 35.0), (400.0, 80.0)]  # nominal (m_b, I_b)
 REFS = [7.0, -3.0]
+SCIPY_REL_TOL = 1e-9
+"""K against scipy's solve_continuous_are, relative to its largest entry."""
 
 
 def _grid():
@@ -41,7 +43,7 @@ def test_design_equals_scipy_over_a_grid():
         worst = max(worst, float(np.max(np.abs(np.array(plan[:3]) - K0)) / np.max(np.abs(K0))))
         assert plan[3:6] == (float(np.arcsin(nominal.D_w * ref / nominal.G_b)), ref, 0.0)
         assert plan[6] == (nominal.D_w + nominal.D_b) * ref + nominal.Mt
-    assert worst <= 1e-9
+    assert worst <= SCIPY_REL_TOL
 
 
 def test_lqr_controller_designs_with_it():
