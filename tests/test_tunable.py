@@ -215,3 +215,54 @@ def test_cli_set_at_writes_it_into_the_json(tmp_path, capsys):
     assert main(["run", system, "--stop", "0.2", "--no-progress", "--out", str(tmp_path),
                  "--set-at", "0.1:plant.m_b=100"]) != 0
     assert "m_b is a fixed parameter" in capsys.readouterr().err
+
+
+OMS_SET_DRIVER = r"""
+import sys
+from OMSimulator import SSP, CRef
+ssp, out, name, value = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+model = SSP(ssp)
+root = model.activeVariant.system.name if hasattr(model.activeVariant, "system") else "root"
+im = model.instantiate()
+im.setResultFile(out)
+im.setStopTime(0.6)
+im.setFixedStepSize(1e-3)
+im.setLoggingInterval(1e-3)
+im.initialize()
+im.stepUntil(0.3)
+im.setValue(CRef(root, "controller", name), value)
+print("SET", im.getValue(CRef(root, "controller", name)))
+im.stepUntil(0.6)
+im.terminate()
+im.delete()
+print("OMS-DONE")
+"""
+
+
+@pytest.mark.parametrize("standalone", [False, True])
+def test_omsimulator_python_api_changes_a_gain_as_set_at_does(tmp_path, standalone):
+    """OMSimulator's Python API: setValue between two stepUntil calls (the LQR's q_th_b at 0.3 s)
+    gives our master's --set-at 0.3:controller.q_th_b=400 run, to its CSV's 12 digits; only the
+    tau of the 0.3 s row differs, which OMSimulator wrote before the set.  (Its FMI 3.0 import
+    does not initialize these FMUs: see tests/test_judges.py.)"""
+    import subprocess
+
+    from test_judges import OMS_RTOL, _oms, _oms_rows
+
+    exe = _oms("omspython")
+    system = standalone_ssp("plant_lqr", DEFAULT_OUT) if standalone else ssp_path("plant_lqr")
+    script, csv = tmp_path / "drv.py", tmp_path / "out.csv"
+    script.write_text(OMS_SET_DRIVER)
+    r = subprocess.run([str(exe), str(script), str(system), str(csv), "q_th_b", "400"], capture_output=True,
+                       text=True, timeout=600, cwd=tmp_path)
+    log = r.stdout + r.stderr
+    assert r.returncode == 0 and "OMS-DONE" in r.stdout and "SET 400.0" in r.stdout and "error:" not in log, log[-3000:]
+    theirs = _oms_rows(csv)
+    ours = run(system, stop=0.6, progress=False, set_at=["0.3:controller.q_th_b=400"])
+    base = run(system, stop=0.6, progress=False)
+    assert len(theirs["time"]) == len(ours["time"]) == 601
+    for name in ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "controller.tau"):
+        keep = np.arange(601) != 300 if name == "controller.tau" else slice(None)
+        np.testing.assert_allclose(theirs[name][keep], ours[name][keep], rtol=OMS_RTOL, atol=1e-300, err_msg=name)
+    assert abs(theirs["controller.tau"][300] - base["controller.tau"][300]) <= 1e-9 * abs(base["controller.tau"][300])
+    assert not np.allclose(ours["controller.tau"][301:], base["controller.tau"][301:], rtol=1e-6)
