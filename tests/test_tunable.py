@@ -266,3 +266,30 @@ def test_omsimulator_python_api_changes_a_gain_as_set_at_does(tmp_path, standalo
         np.testing.assert_allclose(theirs[name][keep], ours[name][keep], rtol=OMS_RTOL, atol=1e-300, err_msg=name)
     assert abs(theirs["controller.tau"][300] - base["controller.tau"][300]) <= 1e-9 * abs(base["controller.tau"][300])
     assert not np.allclose(ours["controller.tau"][301:], base["controller.tau"][301:], rtol=1e-6)
+
+
+LQR_CASES = {
+    "weights, nominal mass, dth_w_ref = 8": dict(set=["controller.q_th_b=37", "controller.r_tau=0.1",
+                                                     "controller.m_b=200", "controller.dth_w_ref=8"]),
+    "reference and weights changed mid-run": dict(set=["controller.q_dth_w=5"],
+                                                  set_at=["0.2:controller.dth_w_ref=6", "0.3:controller.r_tau=0.03",
+                                                          "0.4:controller.I_b=50"]),
+}
+
+
+@pytest.mark.parametrize("fmi", FMI_VERSIONS)
+@pytest.mark.parametrize("case", list(LQR_CASES))
+def test_standalone_lqr_equals_the_pythonfmu_lqr_with_any_parameters(case, fmi):
+    """The README's "same numbers, bit for bit" for the LQR with parameters other than the
+    defaults and changed during the run (Table III on): every column of the master's run of the
+    standalone system equals the pythonfmu system's to the last bit (FMI 3.0: both FMUs swapped in)."""
+    kw = LQR_CASES[case]
+    runs = []
+    for family in ("pythonfmu", "standalone"):
+        swap = ([f"plant={_fmu(family, fmi, PLANT)}", f"controller={_fmu(family, fmi, 'lqr')}"]
+                if fmi == "3.0" else None)
+        system = standalone_ssp("plant_lqr", DEFAULT_OUT) if family == "standalone" else ssp_path("plant_lqr")
+        runs.append(run(system, stop=0.6, progress=False, swap=swap, **kw))
+    a, b = runs
+    assert a.status == b.status == "completed", (a.message, b.message)
+    assert a.data.tobytes() == b.data.tobytes()
