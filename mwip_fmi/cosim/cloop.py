@@ -20,6 +20,8 @@ from .errors import CosimError
 
 DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED, NO_ROOM, BAD_LOOP = range(7)
 AS_IS, FROM_INT, FROM_BOOL = range(3)
+STEP_ONLY = 2
+"""``resume`` of ``mwc_run``: one step, then a pause before the exchange (a value set at that point)."""
 ENV = "MWIP_FMI_LOOP"
 
 
@@ -129,10 +131,12 @@ class NativeLoop:
                          n_record=len(record), n_steppers=len(steppers), hot=self.hot, record=self.record,
                          steppers=self.steppers, n_steps=n_steps, record_every=record_every, h=h)
 
-    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, cap: int, resume: bool) -> int:
+    def run(self, times: Any, k_first: int, k_end: int, records: int, n_records: int, cap: int,
+            resume: bool | int) -> int:
         """Steps from point ``loop.k`` to ``k_end`` (see ``mwc_run``); ``times`` is a float64
         array of the times of points ``k_first ...``, ``records`` the address of ``cap`` rows
-        (the C writes none beyond them)."""
+        (the C writes none beyond them); ``resume`` = :data:`STEP_ONLY`: only the step from
+        ``loop.k``, paused before the next exchange."""
         if len(times) < k_end - k_first + 1:
             raise CosimError(f"the C loop needs the times of points {k_first} .. {k_end}, got {len(times)}")
         self.loop.records = ctypes.cast(records, ctypes.POINTER(ctypes.c_double))

@@ -227,3 +227,10 @@ int mw_state_reachable(const mw_state *s, char *msg) {
 }
 
 int mw_finished(const mw_state *s) { return s->fallen; }
+
+/* the plant has no tunable parameter (its masses and geometry shape the run) */
+int mw_tune(mw_state *s, int vr, double x, char *msg) {
+    (void)s, (void)x;
+    snprintf(msg, MW_MSG, "%s is not tunable", MW_VARS[vr].name);
+    return MW_ERROR;
+}
