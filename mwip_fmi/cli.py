@@ -109,11 +109,9 @@ def _build(args: argparse.Namespace) -> int:
     from .fmu.loop import table as loop_table
 
     loops = build_loops(out)
-    if loops is None:
-        print("\nloop FMUs: not built (the FMU Manipulation Toolbox is not installed: pip install 'mwip-fmi[loop]')")
-    else:
-        print(f"\n{loop_table(loops)}\nloop FMUs (plant + controller in one FMU) in {loop_dir(out)} and {loop_dir(out, '3.0')}")
-    return exits.OK if all(i.ok for i in (*sinfos, *(loops or ()))) else exits.BAD_INPUT
+    print(f"\n{loop_table(loops)}\nloop FMUs (plant + controller in one standalone FMU, C, no Python needed) in "
+          f"{loop_dir(out)} and {loop_dir(out, '3.0')}")
+    return exits.OK if all(i.ok for i in (*sinfos, *loops)) else exits.BAD_INPUT
 
 
 def owner_hint(variable: str, component: str) -> str:

@@ -1,47 +1,36 @@
-"""The closed loop as one FMU: the plant and one controller in an FMU Container.
+"""The closed loop as one FMU: the plant and one controller in one standalone C model.
 
 For a host that wants one block (a Simulink user's FMU Import block, say), ``mwip-fmi build``
-packs ``MwipLoop_<kind>.fmu`` for every registered controller and FMI version with the FMU
-Manipulation Toolbox (the optional extra ``loop``); the container and its runtime are the
-toolbox's.  The embedded FMUs are the build's (``out/fmus``, ``out/fmus/fmi3``); the container
-steps them in sequence, plant first, then the controller, handing each one's outputs on right
-after its step: the master's Gauss-Seidel coupling of ``plant_<kind>.ssp``.  Exposed: every plant
-output as ``plant.<name>`` (``fallen`` too) and every controller output as ``controller.<name>``.
-The toolbox 2.0 writes no units; :func:`restore_units` puts back the interface tables' units (and
-FMI 3.0 display units) with their UnitDefinitions.
+makes ``MwipLoop_<kind>.fmu`` for every controller that has a standalone FMU, FMI 2.0 and 3.0,
+in ``out/fmus/loop`` (``out/fmus/loop/fmi3``).  It is a standalone FMU like the others
+(:mod:`.standalone`): one generated model file (:func:`.standalone.generate.loop_source`: the
+plant's and the controller's traced C over one value table) under the shared FMI layers and
+instance layer, coupled by ``standalone/c/mw_loop.h`` as the master couples
+``plant_<kind>.ssp`` (Gauss-Seidel: the torque of the measurement at each communication point,
+the initial exchange at the start), so that its outputs are the master's, bit for bit.  No
+Python where it is received, libc and libm only (glibc >= 2.17), win64 with the Windows system
+DLLs only.
+
+Its variables are the plant's and the controller's, named ``plant.<name>`` and
+``controller.<name>`` (the names of the master's columns and ``--set``), without the inputs the
+loop connects inside; the modelDescription is made from the pythonfmu plant's and controller's
+(:func:`loop_description`), so units, descriptions, ranges and start values are theirs.
 """
 from __future__ import annotations
 
-import hashlib
-import logging
-import os
-import shutil
-import tempfile
+import copy
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 from ..core import signals as sig
-from .build import _Checked
-from .interface import PLANT, controller_variables, plant_variables
-from .units import DISPLAY_UNITS
+from .interface import PLANT, Var, controller_variables, plant_variables
+from .standalone import LOOP_ADAPTERS, StandaloneInfo, build_model
+from .standalone.generate import Untraceable, loop_source, loop_variables
 
 if TYPE_CHECKING:
-    from ..core.controllers import Registry
-
-TOOLBOX = "fmu-manipulation-toolbox"
-
-
-def toolbox_version() -> str | None:
-    """The installed FMU Manipulation Toolbox's version, or None when it cannot be imported."""
-    try:
-        import fmu_manipulation_toolbox  # noqa: F401
-        from importlib.metadata import version
-    except ImportError:
-        return None
-    return version(TOOLBOX)
+    from ..core.controllers import ControllerRecord, Registry
 
 
 def loop_dir(out: Path, fmi: str = "2.0") -> Path:
@@ -56,177 +45,129 @@ def loop_name(kind: str) -> str:
 
 
 def exposed_units(kind: str, registry: "Registry | None" = None) -> dict[str, str]:
-    """Every exposed output of the loop FMU of ``kind`` with its unit (from the interface tables)."""
-    out = {f"plant.{v.name}": v.unit for v in plant_variables() if v.causality == "output"}
-    out.update({f"controller.{v.name}": v.unit for v in controller_variables(kind, registry)
+    """Every output of the loop FMU of ``kind`` with its unit (from the interface tables)."""
+    out = {f"{sig.PLANT}.{v.name}": v.unit for v in plant_variables() if v.causality == "output"}
+    out.update({f"{sig.CONTROLLER}.{v.name}": v.unit for v in controller_variables(kind, registry)
                 if v.causality == "output"})
     return out
 
 
-def make_loop_fmu(plant_fmu: Path, controller_fmu: Path, kind: str, out_fmu: Path, fmi: str = "2.0",
-                  registry: "Registry | None" = None, step_size: float = 1e-3) -> Path:
-    """Pack ``plant_fmu`` and ``controller_fmu`` (of controller ``kind``) into ``out_fmu``, an FMI
-    ``fmi`` container: the plant's measured outputs to the controller's inputs, its torque back to
-    the plant, sequential (plant, controller), the outputs exposed and their units restored."""
-    from fmu_manipulation_toolbox.assembly import AssemblyNode
-
-    plant_fmu, controller_fmu, out_fmu = (Path(p).resolve() for p in (plant_fmu, controller_fmu, out_fmu))
-    if plant_fmu.name == controller_fmu.name:
-        raise ValueError(f"plant and controller FMUs need different file names, both are {plant_fmu.name}")
-    if not out_fmu.stem.isidentifier():
-        raise ValueError(f"{out_fmu.name}: the container's modelIdentifier (the file stem) must be a C identifier")
-    p, c = plant_fmu.name, controller_fmu.name
-    with tempfile.TemporaryDirectory(prefix="mwip_loop_") as tmp:
-        work = Path(tmp)
-        shutil.copy2(plant_fmu, work / p)
-        shutil.copy2(controller_fmu, work / c)
-        # nothing automatic: exactly the loop's links and outputs, nothing else exposed
-        node = AssemblyNode(out_fmu.name, step_size=step_size, sequential=True, auto_link=False, auto_input=False,
-                            auto_output=False, auto_parameter=False, auto_local=False)
-        node.add_fmu(p)  # the order of add_fmu is the sequential order: plant first
-        node.add_fmu(c)
-        for s in sig.STATES:
-            node.add_link(p, s.name + sig.MEASURED_SUFFIX, c, s.name)
-        node.add_link(c, sig.TORQUE.name, p, sig.TORQUE.name)
-        for name in exposed_units(kind, registry):
-            comp, _, port = name.partition(".")
-            node.add_output(p if comp == "plant" else c, port, name)
-        log = logging.getLogger("fmu_manipulation_toolbox")
-        # it logs the inputs left open (tau_ext, dth_w_ref: they keep their start values) as errors
-        # and the loop as a warning, both by design here; a real failure writes no FMU (below)
-        level, log.level = log.level, logging.CRITICAL
-        try:
-            node.make_fmu(work, fmi_version=int(float(fmi)))
-        finally:
-            log.setLevel(level)
-        built = work / out_fmu.name
-        if not built.exists():
-            raise RuntimeError(f"the FMU Manipulation Toolbox did not write {built.name}")
-        # the container's link variables too: <embedded FMU's stem, lower case>.<port>
-        links = {f"{plant_fmu.stem.lower()}.{s.name}{sig.MEASURED_SUFFIX}": s.unit for s in sig.STATES}
-        links[f"{controller_fmu.stem.lower()}.{sig.TORQUE.name}"] = sig.TORQUE.unit
-        restore_units(built, {**exposed_units(kind, registry), **links}, (plant_fmu, controller_fmu))
-        out_fmu.parent.mkdir(parents=True, exist_ok=True)
-        shutil.move(str(built), out_fmu)
-    return out_fmu
+def loop_title(rec: "ControllerRecord") -> str:
+    return f"closed loop in one FMU: MWIP plant + {rec.title} (the master's Gauss-Seidel coupling)"
 
 
-def _md(fmu: Path) -> ET.Element:
-    with zipfile.ZipFile(fmu) as z:
-        return ET.fromstring(z.read("modelDescription.xml"))
+def _variables(root: ET.Element, fmi: str) -> dict[str, ET.Element]:
+    return {v.get("name"): v for v in root.find("ModelVariables")}
 
 
-def restore_units(container: Path, units: dict[str, str], embedded: tuple[Path, ...]) -> None:
-    """Write ``units`` (exposed name -> unit; ``time`` in s), the FMI 3.0 display units and the
-    UnitDefinitions they need (copied from the ``embedded`` FMUs) into ``container``'s
-    modelDescription.xml: the toolbox 2.0 drops them."""
-    with zipfile.ZipFile(container) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
-        members = [(i, z.read(i.filename)) for i in z.infolist()]
-    fmi3 = root.get("fmiVersion", "").startswith("3")
-    defs: dict[str, ET.Element] = {}
-    for f in embedded:
-        for u in _md(f).find("UnitDefinitions") or []:
-            defs.setdefault(u.get("name"), u)
-    used = []
-    for v in root.find("ModelVariables"):
-        unit = "s" if v.get("name") == "time" else units.get(v.get("name", ""))
-        # FMI 2.0: the unit is on the <Real> child; FMI 3.0: on the <Float64> itself
-        target = v if fmi3 else (v[0] if len(v) else v)
-        if not unit or target.tag not in ("Real", "Float64"):
-            continue
-        target.set("unit", unit)
-        if fmi3 and unit in DISPLAY_UNITS:
-            target.set("displayUnit", DISPLAY_UNITS[unit][0])
-        used.append(unit)
-    missing = sorted({u for u in used if u not in defs and u != "s"})
-    if missing:
-        raise RuntimeError(f"{container.name}: no UnitDefinition of {missing} in the embedded FMUs")
-    old = root.find("UnitDefinitions")
-    if old is not None:
-        root.remove(old)
-    ud = ET.Element("UnitDefinitions")
-    for u in dict.fromkeys(used):
-        if u in defs:
-            ud.append(defs[u])
-        else:  # time's "s" when no embedded FMU defines it
-            ET.SubElement(ET.SubElement(ud, "Unit", name=u), "BaseUnit", s="1")
-    # the schema's order: CoSimulation (ModelExchange), then UnitDefinitions
-    after = max(i for i, e in enumerate(root) if e.tag in ("CoSimulation", "ModelExchange"))
-    root.insert(after + 1, ud)
-    xml = ET.tostring(root, encoding="utf-8", xml_declaration=True)
-    tmp = container.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zo:
-        for info, data in members:
-            zo.writestr(info, xml if info.filename == "modelDescription.xml" else data)
-    os.replace(tmp, container)
+def _structure(rows: Sequence[tuple[str, str, Var]], fmi: str) -> ET.Element:
+    """The loop's ModelStructure from the variables' dependencies (FMI 2.0: by 1-based index,
+    FMI 3.0: by value reference), written as the pythonfmu FMUs write theirs."""
+    ref = {v.name: (i + 1 if fmi == "2.0" else i) for i, (_, _, v) in enumerate(rows)}
+    outputs = [v for _, _, v in rows if v.causality == "output"]
+    ms = ET.Element("ModelStructure")
+
+    def unknown(parent: ET.Element, tag: str, v: Var, deps: tuple[str, ...]) -> None:
+        attrs = {("index" if fmi == "2.0" else "valueReference"): str(ref[v.name]),
+                 "dependencies": " ".join(str(ref[d]) for d in deps)}
+        if deps:
+            attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
+        ET.SubElement(parent, tag, attrs)
+
+    if fmi == "2.0":
+        outs, inits = ET.SubElement(ms, "Outputs"), ET.SubElement(ms, "InitialUnknowns")
+        for v in outputs:
+            unknown(outs, "Unknown", v, v.depends_on)
+        for v in outputs:
+            unknown(inits, "Unknown", v, v.initial_depends_on)
+    else:
+        for v in outputs:
+            unknown(ms, "Output", v, v.depends_on)
+        for v in outputs:
+            unknown(ms, "InitialUnknown", v, v.initial_depends_on)
+    return ms
 
 
-@dataclass
-class LoopInfo(_Checked):
-    kind: str
-    fmi_version: str
-    path: Path
-    problems: list[str] = field(default_factory=list)
-    size: int = 0
+def loop_description(plant_xml: bytes, controller_xml: bytes, rec: "ControllerRecord", fmi: str,
+                     registry: "Registry | None" = None) -> bytes:
+    """The loop FMU's modelDescription.xml in the pythonfmu FMUs' form (what
+    :func:`.standalone.model_description` turns into a standalone one): the plant's header, the
+    unit definitions of both, each variable of :func:`loop_variables` copied from its part's
+    description (renamed, renumbered), the loop's ModelStructure, the held outputs renamed."""
+    plant, ctl = ET.fromstring(plant_xml), ET.fromstring(controller_xml)
+    name = loop_name(rec.kind)
+    root = copy.deepcopy(plant)
+    root.set("modelName", name)
+    root.set("description", loop_title(rec))
+    root.find("CoSimulation").set("modelIdentifier", name)
+    units = root.find("UnitDefinitions")
+    have = {u.get("name") for u in units}
+    for u in ctl.find("UnitDefinitions") or []:
+        if u.get("name") not in have:
+            units.append(copy.deepcopy(u))
+    parts = {sig.PLANT: _variables(plant, fmi), sig.CONTROLLER: _variables(ctl, fmi)}
+    mv = root.find("ModelVariables")
+    for old in list(mv):
+        mv.remove(old)
+    rows = loop_variables(rec.kind, fmi, registry)
+    for vr, (part, own, var) in enumerate(rows):
+        el = copy.deepcopy(parts[part or sig.PLANT][own])
+        el.set("name", var.name)
+        el.set("valueReference", str(vr))
+        mv.append(el)
+    ms = root.find("ModelStructure")
+    at = list(root).index(ms)
+    root.remove(ms)
+    root.insert(at, _structure(rows, fmi))
+    for held in root.iter("HeldOutputs"):
+        held.set("names", " ".join(f"{sig.PLANT}.{n}" for n in held.get("names", "").split()))
+    ET.indent(root, "\t")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def _key(*files: Path) -> str:
-    """What a loop FMU is made from: its embedded FMUs, this module and the toolbox's version."""
-    h = hashlib.sha256(f"{toolbox_version()}".encode())
-    for f in (*files, Path(__file__)):
-        h.update(Path(f).read_bytes())
-    return h.hexdigest()
+def build_loop(rec: "ControllerRecord", plant_fmu: Path, controller_fmu: Path, dest_dir: Path, fmi: str,
+               registry: "Registry | None" = None) -> StandaloneInfo:
+    """``MwipLoop_<kind>.fmu`` of controller ``rec`` in ``dest_dir`` from the pythonfmu plant's and
+    controller's descriptions (``plant_fmu``, ``controller_fmu``)."""
+    name = loop_name(rec.kind)
+    xmls = []
+    for f in (plant_fmu, controller_fmu):
+        with zipfile.ZipFile(f) as z:
+            xmls.append(z.read("modelDescription.xml"))
+
+    def source(tok: str):
+        return loop_source(rec, name, tok, fmi, registry)
+
+    try:
+        blank = source("")
+    except Untraceable as e:
+        return StandaloneInfo(rec.kind, fmi, None, "none",
+                              f"no loop FMU: the tracer cannot turn the controller's law into C ({e})")
+    xml = loop_description(*xmls, rec, fmi, registry)
+    return build_model(rec.kind, name, xml, source, blank, dest_dir, fmi, LOOP_ADAPTERS)
 
 
-def unit_problems(path: Path, units: dict[str, str]) -> list[str]:
-    """Exposed outputs of the loop FMU at ``path`` whose unit is not the interface table's."""
-    from fmpy import read_model_description
-
-    md = read_model_description(str(path), validate=False)
-    got = {v.name: v.unit or "" for v in md.modelVariables}
-    return [f"{n}: unit {got.get(n)!r}, the interface says {u!r}" for n, u in units.items()
-            if u and got.get(n) != u]
-
-
-def build_loops(out: Path, registry: "Registry | None" = None) -> list[LoopInfo] | None:
-    """``MwipLoop_<kind>.fmu`` of every controller for each FMI version, from the FMUs in
-    ``out/fmus``, each validated (fmpy) and its units checked; None without the toolbox.  A loop
-    FMU whose inputs did not change is kept (a hash stamp beside it)."""
-    if toolbox_version() is None:
-        return None
-    from fmpy.validation import validate_fmu
-
-    from .build import FMI_VERSIONS, fmu_path, slaves
+def build_loops(out: Path, registry: "Registry | None" = None, validate: bool = True) -> list[StandaloneInfo]:
+    """``MwipLoop_<kind>.fmu`` of every registered controller for each FMI version, beside the
+    standalone FMUs, each validated with fmpy (kept when unchanged: a stamp beside it)."""
+    from ..core.controllers import REGISTRY
+    from .build import FMI_VERSIONS, fmu_path
 
     infos = []
     for fmi in FMI_VERSIONS:
-        plant = fmu_path(PLANT, out, registry, fmi)
-        for kind in slaves(registry):
-            if kind == PLANT:
-                continue
-            ctrl = fmu_path(kind, out, registry, fmi)
-            dest = loop_dir(out, fmi) / f"{loop_name(kind)}.fmu"
-            info = LoopInfo(kind, fmi, dest)
-            try:
-                stamp, key = dest.with_name(f".{dest.stem}.stamp"), _key(plant, ctrl)
-                if not (dest.exists() and stamp.exists() and stamp.read_text() == key):
-                    make_loop_fmu(plant, ctrl, kind, dest, fmi, registry)
-                    stamp.write_text(key)
-                units = exposed_units(kind, registry)
-                info.problems = [str(p) for p in validate_fmu(str(dest))] + unit_problems(dest, units)
-                info.size = dest.stat().st_size
-            except Exception as e:  # noqa: BLE001 - every problem goes into the table
-                info.problems.append(f"{type(e).__name__}: {e}")
+        for rec in registry or REGISTRY:
+            info = build_loop(rec, fmu_path(PLANT, out, registry, fmi), fmu_path(rec.kind, out, registry, fmi),
+                              loop_dir(out, fmi), fmi, registry)
+            if validate and info.path is not None:
+                from fmpy.validation import validate_fmu
+
+                info.problems += list(validate_fmu(str(info.path)))
             infos.append(info)
     return infos
 
 
-def table(infos: list[LoopInfo]) -> str:
-    """The build table of the loop FMUs."""
-    from .build import _table
+def table(infos: list[StandaloneInfo]) -> str:
+    """The build table of the loop FMUs (as the standalone FMUs')."""
+    from .standalone import table as standalone_table
 
-    rows = [(i.kind, i.fmi_version, str(Path(*i.path.parts[-2:]) if i.fmi_version != "2.0" else i.path.name),
-             f"{i.size / 1024:.0f}", "plant, then controller",
-             "OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)") for i in infos]
-    return _table(("kind", "FMI", "loop FMU", "size (kB)", "order (Gauss-Seidel)", "validation"), rows, infos)
+    return standalone_table(infos, "loop FMU")

@@ -21,7 +21,7 @@ import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from ..runtime import (HERE as RUNTIME_DIR, NO_COMPILER, PLATFORM_DIRS, PLATFORMS, SUFFIX, check, compiler,
                        compiler_version, describe_binary, fmi3_stubs, fmi_include)
@@ -35,6 +35,7 @@ COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mwip_rng.h
           "mwip_rng_tables.h")
 LAYER = {"2.0": "fmi2.c", "3.0": "fmi3.c"}
 ADAPTER = {True: "mw_plant.h", False: "mw_controller.h"}
+LOOP_ADAPTERS = ("mw_plant.h", "mw_controller.h", "mw_loop.h")
 FMI_HEADERS = {"2.0": ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
                "3.0": ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wno-format-truncation")
@@ -77,10 +78,11 @@ class StandaloneInfo:
         return not self.problems
 
 
-def sources(model: ModelSource, fmi: str, plant: bool) -> dict[str, bytes]:
-    """The files of ``sources/``: the generated model file and the shared C."""
+def sources(model: ModelSource, fmi: str, adapters: tuple[str, ...]) -> dict[str, bytes]:
+    """The files of ``sources/``: the generated model file and the shared C (``adapters``: the
+    step logic it includes, ``mw_plant.h``, ``mw_controller.h``, ``mw_loop.h``)."""
     files = {"model.c": model.c.encode()}
-    for name in (*COMMON, LAYER[fmi], ADAPTER[plant]):
+    for name in (*COMMON, LAYER[fmi], *adapters):
         files[name] = (C_DIR / name).read_bytes()
     for name in FMI_HEADERS[fmi]:
         files[name] = (fmi_include() / name).read_bytes()
@@ -207,10 +209,18 @@ def build_one(kind: str, pythonfmu: Path, dest_dir: Path, fmi: str, registry: "R
         return StandaloneInfo(kind, fmi, None, "none",
                               f"no standalone FMU: the tracer cannot turn its law into C ({e})")
     _check_references(xml, fmu_variables(kind, fmi, registry))
+    return build_model(kind, name, xml, source, blank, dest_dir, fmi, (ADAPTER[kind == PLANT],))
+
+
+def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], ModelSource]", blank: ModelSource,
+                dest_dir: Path, fmi: str, adapters: tuple[str, ...]) -> StandaloneInfo:
+    """The standalone FMU ``name`` of the model ``source(token)`` (``blank``: its source with an
+    empty token), its description the pythonfmu-style ``xml``, its step logic ``adapters``
+    (``mw_plant.h``, ...): compiled for each platform, checked, packed (kept when unchanged)."""
     tok = token(xml, blank)
     model = source(tok)
     md = model_description(xml, fmi, tok, model.constants)
-    files = sources(model, fmi, kind == PLANT)
+    files = sources(model, fmi, adapters)
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.fmu"
     stamp = dest_dir / f".{name}.stamp"
@@ -271,8 +281,9 @@ def build_standalone(out: Path, registry: "Registry | None" = None, validate: bo
     return infos
 
 
-def table(infos: list[StandaloneInfo]) -> str:
-    """The build table of the standalone FMUs: which exist, how their law was traced, why not."""
+def table(infos: list[StandaloneInfo], what: str = "standalone FMU") -> str:
+    """The build table of the standalone FMUs (or the loop FMUs: ``what``): which exist, how their
+    law was traced, why not."""
     from ..build import _table
 
     rows, missing = [], {}
@@ -288,9 +299,9 @@ def table(infos: list[StandaloneInfo]) -> str:
         rows.append((i.kind, i.fmi_version, where, f"{i.size / 1024:.0f}" if i.path else "-", *needs, i.mode, status,
                      i.note))
     built = [i for i in infos if i.path is not None]  # _table lists their problems under the table
-    text = _table(("kind", "FMI", "standalone FMU", "size (kB)", *(f"{p} binary" for p in PLATFORMS), "law",
+    text = _table(("kind", "FMI", what, "size (kB)", *(f"{p} binary" for p in PLATFORMS), "law",
                    "validation", "note"), rows, built)
-    return "\n".join([text, *(f"no {p} binary in the standalone FMUs: {why}" for p, why in missing.items())])
+    return "\n".join([text, *(f"no {p} binary in the {what}s: {why}" for p, why in missing.items())])
 
 
 def ssp_path(system: str, out: Path) -> Path:

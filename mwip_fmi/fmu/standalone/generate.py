@@ -14,7 +14,7 @@ traced either way gets no standalone FMU (:class:`Untraceable` says why).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 from ...core import signals as sig
@@ -124,7 +124,14 @@ def plant_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     """The plant's model file."""
     vars_ = fmu_variables(PLANT, fmi)
     index = {v.name: i for i, v in enumerate(vars_)}
-    out = _header(PLANT, model, token, vars_, var_table(vars_, SPECS))
+    out = _header(PLANT, model, token, vars_, var_table(vars_, SPECS)) + plant_body(index)
+    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure")
+
+
+def plant_body(index: dict[str, int]) -> list[str]:
+    """The plant's traced functions and its step logic (``mw_plant.h``), each plant variable at
+    ``index[name]`` of the value table (the plant FMU's own, or the loop FMU's)."""
+    out: list[str] = []
     # the parameters rk4_step reads, from the raw ones (with the realised damping)
     tape = Tape("cd")
     raw = symbolic(PlantParams, tape, lambda f: f"par_{f}")
@@ -156,8 +163,7 @@ def plant_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     out += _function("static void plant_measure(const double *q, const double *n, double *y)", tape,
                      [f"y[{i}] = {nnames.get(v, v)};" for i, v in enumerate(y)] + ["(void)err;"],
                      lambda n: nnames.get(n, n), "CM", y)
-    out += ['#include "mw_plant.h"', ""]
-    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure")
+    return out + ['#include "mw_plant.h"', ""]
 
 
 def _overrides_relations(cls: type[ParamSet]) -> bool:
@@ -191,8 +197,23 @@ def _trace_controller(rec: ControllerRecord, parametric: bool, registry: Any = N
     return out_tape, names, adv_tape, mem, ref0, mem0
 
 
-def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", registry: Any = None) -> ModelSource:
-    """A controller's model file; raises :class:`Untraceable`."""
+@dataclass
+class _TracedLaw:
+    """A controller's law traced (:func:`_trace_law`): what its C functions are written from."""
+
+    parametric: bool
+    out_tape: Tape
+    tau: str
+    diag: str
+    adv_tape: Tape
+    mem: list[str]
+    ref0: float
+    mem0: list[float]
+    why: list[str]
+
+
+def _trace_law(rec: ControllerRecord, registry: Any = None) -> _TracedLaw:
+    """``rec``'s law traced parametric, else as a fixed design; raises :class:`Untraceable`."""
     why = []
     for parametric in (True, False):
         if parametric and _overrides_relations(rec.params):
@@ -200,36 +221,150 @@ def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", regis
             continue
         try:
             out_tape, (tau, diag), adv_tape, mem, ref0, mem0 = _trace_controller(rec, parametric, registry)
-            break
+            return _TracedLaw(parametric, out_tape, tau, diag, adv_tape, mem, ref0, mem0, why)
         except (TraceError, TypeError, ValueError, ArithmeticError, AttributeError) as e:
             why.append(f"{'parametric' if parametric else 'fixed design'}: {type(e).__name__}: {e}")
-    else:
-        raise Untraceable("; ".join(why))
+    raise Untraceable("; ".join(why))
+
+
+def controller_constants(rec: ControllerRecord, law: _TracedLaw, registry: Any = None) -> tuple[str, ...]:
+    """The parameters a fixed design makes constants (none when parametric)."""
+    return () if law.parametric else tuple(v.name for v in variables(rec.kind, registry) if v.causality == "parameter")
+
+
+def controller_specs(rec: ControllerRecord) -> dict[str, Spec]:
+    return {**SPECS, **{n: rec.params.spec(n) for n in rec.params.names()}}
+
+
+def controller_source(rec: ControllerRecord, token: str, fmi: str = "2.0", registry: Any = None) -> ModelSource:
+    """A controller's model file; raises :class:`Untraceable`."""
+    law = _trace_law(rec, registry)
     vars_ = fmu_variables(rec.kind, fmi, registry)
     index = {v.name: i for i, v in enumerate(vars_)}
-    constants = () if parametric else tuple(v.name for v in vars_ if v.causality == "parameter")
-    specs = {**SPECS, **{n: rec.params.spec(n) for n in rec.params.names()}}
-    out = _header(rec.kind, rec.model_name, token, vars_, var_table(vars_, specs, constants))
+    constants = controller_constants(rec, law, registry)
+    out = _header(rec.kind, rec.model_name, token, vars_, var_table(vars_, controller_specs(rec), constants))
+    out += controller_body(rec, law, index, lambda name: f"IX_{name}")
+    return ModelSource(rec.kind, "\n".join(out), PARAMETRIC if law.parametric else FIXED, controller_note(law, constants),
+                       constants)
+
+
+def controller_note(law: _TracedLaw, constants: Sequence[str]) -> str:
+    if law.parametric:
+        return "traced: output, advance (gains, nominal model and dth_w_ref stay parameters / an input)"
+    return (f"fixed design: designed at build time for {sig.REFERENCE.name} = {law.ref0:g} (which must stay so), "
+            f"{', '.join(constants)} constants ({law.why[0]})")
+
+
+def controller_body(rec: ControllerRecord, law: _TracedLaw, index: dict[str, int], ix: Any) -> list[str]:
+    """The controller's traced functions and its step logic (``mw_controller.h``), each of its
+    variables at ``index[name]`` of the value table and named in C by ``ix(name)``."""
     ren = _par(index)
     ynames = {f"y{i}": f"y[{i}]" for i in range(4)}
-    out += _function("static int ctl_output(const double *par, const double *y, double ref, double t, "
-                     "const double *mem, double *tau, double *diag)", out_tape,
-                     ["(void)par, (void)y, (void)ref, (void)t, (void)mem;",
-                      f"*tau = {ynames.get(tau, ren(tau))};", f"*diag = {ynames.get(diag, ren(diag))};", "return err;"],
-                     lambda n: ynames.get(n, ren(n)), "CO", [tau, diag])
-    out += _function("static int ctl_advance(const double *par, double h, double ref, double *mem)", adv_tape,
+    tau, diag, mem = law.tau, law.diag, law.mem
+    out = _function("static int ctl_output(const double *par, const double *y, double ref, double t, "
+                    "const double *mem, double *tau, double *diag)", law.out_tape,
+                    ["(void)par, (void)y, (void)ref, (void)t, (void)mem;",
+                     f"*tau = {ynames.get(tau, ren(tau))};", f"*diag = {ynames.get(diag, ren(diag))};", "return err;"],
+                    lambda n: ynames.get(n, ren(n)), "CO", [tau, diag])
+    out += _function("static int ctl_advance(const double *par, double h, double ref, double *mem)", law.adv_tape,
                      ["(void)par, (void)h, (void)ref;", *(f"const double m{i} = {ren(m)};" for i, m in enumerate(mem)),
                       *(f"mem[{i}] = m{i};" for i in range(len(mem))), "(void)mem;", "return err;"], ren, "CA", mem)
-    y_ix = ", ".join(f"IX_{n}" for n in sig.STATE_NAMES)
-    out += [f"static const int IX_Y[4] = {{{y_ix}}};", f"#define IX_REF IX_{sig.REFERENCE.name}",
-            f"#define IX_TAU IX_{sig.TORQUE.name}", f"#define IX_DIAG IX_{rec.diagnostic.name}",
-            f"#define CTL_NMEM {len(mem0)}",
-            f"static const double CTL_MEM0[] = {{{', '.join(map(c_double, mem0)) or '0.0'}}};",
-            f"#define CTL_FIXED {0 if parametric else 1}", f"#define CTL_DESIGN_REF {c_double(ref0)}",
+    y_ix = ", ".join(ix(n) for n in sig.STATE_NAMES)
+    out += [f"static const int IX_Y[4] = {{{y_ix}}};", f"#define IX_REF {ix(sig.REFERENCE.name)}",
+            f"#define IX_TAU {ix(sig.TORQUE.name)}", f"#define IX_DIAG {ix(rec.diagnostic.name)}",
+            f"#define CTL_NMEM {len(law.mem0)}",
+            f"static const double CTL_MEM0[] = {{{', '.join(map(c_double, law.mem0)) or '0.0'}}};",
+            f"#define CTL_FIXED {0 if law.parametric else 1}", f"#define CTL_DESIGN_REF {c_double(law.ref0)}",
             '#include "mw_controller.h"', ""]
-    if parametric:
-        note = "traced: output, advance (gains, nominal model and dth_w_ref stay parameters / an input)"
-    else:
-        note = (f"fixed design: designed at build time for {sig.REFERENCE.name} = {ref0:g} (which must stay so), "
-                f"{', '.join(constants)} constants ({why[0]})")
-    return ModelSource(rec.kind, "\n".join(out), PARAMETRIC if parametric else FIXED, note, constants)
+    return out
+
+
+def loop_connections() -> dict[tuple[str, str], tuple[str, str]]:
+    """The couplings of ``plant_<kind>.ssp`` that the loop FMU makes inside: each connected input
+    (part, name) -> the output (part, name) that feeds it."""
+    links = {(sig.CONTROLLER, n): (sig.PLANT, m) for m, n in zip(sig.MEASURED_NAMES, sig.STATE_NAMES)}
+    links[(sig.PLANT, sig.TORQUE.name)] = (sig.CONTROLLER, sig.TORQUE.name)
+    return links
+
+
+def loop_variables(kind: str, fmi: str = "2.0", registry: Any = None) -> list[tuple[str, str, Var]]:
+    """The loop FMU's variables in value-reference order as (part, name in the part, variable named
+    ``<part>.<name>``): the plant's, then the controller's, without the connected inputs (the
+    plant's torque is the controller's output, the controller's measurements are the plant's
+    ``*_meas``); FMI 3.0: ``time`` last.  The dependencies are the loop's: an output that depended
+    on a connected input depends on what that input's source depends on."""
+    links = loop_connections()
+    parts = {sig.PLANT: variables(PLANT), sig.CONTROLLER: variables(kind, registry)}
+    own = {(p, v.name): v for p, vs in parts.items() for v in vs}
+
+    def knowns(part: str, names: Sequence[str], initial: bool) -> tuple[str, ...]:
+        out: list[str] = []
+        for n in names:
+            if (part, n) in links:  # through the connection to its source's own dependencies
+                sp, sn = links[part, n]
+                src = own[sp, sn]
+                out += knowns(sp, src.initial_depends_on if initial else src.depends_on, initial)
+            else:
+                out.append(f"{part}.{n}")
+        return tuple(dict.fromkeys(out))
+
+    rows = []
+    for part, vs in parts.items():
+        for v in vs:
+            if (part, v.name) in links:
+                continue
+            rows.append((part, v.name, replace(v, name=f"{part}.{v.name}",
+                                               depends_on=knowns(part, v.depends_on, False),
+                                               initial_depends_on=knowns(part, v.initial_depends_on, True))))
+    if fmi == "3.0":
+        rows.append(("", TIME.name, TIME))
+    return rows
+
+
+def loop_index(rows: Sequence[tuple[str, str, Var]], part: str) -> dict[str, int]:
+    """Where each variable of ``part`` is in the loop's value table, the connected inputs at their
+    sources' places (the plant reads its torque where the controller writes it)."""
+    at = {(p, n): i for i, (p, n, _) in enumerate(rows)}
+    index = {n: i for (p, n), i in at.items() if p == part}
+    for (p, n), src in loop_connections().items():
+        if p == part:
+            index[n] = at[src]
+    return index
+
+
+LOOP_PARTS = {sig.PLANT: "mw_plant", sig.CONTROLLER: "mw_ctl"}
+"""The prefix each part's step-logic functions (mw_reset, mw_initialize, ...) get in a loop model."""
+MW_FUNCTIONS = ("mw_reset", "mw_initialize", "mw_step", "mw_refresh", "mw_finished")
+
+
+def _renamed(prefix: str, body: list[str]) -> list[str]:
+    """``body`` with the step logic's functions renamed ``<prefix>_reset`` ...: two parts' step
+    logic in one model file (mw_loop.h calls them)."""
+    define = [f"#define {f} {prefix}_{f[3:]}" for f in MW_FUNCTIONS]
+    return [*define, *body, *(f"#undef {f}" for f in MW_FUNCTIONS), ""]
+
+
+def loop_source(rec: ControllerRecord, model: str, token: str, fmi: str = "2.0", registry: Any = None
+                ) -> ModelSource:
+    """The model file of the closed loop of ``rec`` as one FMU: the plant's and the controller's
+    traced functions and step logic over one value table, coupled by ``mw_loop.h`` as the master
+    couples ``plant_<kind>.ssp``; raises :class:`Untraceable`."""
+    law = _trace_law(rec, registry)
+    rows = loop_variables(rec.kind, fmi, registry)
+    vars_ = [v for _, _, v in rows]
+    specs = {v.name: s for p, n, v in rows if (s := (SPECS if p == sig.PLANT else controller_specs(rec)).get(n))}
+    constants = tuple(f"{sig.CONTROLLER}.{n}" for n in controller_constants(rec, law, registry))
+    plant_ix, ctl_ix = loop_index(rows, sig.PLANT), loop_index(rows, sig.CONTROLLER)
+    out = [f"/* Generated by mwip_fmi.fmu.standalone from the core (loop: plant + {rec.kind}); do not edit. */",
+           "#include <math.h>", '#include "mw_model.h"', '#include "mw_math.h"', "",
+           "/* the plant's variables in the loop's value table (its torque is the controller's) */",
+           "enum {", *(f"    IX_{n} = {i}," for n, i in plant_ix.items()), "};", "",
+           f"const char MW_TOKEN[] = {c_string(token)};", f"const char MW_MODEL_NAME[] = {c_string(model)};",
+           f"const int MW_NVARS = {len(vars_)};",
+           "const mw_var MW_VARS[] = {", *var_table(vars_, specs, constants), "};",
+           f"typedef char mw_table_fits[{len(vars_)} <= MW_MAXV ? 1 : -1]; /* both parts' values in one state */", ""]
+    out += _renamed(LOOP_PARTS[sig.PLANT], plant_body(plant_ix))
+    out += _renamed(LOOP_PARTS[sig.CONTROLLER], controller_body(rec, law, ctl_ix, lambda n: str(ctl_ix[n])))
+    out += ['#include "mw_loop.h"', ""]
+    return ModelSource(rec.kind, "\n".join(out), PARAMETRIC if law.parametric else FIXED,
+                       f"plant + {rec.kind}: {controller_note(law, constants)}", constants)

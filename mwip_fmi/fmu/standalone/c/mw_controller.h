@@ -12,13 +12,13 @@ void mw_reset(mw_state *s) {
     mw_start_values(s);
     s->time = s->start_time;
     s->valid = 0;
-    s->fallen = 0; /* here: "the controller exists" (initialized once) */
+    s->ready = 0;
     s->stale = 1;
     snprintf(s->invalid, MW_MSG, "not initialized");
 }
 
 void mw_refresh(mw_state *s) {
-    if (!s->fallen || !s->stale) return;
+    if (!s->ready || !s->stale) return;
     double y[4], ref = s->v[IX_REF], tau = NAN, diag = NAN;
     int finite = isfinite(ref) && isfinite(s->time);
     for (int i = 0; i < 4; i++) {
@@ -62,7 +62,7 @@ int mw_initialize(mw_state *s, char *msg) {
         return MW_ERROR;
     }
     for (int i = 0; i < CTL_NMEM; i++) s->mem[i] = CTL_MEM0[i];
-    s->fallen = 1;
+    s->ready = 1;
     s->stale = 1;
     mw_refresh(s);
     return MW_OK;

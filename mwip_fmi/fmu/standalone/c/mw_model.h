@@ -51,12 +51,13 @@ typedef struct mw_state {
     mwip_rng rng;
     /* controller */
     double mem[MW_MAXMEM];
+    int ready;                      /* initialized: the outputs are computed on read */
     int output_failed;
     char output_error[MW_MSG];
 } mw_state;
 
 #define MW_STATE_MAGIC 0x4d574950u /* "MWIP" */
-#define MW_STATE_VERSION 1u
+#define MW_STATE_VERSION 2u /* 2: the controller's `ready` */
 
 /* the generated model file defines these */
 extern const mw_var MW_VARS[];

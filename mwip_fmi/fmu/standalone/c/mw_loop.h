@@ -1,0 +1,40 @@
+/* The loop FMU's step logic (plant + one controller in one FMU), written once; included at the
+ * end of a generated loop model file, which includes mw_plant.h with its functions renamed
+ * mw_plant_* and mw_controller.h with its functions renamed mw_ctl_*, both over one value table:
+ * the controller reads the plant's measurements where the plant writes them, the plant reads
+ * its torque where the controller writes it.  The coupling is the master's Gauss-Seidel run of
+ * plant_<kind>.ssp (mwip_fmi/cosim/loop.py): the controller's torque is computed on read from
+ * the measurement at the communication point, then the plant steps with it, then the
+ * controller; the initial exchange is the torque of the plant's initial measurement. */
+#include "mw_model.h"
+
+void mw_reset(mw_state *s) {
+    mw_plant_reset(s);
+    mw_ctl_reset(s);
+}
+
+/* the plant first (the master initializes the components in the SSD's order), then the
+ * controller, whose torque on read is then that of the initial measurement: the initial exchange */
+int mw_initialize(mw_state *s, char *msg) {
+    if (mw_plant_initialize(s, msg) != MW_OK) return MW_ERROR;
+    return mw_ctl_initialize(s, msg);
+}
+
+void mw_refresh(mw_state *s) { mw_ctl_refresh(s); }
+
+int mw_step(mw_state *s, double t, double h, char *msg) {
+    double time = s->time;
+    mw_ctl_refresh(s); /* the torque at t, from the measurement at t */
+    if (s->ready && s->output_failed) { /* the plant would refuse the non-finite torque: say why */
+        snprintf(msg, MW_MSG, "the control law failed: %s", s->output_error);
+        return MW_DISCARD;
+    }
+    int st = mw_plant_step(s, t, h, msg);
+    if (st != MW_OK) return st; /* a fall: the master stops there too, the controller not stepped */
+    s->time = time;             /* each part keeps the communication time as its own FMU does */
+    st = mw_ctl_step(s, t, h, msg);
+    s->time = t + h;
+    return st;
+}
+
+int mw_finished(const mw_state *s) { return mw_plant_finished(s) || mw_ctl_finished(s); }
