@@ -6,6 +6,8 @@
  * plant_<kind>.ssp (mwip_fmi/cosim/loop.py): the controller's torque is computed on read from
  * the measurement at the communication point, then the plant steps with it, then the
  * controller; the initial exchange is the torque of the plant's initial measurement. */
+#include <math.h>
+#include <stdio.h>
 #include "mw_model.h"
 
 void mw_reset(mw_state *s) {
@@ -24,6 +26,11 @@ void mw_refresh(mw_state *s) { mw_ctl_refresh(s); }
 
 int mw_step(mw_state *s, double t, double h, char *msg) {
     double time = s->time;
+    for (int i = 0; i < MW_NVARS; i++) /* the controller's check, before the plant takes the torque */
+        if (MW_VARS[i].causality == MW_INPUT && !isfinite(s->v[i])) {
+            snprintf(msg, MW_MSG, "input %s = %g is not finite", MW_VARS[i].name, s->v[i]);
+            return MW_DISCARD;
+        }
     mw_ctl_refresh(s); /* the torque at t, from the measurement at t */
     if (s->ready && s->output_failed) { /* the plant would refuse the non-finite torque: say why */
         snprintf(msg, MW_MSG, "the control law failed: %s", s->output_error);
