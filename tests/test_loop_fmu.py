@@ -431,3 +431,28 @@ def test_loop_fmu_outputs_in_initialization_mode_and_its_state_round_trip(built,
         f.deserializeFMUState(bytes(corrupt))
     assert "corrupt serialized state" in lp.log[-1][1], lp.log
     lp.free()
+
+
+def test_a_loop_with_more_variables_than_one_state_holds_gets_no_loop_fmu_and_says_why(built, monkeypatch,
+                                                                                      tmp_path):
+    """A controller whose loop would not fit one standalone FMU's value table (MW_MAXV): no loop
+    FMU, and the build table's note says why (not a C compiler's error)."""
+    from mwip_fmi.fmu.build import fmu_path
+    from mwip_fmi.fmu.loop import build_loop
+    from mwip_fmi.fmu.standalone import generate
+
+    monkeypatch.setattr(generate, "max_variables", lambda: 40)
+    info = build_loop(REGISTRY["smc1"], fmu_path(PLANT), fmu_path("smc1"), tmp_path, "2.0")
+    assert info.path is None and not any(tmp_path.iterdir())
+    assert "more than the 40 one standalone FMU's state holds (MW_MAXV" in info.note, info.note
+
+
+@pytest.mark.parametrize("kind", ["smc2", "lqr"])
+def test_fuzz_random_call_sequences_on_the_loop_fmu_under_sanitizers(built, kind, tmp_path):
+    """The standalone FMUs' fuzzer (tests/standalone_fuzz.c: wrong order, NULL pointers, bad value
+    references, NaN and infinite values, bad steps, foreign and corrupt states) on the loop FMU's
+    sources under AddressSanitizer and UBSan: no crash, no report, every refused call an Error
+    with a message (the LQR's: a fixed design, its constants refused too)."""
+    from test_standalone_hosts import fuzz
+
+    print(kind, fuzz(_loop(kind, "2.0"), tmp_path))

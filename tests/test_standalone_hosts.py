@@ -139,12 +139,18 @@ def test_fuzz_random_call_sequences_under_sanitizers(kind, tmp_path):
     for the plant) against an
     AddressSanitizer + UBSan build of its sources: no crash, no sanitizer report, no status outside
     OK..Error, and every refused call an Error with a logged message."""
+    counts = fuzz(standalone(kind), tmp_path)
+    print(kind, counts)
+
+
+def fuzz(fmu: Path, tmp_path: Path) -> dict[str, int]:
+    """5,000 random FMI 2.0 call sequences against an AddressSanitizer + UBSan build of the
+    sources of ``fmu`` (tests/standalone_fuzz.c); the counts, checked as the docstring above says."""
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler")
     from fmpy import read_model_description
 
-    fmu = standalone(kind)
     src = tmp_path / "src"
     with zipfile.ZipFile(fmu) as z:
         for n in z.namelist():
@@ -166,7 +172,7 @@ def test_fuzz_random_call_sequences_under_sanitizers(kind, tmp_path):
     counts = dict(zip(r.stdout.split()[::2], map(int, r.stdout.split()[1::2])))
     assert counts["sequences"] == 5000 and counts["calls"] > 50000 and counts["errors"] > 1000, counts
     assert counts["silent"] == 0, counts
-    print(kind, counts)
+    return counts
 
 
 @pytest.mark.parametrize("kind", REGISTRY.kinds())

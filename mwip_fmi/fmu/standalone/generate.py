@@ -14,7 +14,9 @@ traced either way gets no standalone FMU (:class:`Untraceable` says why).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any, Sequence
 
 from ...core import signals as sig
@@ -332,16 +334,33 @@ def loop_index(rows: Sequence[tuple[str, str, Var]], part: str) -> dict[str, int
     return index
 
 
+MODEL_H = Path(__file__).resolve().parent / "c" / "mw_model.h"
+
+
+def max_variables() -> int:
+    """MW_MAXV of ``c/mw_model.h``: the values one standalone FMU's state holds."""
+    return int(re.search(r"#define MW_MAXV (\d+)", MODEL_H.read_text()).group(1))
+
+
+def step_functions() -> tuple[str, ...]:
+    """The functions ``mw_model.h`` declares for the step logic (mw_plant.h, mw_controller.h) to
+    define: each part of a loop model defines them under its own prefix, mw_loop.h once."""
+    text = MODEL_H.read_text()
+    block = text[text.index("through mw_plant.h or mw_controller.h"):]
+    block = block[:block.index("mw_hash")]
+    return tuple(re.findall(r"^\w[\w\s*]*?\b(mw_\w+)\(", block, re.M))
+
+
 LOOP_PARTS = {sig.PLANT: "mw_plant", sig.CONTROLLER: "mw_ctl"}
 """The prefix each part's step-logic functions (mw_reset, mw_initialize, ...) get in a loop model."""
-MW_FUNCTIONS = ("mw_reset", "mw_initialize", "mw_step", "mw_refresh", "mw_finished")
 
 
 def _renamed(prefix: str, body: list[str]) -> list[str]:
     """``body`` with the step logic's functions renamed ``<prefix>_reset`` ...: two parts' step
     logic in one model file (mw_loop.h calls them)."""
-    define = [f"#define {f} {prefix}_{f[3:]}" for f in MW_FUNCTIONS]
-    return [*define, *body, *(f"#undef {f}" for f in MW_FUNCTIONS), ""]
+    functions = step_functions()
+    define = [f"#define {f} {prefix}_{f[3:]}" for f in functions]
+    return [*define, *body, *(f"#undef {f}" for f in functions), ""]
 
 
 def loop_source(rec: ControllerRecord, model: str, token: str, fmi: str = "2.0", registry: Any = None
@@ -352,6 +371,9 @@ def loop_source(rec: ControllerRecord, model: str, token: str, fmi: str = "2.0",
     law = _trace_law(rec, registry)
     rows = loop_variables(rec.kind, fmi, registry)
     vars_ = [v for _, _, v in rows]
+    if len(vars_) > max_variables():
+        raise Untraceable(f"plant + {rec.kind} have {len(vars_)} variables, more than the {max_variables()} one "
+                          "standalone FMU's state holds (MW_MAXV in standalone/c/mw_model.h)")
     specs = {v.name: s for p, n, v in rows if (s := (SPECS if p == sig.PLANT else controller_specs(rec)).get(n))}
     constants = tuple(f"{sig.CONTROLLER}.{n}" for n in controller_constants(rec, law, registry))
     plant_ix, ctl_ix = loop_index(rows, sig.PLANT), loop_index(rows, sig.CONTROLLER)
