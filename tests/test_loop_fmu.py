@@ -456,3 +456,28 @@ def test_fuzz_random_call_sequences_on_the_loop_fmu_under_sanitizers(built, kind
     from test_standalone_hosts import fuzz
 
     print(kind, fuzz(_loop(kind, "2.0"), tmp_path))
+
+
+def test_valgrind_memcheck_on_the_loop_fmu(built, tmp_path):
+    """tests/standalone_host.c under valgrind on MwipLoop_smc2's linux64 library, no PATH:
+    instantiate, 300 steps, FMU state get / serialize / de-serialize / set, free, dlclose, and
+    again: no memory error, no leak."""
+    import shutil
+
+    from fmpy import read_model_description
+
+    from mwip_fmi.fmu.runtime import compiler, fmi_include
+
+    valgrind, cc = shutil.which("valgrind"), compiler()
+    if valgrind is None or cc is None:
+        pytest.skip("valgrind or a C compiler is not installed")
+    host = tmp_path / "host"
+    subprocess.run([cc, "-O1", "-g", f"-I{fmi_include()}", str(Path(__file__).parent / "standalone_host.c"), "-o",
+                    str(host), "-ldl"], check=True)
+    fmu = _loop("smc2", "2.0")
+    r = subprocess.run([valgrind, "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=all",
+                        "--show-leak-kinds=definite,indirect,possible", "-q", str(host),
+                        str(_library(fmu, "linux64", tmp_path)), read_model_description(str(fmu)).guid, "300"],
+                       capture_output=True, text=True, timeout=300, env={"PATH": "/nonexistent"})
+    assert r.returncode == 0 and r.stderr.strip() == "", r.stderr[-3000:]
+    assert len(r.stdout.splitlines()) == 2  # the run and the reload
