@@ -178,7 +178,8 @@ def test_loop_fmu_has_the_interface_of_its_parts(built, kind, fmi):
     """fmpy.validate_fmu: 0 problems; every variable is the plant's or the controller's, named
     ``plant.<name>`` / ``controller.<name>``, with its unit, description, causality, variability,
     start and range, without the inputs the loop connects; the torque depends on dth_w_ref only
-    (the plant's outputs on no input); a standalone FMU: no execution tool, the sources inside."""
+    (the plant's outputs on no input), at the start also on what the plant's initial measurement
+    depends on; a standalone FMU: no execution tool, the sources inside."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
@@ -204,6 +205,11 @@ def test_loop_fmu_has_the_interface_of_its_parts(built, kind, fmi):
     assert deps.pop("controller.tau") == deps.pop(f"controller.{REGISTRY[kind].diagnostic.name}") == \
         ["controller.dth_w_ref"]
     assert all(d == [] for d in deps.values()), deps
+    knowns = {n for n, v in got.items() if v.causality in ("parameter", "input")}  # (not a fixed design's constants)
+    for u in [*md.outputs, *md.initialUnknowns]:
+        assert {d.name for d in u.dependencies} <= knowns, u.variable.name
+    init = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
+    assert {"plant.th_b0", "plant.noise_on", "controller.dth_w_ref"} <= init["controller.tau"]  # through the plant
     assert md.coSimulation.needsExecutionTool is False
     with zipfile.ZipFile(path) as z:
         assert {"sources/model.c", "sources/mw_loop.h", "sources/mw_plant.h", "sources/mw_controller.h"} <= \

@@ -60,14 +60,16 @@ def _variables(root: ET.Element, fmi: str) -> dict[str, ET.Element]:
     return {v.get("name"): v for v in root.find("ModelVariables")}
 
 
-def _structure(rows: Sequence[tuple[str, str, Var]], fmi: str) -> ET.Element:
+def _structure(rows: Sequence[tuple[str, str, Var]], fmi: str, constants: Sequence[str] = ()) -> ET.Element:
     """The loop's ModelStructure from the variables' dependencies (FMI 2.0: by 1-based index,
-    FMI 3.0: by value reference), written as the pythonfmu FMUs write theirs."""
+    FMI 3.0: by value reference), written as the pythonfmu FMUs write theirs; a constant (of a
+    fixed design) is no dependency."""
     ref = {v.name: (i + 1 if fmi == "2.0" else i) for i, (_, _, v) in enumerate(rows)}
     outputs = [v for _, _, v in rows if v.causality == "output"]
     ms = ET.Element("ModelStructure")
 
     def unknown(parent: ET.Element, tag: str, v: Var, deps: tuple[str, ...]) -> None:
+        deps = tuple(d for d in deps if d not in constants)
         attrs = {("index" if fmi == "2.0" else "valueReference"): str(ref[v.name]),
                  "dependencies": " ".join(str(ref[d]) for d in deps)}
         if deps:
@@ -89,11 +91,12 @@ def _structure(rows: Sequence[tuple[str, str, Var]], fmi: str) -> ET.Element:
 
 
 def loop_description(plant_xml: bytes, controller_xml: bytes, rec: "ControllerRecord", fmi: str,
-                     registry: "Registry | None" = None) -> bytes:
+                     registry: "Registry | None" = None, constants: Sequence[str] = ()) -> bytes:
     """The loop FMU's modelDescription.xml in the pythonfmu FMUs' form (what
     :func:`.standalone.model_description` turns into a standalone one): the plant's header, the
     unit definitions of both, each variable of :func:`loop_variables` copied from its part's
-    description (renamed, renumbered), the loop's ModelStructure, the held outputs renamed."""
+    description (renamed, renumbered), the loop's ModelStructure (``constants``: the loop's
+    names of a fixed design's constants, no dependencies), the held outputs renamed."""
     plant, ctl = ET.fromstring(plant_xml), ET.fromstring(controller_xml)
     name = loop_name(rec.kind)
     root = copy.deepcopy(plant)
@@ -118,7 +121,7 @@ def loop_description(plant_xml: bytes, controller_xml: bytes, rec: "ControllerRe
     ms = root.find("ModelStructure")
     at = list(root).index(ms)
     root.remove(ms)
-    root.insert(at, _structure(rows, fmi))
+    root.insert(at, _structure(rows, fmi, constants))
     for held in root.iter("HeldOutputs"):
         held.set("names", " ".join(f"{sig.PLANT}.{n}" for n in held.get("names", "").split()))
     ET.indent(root, "\t")
@@ -143,7 +146,7 @@ def build_loop(rec: "ControllerRecord", plant_fmu: Path, controller_fmu: Path, d
     except Untraceable as e:
         return StandaloneInfo(rec.kind, fmi, None, "none",
                               f"no loop FMU: the tracer cannot turn the controller's law into C ({e})")
-    xml = loop_description(*xmls, rec, fmi, registry)
+    xml = loop_description(*xmls, rec, fmi, registry, blank.constants)
     return build_model(rec.kind, name, xml, source, blank, dest_dir, fmi, LOOP_ADAPTERS)
 
 
