@@ -54,12 +54,13 @@ typedef struct mw_state {
     /* controller */
     double mem[MW_MAXMEM];
     double plan[MW_MAXPLAN], plan_ref; /* a designed law's plan and the reference it is for */
+    int ready;                      /* initialized: the outputs are computed on read */
     int output_failed;
     char output_error[MW_MSG];
 } mw_state;
 
 #define MW_STATE_MAGIC 0x4d574950u /* "MWIP" */
-#define MW_STATE_VERSION 3u /* 2: the checksum is keyed; 3: a designed law's plan (the LQR's K) */
+#define MW_STATE_VERSION 3u /* 2: the checksum is keyed; 3: a designed law's plan (the LQR's K), the controller's `ready` */
 
 /* the generated model file defines these */
 extern const mw_var MW_VARS[];
