@@ -482,6 +482,9 @@ static void cleanup_fmu_dir(Fmu *f)
 #if defined(__APPLE__)
 #define PLATFORM "darwin64"
 #define SHLIB_EXT ".dylib"
+#elif defined(__aarch64__)
+#define PLATFORM "aarch64-linux" /* FMI 2.0.4 section 2.3: the FMI 3.0 tuple for non-x86 platforms */
+#define SHLIB_EXT ".so"
 #else
 #define PLATFORM (sizeof(void *) == 8 ? "linux64" : "linux32")
 #define SHLIB_EXT ".so"

@@ -112,7 +112,11 @@ static long vr_of(const Fmu *f, const char *name)
 static int load(Fmu *f)
 {
     char path[4096];
+#if defined(__aarch64__)
+    snprintf(path, sizeof path, "%s/binaries/aarch64-linux/%s.so", f->dir, f->model);
+#else
     snprintf(path, sizeof path, "%s/binaries/x86_64-linux/%s.so", f->dir, f->model);
+#endif
     f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!f->lib) {
         fprintf(stderr, "mwip_host3: %s: %s\n", f->role, dlerror());

@@ -261,19 +261,22 @@ def test_info_and_doctor_say_the_standalone_fmus_need_nothing():
     assert "they need nothing on the host" in format_report(report)
 
 
-def test_without_mingw_the_fmus_have_no_win64_binary_and_the_table_says_so(monkeypatch, tmp_path):
-    """No mingw-w64: the standalone FMU is built with its linux64 library only (no problem: the
-    validation is clean), its row says 'none' for win64 and a line under the table says why; an
-    unknown target is refused by name."""
+def test_without_cross_compilers_the_fmus_have_only_the_linux64_binary_and_the_table_says_so(monkeypatch, tmp_path):
+    """No mingw-w64, no aarch64 gcc, no zig: the standalone FMU is built with its linux64 library
+    only (no problem: the validation is clean), its row says 'none' for each other platform and a
+    line under the table says why for each; an unknown target is refused by name."""
     from mwip_fmi.fmu import standalone as sa
     from mwip_fmi.fmu.runtime import NO_COMPILER
 
     ensure_built()
     real = sa.compiler
-    monkeypatch.setattr(sa, "compiler", lambda platform="linux64": None if platform == "win64" else real(platform))
+    monkeypatch.setattr(sa, "compiler", lambda platform="linux64": real(platform) if platform == "linux64" else None)
     info = sa.build_one("smc2", fmu_path("smc2"), tmp_path, "2.0")
     assert info.path is not None and info.ok, info.problems
-    assert info.binaries["win64"] == f"none: {NO_COMPILER['win64']}"
+    others = [p for p in sa.STANDALONE_PLATFORMS if p != "linux64"]
+    assert others == ["win64", "aarch64-linux", "darwin64", "aarch64-darwin"]
+    for p in others:
+        assert info.binaries[p] == f"none: {NO_COMPILER[p]}"
     needs = re.fullmatch(r".+, needs GLIBC_(\d+)\.(\d+)(?:\.\d+)?", info.binaries["linux64"])
     assert needs and (int(needs.group(1)), int(needs.group(2))) <= (2, 17), info.binaries
     with zipfile.ZipFile(info.path) as z:
@@ -282,6 +285,8 @@ def test_without_mingw_the_fmus_have_no_win64_binary_and_the_table_says_so(monke
     text = sa.table([info])
     header, row = text.splitlines()[:2]
     assert header.split()[6:10] == ["linux64", "binary", "win64", "binary"] and " none " in row, text
-    assert text.splitlines()[-1] == f"no win64 binary in the standalone FMUs: {NO_COMPILER['win64']}"
-    with pytest.raises(RuntimeError, match="no compile step for target 'darwin64' \\(one of linux64, win64\\)"):
-        sa.compile_binary(tmp_path, ["model.c"], tmp_path / "x.dylib", "darwin64")
+    assert text.splitlines()[-len(others):] == [f"no {p} binary in the standalone FMUs: {NO_COMPILER[p]}"
+                                                for p in others]
+    with pytest.raises(RuntimeError, match="no compile step for target 'sparc-solaris' \\(one of linux64, win64, "
+                                           "aarch64-linux, darwin64, aarch64-darwin\\)"):
+        sa.compile_binary(tmp_path, ["model.c"], tmp_path / "x.so", "sparc-solaris")

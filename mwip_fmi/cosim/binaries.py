@@ -9,10 +9,20 @@ from typing import Callable
 
 PLATFORMS = ("linux64", "win64")
 """The platforms this project builds binaries for (FMI 2.0 folder names)."""
+CROSS_PLATFORMS = ("aarch64-linux", "darwin64", "aarch64-darwin")
+"""The platforms only the standalone FMUs have binaries for (cross-compiled from their C)."""
+NOT_RUN = ("darwin64", "aarch64-darwin")
+"""Platforms whose binaries are built and checked structurally here, but not run (no Mac)."""
 PLATFORM_DIRS = {("2.0", "linux64"): "binaries/linux64/", ("3.0", "linux64"): "binaries/x86_64-linux/",
-                 ("2.0", "win64"): "binaries/win64/", ("3.0", "win64"): "binaries/x86_64-windows/"}
+                 ("2.0", "win64"): "binaries/win64/", ("3.0", "win64"): "binaries/x86_64-windows/",
+                 # FMI 2.0 names only x86 platforms; for others FMI 2.0.4 (section 2.3) says: the
+                 # FMI 3.0 platform tuple.  fmpy <= 0.3.32 on an ARM Linux looks in linux64 (docs)
+                 ("2.0", "aarch64-linux"): "binaries/aarch64-linux/", ("3.0", "aarch64-linux"): "binaries/aarch64-linux/",
+                 ("2.0", "darwin64"): "binaries/darwin64/", ("3.0", "darwin64"): "binaries/x86_64-darwin/",
+                 ("2.0", "aarch64-darwin"): "binaries/aarch64-darwin/",
+                 ("3.0", "aarch64-darwin"): "binaries/aarch64-darwin/"}
 """Where each FMI version keeps each platform's library."""
-SUFFIX = {"linux64": ".so", "win64": ".dll"}
+SUFFIX = {"linux64": ".so", "win64": ".dll", "aarch64-linux": ".so", "darwin64": ".dylib", "aarch64-darwin": ".dylib"}
 BINARY_DIRS = {fmi: PLATFORM_DIRS[(fmi, "linux64")] for fmi in ("2.0", "3.0")}
 """Where each FMI version keeps the Linux x86-64 library."""
 MARKER = b"mwip-fmi native runtime "
@@ -46,7 +56,7 @@ def binary_kinds(fmu: Path | zipfile.ZipFile) -> dict[str, str]:
         with fmu.open(name) as f:  # bounded: an archive's declared sizes may lie
             return f.read(16 << 20)
 
-    return {platform: _first(fmu.namelist(), platform, read) for platform in PLATFORMS}
+    return {platform: _first(fmu.namelist(), platform, read) for platform in (*PLATFORMS, *CROSS_PLATFORMS)}
 
 
 def _first(names: list[str], platform: str, read: Callable[[str], bytes]) -> str:
@@ -69,20 +79,23 @@ def binary_kind(fmu: Path | zipfile.ZipFile) -> str:
 
 def describe_binaries(fmu: Path | zipfile.ZipFile) -> str:
     """'linux64 <kind>; win64 <kind>' for an FMU (archive, open zip, or a folder that
-    mwip_fmi.cosim.ssp extracted with :data:`KINDS_FILE`)."""
+    mwip_fmi.cosim.ssp extracted with :data:`KINDS_FILE`), then each platform of
+    :data:`CROSS_PLATFORMS` it has a binary for (macOS ones marked 'built, not run')."""
     if not isinstance(fmu, zipfile.ZipFile) and Path(fmu).is_dir():
         folder = Path(fmu)
         if (folder / KINDS_FILE).is_file():
             kinds = dict(line.split(": ", 1) for line in (folder / KINDS_FILE).read_text().splitlines() if ": " in line)
         else:
             kinds = {}
-            for platform in PLATFORMS:
+            for platform in (*PLATFORMS, *CROSS_PLATFORMS):
                 libs = sorted(p for d in {d for (_, pl), d in PLATFORM_DIRS.items() if pl == platform}
                               for p in folder.glob(f"{d}*{SUFFIX[platform]}"))
                 kinds[platform] = _kind(libs[0].read_bytes()) if libs else "none"
     else:
         kinds = binary_kinds(fmu)
-    return "; ".join(f"{p} {kinds.get(p, 'none')}" for p in PLATFORMS)
+    extra = [p for p in CROSS_PLATFORMS if kinds.get(p, "none") != "none"]
+    return "; ".join([*(f"{p} {kinds.get(p, 'none')}" for p in PLATFORMS),
+                      *(f"{p} {kinds[p]}{' (built, not run)' if p in NOT_RUN else ''}" for p in extra)])
 
 
 def is_native(kind: str) -> bool:

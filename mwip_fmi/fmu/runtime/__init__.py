@@ -33,9 +33,9 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...cosim.binaries import (BINARY_DIRS, KIND_FILE, MARKER, PLATFORM_DIRS, PLATFORMS, SUFFIX,  # noqa: F401
-                               binary_kind, binary_kinds, is_native)
-from . import elf_versions, pe_info
+from ...cosim.binaries import (BINARY_DIRS, CROSS_PLATFORMS, KIND_FILE, MARKER, NOT_RUN,  # noqa: F401
+                               PLATFORM_DIRS, PLATFORMS, SUFFIX, binary_kind, binary_kinds, is_native)
+from . import elf_versions, macho_info, pe_info
 
 HERE = Path(__file__).resolve().parent
 COMMON = ("pyrt.c", "pyrt_find.c", "pyrt_start.c", "pyrt_fmi.c")
@@ -63,16 +63,36 @@ def runtime_id() -> str:
     return h.hexdigest()[:12]
 
 
+ZIG_TARGETS = {"darwin64": "x86_64-macos.10.13", "aarch64-darwin": "aarch64-macos.11.0"}
+"""zig cc's target for each macOS platform (the oldest macOS each CPU's dylibs load on)."""
+
+
+def zig() -> str | None:
+    """The zig executable of the ``ziglang`` package (``pip install mwip-fmi[cross]``), else zig on PATH."""
+    try:
+        import ziglang
+    except ImportError:
+        return shutil.which("zig")
+    exe = Path(ziglang.__file__).parent / ("zig.exe" if os.name == "nt" else "zig")
+    return str(exe) if exe.is_file() else shutil.which("zig")
+
+
 def compiler(platform: str = "linux64") -> str | None:
     """The C compiler for ``platform``: linux64 ``$CC``, else cc, gcc or clang on PATH (on a
-    Linux x86-64 machine); win64 ``$MINGW_CC``, else x86_64-w64-mingw32-gcc(-win32)."""
+    Linux x86-64 machine); win64 ``$MINGW_CC``, else x86_64-w64-mingw32-gcc(-win32); aarch64-linux
+    ``$AARCH64_CC``, else aarch64-linux-gnu-gcc (Debian's gcc-aarch64-linux-gnu); darwin64 and
+    aarch64-darwin: zig (its ``zig cc`` cross-compiles for macOS without an SDK)."""
     import platform as _platform
     import sys
 
-    if platform == "linux64":
+    if platform in ZIG_TARGETS:
+        return zig()
+    if platform == "aarch64-linux":
+        names: tuple[str | None, ...] = (os.environ.get("AARCH64_CC"), "aarch64-linux-gnu-gcc")
+    elif platform == "linux64":
         if not (sys.platform.startswith("linux") and _platform.machine() in ("x86_64", "AMD64")):
             return None
-        names: tuple[str | None, ...] = (os.environ.get("CC"), "cc", "gcc", "clang")
+        names = (os.environ.get("CC"), "cc", "gcc", "clang")
     else:
         # the win32-threads variant first: the posix one may pull in libwinpthread-1.dll
         names = (os.environ.get("MINGW_CC"), "x86_64-w64-mingw32-gcc-win32", "x86_64-w64-mingw32-gcc")
@@ -83,12 +103,18 @@ def compiler(platform: str = "linux64") -> str | None:
 
 
 NO_COMPILER = {"linux64": "no C compiler (cc, gcc or clang on Linux x86-64; or set CC)",
-               "win64": "no mingw-w64 cross compiler (apt-get install gcc-mingw-w64-x86-64-win32; or set MINGW_CC)"}
+               "win64": "no mingw-w64 cross compiler (apt-get install gcc-mingw-w64-x86-64-win32; or set MINGW_CC)",
+               "aarch64-linux": "no aarch64 cross compiler (apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross; "
+                                "or set AARCH64_CC)",
+               "darwin64": "no zig (pip install 'mwip-fmi[cross]', the ziglang package)",
+               "aarch64-darwin": "no zig (pip install 'mwip-fmi[cross]', the ziglang package)"}
 """What the build says when :func:`compiler` finds none for a platform."""
 
 
 def compiler_version(cc: str) -> str:
     """'gcc 12.2.0', 'x86_64-w64-mingw32-gcc-win32 12-win32': the compiler's name and version."""
+    if Path(cc).stem == "zig":
+        return f"zig cc {subprocess.run([cc, 'version'], capture_output=True, text=True).stdout.strip()}"
     version = subprocess.run([cc, "-dumpfullversion", "-dumpversion"], capture_output=True, text=True).stdout.split()
     return f"{Path(cc).name} {version[0] if version else ''}".strip()
 
@@ -155,21 +181,34 @@ def _command(cc: str, dest: Path, sources: list[str], out: Path, platform: str) 
 
 def check(out: Path, platform: str, fmi: str) -> str | None:
     """Why a built library is not fit to ship, or None."""
-    if platform == "linux64":
-        bad = elf_versions.too_new(out, GLIBC_FLOOR)
-        return f"needs a glibc newer than 2.17: {bad}" if bad else None
-    foreign = pe_info.foreign_imports(out)
     prefix = "fmi2" if fmi == "2.0" else "fmi3"
+    if platform in ("linux64", "aarch64-linux"):
+        machine = elf_versions.machine(out)
+        if machine != ELF_MACHINES[platform]:
+            return f"is an ELF file for {machine}, not {ELF_MACHINES[platform]}"
+        bad = elf_versions.too_new(out, GLIBC_FLOOR)
+        if bad:
+            return f"needs a glibc newer than 2.17: {bad}"
+        extra = [e for e in elf_versions.exports(out) if not e.startswith(prefix)]
+        return f"exports more than the {prefix} functions: {extra}" if extra else None
+    if platform in ZIG_TARGETS:
+        return macho_info.problem(out, ZIG_TARGETS[platform].split("-")[0].replace("aarch64", "arm64"), prefix)
+    foreign = pe_info.foreign_imports(out)
     extra = [e for e in pe_info.exports(out) if not e.startswith(prefix)]
     if foreign:
         return f"imports DLLs Windows does not have: {foreign}"
     return f"exports more than the {prefix} functions: {extra}" if extra else None
 
 
+ELF_MACHINES = {"linux64": "x86_64", "aarch64-linux": "aarch64"}
+
+
 def describe_binary(path: Path, platform: str) -> str:
     """What a built library needs: 'needs GLIBC_2.17' or 'imports KERNEL32.dll, ...'."""
-    if platform == "linux64":
+    if platform in ("linux64", "aarch64-linux"):
         return f"needs GLIBC_{'.'.join(map(str, elf_versions.glibc_needs(path)))}"
+    if platform in ZIG_TARGETS:
+        return f"links {', '.join(Path(d).name for d in macho_info.read(path).dylibs)} (built, not run)"
     return f"imports {', '.join(pe_info.imports(path))}"
 
 

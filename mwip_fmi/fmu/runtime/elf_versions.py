@@ -107,6 +107,39 @@ def read_versions(path: str | Path) -> ElfVersions:
     return out
 
 
+MACHINES = {0x3E: "x86_64", 0xB7: "aarch64", 0x03: "i386", 0x28: "arm"}
+
+
+def machine(path: str | Path) -> str:
+    """The CPU an ELF file is for ('x86_64', 'aarch64'; e_machine)."""
+    data = Path(path).read_bytes()[:20]
+    if data[:4] != b"\x7fELF":
+        raise ValueError(f"{path}: not an ELF file")
+    value, = struct.unpack_from("<H" if data[5] == 1 else ">H", data, 18)
+    return MACHINES.get(value, f"machine {value:#x}")
+
+
+def exports(path: str | Path) -> list[str]:
+    """The global (and weak) functions and objects an ELF shared library defines in .dynsym."""
+    data = Path(path).read_bytes()
+    if data[:4] != b"\x7fELF" or data[4] != 2:
+        raise ValueError(f"{path}: not an ELF64 file")
+    end = "<" if data[5] == 1 else ">"
+    shoff, = struct.unpack_from(end + "Q", data, 0x28)
+    shentsize, shnum = struct.unpack_from(end + "HH", data, 0x3A)
+    sections = [struct.unpack_from(end + "IIQQQQIIQQ", data, shoff + i * shentsize) for i in range(shnum)]
+    out = []
+    for sh in sections:
+        if sh[1] != SHT_DYNSYM:
+            continue
+        strtab = sections[sh[6]][4]
+        for i in range(1, sh[5] // 24):
+            name_off, info, _, shndx, _, _ = struct.unpack_from(end + "IBBHQQ", data, sh[4] + 24 * i)
+            if shndx != 0 and info >> 4 in (1, 2):  # defined, STB_GLOBAL or STB_WEAK
+                out.append(data[strtab + name_off:data.index(b"\0", strtab + name_off)].decode("ascii", "replace"))
+    return out
+
+
 def glibc_needs(path: str | Path) -> tuple[int, ...]:
     """The newest GLIBC_x.y version the library needs, e.g. (2, 34); (0,) if it needs none."""
     versions = [_version_tuple(v) for names in read_versions(path).needs.values() for v in names]

@@ -33,7 +33,9 @@
  * posix_spawnp@2.15, __isoc99_sscanf@2.7, __*_chk@2.3.4+ with _FORTIFY_SOURCE; sin, cos,
  * log1p, atan2 ... @GLIBC_2.2.5).  The build
  * checks the result (elf_versions.py: the highest version in .gnu.version_r <= GLIBC_2.17).
- * Other architectures (aarch64 starts at GLIBC_2.17 anyway) get nothing from this header.
+ * On aarch64 (the standalone FMUs' aarch64-linux binaries) glibc starts at 2.17, so only the
+ * libm functions need binding: exp & co. to GLIBC_2.17, the same code for the same reason.
+ * Other architectures get nothing from this header.
  */
 #ifndef MWIP_GLIBC_FLOOR_H
 #define MWIP_GLIBC_FLOOR_H
@@ -69,6 +71,14 @@ __asm__(".symver log,log@GLIBC_2.2.5");
 __asm__(".symver pow,pow@GLIBC_2.2.5");
 __asm__(".symver exp2,exp2@GLIBC_2.2.5");
 __asm__(".symver log2,log2@GLIBC_2.2.5");
+
+#elif defined(__linux__) && defined(__aarch64__)
+
+__asm__(".symver exp,exp@GLIBC_2.17");
+__asm__(".symver log,log@GLIBC_2.17");
+__asm__(".symver pow,pow@GLIBC_2.17");
+__asm__(".symver exp2,exp2@GLIBC_2.17");
+__asm__(".symver log2,log2@GLIBC_2.17");
 
 #endif
 #endif

@@ -7,9 +7,11 @@ shared by every model; the disturbances draw from ``c/mwip_rng.c``, numpy's PCG6
 ``Generator.standard_normal`` reimplemented, so the stream is numpy's.  The modelDescription is
 the pythonfmu FMU's with only the attributes that must differ changed
 (:func:`model_description`).  Each FMU carries its ``sources/`` (and, for FMI 3.0,
-``buildDescription.xml``) and a binary for each platform of :data:`PLATFORMS` this machine has a
+``buildDescription.xml``) and a binary for each platform of :data:`STANDALONE_PLATFORMS` this machine has a
 compiler for (:func:`compile_binary`): linux64 with the system compiler (glibc >= 2.17), win64
-with mingw-w64 (Windows system DLLs only); each checked as the native runtime's are.
+with mingw-w64 (Windows system DLLs only), aarch64-linux with Debian's gcc-aarch64-linux-gnu
+(glibc >= 2.17), darwin64 and aarch64-darwin with ``zig cc`` (libSystem only; built, not run);
+each checked as the native runtime's are.
 """
 from __future__ import annotations
 
@@ -23,8 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..runtime import (HERE as RUNTIME_DIR, NO_COMPILER, PLATFORM_DIRS, PLATFORMS, SUFFIX, check, compiler,
-                       compiler_version, describe_binary, fmi3_stubs, fmi_include)
+from ..runtime import (CROSS_PLATFORMS, HERE as RUNTIME_DIR, NO_COMPILER, PLATFORM_DIRS, PLATFORMS, SUFFIX,
+                       ZIG_TARGETS, check, compiler, compiler_version, describe_binary, fmi3_stubs, fmi_include)
 from .generate import ModelSource, Untraceable, controller_source, fmu_variables, plant_source
 
 if TYPE_CHECKING:
@@ -49,8 +51,16 @@ TARGET_FLAGS = {
     # printf (%zu, %.17g) from the static libmingwex, not msvcrt's; no libgcc_s_seh-1.dll; the
     # same sources give the same bytes (no timestamp); no symbol table (the marker stays)
     "win64": (("-D__USE_MINGW_ANSI_STDIO=1",), ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp")),
+    # as linux64; glibc_floor.h binds exp & co. to GLIBC_2.17, aarch64's first glibc
+    "aarch64-linux": (("-fPIC", "-fvisibility=hidden", "-include", str(GLIBC_FLOOR)),
+                      ("-Wl,-Bsymbolic", "-Wl,--no-undefined", "-lm")),
+    # zig cc (clang) with its own macOS libSystem stubs: no SDK needed
+    "darwin64": (("-fPIC", "-fvisibility=hidden"), ()),
+    "aarch64-darwin": (("-fPIC", "-fvisibility=hidden"), ()),
 }
 """Compile and link flags of each platform, beside :data:`CFLAGS`."""
+STANDALONE_PLATFORMS = (*PLATFORMS, *CROSS_PLATFORMS)
+"""Every platform a standalone FMU carries a binary for (when this machine has its compiler)."""
 GENERATION_TOOL = "mwip-fmi standalone (C generated from the core by its tracer)"
 
 
@@ -99,7 +109,7 @@ class NoCompiler(RuntimeError):
 
 def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux64") -> str:
     """Compile ``files`` of ``src`` into the shared library ``out`` for ``target`` (one of
-    :data:`PLATFORMS`) and check it as the native runtime's are (:func:`..runtime.check`: linux64
+    :data:`STANDALONE_PLATFORMS`) and check it as the native runtime's are (:func:`..runtime.check`: linux64
     needs no glibc newer than 2.17, win64 imports only Windows system DLLs; both export only the
     fmi2*/fmi3* functions).  Returns the compiler and what the binary needs ('gcc 12.2.0, needs
     GLIBC_2.17'); raises NoCompiler without a compiler for ``target``, RuntimeError saying why
@@ -110,7 +120,11 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
     if cc is None:
         raise NoCompiler(NO_COMPILER[target])
     cflags, ldflags = TARGET_FLAGS[target]
-    cmd = [cc, "-shared", *CFLAGS, *cflags, f"-I{src}", *(str(src / f) for f in files), "-o", str(out), *ldflags]
+    if target in ZIG_TARGETS:
+        cc_cmd = [cc, "cc", "-target", ZIG_TARGETS[target]]
+    else:
+        cc_cmd = [cc]
+    cmd = [*cc_cmd, "-shared", *CFLAGS, *cflags, f"-I{src}", *(str(src / f) for f in files), "-o", str(out), *ldflags]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise RuntimeError(f"{Path(cc).name} failed for {target}: {r.stderr.strip()[-2000:]}")
@@ -225,8 +239,9 @@ def build_one(kind: str, pythonfmu: Path, dest_dir: Path, fmi: str, registry: "R
         for n, data in files.items():
             (src / n).write_bytes(data)
         built = {}
-        for platform in PLATFORMS:
-            binary = src / f"{name}{SUFFIX[platform]}"
+        for platform in STANDALONE_PLATFORMS:
+            binary = src / platform / f"{name}{SUFFIX[platform]}"  # linux64 and aarch64-linux: both .so
+            binary.parent.mkdir()
             try:
                 notes[platform] = compile_binary(src, c_files(files), binary, platform)
                 built[platform] = binary
@@ -250,7 +265,7 @@ def _key(md: bytes, files: dict[str, bytes]) -> str:
     for name, data in sorted(files.items()):
         h.update(name.encode() + b"\0" + data)
     h.update(GLIBC_FLOOR.read_bytes())
-    h.update(f"{[compiler(p) for p in PLATFORMS]} {CFLAGS} {TARGET_FLAGS}".encode())
+    h.update(f"{[compiler(p) for p in STANDALONE_PLATFORMS]} {CFLAGS} {TARGET_FLAGS} {ZIG_TARGETS}".encode())
     return h.hexdigest()
 
 
@@ -280,7 +295,7 @@ def table(infos: list[StandaloneInfo]) -> str:
         where = (str(Path(*i.path.parts[-2:]) if i.fmi_version != "2.0" else i.path.name) if i.path else "-")
         status = "-" if i.path is None else ("OK (0 problems)" if i.ok else f"{len(i.problems)} problem(s)")
         needs = []
-        for p in PLATFORMS:
+        for p in STANDALONE_PLATFORMS:
             note = i.binaries.get(p, "none: not built")
             if note.startswith("none: "):
                 missing.setdefault(p, note.removeprefix("none: "))
@@ -288,7 +303,7 @@ def table(infos: list[StandaloneInfo]) -> str:
         rows.append((i.kind, i.fmi_version, where, f"{i.size / 1024:.0f}" if i.path else "-", *needs, i.mode, status,
                      i.note))
     built = [i for i in infos if i.path is not None]  # _table lists their problems under the table
-    text = _table(("kind", "FMI", "standalone FMU", "size (kB)", *(f"{p} binary" for p in PLATFORMS), "law",
+    text = _table(("kind", "FMI", "standalone FMU", "size (kB)", *(f"{p} binary" for p in STANDALONE_PLATFORMS), "law",
                    "validation", "note"), rows, built)
     return "\n".join([text, *(f"no {p} binary in the standalone FMUs: {why}" for p, why in missing.items())])
 

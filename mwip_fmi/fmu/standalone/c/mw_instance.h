@@ -23,6 +23,8 @@ typedef struct {
 /* what mwip_fmi.cosim.binaries.binary_kind reads in the library (kept by "used") */
 #ifdef _WIN32
 __attribute__((used)) static const char MW_MARKER[] = "mwip-fmi standalone C (needs KERNEL32 and msvcrt only)";
+#elif defined(__APPLE__)
+__attribute__((used)) static const char MW_MARKER[] = "mwip-fmi standalone C (needs libSystem only)";
 #else
 __attribute__((used)) static const char MW_MARKER[] = "mwip-fmi standalone C (needs libc and libm only)";
 #endif
