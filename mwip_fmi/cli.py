@@ -46,6 +46,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "doctor": ("mwip-fmi doctor                                # which Python the FMUs run in a C host",
                "mwip-fmi doctor --shell                        # the export lines for such a host",
                "mwip-fmi doctor --fmu build/fmus/MwipSMC2.fmu  # what this FMU needs"),
+    "linearize": ("mwip-fmi linearize --at dth_w=7                  # A, B, C, D at the 7 rad/s equilibrium",
+                  "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body"),
 }
 """Two or three examples per command, printed at the end of its --help (tests/test_cli.py parses them)."""
 
@@ -254,11 +256,11 @@ def parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate-ssp", help="regenerate the SSP sources in ssp/ from the core")
     g.add_argument("--out", help="folder (default: the repository's ssp/; needed for an installed wheel)")
     g.set_defaults(func=_generate)
-    from . import doctor, modelica
+    from . import doctor, linearize, modelica
     from .report import reproduce
     from .studies import stability, sweep
 
-    for mod in (reproduce, sweep, stability, modelica, doctor):
+    for mod in (reproduce, sweep, stability, modelica, doctor, linearize):
         mod.register_cli(sub)
     finish_help(p, None)
     for name, sp in sub.choices.items():

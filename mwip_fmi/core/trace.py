@@ -10,6 +10,7 @@ traced: :class:`TraceError` says why.
 """
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 from types import SimpleNamespace
 from typing import Any, Callable, Iterator, Sequence
@@ -71,6 +72,37 @@ class Tape:
                 for name, key, args in self.ops if name in live]
 
 
+    def jvp(self, values: dict[str, float], seeds: dict[str, Sequence[float]], results: Sequence[str]
+            ) -> tuple[list[float], np.ndarray]:
+        """Forward-mode differentiation of the record: the ``results`` at the inputs ``values``
+        and their directional derivatives along ``seeds`` ({input: its tangent, one entry per
+        direction}; an input not seeded has tangent 0), exact (the chain rule on each recorded
+        operation, :data:`TANGENTS`), not finite differences.  Returns the values and an array
+        (len(results), directions).  A comparison, ``not`` or ``isfinite`` has derivative 0;
+        ``and``/``or``/``clip``/``max``/``min`` carry the chosen operand's."""
+        n = len(next(iter(seeds.values()))) if seeds else 0
+        zero = np.zeros(n)
+        val: dict[str, float] = {"True": 1.0, "False": 0.0}
+        tan: dict[str, np.ndarray] = {}
+
+        def get(name: str) -> tuple[float, np.ndarray]:
+            if name.startswith(f"{self.prefix}["):
+                return self.consts[int(name[len(self.prefix) + 1:-1])], zero
+            if name not in val:
+                if name not in values:
+                    raise KeyError(f"no value for the traced input {name!r}")
+                val[name] = float(values[name])
+            return val[name], tan.get(name, np.asarray(seeds.get(name, zero), dtype=float))
+
+        for name, key, args in self.ops:
+            xs = [get(a) for a in args]
+            v = EVAL[key](*(x for x, _ in xs))
+            val[name] = v
+            tan[name] = TANGENTS[key](v, *xs)
+        out = [get(r) for r in results]
+        return [v for v, _ in out], np.array([t for _, t in out]).reshape(len(results), n)
+
+
 OPS: dict[str, tuple[str, str]] = {
     # key: (Python, C); the Python forms are those the batch engine's numba step was written in
     "add": ("({} + {})", "({} + {})"), "sub": ("({} - {})", "({} - {})"), "mul": ("({} * {})", "({} * {})"),
@@ -93,6 +125,44 @@ OPS: dict[str, tuple[str, str]] = {
     "min": ("({0} if ({0} <= {1} or {0} != {0}) else {1})", "(({0} <= {1} || {0} != {0}) ? {0} : {1})"),
 }
 """Every operation the tracer records: its Python and its C form."""
+
+def _chosen(pick: bool, a: tuple[float, np.ndarray], b: tuple[float, np.ndarray]) -> np.ndarray:
+    return a[1] if pick else b[1]
+
+
+EVAL: dict[str, Callable[..., float]] = {
+    # the values, as the Python forms of OPS compute them
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
+    "pow": lambda a, b: a ** b, "neg": lambda a: -a, "abs": abs,
+    "lt": lambda a, b: float(a < b), "le": lambda a, b: float(a <= b), "gt": lambda a, b: float(a > b),
+    "ge": lambda a, b: float(a >= b), "and": lambda a, b: b if a != 0.0 else a, "or": lambda a, b: a if a != 0.0 else b,
+    "not": lambda a: float(a == 0.0), "clip": lambda a, lo, hi: hi if a > hi else (lo if a < lo else a),
+    "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "sqrt": math.sqrt, "tanh": math.tanh,
+    "atan": math.atan, "asin": math.asin, "isfinite": lambda a: float(math.isfinite(a)), "atan2": math.atan2,
+    "max": lambda a, b: a if (a >= b or a != a) else b, "min": lambda a, b: a if (a <= b or a != a) else b,
+}
+"""Each operation's value on floats."""
+
+_Z = 0.0
+TANGENTS: dict[str, Callable[..., np.ndarray]] = {
+    # (result, (a, da), (b, db), ...) -> d result: the chain rule of each operation
+    "add": lambda r, a, b: a[1] + b[1], "sub": lambda r, a, b: a[1] - b[1],
+    "mul": lambda r, a, b: a[1] * b[0] + a[0] * b[1], "div": lambda r, a, b: (a[1] - r * b[1]) / b[0],
+    "pow": lambda r, a, b: (b[0] * a[0] ** (b[0] - 1.0) * a[1]
+                            + (r * math.log(a[0]) * b[1] if np.any(b[1]) else _Z)),
+    "neg": lambda r, a: -a[1], "abs": lambda r, a: math.copysign(1.0, a[0]) * a[1],
+    **{k: (lambda r, *xs: xs[0][1] * 0.0) for k in ("lt", "le", "gt", "ge", "not", "isfinite")},
+    "and": lambda r, a, b: _chosen(a[0] == 0.0, a, b), "or": lambda r, a, b: _chosen(a[0] != 0.0, a, b),
+    "clip": lambda r, a, lo, hi: hi[1] if a[0] > hi[0] else (lo[1] if a[0] < lo[0] else a[1]),
+    "sin": lambda r, a: math.cos(a[0]) * a[1], "cos": lambda r, a: -math.sin(a[0]) * a[1],
+    "tan": lambda r, a: (1.0 + r * r) * a[1], "exp": lambda r, a: r * a[1], "sqrt": lambda r, a: a[1] / (2.0 * r),
+    "tanh": lambda r, a: (1.0 - r * r) * a[1], "atan": lambda r, a: a[1] / (1.0 + a[0] * a[0]),
+    "asin": lambda r, a: a[1] / math.sqrt(1.0 - a[0] * a[0]),
+    "atan2": lambda r, y, x: (x[0] * y[1] - y[0] * x[1]) / (x[0] * x[0] + y[0] * y[0]),
+    "max": lambda r, a, b: _chosen(a[0] >= b[0] or a[0] != a[0], a, b),
+    "min": lambda r, a, b: _chosen(a[0] <= b[0] or a[0] != a[0], a, b),
+}
+"""Each operation's derivative (forward mode), beside its value."""
 
 _UNARY = {np.sin: "sin", np.cos: "cos", np.tan: "tan", np.exp: "exp", np.sqrt: "sqrt", np.tanh: "tanh",
           np.arctan: "atan", np.arcsin: "asin", np.absolute: "abs", np.negative: "neg",
@@ -226,3 +296,11 @@ def trace_substep(rk4: Callable[..., Any], upright: Callable[[Any], Any], plant_
     new = rk4(P, q, Sym(tape, "dt"), Sym(tape, "tau"), Sym(tape, "tau1_r"))
     return [tape.operand(v) for v in new], tape.operand(upright(tuple(new)))
 
+
+
+def trace_derivative(derivative: Callable[..., Any], plant_names: Sequence[str], tape: Tape) -> list[str]:
+    """Record the right-hand side ``derivative(P, q, tau, tau1)`` (plant parameters ``p_<name>``,
+    state ``q0..q3``, inputs ``tau``, ``tau1``); the names of dq/dt."""
+    P = SimpleNamespace(**{k: Sym(tape, f"p_{k}") for k in plant_names})
+    q = tuple(tape.inputs("q0", "q1", "q2", "q3"))
+    return [tape.operand(v) for v in derivative(P, q, Sym(tape, "tau"), Sym(tape, "tau1"))]

@@ -1,0 +1,118 @@
+"""``mwip-fmi linearize``: the plant's A, B, C, D at an operating point, exact (forward mode over
+the traced core, :mod:`mwip_fmi.core.linearization`), printed with their units.
+
+    mwip-fmi linearize --at dth_w=7            # the equilibrium x*(7 rad/s) (eq. 4) and its holding torque
+    mwip-fmi linearize --at th_b=0.1 --at tau=0 --set m_b=200
+
+States q = (th_w, th_b, dth_w, dth_b), inputs u = (tau, tau1), outputs the measured states
+(th_w_meas, ...: the state plus noise, so C = I and D = 0 at zero noise, from the traced
+measurement).  It linearizes the plant model the plant FMUs are generated from, with the FMUs'
+default parameters unless ``--set`` changes them.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any, Sequence
+
+import numpy as np
+
+from .core import signals as sig
+from .core.equilibria import NoEquilibrium, holding_torque, x_star
+from .core.linearization import INPUTS, STATES, Linearization, linearize
+from .core.params import ParameterError, PlantParams
+from .core.plant import measure
+from .core.trace import Tape
+
+UNITS = {s.name: s.unit for s in sig.STATES} | {"tau": "N.m", "tau1": "N.m"}
+DER_UNITS = {"th_w": "rad/s", "th_b": "rad/s", "dth_w": "rad/s2", "dth_b": "rad/s2"}
+OUTPUTS = sig.MEASURED_NAMES
+
+
+def operating_point(p: PlantParams, at: dict[str, float]) -> tuple[tuple[float, ...], float, float]:
+    """(q, tau, tau1) from ``at``: the equilibrium of eq. (4) at ``dth_w`` (0 if not given) with its
+    holding torque, and any other given name (th_w, th_b, dth_b, tau, tau1) set as given."""
+    unknown = sorted(set(at) - {*STATES, *INPUTS})
+    if unknown:
+        raise ParameterError(f"--at {unknown[0]}: not a state or input (one of {', '.join((*STATES, *INPUTS))})")
+    try:
+        x1, x2, x3 = x_star(p, at.get("dth_w", 0.0))
+    except NoEquilibrium as e:
+        raise ParameterError(f"--at dth_w={at.get('dth_w', 0.0):g}: {e}") from None
+    q = (at.get("th_w", 0.0), at.get("th_b", x1), x2, at.get("dth_b", x3))
+    return q, at.get("tau", holding_torque(p, x2)), at.get("tau1", 0.0)
+
+
+def output_matrices() -> tuple[np.ndarray, np.ndarray]:
+    """C = d(measured)/dq and D = d(measured)/du, from the traced measurement at zero noise."""
+    tape = Tape("cm")
+    q, n = tape.inputs("q0", "q1", "q2", "q3"), tape.inputs("n0", "n1", "n2")
+    y = [tape.operand(v) for v in measure(tuple(q), n)]
+    values = {**{f"q{i}": 0.0 for i in range(4)}, **{f"n{i}": 0.0 for i in range(3)}}
+    _, C = tape.jvp(values, {f"q{i}": np.eye(4)[i] for i in range(4)}, y)
+    return C, np.zeros((len(y), len(INPUTS)))
+
+
+def _matrix(name: str, M: np.ndarray, rows: Sequence[str], cols: Sequence[str], unit: Any) -> list[str]:
+    width = max(len(f"{v:.6g}") for v in M.ravel()) + 2
+    head = f"{name:<14}" + "".join(f"{c:>{max(width, len(c) + 2)}}" for c in cols)
+    lines = [head]
+    for i, r in enumerate(rows):
+        cells = "".join(f"{M[i, j]:>{max(width, len(c) + 2)}.6g}" for j, c in enumerate(cols))
+        units = ", ".join(f"{unit(r, c)}" for c in cols)
+        lines.append(f"{r:<14}{cells}   [{units}]")
+    return lines
+
+
+SIMPLE = {("rad/s", "rad"): "1/s", ("rad/s2", "rad"): "1/s2", ("rad/s2", "rad/s"): "1/s", ("rad", "rad/s"): "s",
+          ("rad/s", "N.m"): "rad/(s.N.m)", ("rad/s2", "N.m"): "rad/(s2.N.m)", ("rad", "N.m"): "rad/(N.m)"}
+
+
+def _per(a: str, b: str) -> str:
+    """The unit of d a / d b."""
+    return "1" if a == b else SIMPLE.get((a, b), f"{a}/({b})")
+
+
+def report(lin: Linearization, C: np.ndarray, D: np.ndarray) -> str:
+    point = ", ".join(f"{n} = {v:.6g} {UNITS[n]}" for n, v in zip((*STATES, *INPUTS), (*lin.q0, *lin.u0)))
+    der = [f"der({s})" for s in STATES]
+    lines = [f"operating point: {point}",
+             f"dq/dt there: {', '.join(f'{v:.6g}' for v in lin.f0)}", ""]
+    lines += _matrix("A", lin.A, der, STATES, lambda r, c: _per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
+    lines += _matrix("B", lin.B, der, INPUTS, lambda r, c: _per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
+    lines += _matrix("C", C, OUTPUTS, STATES, lambda r, c: _per(UNITS[r.removesuffix("_meas")], UNITS[c])) + [""]
+    lines += _matrix("D", D, OUTPUTS, INPUTS, lambda r, c: _per(UNITS[r.removesuffix("_meas")], UNITS[c]))
+    return "\n".join(lines)
+
+
+def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
+    out = {}
+    for item in items or ():
+        for part in item.split(","):
+            name, eq, value = part.partition("=")
+            try:
+                out[name.strip()] = float(value)
+            except ValueError:
+                raise ParameterError(f"{what} {part!r}: expected NAME=NUMBER") from None
+            if not eq:
+                raise ParameterError(f"{what} {part!r}: expected NAME=NUMBER")
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
+    p = PlantParams().replace(**_pairs(args.set, "--set")) if args.set else PlantParams()
+    q, tau, tau1 = operating_point(p, _pairs(args.at, "--at"))
+    print(report(linearize(p, q, tau, tau1), *output_matrices()))
+    return 0
+
+
+def register_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``linearize`` subcommand to ``mwip-fmi``'s subparsers."""
+    p = subparsers.add_parser("linearize", help="the plant's A, B, C, D at an operating point (exact, with units)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("--at", action="append", metavar="NAME=VALUE",
+                   help="operating point: dth_w=7 is the equilibrium at 7 rad/s with its holding torque; "
+                        "th_w, th_b, dth_b, tau, tau1 override (repeatable, or comma-separated)")
+    p.add_argument("--set", action="append", metavar="PARAM=VALUE",
+                   help="a plant parameter other than its default, e.g. m_b=200 (repeatable)")
+    p.set_defaults(func=_run)
+    return p
