@@ -186,7 +186,7 @@ def test_every_standalone_fmu_has_a_macos_dylib_exporting_only_fmi_and_linking_o
         assert b"mwip-fmi standalone C (needs libSystem only)" in lib.read_bytes()
 
 
-def test_the_macos_binaries_are_labelled_built_not_run_in_the_table_and_info(tmp_path):
+def test_the_macos_binaries_are_labelled_built_not_run_in_the_table_and_info(capsys):
     from mwip_fmi.cosim.binaries import describe_binaries
     from mwip_fmi.fmu.standalone import table
 
@@ -199,6 +199,14 @@ def test_the_macos_binaries_are_labelled_built_not_run_in_the_table_and_info(tmp
     assert "darwin64 mwip-fmi standalone C (needs libSystem only) (built, not run)" in line, line
     assert "aarch64-linux mwip-fmi standalone C (needs libc and libm only)" in line, line
     assert "aarch64-linux mwip-fmi standalone C (needs libc and libm only) (built" not in line
+    from mwip_fmi.cli import main
+
+    for fmi, mac in (("2.0", "darwin64"), ("3.0", "x86_64-darwin")):
+        assert main(["info", str(standalone(PLANT, fmi))]) == 0
+        out = capsys.readouterr().out
+        platforms = next(ln for ln in out.splitlines() if ln.startswith("platforms: "))
+        assert f"{mac} (built, not run)" in platforms and "aarch64-darwin (built, not run)" in platforms, platforms
+        assert "aarch64-linux," in platforms and "aarch64-linux (built" not in platforms, platforms
 
 
 def test_zig_cc_linux_output_gives_gccs_numbers(native_host, tmp_path):
