@@ -164,8 +164,8 @@ def _upstream_hashes() -> set[str]:
 
 
 def test_every_binary_is_the_projects_runtime(shipped, tmp_path):
-    """Each FMU carries exactly one library per platform, each this runtime (its marker and
-    hash; a standalone FMU: the standalone marker), none byte-identical to pythonfmu's, named
+    """Each FMU carries exactly one library per platform (a standalone FMU also one per cross
+    platform built), each this runtime (its marker and hash; a standalone FMU: the standalone marker), none byte-identical to pythonfmu's, named
     after the modelIdentifier; the win64 ones import only DLLs every Windows has and export
     only the FMI functions of their version."""
     if runtime.compiler("win64") is None:
@@ -177,8 +177,11 @@ def test_every_binary_is_the_projects_runtime(shipped, tmp_path):
         marker = STANDALONE if "standalone" in path.parts else native  # C generated from the core
         with zipfile.ZipFile(path) as z:
             binaries = [n for n in z.namelist() if n.startswith("binaries/") and not n.endswith("/")]
-            assert sorted(len(_binaries(z, p)) for p in runtime.PLATFORMS) == [1, 1], binaries
-            assert len(binaries) == 2, binaries
+            # a standalone FMU also carries each cross platform's (aarch64, macOS) this machine builds
+            cross = [p for p in runtime.CROSS_PLATFORMS if marker == STANDALONE and runtime.compiler(p)]
+            platforms = [*runtime.PLATFORMS, *cross]
+            assert [len(_binaries(z, p)) for p in platforms] == [1] * len(platforms), binaries
+            assert len(binaries) == len(platforms), binaries
             for name in binaries:
                 data = z.read(name)
                 assert marker in data and b"pythonfmu-export" not in data, f"{path.name}: {name}"

@@ -54,9 +54,10 @@ TARGET_FLAGS = {
     # as linux64; glibc_floor.h binds exp & co. to GLIBC_2.17, aarch64's first glibc
     "aarch64-linux": (("-fPIC", "-fvisibility=hidden", "-include", str(GLIBC_FLOOR)),
                       ("-Wl,-Bsymbolic", "-Wl,--no-undefined", "-lm")),
-    # zig cc (clang) with its own macOS libSystem stubs: no SDK needed
-    "darwin64": (("-fPIC", "-fvisibility=hidden"), ()),
-    "aarch64-darwin": (("-fPIC", "-fvisibility=hidden"), ()),
+    # zig cc (clang) with its own macOS libSystem stubs: no SDK needed; -S: no debug map (its
+    # stabs name the object files in the building machine's zig cache)
+    "darwin64": (("-fPIC", "-fvisibility=hidden"), ("-Wl,-S",)),
+    "aarch64-darwin": (("-fPIC", "-fvisibility=hidden"), ("-Wl,-S",)),
 }
 """Compile and link flags of each platform, beside :data:`CFLAGS`."""
 STANDALONE_PLATFORMS = (*PLATFORMS, *CROSS_PLATFORMS)
