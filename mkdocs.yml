@@ -7,6 +7,12 @@ site_dir: build/site
 strict: true
 theme:
   name: mkdocs
+  highlightjs: false  # highlighting by Pygments at build time, its style sheet served with the site
+extra_css:
+  - css/pygments.css  # written by docs/hooks.py
+exclude_docs: |
+  *.py
+  __pycache__/
 hooks:
   - docs/hooks.py
 validation:
@@ -26,30 +32,42 @@ plugins:
             docstring_style: numpy
             show_source: false
             show_root_heading: true
+            show_root_full_path: false
+            heading_level: 3
+            separate_signature: true
+            show_signature_annotations: true
             members_order: source
 markdown_extensions:
   - toc:
       permalink: true
   - tables
-  - fenced_code
+  - pymdownx.highlight:
+      use_pygments: true
+  - pymdownx.superfences
 nav:
   - Home: index.md
-  - User guide: user-guide.md
-  - Studies: studies.md
-  - The FMUs: fmus.md
-  - Standalone FMUs: standalone.md
-  - FMU variables: variables.md
-  - SSP systems: ssp.md
-  - How it works: how-it-works.md
-  - Import guide: IMPORT_GUIDE.md
-  - Outside Python: outside-python.md
-  - The model: MODEL.md
-  - Reproduction: reproduction.md
-  - Modelica: modelica.md
-  - Checks and numbers: checks.md
-  - Benchmarks: benchmarks.md
-  - Known issues: known-issues.md
-  - Hardening: HARDENING.md
-  - Architecture: ARCHITECTURE.md
-  - API reference: api.md
-  - Changelog: changelog.md
+  - Getting started:
+      - User guide: user-guide.md
+      - Import guide: IMPORT_GUIDE.md
+      - Command-line options: cli.md
+  - Guides:
+      - Studies: studies.md
+      - The FMUs: fmus.md
+      - Standalone FMUs: standalone.md
+      - SSP systems: ssp.md
+      - Outside Python: outside-python.md
+      - Modelica: modelica.md
+  - Reference:
+      - FMU variables: variables.md
+      - API reference: api.md
+      - Checks and numbers: checks.md
+      - Benchmarks: benchmarks.md
+      - Known issues: known-issues.md
+      - Changelog: changelog.md
+  - Background:
+      - The model: MODEL.md
+      - Reproduction: reproduction.md
+      - The report: report/REPORT.md
+      - How it works: how-it-works.md
+      - Hardening: HARDENING.md
+      - Architecture: ARCHITECTURE.md

@@ -266,6 +266,13 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def subcommands(p: argparse.ArgumentParser) -> dict[str, tuple[argparse.ArgumentParser, str]]:
+    """Each command's parser and one-line summary (the site's table of options is made from them)."""
+    action = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    summaries = {c.dest: c.help or "" for c in action._choices_actions}
+    return {name: (sp, summaries.get(name, "")) for name, sp in action.choices.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from .core.params import ParameterError

@@ -1,6 +1,8 @@
 """The documentation site: `mkdocs build --strict` (warnings are errors: a broken link or anchor,
 a page outside the nav) passes, its generated pages hold the specs' variables and the exit codes,
-and a copy with a broken link fails."""
+and a copy with a broken link fails.  The built HTML says what the Markdown says (tests/site_check.py:
+every list a list, no comment marker or raw role in the text, no stray emphasis, every heading
+and table there), the report is a page, and nothing is loaded from outside the site."""
 from __future__ import annotations
 
 import re
@@ -27,7 +29,34 @@ def _copy(tmp_path: Path) -> Path:
     shutil.copytree(ROOT / "docs", root / "docs")
     for name in ("mkdocs.yml", "CHANGELOG.md"):
         shutil.copy(ROOT / name, root / name)
+    (root / "report").symlink_to(ROOT / "report")
     return root
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> Path:
+    """The site built once from the repository (strict)."""
+    out = tmp_path_factory.mktemp("site") / "site"
+    r = _build(ROOT, out)
+    assert r.returncode == 0, r.stderr[-4000:]
+    return out
+
+
+def _sources() -> dict[str, str]:
+    """Each page's Markdown as MkDocs renders it (after docs/hooks.py), by URL folder."""
+    import importlib.util
+    from types import SimpleNamespace
+
+    spec = importlib.util.spec_from_file_location("mwip_docs_hooks", ROOT / "docs" / "hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    out = {}
+    for md in sorted((ROOT / "docs").glob("*.md")):
+        page = SimpleNamespace(file=SimpleNamespace(src_uri=md.name))
+        out["" if md.name == "index.md" else f"{md.stem}/"] = hooks.on_page_markdown(md.read_text(), page, None, None)
+    page = SimpleNamespace(file=SimpleNamespace(src_uri="report/REPORT.md"))
+    out["report/REPORT/"] = hooks.on_page_markdown((ROOT / "report" / "REPORT.md").read_text(), page, None, None)
+    return out
 
 
 def test_site_builds_strict_with_generated_pages(tmp_path):
@@ -48,7 +77,95 @@ def test_nav_lists_every_page():
     """A page added to docs/ without a nav line would be an orphan (strict mode says so too)."""
     nav = set(re.findall(r"^\s+- [^:]+: ([\w./-]+\.md)$", (ROOT / "mkdocs.yml").read_text(), re.M))
     pages = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").glob("*.md")}
+    pages.add("report/REPORT.md")  # added by docs/hooks.py from the repository's report/
     assert pages == nav, (pages - nav, nav - pages)
+
+
+def test_nav_is_four_groups_that_fit_one_line():
+    """20 flat items wrapped the theme's bar into three lines that hid anchor targets."""
+    import yaml
+
+    nav = yaml.safe_load((ROOT / "mkdocs.yml").read_text().split("\nnav:\n", 1)[1].join(["nav:\n", ""]))["nav"]
+    assert [next(iter(item)) for item in nav] == ["Home", "Getting started", "Guides", "Reference", "Background"]
+    assert sum(len(next(iter(item))) for item in nav) < 60
+
+
+def test_every_page_renders_its_markdown(site):
+    from site_check import site_problems
+
+    sources = _sources()
+    problems = site_problems(site, sources)
+    assert not problems, "\n".join(problems)
+    checked = {p.parent.relative_to(site).as_posix() + "/" for p in site.rglob("index.html")}
+    assert set(sources) - {""} <= checked, "a page was not built"
+
+
+FAULTS = """# Faults
+
+## A list
+
+The run:
+- stops at 5 s
+- exits 0
+
+The best reading is `<!-- value report.best_reading -->body_181<!-- /value -->`, at
+<!-- value report.best_score -->12/14<!-- /value --> claims.
+
+Desired: x2* = dth_w* (given), G_b sin(x1*) = D_w x2*.
+
+See :class:`~mwip_fmi.cosim.component.ComponentPool`.
+
+| a | b |
+|---|---|
+| 1 | 2 |
+"""
+
+
+def test_the_checker_finds_each_fault_of_a_page(tmp_path):
+    """A page with the faults the site had (a list without a blank line before it, value markers,
+    math stars, a raw role), built without the project's hooks: the checker names each one."""
+    from site_check import site_problems
+
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "index.md").write_text(FAULTS)
+    (tmp_path / "mkdocs.yml").write_text("site_name: faults\nmarkdown_extensions: [tables]\n")
+    r = _build(tmp_path, tmp_path / "site")
+    assert r.returncode == 0, r.stderr
+    problems = site_problems(tmp_path / "site", {"": FAULTS + "\n## A heading the page lacks\n\n| x |\n|---|\n"})
+    text = "\n".join(problems)
+    for kind in ("a list inside a paragraph", "a comment marker in the text", "a value marker left in the page",
+                 "an unintended emphasis", "a raw Sphinx role", "the heading 'A heading the page lacks'",
+                 "2 tables in the Markdown, 1 in the page"):
+        assert kind in text, (kind, problems)
+
+
+def test_report_is_a_page_with_its_figures(site):
+    page = site / "report" / "REPORT" / "index.html"
+    assert page.exists()
+    from lxml import html
+
+    tree = html.fromstring(page.read_bytes())
+    images = tree.xpath("//div[@role='main']//img/@src")
+    assert len(images) >= 10 and all((page.parent / src).resolve().is_file() for src in images), images
+    links = html.fromstring((site / "reproduction" / "index.html").read_bytes()).xpath("//a/@href")
+    assert any((site / "reproduction" / h).resolve() == page.parent for h in links if "REPORT" in h), links
+
+
+def test_nothing_loads_from_outside_and_no_build_file_is_copied(site):
+    """Offline, the site is whole: no script, style sheet or font from a CDN; code highlighted at
+    build time with the style sheet served beside it; docs/hooks.py and docs/include.py not copied."""
+    from lxml import html
+
+    for page in site.rglob("*.html"):
+        tree = html.fromstring(page.read_bytes())
+        outside = [u for u in tree.xpath("//script/@src | //link/@href | //img/@src") if re.match(r"(https?:)?//", u)]
+        assert not outside, (page, outside)
+    for css in site.rglob("*.css"):
+        assert not re.search(r"url\(\s*['\"]?(https?:)?//|@import", css.read_text(errors="replace")), css
+    assert not list(site.rglob("*.py")), "build files copied into the site"
+    guide = html.fromstring((site / "user-guide" / "index.html").read_bytes())
+    assert guide.xpath("//div[contains(@class, 'highlight')]//span[@class]"), "no highlighted code"
+    assert ".highlight" in (site / "css" / "pygments.css").read_text()
 
 
 def test_a_broken_link_fails_the_strict_build(tmp_path):

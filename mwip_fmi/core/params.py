@@ -2,7 +2,7 @@
 
 Tables I-III of Huang et al. (2010) with names, units, descriptions and valid
 ranges.  FMU variables, ``.ssv`` parameter sets and the Modelica reference are
-generated from :data:`SPECS`; every parameter set in this package validates
+generated from [`SPECS`][mwip_fmi.core.params.SPECS]; every parameter set in this package validates
 against it.
 """
 from __future__ import annotations
@@ -56,7 +56,7 @@ class Spec:
         return text if self.unit in ("", "1") else f"{text} {self.unit}"
 
     def check(self, value: Any) -> Any:
-        """Return ``value`` if valid, else raise :class:`ParameterError` naming it."""
+        """Return ``value`` if valid, else raise [`ParameterError`][mwip_fmi.core.params.ParameterError] naming it."""
         if self.kind == "Boolean":
             if isinstance(value, (bool, int)) and value in (0, 1):
                 return bool(value)
@@ -170,7 +170,7 @@ def _default(name: str, nominal: bool = False, specs: dict[str, Spec] = SPECS) -
 
 
 class ParamSet:
-    """Frozen dataclass whose fields are validated against :data:`SPECS`.
+    """Frozen dataclass whose fields are validated against [`SPECS`][mwip_fmi.core.params.SPECS].
 
     A parameter set defined outside this module (a controller of one's own) may bring its
     own specs: ``specs = {**SPECS, **mine}`` as a class attribute.
@@ -271,7 +271,7 @@ NOMINAL = PlantParams(m_b=SPECS["m_b"].nominal, I_b=SPECS["I_b"].nominal)
 
 @dataclass(frozen=True)
 class DisturbanceParams(ParamSet):
-    """Table III random quantities and their sampling rules (see :mod:`disturbances`)."""
+    """Table III random quantities and their sampling rules (see [`disturbances`][mwip_fmi.core.disturbances])."""
 
     seed: int = _default("seed")
     damping_random: bool = _default("damping_random")

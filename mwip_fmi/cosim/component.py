@@ -2,8 +2,8 @@
 types and a log.
 
 Everything that differs between FMI 2.0 and FMI 3.0 is chosen once from the model
-description (like fmpy's ``instantiate_fmu``): the :class:`Fmi` table of C functions and
-:meth:`FmuComponent._instantiate`.  The master sees one interface, so a system may mix
+description (like fmpy's ``instantiate_fmu``): the [`Fmi`][mwip_fmi.cosim.component.Fmi] table of C functions and
+`FmuComponent._instantiate`.  The master sees one interface, so a system may mix
 FMI 2.0 and FMI 3.0 components.
 """
 from __future__ import annotations
@@ -389,7 +389,7 @@ class FmuComponent:
 
     # FMU state ------------------------------------------------------------------------
     def get_state(self) -> Any:
-        """The FMU's state (an opaque handle for :meth:`set_state` and :meth:`serialize`)."""
+        """The FMU's state (an opaque handle for [`set_state`][mwip_fmi.cosim.component.FmuComponent.set_state] and [`serialize`][mwip_fmi.cosim.component.FmuComponent.serialize])."""
         return getattr(self.fmu, self.api.state[0])()
 
     def set_state(self, state: Any) -> None:
@@ -399,7 +399,7 @@ class FmuComponent:
         return bytes(getattr(self.fmu, self.api.state[2])(state))
 
     def deserialize(self, blob: bytes) -> Any:
-        """A state handle from :meth:`serialize`'s bytes (also of another instance)."""
+        """A state handle from [`serialize`][mwip_fmi.cosim.component.FmuComponent.serialize]'s bytes (also of another instance)."""
         return getattr(self.fmu, self.api.state[3])(blob)
 
     # life cycle -------------------------------------------------------------------------

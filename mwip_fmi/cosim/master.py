@@ -83,7 +83,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     their start values (a master that reads no outputs in Initialization Mode).
     ``record_every=K`` keeps every K-th communication point (and the last one); the loop
     itself is unchanged.  With a ``pool``
-    (:class:`~mwip_fmi.cosim.component.ComponentPool`) the FMU instances are taken from it
+    ([`ComponentPool`][mwip_fmi.cosim.component.ComponentPool]) the FMU instances are taken from it
     (reset with fmi2Reset) and given back after the run, instead of loaded and freed.  A run that
     stops early (a fall, an FMU error) returns the rows recorded so far with
     ``status`` and ``message`` saying when and why.

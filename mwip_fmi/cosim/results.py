@@ -15,7 +15,7 @@ class SimResult:
     """Result of one run: ``data`` has a ``time`` column and one per signal.
 
     Columns are named ``component.signal`` (``plant.th_b``, ``controller.tau``; see
-    :mod:`mwip_fmi.core.signals`) by the reference simulator and the co-simulation master alike.
+    `mwip_fmi.core.signals`) by the reference simulator and the co-simulation master alike.
 
     ``status`` is "completed", "fallen", "error" or "interrupted" (Ctrl-C); ``stop_time`` is the last
     recorded time and ``message`` says why a run stopped early.

@@ -157,7 +157,7 @@ def _validate(root: etree._Element, schema: str, path: Path) -> None:
 
 
 def safe_extract(archive: Path, dest: Path, models_only: bool = False) -> set[Path]:
-    """Check ``archive`` (limits, names, member types; see :mod:`.archive`), then extract it.
+    """Check ``archive`` (limits, names, member types; see [`.archive`][mwip_fmi.cosim.archive]), then extract it.
 
     ``models_only``: an ``.fmu`` member becomes a folder holding only its
     ``modelDescription.xml`` (what ``info`` needs; no binaries are written).  Returns

@@ -5,7 +5,7 @@ Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped w
 no source changed (a hash stamp beside the FMUs); validation always runs.  Both
 versions come from the same core and interface tables, and every kind the build
 iterates (the plant and each registered controller) gets both.  The linux64 and win64
-binaries of every FMU are this project's runtime (:mod:`mwip_fmi.fmu.runtime`), compiled here
+binaries of every FMU are this project's runtime ([`mwip_fmi.fmu.runtime`][mwip_fmi.fmu.runtime]), compiled here
 with the system C compiler and mingw-w64; for a platform without its compiler the FMUs keep
 pythonfmu's (pythonfmu3's) binary there, with a warning, and the table says which each carries.
 The Python of this machine is recorded in the FMUs only with ``record_python``.
@@ -40,7 +40,7 @@ DEFAULT_OUT = ROOT / "build" if IN_REPOSITORY else Path("build")
 
 CORE_ROOTS = ("fmu/glue.py", "fmu/glue3.py", *sorted(f"core/controllers/{p.name}" for p in (PACKAGE / "core" / "controllers").glob("*.py")))
 """Where an FMU enters the core (the FMI 2.0 and 3.0 bindings, and every controller module,
-found by scanning at run time); :func:`core_files` follows the imports from there."""
+found by scanning at run time); [`core_files`][mwip_fmi.fmu.build.core_files] follows the imports from there."""
 NOT_BUNDLED = ("_compat.py",)
 """Imported by the package's ``__init__`` but not needed inside an FMU: the old module names."""
 FMI_VERSIONS = ("2.0", "3.0")
@@ -240,7 +240,7 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
     FMI 2.0 into ``out/fmus`` and as FMI 3.0 into ``out/fmus/fmi3`` (the FMI 2.0 ones first).
 
     ``registry`` (default: the package's) may hold controllers defined outside the package.
-    ``record_python`` (default: :func:`record_python_default`) writes this machine's Python into
+    ``record_python`` (default: `record_python_default()`) writes this machine's Python into
     each FMU's record, for C hosts here; without it no file of an FMU names a path of this machine."""
     if record_python is None:
         record_python = record_python_default()
@@ -356,7 +356,7 @@ class SspInfo(_Checked):
 
 def build_ssps(out: Path = DEFAULT_OUT, registry: "Registry | None" = None,
                sources: Path | None = None) -> list[SspInfo]:
-    """Regenerate the SSP sources in ``sources`` (default: :func:`ssp_sources`) from the core, pack each
+    """Regenerate the SSP sources in ``sources`` (default: `ssp_sources()`) from the core, pack each
     system with the FMUs of each FMI version (the same SSD: SSP 1.0 types the connectors
     Real, which stands for FMI 3.0 Float64 too), validate it."""
     from fmpy.ssp.ssd import read_ssd

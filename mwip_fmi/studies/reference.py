@@ -37,8 +37,8 @@ def simulate(controller: Controller | str = "smc2", plant: PlantParams = ACTUAL,
              integrator: str = "rk4") -> SimResult:
     """Run the closed loop from ``t_start`` to ``t_stop``; stop early on a fall.
 
-    Returns a :class:`SimResult` with one row per communication point t_k = t_start + k h,
-    with the co-simulation master's column names (:func:`columns`).
+    Returns a [`SimResult`][mwip_fmi.cosim.results.SimResult] with one row per communication point t_k = t_start + k h,
+    with the co-simulation master's column names (`columns`).
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, not {algorithm!r}")

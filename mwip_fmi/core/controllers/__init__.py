@@ -1,7 +1,7 @@
 """Controllers: measured state (and time) -> motor torque tau, and their registry.
 
-Every module here that defines ``RECORD`` (a :class:`ControllerRecord`) is a controller
-kind: :data:`REGISTRY` collects them by scanning this package, so a new controller is a
+Every module here that defines ``RECORD`` (a [`ControllerRecord`][mwip_fmi.core.controllers.registry.ControllerRecord]) is a controller
+kind: [`REGISTRY`][mwip_fmi.core.controllers.REGISTRY] collects them by scanning this package, so a new controller is a
 new module, and its class is exported from here like the others.
 """
 import importlib

@@ -62,7 +62,7 @@ class ReferenceIntegral:
 
     th_w - th_w_ref is then the integral of the wheel-rate error: z3 of SMC2 (32) and the
     integral part of the PID; a time-varying reference is handled, and for a constant one
-    th_w_ref equals dth_w* t.  Mixed in before :class:`Controller`.
+    th_w_ref equals dth_w* t.  Mixed in before [`Controller`][mwip_fmi.core.controllers.base.Controller].
     """
 
     th_w_ref: float = 0.0
@@ -91,7 +91,7 @@ def smc_torque(cm: Compact, w: float, v: float, s: float, beta: float, eta: floa
     With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
     f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
     tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^), with ``cm`` the nominal
-    model's (8)-(10) at the measured state (:meth:`Controller.compact`).
+    model's (8)-(10) at the measured state ([`Controller.compact`][mwip_fmi.core.controllers.base.Controller.compact]).
     """
     f = (cm.a + w * cm.b) / cm.Mbar
     k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
@@ -109,15 +109,15 @@ class Surface(NamedTuple):
 def drift_and_gain(cm: Compact, w: float) -> tuple[Any, Any]:
     """f = (a + w b)/Mbar and g = (w M2 - M1)/Mbar of ds/dt = v - f + g tau, eq. (10) with (5)/(32).
 
-    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in :func:`smc_torque`); with the
+    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in [`smc_torque`][mwip_fmi.core.controllers.base.smc_torque]); with the
     actual plant's the true f."""
     return (cm.a + w * cm.b) / cm.Mbar, (w * cm.M2 - cm.M1) / cm.Mbar
 
 
 class SlidingMode(Controller):
-    """SMC1 and SMC2: a surface (:meth:`surface`) and the shared law :func:`smc_torque`.
+    """SMC1 and SMC2: a surface ([`surface`][mwip_fmi.core.controllers.base.SlidingMode.surface]) and the shared law [`smc_torque`][mwip_fmi.core.controllers.base.smc_torque].
 
-    The assumption monitor evaluates the same :meth:`surface` and :func:`drift_and_gain`."""
+    The assumption monitor evaluates the same [`surface`][mwip_fmi.core.controllers.base.SlidingMode.surface] and [`drift_and_gain`][mwip_fmi.core.controllers.base.drift_and_gain]."""
 
     gains: Any
 

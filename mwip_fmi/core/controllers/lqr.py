@@ -68,7 +68,7 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.
 
 
 class LQR(Controller):
-    """tau = tau^* - K (x - x^*), K from the nominal linearisation about x^* (6).
+    """`tau = tau^* - K (x - x^*)`, K from the nominal linearisation about `x^*` (6).
 
     The design is redone whenever the reference changes; the diagnostic is the
     velocity error dth_w - dth_w*.

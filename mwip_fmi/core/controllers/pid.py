@@ -11,7 +11,7 @@ Inner loop (PD on the body angle), about the nominal equilibrium (6):
     tau = tau^* + kp_b (th_b - th_b_sp) + kd_b dth_b
 
 The default gains place the four poles of the nominal flat-ground linearisation (the LQR's
-A, B augmented with z) at -0.5, -1, -4 and -6 1/s; :func:`closed_loop_poles` computes them.
+A, B augmented with z) at -0.5, -1, -4 and -6 1/s; [`closed_loop_poles`][mwip_fmi.core.controllers.pid.closed_loop_poles] computes them.
 """
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
 """The controller registry: one record per controller kind, declared by its own module.
 
 Every controller module of this package defines ``RECORD = ControllerRecord(...)``;
-:mod:`mwip_fmi.core.controllers` collects them into :data:`REGISTRY` by scanning the
+[`mwip_fmi.core.controllers`][mwip_fmi.core.controllers] collects them into [`REGISTRY`][REGISTRY] by scanning the
 package.  The FMU interface and step model, the build (FMU slave scripts), the SSP
 systems, the engines, the sweep and the report iterate the registry, so adding a
-controller is adding a module (and its parameter rows in :mod:`mwip_fmi.core.params`).
+controller is adding a module (and its parameter rows in [`mwip_fmi.core.params`][mwip_fmi.core.params]).
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ from .registry import ControllerRecord, GainSet, MonitorHooks
 
 
 class SMC1(SlidingMode):
-    """s = lam1 (x1 - x^1*) + lam2 (x2 - x^2*) + x3 (5); tau from (15).
+    """`s = lam1 (x1 - x^1*) + lam2 (x2 - x^2*) + x3` (5); tau from (15).
 
     Leaves the steady velocity error predicted by (21).
     """
