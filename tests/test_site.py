@@ -174,3 +174,70 @@ def test_a_broken_link_fails_the_strict_build(tmp_path):
     page.write_text(page.read_text() + "\nSee [the FMUs](fmus.md#no-such-section) and [gone](gone.md).\n")
     r = _build(root, tmp_path / "site")
     assert r.returncode != 0 and "no-such-section" in r.stderr and "gone.md" in r.stderr, r.stderr[-3000:]
+
+
+def _api_entries() -> list[tuple[str, object]]:
+    """The objects docs/api.md renders (``::: dotted.name``)."""
+    import importlib
+
+    out = []
+    for name in re.findall(r"^::: ([\w.]+)$", (ROOT / "docs" / "api.md").read_text(), re.M):
+        try:
+            out.append((name, importlib.import_module(name)))
+        except ImportError:
+            module, attr = name.rsplit(".", 1)
+            out.append((name, getattr(importlib.import_module(module), attr)))
+    return out
+
+
+def test_api_entries_have_numpydoc_sections_and_an_example():
+    """Each function of the API page has a Parameters and a Returns table and an example; each class
+    an example (the controller classes share Controller's), so the page is more than signatures."""
+    import inspect
+
+    from mwip_fmi.core.controllers import Controller
+
+    entries = _api_entries()
+    names = {n.rsplit(".", 1)[-1] for n, _ in entries}
+    assert {"run", "read_system", "simulate", "ComponentPool", "SimResult", "Controller", "SMC1", "SMC2", "LQR",
+            "PID", "make_controller", "build_fmus", "build_ssps"} <= names
+    for name, obj in entries:
+        doc = inspect.getdoc(obj) or ""
+        if inspect.isfunction(obj):
+            for section in ("Parameters\n----------", "Returns\n-------", "Examples\n--------"):
+                assert section in doc, f"{name} has no {section.splitlines()[0]} section"
+        elif inspect.isclass(obj) and not (issubclass(obj, Controller) and obj is not Controller):
+            assert "Examples\n--------" in doc, f"{name} has no example"
+
+
+def test_api_examples_run(tmp_path, monkeypatch):
+    """The examples of the API page run as written, in a folder that sees the built FMUs."""
+    import doctest
+
+    from docs_harness import fresh_folder
+    from helpers import ensure_built
+
+    ensure_built()
+    monkeypatch.chdir(fresh_folder(tmp_path / "repo"))
+    finder, runner = doctest.DocTestFinder(recurse=False), doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    ran = 0
+    for name, obj in _api_entries():
+        for test in finder.find(obj, name, globs={}):
+            ran += len([e for e in test.examples if not e.options.get(doctest.SKIP)])
+            runner.run(test)
+    assert runner.failures == 0 and ran >= 15, (runner.failures, ran)
+
+
+def test_api_page_shows_tables_and_the_parameter_fields(site):
+    from lxml import html
+
+    from mwip_fmi.core.params import SPECS
+
+    tree = html.fromstring((site / "api" / "index.html").read_bytes())
+    main = tree.xpath("//div[@role='main']")[0]
+    text = " ".join(main.itertext())
+    assert "Parameters:" in text or "Parameters" in [t.strip() for t in main.xpath(".//th//text() | .//span//text()")]
+    assert len(main.findall(".//table")) >= 10
+    for gain in ("lam1", "mu3", "q_th_b", "kp_b", "m_b"):
+        row = main.xpath(f".//td[code='{gain}']/following-sibling::td[1]")
+        assert row and row[0].text_content() == SPECS[gain].unit, gain

@@ -87,7 +87,22 @@ class FmiCall:
 
 class ComponentPool:
     """Loaded FMU instances kept between runs: a run takes one (fmi2Reset instead of unzipping,
-    loading and instantiating again) and gives it back.  One per process; not thread-safe."""
+    loading and instantiating again) and gives it back.  One per process; not thread-safe.
+
+    Pass it to [`run`][mwip_fmi.cosim.master.run] as ``pool``; a reset instance gives exactly the
+    numbers of a fresh one.  [`close`][mwip_fmi.cosim.component.ComponentPool.close] frees them.
+
+    Examples
+    --------
+    >>> from mwip_fmi.cosim import run
+    >>> from mwip_fmi.cosim.component import ComponentPool
+    >>> pool = ComponentPool()
+    >>> a = run("build/ssp/plant_smc1.ssp", stop=0.2, pool=pool, progress=False)
+    >>> b = run("build/ssp/plant_smc1.ssp", stop=0.2, pool=pool, progress=False)  # no reload
+    >>> bool((a["plant.th_b"] == b["plant.th_b"]).all())
+    True
+    >>> pool.close()
+    """
 
     def __init__(self) -> None:
         self._idle: dict[tuple[str, str], FmuComponent] = {}

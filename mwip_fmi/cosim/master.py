@@ -74,19 +74,51 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
-    ``set`` overrides parameters (``"plant.alpha=0.0873"``); ``swap`` replaces a component's
-    FMU (``"controller=build/fmus/MwipSMC2.fmu"``) when its connectors match; ``ssv`` binds
-    extra parameter sets (``"plant=resources/slope_p5.ssv"``, a path inside the SSP or on
-    disk) after the SSD's own bindings.  Precedence: the component's SSD bindings < the
-    system's < ``ssv`` < ``set``.
-    ``initial_exchange=False`` skips the exchange at the start time, so inputs start from
-    their start values (a master that reads no outputs in Initialization Mode).
-    ``record_every=K`` keeps every K-th communication point (and the last one); the loop
-    itself is unchanged.  With a ``pool``
-    ([`ComponentPool`][mwip_fmi.cosim.component.ComponentPool]) the FMU instances are taken from it
-    (reset with fmi2Reset) and given back after the run, instead of loaded and freed.  A run that
-    stops early (a fall, an FMU error) returns the rows recorded so far with
-    ``status`` and ``message`` saying when and why.
+    The Python side of ``mwip-fmi run``.  Precedence of the parameter values: the component's
+    SSD bindings < the system's < ``ssv`` < ``set``.
+
+    Parameters
+    ----------
+    system
+        An ``.ssp`` archive, an ``.ssd`` file, or a system read by
+        [`read_system`][mwip_fmi.cosim.ssp.read_system].
+    start, stop, step
+        Start time, stop time and communication step (s); by default from the SSD (its
+        DefaultExperiment and step annotation).
+    algorithm
+        ``"gauss-seidel"`` (the controller sees this step's measurement) or ``"jacobi"`` (the last
+        step's: a one-step delay).
+    set
+        Parameter or input start values, ``["plant.alpha=0.0873"]`` or ``{"plant.alpha": 0.0873}``.
+    swap
+        Replacement FMUs by component, ``["controller=build/fmus/MwipSMC2.fmu"]``, taken when their
+        connectors match.
+    ssv
+        Extra parameter sets bound after the SSD's own, ``["plant=resources/slope_p5.ssv"]`` (a
+        path inside the SSP or on disk).
+    initial_exchange
+        ``False`` skips the exchange at the start time, so inputs start from their start values (a
+        master that reads no outputs in Initialization Mode).
+    progress
+        A progress bar on stderr; ``None``: only for a terminal.
+    record_every
+        Keep every K-th communication point (and the last one); the loop itself is unchanged.
+    pool
+        A [`ComponentPool`][mwip_fmi.cosim.component.ComponentPool]: the FMU instances are taken
+        from it (reset with fmi2Reset) and given back after the run, instead of loaded and freed.
+
+    Returns
+    -------
+    SimResult
+        One row per communication point; a run that stops early (a fall, an FMU error) returns
+        the rows recorded so far, with ``status`` and ``message`` saying when and why.
+
+    Examples
+    --------
+    >>> from mwip_fmi.cosim import run
+    >>> res = run("build/ssp/plant_lqr.ssp", stop=0.5, set=["plant.m_b=137.6"], progress=False)
+    >>> res.status, len(res.data), res.names[:3]
+    ('completed', 501, ('time', 'plant.th_w', 'plant.th_b'))
     """
     if algorithm not in ALGORITHMS:
         raise CosimError(f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHMS)}")

@@ -15,10 +15,28 @@ class SimResult:
     """Result of one run: ``data`` has a ``time`` column and one per signal.
 
     Columns are named ``component.signal`` (``plant.th_b``, ``controller.tau``; see
-    `mwip_fmi.core.signals`) by the reference simulator and the co-simulation master alike.
+    `mwip_fmi.core.signals`) by the reference simulator and the co-simulation master alike;
+    ``result["plant.th_b"]`` is a column, in the unit of the FMU variable (rad, rad/s, N.m).
 
-    ``status`` is "completed", "fallen", "error" or "interrupted" (Ctrl-C); ``stop_time`` is the last
-    recorded time and ``message`` says why a run stopped early.
+    Attributes
+    ----------
+    data : numpy.ndarray
+        Structured array, one row per recorded communication point, ``time`` (s) first.
+    status : str
+        ``"completed"``, ``"fallen"``, ``"error"`` or ``"interrupted"`` (Ctrl-C).
+    stop_time : float
+        The last recorded time (s).
+    message : str
+        Why a run stopped early (empty when it completed).
+    settings : dict
+        How it was run: algorithm, step, the parameters set, dropped or unconnected.
+
+    Examples
+    --------
+    >>> from mwip_fmi.studies.reference import simulate
+    >>> res = simulate("lqr", t_stop=0.01)
+    >>> res.ok, res.status, float(res["time"][-1])
+    (True, 'completed', 0.01)
     """
 
     data: np.ndarray

@@ -188,11 +188,32 @@ def read_system(path: str | Path, fmu_dir: str | Path | None = None,
                 models_only: bool = False) -> SystemDescription:
     """Read a ``.ssp`` archive (extracted to a temporary folder) or an ``.ssd`` file.
 
-    ``fmu_dir``: where to look for a component's FMU (by file name) when it is not
-    where the SSD says, e.g. ``build/fmus`` for the sources in ``ssp/``.
-    Every source must resolve inside the archive (for an ``.ssd``: its folder, or
-    ``fmu_dir`` for FMUs) and be a regular file.  ``models_only`` extracts only the
-    model descriptions of the FMUs (for ``info``; such a description cannot be run).
+    Every source must resolve inside the archive (for an ``.ssd``: its folder, or ``fmu_dir``
+    for FMUs) and be a regular file; a bad archive raises ``SSPError`` naming the problem.
+
+    Parameters
+    ----------
+    path
+        The ``.ssp`` archive or ``.ssd`` file.
+    fmu_dir
+        Where to look for a component's FMU (by file name) when it is not where the SSD says,
+        e.g. ``build/fmus`` for the sources in ``ssp/``.
+    models_only
+        Extract only the FMUs' model descriptions (for ``mwip-fmi info``; such a system cannot be
+        run).
+
+    Returns
+    -------
+    SystemDescription
+        The components, connections, parameter bindings and default experiment, ready for
+        [`run`][mwip_fmi.cosim.master.run].
+
+    Examples
+    --------
+    >>> from mwip_fmi.cosim import read_system
+    >>> system = read_system("ssp/plant_smc2.ssd", fmu_dir="build/fmus")
+    >>> sorted(system.components)
+    ['controller', 'plant']
     """
     path = Path(path)
     if not path.exists():

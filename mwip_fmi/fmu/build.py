@@ -239,9 +239,36 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
     """Build (if needed) and validate the plant FMU and one FMU per registered controller, as
     FMI 2.0 into ``out/fmus`` and as FMI 3.0 into ``out/fmus/fmi3`` (the FMI 2.0 ones first).
 
-    ``registry`` (default: the package's) may hold controllers defined outside the package.
-    ``record_python`` (default: `record_python_default()`) writes this machine's Python into
-    each FMU's record, for C hosts here; without it no file of an FMU names a path of this machine."""
+    The Python side of ``mwip-fmi build`` (which also builds the standalone and loop FMUs).
+
+    Parameters
+    ----------
+    out
+        The build folder (default ``build``).
+    force
+        Rebuild even when the sources did not change.
+    registry
+        The controllers (default: the package's); may hold controllers defined outside it.
+    record_python
+        Write this machine's Python into each FMU's record, for C hosts here (default:
+        `record_python_default()`); without it no file of an FMU names a path of this machine.
+
+    Returns
+    -------
+    list of FmuInfo
+        One per FMU: its path, size, whether it was rebuilt, and its validation problems
+        (``ok`` is true when there are none).
+
+    Examples
+    --------
+    Not run by the tests (it writes ``build/``; ``mwip-fmi build`` runs it):
+
+    >>> from pathlib import Path
+    >>> from mwip_fmi.fmu.build import build_fmus
+    >>> infos = build_fmus(Path("build"))  # doctest: +SKIP
+    >>> all(i.ok for i in infos), sorted({i.path.name for i in infos})[:2]  # doctest: +SKIP
+    (True, ['MwipLQR.fmu', 'MwipPID.fmu'])
+    """
     if record_python is None:
         record_python = record_python_default()
     from ..cosim.files import atomic_file
@@ -358,7 +385,33 @@ def build_ssps(out: Path = DEFAULT_OUT, registry: "Registry | None" = None,
                sources: Path | None = None) -> list[SspInfo]:
     """Regenerate the SSP sources in ``sources`` (default: `ssp_sources()`) from the core, pack each
     system with the FMUs of each FMI version (the same SSD: SSP 1.0 types the connectors
-    Real, which stands for FMI 3.0 Float64 too), validate it."""
+    Real, which stands for FMI 3.0 Float64 too), validate it.
+
+    Parameters
+    ----------
+    out
+        The build folder whose ``fmus/`` holds the FMUs; the archives go to ``out/ssp``.
+    registry
+        The controllers (default: the package's): one system ``plant_<kind>`` each.
+    sources
+        Where the ``.ssd`` and ``.ssv`` sources are written (default: the repository's ``ssp/``,
+        or a folder of the build outside a checkout).
+
+    Returns
+    -------
+    list of SspInfo
+        One per archive: its path and its validation problems.
+
+    Examples
+    --------
+    Not run by the tests (it writes ``build/ssp``; ``mwip-fmi build`` runs it):
+
+    >>> from pathlib import Path
+    >>> from mwip_fmi.fmu.build import build_ssps
+    >>> infos = build_ssps(Path("build"))  # doctest: +SKIP
+    >>> all(i.ok for i in infos), "plant_smc2.ssp" in {i.path.name for i in infos}  # doctest: +SKIP
+    (True, True)
+    """
     from fmpy.ssp.ssd import read_ssd
 
     from ..cosim.errors import SSPError

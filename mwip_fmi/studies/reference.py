@@ -35,10 +35,47 @@ def simulate(controller: Controller | str = "smc2", plant: PlantParams = ACTUAL,
              h: float = 1e-3, t_stop: float = 20.0, t_start: float = 0.0,
              dth_w_ref: Reference = 7.0, substeps: int = 1, algorithm: str = "gauss-seidel",
              integrator: str = "rk4") -> SimResult:
-    """Run the closed loop from ``t_start`` to ``t_stop``; stop early on a fall.
+    """Run the closed loop in process (no FMI) from ``t_start`` to ``t_stop``; stop early on a fall.
 
-    Returns a [`SimResult`][mwip_fmi.cosim.results.SimResult] with one row per communication point t_k = t_start + k h,
-    with the co-simulation master's column names (`columns`).
+    The reference the FMUs are checked against: the same core, the same sample and hold.
+
+    Parameters
+    ----------
+    controller
+        A controller, or its kind (``"smc1"``, ``"smc2"``, ``"lqr"``, ``"pid"``) with its default
+        gains and the nominal model.
+    plant
+        The plant's parameters (default ``ACTUAL``, Table II).
+    dist
+        The disturbances (Table III) and the random seed.
+    init
+        The initial state.
+    h
+        Communication step (s).
+    t_stop, t_start
+        Stop and start time (s).
+    dth_w_ref
+        The desired wheel rate (rad/s): a number, or a function of time.
+    substeps
+        Integrator steps per communication step.
+    algorithm
+        ``"gauss-seidel"`` or ``"jacobi"``, as the master's.
+    integrator
+        ``"rk4"`` (the FMUs') or another of the core's integrators.
+
+    Returns
+    -------
+    SimResult
+        One row per communication point t_k = t_start + k h, with the co-simulation master's
+        column names (`columns`).
+
+    Examples
+    --------
+    >>> from mwip_fmi.studies.reference import simulate
+    >>> from mwip_fmi.core.params import NOMINAL
+    >>> res = simulate("smc1", plant=NOMINAL, t_stop=1.0)
+    >>> res.status, round(float(res["plant.th_b"][0]), 3)
+    ('completed', -0.175)
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, not {algorithm!r}")

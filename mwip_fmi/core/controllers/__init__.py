@@ -33,5 +33,27 @@ __all__ = ["ControlOutput", "Controller", "Measured", "SlidingMode", "Surface", 
 
 
 def make_controller(kind: str, gains=None, nominal=None) -> Controller:
-    """Controller by kind ("smc1", "smc2", "lqr", ...) with optional gains and nominal model."""
+    """Controller by kind ("smc1", "smc2", "lqr", ...) with optional gains and nominal model.
+
+    Parameters
+    ----------
+    kind
+        A registered kind: ``REGISTRY.kinds()`` lists them.
+    gains
+        Its gain set (``SMC1Params``, ...); default: the kind's defaults.
+    nominal
+        The design model; default ``NOMINAL``.
+
+    Returns
+    -------
+    Controller
+        A fresh instance (call ``start`` before the first ``output``).
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.controllers import make_controller
+    >>> from mwip_fmi.core.params import SMC1Params
+    >>> type(make_controller("smc1", SMC1Params(lam1=15.0))).__name__
+    'SMC1'
+    """
     return REGISTRY[kind].make(gains, nominal)

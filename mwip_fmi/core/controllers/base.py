@@ -22,7 +22,26 @@ class ControlOutput(NamedTuple):
 
 
 class Controller(ABC):
-    """A sampled controller: ``output`` is a pure function of time, measurement and memory."""
+    """A sampled controller: ``output`` is a pure function of time, measurement and memory.
+
+    A host (the controller FMU, the reference simulator) calls ``start`` once, then per
+    communication step ``output`` and ``advance``; ``memory``/``set_memory`` are its FMU state.
+
+    Parameters
+    ----------
+    nominal
+        The plant model the controller is designed with (``NOMINAL``); flat ground only.
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.controllers import make_controller
+    >>> from mwip_fmi.core.controllers.base import Measured
+    >>> ctrl = make_controller("smc1")
+    >>> ctrl.start(7.0)
+    >>> out = ctrl.output(0.0, Measured(th_w=0.0, th_b=-0.175, dth_w=0.0, dth_b=0.0), dth_w_ref=7.0)
+    >>> out._fields
+    ('tau', 's')
+    """
 
     name: str = "controller"  # the kind, set by its ControllerRecord
     diagnostic: str = "s"  # the name of its second output, set by its ControllerRecord
@@ -41,7 +60,22 @@ class Controller(ABC):
 
     @abstractmethod
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
-        """tau and the diagnostic at time ``t`` for measurement ``y``."""
+        """tau and the diagnostic at time ``t`` for measurement ``y``.
+
+        Parameters
+        ----------
+        t
+            Time (s).
+        y
+            The measured state: th_w, th_b (rad), dth_w, dth_b (rad/s).
+        dth_w_ref
+            The desired wheel rate (rad/s).
+
+        Returns
+        -------
+        ControlOutput
+            ``tau`` (N.m) and the diagnostic ``s`` (the sliding variable, or the LQR/PID error).
+        """
 
     def start(self, dth_w_ref: float) -> None:
         """Called once when an FMU initialises (none by default; the LQR designs here)."""
