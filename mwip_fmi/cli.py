@@ -62,7 +62,23 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with a close match for a mistyped choice (``--controller smc3``: did you mean 'smc2'?)."""
+    """argparse with a close match for a mistyped choice (``--controller smc3``: did you mean 'smc2'?)
+    and, for an unknown option, the command it was given to and its close match (``run --stpo``:
+    ``mwip-fmi run: error: unrecognized arguments: --stpo (did you mean '--stop'?)``)."""
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            from .cosim.names import did_you_mean
+
+            command = getattr(parsed, "command", None)
+            target = subcommands(self)[command][0] if command and self._subparsers is not None else self
+            message = "unrecognized arguments: " + " ".join(extras)
+            option = next((e.split("=", 1)[0] for e in extras if e.startswith("--")), None)
+            if option:
+                message += did_you_mean(option, [o for o in target._option_string_actions if o.startswith("--")])
+            target.error(message)
+        return parsed
 
     def error(self, message: str):
         import re
@@ -142,6 +158,16 @@ def missing_file_hint(path: str) -> str:
     return did_you_mean(p.name, [q.name for q in p.parent.iterdir() if q.suffix.lower() in (".ssp", ".ssd", ".fmu")])
 
 
+def single_fmu_hint(path: str) -> str:
+    """What to do instead of `run` on one FMU: `run` co-simulates a system (plant + controller)."""
+    p = Path(path)
+    role = "plant" if "plant" in p.stem.lower() else "controller"
+    return (f"{path} is a single FMU; `run` co-simulates an SSP system (.ssp or .ssd: plant + controller). "
+            f"To run it in a closed loop, swap it into a system: `mwip-fmi run build/ssp/plant_lqr.ssp "
+            f"--swap {role}={path}`; to simulate it alone, use fmpy (`fmpy simulate {path}`); "
+            f"`mwip-fmi info {path}` lists its variables")
+
+
 @contextlib.contextmanager
 def file_hint(path: str) -> Iterator[None]:
     """An SSP error about ``path`` gains :func:`missing_file_hint`'s next step."""
@@ -158,9 +184,11 @@ def file_hint(path: str) -> Iterator[None]:
 
 def _run(args: argparse.Namespace) -> int:
     from .cosim import read_system, run
-    from .cosim.errors import UnknownVariable
+    from .cosim.errors import SSPError, UnknownVariable
     from .report.output import check_out_dir, write_run
 
+    if Path(args.ssp).suffix.lower() == ".fmu":
+        raise SSPError(single_fmu_hint(args.ssp))
     check_out_dir(args.out, create=False)  # before the run, so no result is lost to an unwritable folder
     try:
         with file_hint(args.ssp):
@@ -170,6 +198,7 @@ def _run(args: argparse.Namespace) -> int:
                          record_every=args.record_every)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
+    earlier = set(Path(args.out).glob(f"{Path(args.ssp).stem}.*"))
     paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
     ref = result.settings
     print(f"{Path(args.ssp).name}: {result.summary()}")
@@ -182,6 +211,9 @@ def _run(args: argparse.Namespace) -> int:
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
+    if earlier & {Path(p) for p in paths.values()}:
+        print(f"  note: these replace the files of an earlier run of {Path(args.ssp).stem} in {args.out}/ "
+              "(give each run its own --out DIR to keep both)")
     if result.status == "interrupted":
         return exits.INTERRUPTED
     return exits.OK if result.ok else exits.STOPPED  # a fall or an FMU error; the results are written

@@ -242,6 +242,7 @@ def diagnose(fmus: list[Path] | None = None) -> Report:
             problems.append(f"cannot inspect {p}: {e}")
     native = [f for f in facts if f.native]
     legacy = [f for f in facts if not f.native and not f.standalone]
+    short = _shortener([f.path for f in facts])
     if facts:
         imports = sorted({n for f in legacy for n in f.requires})
     else:
@@ -258,7 +259,7 @@ def diagnose(fmus: list[Path] | None = None) -> Report:
     if native:
         needed = sorted({n for f in native for n in f.requires})
         report.native_python = choice = runtime_python(native[0].record, needed)
-        names = ", ".join(f.path.name for f in native)
+        names = ", ".join(short(f.path) for f in native)
         if choice.error:
             problems.append(f"the native runtime of {names} finds no usable Python here ({choice.origin}: "
                             f"{choice.error}); set {runtime.ENV_PYTHON} to a Python 3 with {', '.join(needed)}")
@@ -280,13 +281,20 @@ def diagnose(fmus: list[Path] | None = None) -> Report:
             "darwin": ("darwin64", "x86_64-darwin", "aarch64-darwin")}.get(sys.platform, (sys.platform,))
     for f in facts:
         if not set(plat) & set(f.platforms):
-            problems.append(f"{f.path.name} has no {plat[0]} binary (it has {', '.join(f.platforms) or 'none'}): "
+            problems.append(f"{short(f.path)} has no {plat[0]} binary (it has {', '.join(f.platforms) or 'none'}): "
                             f"{f.generation_tool} does not ship one, so no host on this platform can load it")
     if sys.platform.startswith("linux"):
         report.runtime, runtime_problems = check_runtime(facts)
         problems += runtime_problems
     report.env = host_environment(report) if (legacy or not facts) else {}
+    report.problems[:] = list(dict.fromkeys(problems))  # one line per problem, however many FMUs share it
     return report
+
+
+def _shortener(paths: list[Path]):
+    """A path below the folder all ``paths`` share (fmi3/MwipPlant.fmu: FMI 2.0 and 3.0 FMUs have one name)."""
+    root = Path(os.path.commonpath([p.parent for p in paths])) if paths else Path()
+    return lambda p: str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
 
 
 def _standalone_fmus() -> list[Path]:
@@ -333,8 +341,7 @@ def _names(r: Report, native: bool) -> str:
 
 def _short(r: Report, f: FmuFacts) -> str:
     """The FMU's path below the folder all inspected FMUs share (fmi3/MwipPlant.fmu)."""
-    root = Path(os.path.commonpath([g.path.parent for g in r.fmus]))
-    return str(f.path.relative_to(root)) if f.path.is_relative_to(root) else str(f.path)
+    return _shortener([g.path for g in r.fmus])(f.path)
 
 
 def _native_lines(r: Report) -> list[str]:
@@ -403,8 +410,9 @@ def format_report(r: Report) -> str:
     if r.fmus:
         root = os.path.commonpath([f.path.parent for f in r.fmus])
         out.append(f"FMUs in {root}, and their binaries:")
+        width = max(len(_short(r, f)) for f in r.fmus)
         for f in r.fmus:
-            out.append(f"  {_short(r, f):<22} {f.binaries or f.binary or '?'}")
+            out.append(f"  {_short(r, f):<{width}}  {f.binaries or f.binary or '?'}")
     else:
         out.append("FMUs: none built yet (run `mwip-fmi build`); imports taken from the sources they bundle")
     out.append("")
@@ -427,7 +435,8 @@ def format_report(r: Report) -> str:
                    "finds a 64-bit CPython >= 3.10 with numpy itself: "
                    f"{runtime.ENV_PYTHON}, else the py launcher, python.exe on PATH, the registry (PEP 514); "
                    "nothing to put on PATH.")
-    if sys.platform != "win32" and len(win_native) < len(r.fmus):
+    win_legacy = [f for f in legacy if "win64" in f.binaries]
+    if sys.platform != "win32" and win_legacy:
         out.append("")
         out.append("Windows hosts of pythonfmu's win64 binaries (a build without mingw-w64): put the folder "
                    "with python3.dll and "

@@ -42,12 +42,16 @@ class Spec:
     kind: str = "Real"  # Real | Integer | Boolean
     nominal: float | None = None
 
+    def show(self, x: float) -> str:
+        """A value as the messages print it: an Integer's in full (2147483647, not 2.14748e+09)."""
+        return str(int(x)) if self.kind == "Integer" and float(x).is_integer() else f"{x:g}"
+
     def range_text(self) -> str:
         lo = "(" if self.low_open else "["
         hi = ")" if self.high_open else "]"
-        a = "-inf" if self.low is None else f"{self.low:g}"
+        a = "-inf" if self.low is None else self.show(self.low)
         lo = "(" if self.low is None else lo
-        b = "inf" if self.high is None else f"{self.high:g}"
+        b = "inf" if self.high is None else self.show(self.high)
         hi = ")" if self.high is None else hi
         return f"{lo}{a}, {b}{hi}"
 
@@ -73,7 +77,7 @@ class Spec:
         bad_high = self.high is not None and (x >= self.high if self.high_open else x > self.high)
         if bad_low or bad_high:
             raise ParameterError(
-                f"parameter {self.name} = {self._unit(f'{x:g}')} is out of range; "
+                f"parameter {self.name} = {self._unit(self.show(x))} is out of range; "
                 f"allowed {self._unit(self.range_text())}"
             )
         if self.kind == "Integer":
