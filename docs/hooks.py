@@ -18,10 +18,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 LINK = re.compile(r"(?<!!)\[([^\]]*)\]\(([^)\s#]+)(#[^)\s]*)?\)")
+IMAGE = re.compile(r"!\[([^\]]*)\]\(\.\./(report/[^)\s]+)\)")
 REPORT = ROOT / "report"
 """The report `mwip-fmi reproduce --readings --out report` wrote: a page of the site, report/REPORT.md."""
 REPORT_FILES = (".md", ".png", ".gif")
-HARNESS_MARK = re.compile(r"<!-- (?:/value|value [a-z0-9_]+\.[\w.-]+|docs-test: run|skip: next) -->")
+HARNESS_MARK = re.compile(r"<!-- (?:/value|value [a-z0-9_]+\.[\w.-]+|docs-test: run|skip: next|transcript: [^>]+) -->")
 PYGMENTS_CSS = "css/pygments.css"
 
 
@@ -36,7 +37,8 @@ def variable_tables() -> str:
             start = "" if v.start is None else str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}" \
                 if isinstance(v.start, float) else str(v.start)
             desc = v.description.replace("|", "\\|")
-            out.append(f"| `{v.name}` | {v.causality} | {v.kind} | {v.unit or ''} | {start} | {desc} |")
+            unit = v.unit if v.kind == "Real" else ""  # as the XML: FMI gives Integer and Boolean no unit
+            out.append(f"| `{v.name}` | {v.causality} | {v.kind} | {unit} | {start} | {desc} |")
         out.append("")
     return "\n".join(out)
 
@@ -88,9 +90,10 @@ def cli_tables() -> str:
 
     out = []
     for name, (sub, summary) in subcommands(parser()).items():
-        out += [f"## `mwip-fmi {name}`", "", _cell(summary[:1].upper() + summary[1:]) + ".", "",
-                "| option | value | default | meaning |", "|---|---|---|---|"]
-        out += ["| " + " | ".join(row) + " |" for row in map(option_rows, sub._actions) if row]
+        rows = ["| " + " | ".join(row) + " |" for row in map(option_rows, sub._actions) if row]
+        out += [f"## `mwip-fmi {name}`", "", _cell(summary[:1].upper() + summary[1:]) + ".", ""]
+        out += ["| option | value | default | meaning |", "|---|---|---|---|", *rows] if rows else \
+            ["No options but `--help`."]
         out.append("")
     return "\n".join(out)
 
@@ -117,6 +120,7 @@ def _outside(page_src: str, markdown: str) -> str:
         rel = path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else target
         text = m.group(1)
         return f"{text} (`{rel}`)" if text.strip("`") != rel else f"`{rel}`"
+    markdown = IMAGE.sub(lambda m: f"![{m.group(1)}]({posixpath.relpath(m.group(2), base or '.')})", markdown)
     return LINK.sub(rep, markdown)
 
 

@@ -448,6 +448,19 @@ for _label in ("master", "base master"):
             lambda lb=_label, st=_stop: f"{_bench_records()[-1]['memory'][lb][st]['rss_peak_mb']:.1f}")
 for _label in ("engine", "base engine"):
     VALUES[f"bench.runs.{_label.replace(' ', '_')}"] = _cosim("runs_per_cpu_s", _label, ".1f")
+def _fmu_list() -> str:
+    """Every FMU the build makes, with what it is (mwip_fmi.fmu.interface: the FMUs' own titles)."""
+    from mwip_fmi.fmu.interface import kinds, model_name, title
+
+    return "; ".join(f"`{model_name(k)}`: {title(k)}" for k in kinds())
+
+
+VALUES["fmus.list"] = _fmu_list
+# the conditions of the latest bench_cosim record (its side-by-side numbers are from that one run)
+VALUES["bench.last_machine"] = lambda: conditions(_bench_records()[-1]["machine"])
+VALUES["bench.ratio.fmi3_fmi2"] = lambda: "{:.2f}x".format(
+    _bench_records()[-1]["per_step_us"]["master_fmi3"] / _bench_records()[-1]["per_step_us"]["master"])
+VALUES["sweep.runs20_per_s.1"] = lambda: f"{_sweep_rate('reference', 1) / 20000:.1f}"
 
 
 # --------------------------------------------------------------------------------------

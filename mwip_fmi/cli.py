@@ -48,6 +48,11 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
                "mwip-fmi doctor --fmu build/fmus/MwipSMC2.fmu  # what this FMU needs"),
 }
 """Two or three examples per command, printed at the end of its --help (tests/test_cli.py parses them)."""
+TOUR = ("mwip-fmi build                                     # every FMU and SSP archive into build/",
+        "mwip-fmi run build/ssp/plant_lqr.ssp --stop 5      # a closed loop; out/plant_lqr.csv, .json",
+        "mwip-fmi info build/fmus/MwipSMC2.fmu              # one FMU's variables, units, platforms",
+        "mwip-fmi COMMAND --help                            # a command's options and examples")
+"""The examples at the end of ``mwip-fmi --help``."""
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -93,7 +98,7 @@ class Parser(argparse.ArgumentParser):
 
 def finish_help(p: argparse.ArgumentParser, command: str | None) -> None:
     """Give a (sub)parser the project's formatter and an epilog of examples and exit codes."""
-    ex = EXAMPLES.get(command, ()) if command else ()
+    ex = EXAMPLES.get(command, ()) if command else TOUR
     p.formatter_class = HelpFormatter
     p.epilog = ("examples:\n" + "\n".join(f"  {e}" for e in ex) + "\n\n" if ex else "") + exits.epilog()
 

@@ -5,6 +5,7 @@ every list a list, no comment marker or raw role in the text, no stray emphasis,
 and table there), the report is a page, and nothing is loaded from outside the site."""
 from __future__ import annotations
 
+import argparse
 import re
 import shutil
 import subprocess
@@ -241,3 +242,47 @@ def test_api_page_shows_tables_and_the_parameter_fields(site):
     for gain in ("lam1", "mu3", "q_th_b", "kp_b", "m_b"):
         row = main.xpath(f".//td[code='{gain}']/following-sibling::td[1]")
         assert row and row[0].text_content() == SPECS[gain].unit, gain
+
+
+def test_the_options_page_lists_every_option_of_every_command(site):
+    """docs/cli.md's tables are generated from the parsers: every option of every command is a row,
+    with its default, and no row names an option the parser lacks."""
+    from lxml import html
+
+    from mwip_fmi.cli import parser, subcommands
+
+    main = html.fromstring((site / "cli" / "index.html").read_bytes()).xpath("//div[@role='main']")[0]
+    tables = {h.text_content().replace("¶", "").strip(): h.getnext() for h in main.iter("h2")}
+    for name, (sub, _) in subcommands(parser()).items():
+        want = {", ".join(a.option_strings) or f"{a.dest} (positional)": a for a in sub._actions
+                if not isinstance(a, (argparse._HelpAction, argparse._VersionAction))}
+        table = tables[f"mwip-fmi {name}"]
+        while table is not None and table.tag not in ("table", "h2"):
+            table = table.getnext()
+        if not want:
+            assert table is None or table.tag == "h2", name
+            continue
+        rows = {tr.xpath("td[1]")[0].text_content(): tr for tr in table.xpath(".//tr[td]")}
+        assert set(rows) == set(want), (name, set(rows) ^ set(want))
+        for key, action in want.items():
+            default = rows[key].xpath("td[3]")[0].text_content()
+            shown = action.default not in (None, False) and action.nargs != 0
+            assert default == (str(action.default) if shown else ""), (name, key, default)
+
+
+def test_the_front_pages_transcripts_are_what_the_commands_print():
+    """The README's and the home page's `info` and `run` transcripts are rerun and compared."""
+    import importlib.util
+
+    from helpers import ensure_built
+
+    ensure_built()
+    spec = importlib.util.spec_from_file_location("mwip_docs_transcripts", ROOT / "docs" / "transcripts.py")
+    transcripts = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(transcripts)
+    for rel in transcripts.PAGES:
+        text = (ROOT / rel).read_text()
+        blocks = transcripts.BLOCK.findall(text)
+        assert len(blocks) == 2 and "(exit code 3)" in text and "variables (" in text, rel
+        assert transcripts.refresh(text)[1] == [], f"{rel}: stale transcripts (python docs/transcripts.py)"
+    assert "`MwipPID`:" in (ROOT / "README.md").read_text() and "![Fig. 3" in (ROOT / "README.md").read_text()

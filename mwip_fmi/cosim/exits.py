@@ -23,7 +23,8 @@ PIPE_CLOSED = 141
 CODES = {OK: "completed", BAD_INPUT: "bad input or a failed check (a message says which)",
          USAGE: "usage error (unknown option or choice, missing value)",
          STOPPED: "stopped early: the body fell or an FMU error; results written",
-         INTERRUPTED: "interrupted (Ctrl-C); finished work kept"}
+         INTERRUPTED: "interrupted (Ctrl-C); finished work kept",
+         PIPE_CLOSED: "the reader of the output went away (a pipe into `head`); no traceback"}
 """The codes a user meets, in the words of every --help epilog and the docs."""
 
 
