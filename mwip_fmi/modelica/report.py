@@ -162,6 +162,16 @@ def _write_markdown(path: Path, numbers: dict[str, Any], rows: list[dict[str, An
 
 
 def _plot_overlay(path: Path, ol: OpenLoopComparison, cls: dict[str, ClosedLoopComparison]) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = figure_overlay(ol, cls)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def figure_overlay(ol: OpenLoopComparison, cls: dict[str, ClosedLoopComparison]):
+    """The FMUs over the Modelica models (not saved): th_b in rad, as every other figure."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -171,12 +181,12 @@ def _plot_overlay(path: Path, ol: OpenLoopComparison, cls: dict[str, ClosedLoopC
     rtol = min(ol.max_diff)
     mo = ol.modelica[rtol]
     ax = axes[0]
-    ax[0].plot(ol.time, np.degrees(ol.fmu["plant.th_b"]), "C0", label="plant FMU")
-    ax[0].plot(mo.time, np.degrees(mo["plant.th_b"]), "k:", label="Modelica")
+    ax[0].plot(ol.time, ol.fmu["plant.th_b"], "C0", label="plant FMU")
+    ax[0].plot(mo.time, mo["plant.th_b"], "k:", label="Modelica")
     ax[1].plot(ol.time, ol.fmu["plant.dth_w"], "C0", mo.time, mo["plant.dth_w"], "k:")
     for r, m in ol.modelica.items():
         ax[2].semilogy(ol.time, np.abs(m["plant.th_b"] - ol.fmu["plant.th_b"]) + 1e-18, label=f"rtol {r:g}")
-    ax[0].set_title("open loop: th_b (deg)")
+    ax[0].set_title("open loop: th_b (rad)")
     ax[1].set_title("open loop: dth_w (rad/s)")
     ax[2].set_title("|th_b FMU - Modelica| (rad)")
     ax[0].legend(fontsize=7)
@@ -184,8 +194,8 @@ def _plot_overlay(path: Path, ol: OpenLoopComparison, cls: dict[str, ClosedLoopC
     for row, (name, c) in zip(axes[1:], cls.items()):
         h_mid = sorted(c.steps)[len(c.steps) // 2]
         f = c.fmu[h_mid]
-        row[0].plot(f["time"], np.degrees(f["plant.th_b"]), "C0", label=f"FMU co-sim h = {h_mid:g} s")
-        row[0].plot(c.modelica.time, np.degrees(c.modelica["plant.th_b"]), "k:", label="Modelica (continuous)")
+        row[0].plot(f["time"], f["plant.th_b"], "C0", label=f"FMU co-sim h = {h_mid:g} s")
+        row[0].plot(c.modelica.time, c.modelica["plant.th_b"], "k:", label="Modelica (continuous)")
         row[1].plot(f["time"], f["plant.dth_w"], "C0", c.modelica.time, c.modelica["plant.dth_w"], "k:")
         for h in c.steps:
             fh = c.fmu[h]
@@ -196,7 +206,7 @@ def _plot_overlay(path: Path, ol: OpenLoopComparison, cls: dict[str, ClosedLoopC
         if c.window < float(f["time"][-1]) - 1e-9:  # a run that fell: mark the compared window
             for ax in row:
                 ax.axvline(c.window, color="0.5", lw=0.8, ls="--")
-        row[0].set_title(f"{c.scenario.title}: th_b (deg)")
+        row[0].set_title(f"{c.scenario.title}: th_b (rad)")
         row[1].set_title("dth_w (rad/s)")
         row[2].set_title("|th_b FMU - Modelica| (rad)")
         row[0].legend(fontsize=7)
@@ -206,9 +216,7 @@ def _plot_overlay(path: Path, ol: OpenLoopComparison, cls: dict[str, ClosedLoopC
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _plot_convergence(path: Path, cls: dict[str, ClosedLoopComparison]) -> Path:

@@ -80,6 +80,16 @@ def _fell(res: SimResult) -> bool:
     return res.status != "completed"
 
 
+def desired_rate(runs: Sequence[tuple[str, SimResult]]) -> float | None:
+    """The desired wheel rate the runs share (their input ``controller.dth_w_ref``), if constant."""
+    values = set()
+    for _, res in runs:
+        if "controller.dth_w_ref" not in res.names:
+            return None
+        values |= set(np.unique(res["controller.dth_w_ref"]).tolist())
+    return float(values.pop()) if len(values) == 1 else None
+
+
 def _limits(values: list[np.ndarray], reference: float | None) -> tuple[float, float]:
     lo = min(float(np.nanmin(v)) for v in values)
     hi = max(float(np.nanmax(v)) for v in values)
@@ -93,13 +103,22 @@ def figure_runs(runs: Sequence[tuple[str, SimResult]], title: str = "", referenc
                 t_axis: tuple[float, float] | None = None, tau1_window: Any = "auto"):
     """The figure (not saved) with ``runs`` (label, result) in four stacked panels.
 
-    ``t_axis`` defaults to 0-20 s (:data:`T_AXIS`), longer if a run is; ``tau1_window`` (start, end)
-    is shaded; "auto" shades where a run's recorded tau1 is non-zero, None nothing."""
+    ``t_axis`` defaults to 0-20 s (:data:`T_AXIS`), longer if a run is, and when every run fell to
+    just past the last fall (not a mostly empty axis); ``tau1_window`` (start, end) is shaded;
+    "auto" shades where a run's recorded tau1 is non-zero, None nothing.  ``reference`` (the
+    desired wheel rate, a dotted line) defaults to the runs' constant ``controller.dth_w_ref``."""
     plt = _plt()
     if isinstance(tau1_window, str):
         tau1_window = tau1_span(runs)
+    if reference is None:
+        reference = desired_rate(runs)
     if t_axis is None:
-        t_axis = (T_AXIS[0], max([T_AXIS[1], *(float(column(r, "time")[-1]) for _, r in runs)]))
+        ends = [float(column(r, "time")[-1]) for _, r in runs]
+        if all(_fell(r) for _, r in runs):
+            start = min(float(column(r, "time")[0]) for _, r in runs)
+            t_axis = (start, start + 1.1 * (max(ends) - start))
+        else:
+            t_axis = (T_AXIS[0], max([T_AXIS[1], *ends]))
     fig, axes = plt.subplots(len(PANELS), 1, figsize=(7.5, 9.5), sharex=True)
     survivors = [res for _, res in runs if not _fell(res)] or [res for _, res in runs]
     for i, (label, res) in enumerate(runs):
@@ -242,9 +261,21 @@ def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Seq
 
 def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times: Sequence[float] | None = None,
            title: str = "", scale: float = 4.0) -> tuple[Path, int]:
+    """:func:`figure_stills` saved as a PNG; returns its path and the number of snapshots per run."""
+    fig, n = figure_stills(runs, times, title, scale)
+    return _save(fig, path), n
+
+
+FALL_POSE = "fall pose"
+"""The gid of the lines that draw a fallen run's last recorded pose in :func:`figure_stills`."""
+
+
+def figure_stills(runs: Sequence[tuple[str, float, SimResult]], times: Sequence[float] | None = None,
+                  title: str = "", scale: float = 4.0):
     """Figs. 6-7 as stills: per run (label, alpha rad, result), the vehicle along its slope in a fixed
     ground frame at equal time intervals, ground ticks every 5 m; the vehicle is drawn ``scale`` x
-    its size so it is visible over 40 m. Returns the path and the number of snapshots per run."""
+    its size so it is visible over 40 m.  A run that fell also shows its last recorded pose (the
+    fall), in red.  Returns the figure and the number of snapshots per run."""
     from ..core.params import ACTUAL
     from .animations import vehicle_lines
 
@@ -267,7 +298,10 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
             fade = 0.3 + 0.7 * (j + 1) / len(times)
             for xs, ys, kw in vehicle_lines(res, i, alpha, ACTUAL.r * scale, ACTUAL.l * scale):
                 ax.plot(xs, ys, alpha=fade, **kw)
-        fell = f" - falls at {res.stop_time:.2f} s" if res.status != "completed" else ""
+        if res.status != "completed":  # the pose at the fall, which no snapshot time may hit
+            for xs, ys, kw in vehicle_lines(res, len(t) - 1, alpha, ACTUAL.r * scale, ACTUAL.l * scale):
+                ax.plot(xs, ys, **{**kw, "color": "C3"}, gid=FALL_POSE)
+        fell = f" - falls at {res.stop_time:.2f} s (red: the pose then)" if res.status != "completed" else ""
         ax.set_title(f"{label}{fell}; snapshots every {times[1] - times[0]:g} s, distance at the end "
                      f"{column(res, 'distance')[-1]:.1f} m", fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")  # the panel keeps the figure's width; the view widens
@@ -280,4 +314,4 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
     if title:
         fig.suptitle(f"{title} (vehicle drawn {scale:g}x its size)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, path), len(times)
+    return fig, len(times)

@@ -134,8 +134,9 @@ def holds(row: dict[str, Any]) -> bool:
 
 def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:
     """Per controller and value of the other axis: the largest slope (deg) up and down that
-    stays up, and that holds by :func:`holds`, reading the grid outwards from the flattest slope
-    (NaN, shown as "none", where not even the flattest slope does)."""
+    stays up, that tracks (the map's green cells: :func:`tracks`) and that holds by :func:`holds`,
+    reading the grid outwards from the flattest slope (NaN, shown as "none", where not even the
+    flattest slope does)."""
     deg = [v if slope.degrees else math.degrees(v) for v in slope.values]
     out: dict[str, Any] = {"axis": other.label, "values": list(other.values), "slope_axis": slope.label,
                            "spacing_deg": float(np.max(np.diff(sorted(deg)))) if len(deg) > 1 else math.nan}
@@ -145,7 +146,8 @@ def max_slopes(res: MapResult, slope: Axis, other: Axis) -> dict[str, Any]:
             cells = [(deg[i], grid[j][i] if slope is res.x else grid[i][j]) for i in range(len(deg))]
             for direction, name in ((1, "up"), (-1, "down")):
                 side = sorted((c for c in cells if c[0] * direction >= 0), key=lambda c: abs(c[0]))
-                for crit, test in (("stays_up", lambda r: r["status"] == "completed"), ("holds", holds)):
+                for crit, test in (("stays_up", lambda r: r["status"] == "completed"), ("tracks", tracks),
+                                   ("holds", holds)):
                     best = math.nan  # "none": not even the flattest slope passes (0 would mean flat passes)
                     for d, row in side:
                         if not test(row):
@@ -283,8 +285,25 @@ def plot_map(res: MapResult, path: Path, disturbances: str, t_stop: float) -> Pa
 
 
 def plot_slopes(res: MapResult, slope: Axis, other: Axis, path: Path) -> Path:
-    """The largest slope per controller against the other axis, up and down: holds (solid) and
-    stays up (dotted); a dashed line marks where the grid ends (a curve on it may go further)."""
+    """:func:`figure_slopes` saved as a PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = figure_slopes(res, slope, other)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def any_holds(res: MapResult) -> bool:
+    """Whether some cell of some map holds by reproduce's rule (with the map's disturbances, often none)."""
+    return any(not math.isnan(v) for k in res.grids for key in ("up_holds", "down_holds") for v in res.slopes[k][key])
+
+
+def figure_slopes(res: MapResult, slope: Axis, other: Axis):
+    """The largest slope per controller against the other axis, up and down (not saved): tracks
+    (solid, the map's green), holds (dashed, drawn only where some cell holds) and stays up
+    (dotted); a grey dashed line marks where the grid ends (a curve on it may go further).  The
+    title defines exactly the criteria drawn."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -295,7 +314,8 @@ def plot_slopes(res: MapResult, slope: Axis, other: Axis, path: Path) -> Path:
         edge = max((d for d, v in zip(deg, slope.values) if (v >= 0) == (side == "up")), default=max(deg))
         for n, kind in enumerate(res.grids):
             c = f"C{n}"
-            for crit, style, what in (("holds", "-o", "holds"), ("stays_up", ":", "stays up")):
+            for crit, style, what in (("tracks", "-o", "tracks"), ("holds", "--s", "holds"),
+                                      ("stays_up", ":", "stays up")):
                 vals = np.asarray(res.slopes[kind][f"{side}_{crit}"], dtype=float)
                 if np.isfinite(vals).any():  # a curve that is 'none' everywhere draws nothing: no legend entry
                     ax.plot(other.values, vals, style, color=c, markersize=3, label=f"{kind.upper()} {what}")
@@ -310,11 +330,13 @@ def plot_slopes(res: MapResult, slope: Axis, other: Axis, path: Path) -> Path:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=4, frameon=False)
-    fig.suptitle(f"Largest slope from the map (grid spacing {res.slopes['spacing_deg']:g} deg; holds = stays up, "
-                 "settles and ends within 50 % of " + r"$\dot\theta_\mathrm{w}^*$)", fontsize=10)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    ref = r"$\dot\theta_\mathrm{w}^*$"
+    rules = [f"tracks = stays up and ends within 5 % of {ref}"]
+    if any_holds(res):
+        rules.append(f"holds = also settles and ends within 50 % of {ref}")
+    fig.suptitle(f"Largest slope from the map (grid spacing {res.slopes['spacing_deg']:g} deg)\n" + "; ".join(rules),
+                 fontsize=10)
+    return fig
 
 
 def _deg(v: float) -> str:
@@ -332,7 +354,7 @@ def _none_for_nan(v: Any) -> Any:
 
 def _no_hold_note(res: MapResult) -> list[str]:
     """Why 'holds' is none everywhere, when it is: the settling part of the rule, with the measured spread."""
-    if any(not math.isnan(v) for k in res.grids for key in ("up_holds", "down_holds") for v in res.slopes[k][key]):
+    if any_holds(res):
         return []
     up = [r["ptp_dth_w_5s"] for g in res.grids.values() for line in g for r in line if r["status"] == "completed"]
     if not up:
@@ -340,8 +362,9 @@ def _no_hold_note(res: MapResult) -> list[str]:
     _, settle, _ = slope_rule()
     return [f"No run of the map settles by that rule: over the last 5 s the peak-to-peak dth_w of the runs that "
             f"stay up is at least {min(up):.3g} rad/s (rule: < {settle:g}); with the map's disturbances the last 5 s "
-            "contain the tau1 window, and the measurement noise acts throughout. So 'holds' is none everywhere; "
-            "the green cells (ending within 5 % of dth_w*) are the tracking measure under these disturbances.", ""]
+            "contain the tau1 window, and the measurement noise acts throughout. So 'holds' is none everywhere "
+            "(the table and the plot leave it out); 'tracks', the green cells (ending within 5 % of dth_w*), is "
+            "the tracking measure under these disturbances.", ""]
 
 
 def slope_table(res: MapResult) -> str:
@@ -399,17 +422,17 @@ def report_section(out: str | Path, report_dir: str | Path, log: Callable[[str],
                  f"difference {v['max_difference']:.3g} ({'match' if v['ok'] else 'MISMATCH'}).")
     if res.slopes:
         s = res.slopes
+        crits = [("stays_up", "stays up"), ("tracks", "tracks")] + ([("holds", "holds")] if any_holds(res) else [])
         L += ["", f"Largest slope from the map (deg, grid spacing {s['spacing_deg']:g} deg) at each {s['axis']}: "
-              "'stays up' = no fall, 'holds' = also settles and ends within 50 % of dth_w* (reproduce's rule, "
+              "'stays up' = no fall, 'tracks' = also ends within 5 % of dth_w* (the map's green cells), "
+              "'holds' = also settles and ends within 50 % of dth_w* (reproduce's rule, "
               "here with the map's disturbances; 'none' = not even the flattest slope of the grid passes).", "", f"![maximum slope]({rel[1]})", "",
               *_no_hold_note(res),
-              f"| {s['axis']} | " + " | ".join(f"{k.upper()} stays up (up / down) | {k.upper()} holds (up / down)"
-                                              for k in res.grids) + " |",
-              "|---|" + "---|---|" * len(res.grids)]
+              f"| {s['axis']} | " + " | ".join(f"{k.upper()} {what} (up / down)" for k in res.grids for _, what in crits)
+              + " |", "|---|" + "---|" * (len(crits) * len(res.grids))]
         for j, v in enumerate(s["values"]):
-            L.append(f"| {v:g} | " + " | ".join(f"{_deg(s[k]['up_stays_up'][j])} / {_deg(s[k]['down_stays_up'][j])} | "
-                                               f"{_deg(s[k]['up_holds'][j])} / {_deg(s[k]['down_holds'][j])}"
-                                               for k in res.grids) + " |")
+            L.append(f"| {v:g} | " + " | ".join(f"{_deg(s[k][f'up_{c}'][j])} / {_deg(s[k][f'down_{c}'][j])}"
+                                               for k in res.grids for c, _ in crits) + " |")
     return L
 
 
