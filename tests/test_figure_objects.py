@@ -114,3 +114,32 @@ def test_the_max_slope_plot_draws_tracks_and_only_the_criteria_some_cell_meets()
     assert any_holds(res) and "holds = " in fig._suptitle.get_text()
     assert "SMC2 holds" in {ln.get_label() for ax in fig.axes for ln in ax.get_lines()}
     plt.close(fig)
+
+
+def test_fig2_labels_cover_no_other_label_and_no_other_point():
+    """Fig. 2's point labels crowded: fixed offsets put one label over the next and over points."""
+    import matplotlib.pyplot as plt
+
+    from mwip_fmi.core.params import ACTUAL, NOMINAL, SMC1Params
+    from mwip_fmi.report.figures import POINT_LABEL, figure_equilibria
+
+    cases = [(f"lam1 = {lam1:g}, {deg:+g} deg", ACTUAL.replace(alpha=math.radians(deg)), NOMINAL,
+              SMC1Params(lam1=lam1), deg) for lam1 in (5.0, 15.0) for deg in (0.0, 5.0, -5.0)]
+    fig, pts = figure_equilibria(cases, [], 7.0)
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    labels = [t for t in ax.texts if t.get_gid() == POINT_LABEL]
+    inside = [xy for xy in pts.values() if ax.get_window_extent(renderer).contains(*ax.transData.transform(xy))]
+    assert len(labels) == len(inside) >= 5
+    boxes = [t.get_window_extent(renderer) for t in labels]
+    for i, a in enumerate(boxes):
+        assert not any(a.overlaps(b) for b in boxes[i + 1:]), labels[i].get_text()
+        assert ax.get_window_extent(renderer).contains(a.x0, a.y0)
+    marks = [ax.transData.transform(xy) for xy in pts.values()]
+    legend = ax.get_legend().get_window_extent(renderer)
+    assert not any(legend.contains(*m) for m in marks) and not any(legend.overlaps(b) for b in boxes)
+    for text, box in zip(labels, boxes):
+        own = ax.transData.transform(text.xy)
+        assert not any(box.contains(*m) for m in marks if tuple(m) != tuple(own)), text.get_text()
+    plt.close(fig)

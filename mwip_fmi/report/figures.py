@@ -211,10 +211,51 @@ def equilibria_points(cases: Sequence[tuple[str, Any, Any, Any, float]], ref: fl
 
 def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Sequence[tuple[str, float, float]],
                     path: str | Path, ref: float) -> tuple[Path, dict[str, tuple[float, float]]]:
-    """Fig. 2: the curves (4) and (6), the lines (21) and their points in the x1-x2 plane, with the
-    simulated end points ``ends`` (label, x1, x2) of the settled runs. Returns the points drawn."""
+    """:func:`figure_equilibria` saved as a PNG; returns its path and the points drawn."""
+    fig, pts = figure_equilibria(cases, ends, ref)
+    return _save(fig, path), pts
+
+
+POINT_LABEL = "fig2 point label"
+"""The gid of Fig. 2's point labels (placed so that none covers another or another's point)."""
+LABEL_OFFSETS = ((6, 5, "left", "bottom"), (6, -5, "left", "top"), (-6, 5, "right", "bottom"),
+                 (-6, -5, "right", "top"), (6, 16, "left", "bottom"), (-6, -16, "right", "top"))
+"""Offsets (points) tried in turn for a label of Fig. 2: the first that is clear is kept."""
+
+
+def _place_labels(fig, ax, pts: dict[str, tuple[float, float]]) -> None:
+    """Annotate each point of ``pts`` where its label covers no other label, no other point and stays
+    inside the axes (white box, so a curve behind it does not cross the text)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    frame = ax.get_window_extent(renderer)
+    marks = {name: ax.transData.transform(xy) for name, xy in pts.items()}
+    placed = []
+    for name, (a, b) in pts.items():
+        if not frame.contains(*marks[name]):
+            continue  # a point outside the drawn window (a slope's x* beyond the x1 range) gets no label
+        head, _, rest = name.partition(" ")
+        text = f"{POINT_LABELS.get(head, head)} {rest}"
+        for dx, dy, ha, va in LABEL_OFFSETS:
+            ann = ax.annotate(text, (a, b), fontsize=8, xytext=(dx, dy), textcoords="offset points", ha=ha, va=va,
+                              gid=POINT_LABEL, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+            box = ann.get_window_extent(renderer)
+            clear = (frame.contains(box.x0, box.y0) and frame.contains(box.x1, box.y1)
+                     and not any(box.overlaps(o) for o in placed)
+                     and not any(box.expanded(1.0, 1.0).contains(*xy) for other, xy in marks.items() if other != name))
+            if clear or (dx, dy) == LABEL_OFFSETS[-1][:2]:
+                placed.append(box)
+                break
+            ann.remove()
+
+
+def figure_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Sequence[tuple[str, float, float]],
+                      ref: float):
+    """Fig. 2 (not saved): the curves (4) and (6), the lines (21) and their points in the x1-x2
+    plane, with the simulated end points ``ends`` (label, x1, x2) of the settled runs. Returns the
+    figure and the points drawn."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig, ax = plt.subplots(figsize=(7.5, 6.8))
     x2 = np.linspace(0.0, 1.6 * ref + 2.0, 300)
     drawn: set[str] = set()
     for label, p, nom, gains, deg in cases:
@@ -241,9 +282,6 @@ def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Seq
     pts = equilibria_points(cases, ref)
     for name, (a, b) in pts.items():
         ax.plot([a], [b], "o", ms=5, mfc="none", mec="k")
-        head, _, rest = name.partition(" ")
-        ax.annotate(f"{POINT_LABELS.get(head, head)} {rest}", (a, b), fontsize=8, xytext=(5, -12 if "bar" in head else 4),
-                    textcoords="offset points")
     for label, a, b in ends:
         ax.plot([a], [b], "+", ms=9, mew=1.5, color="tab:red")
     if ends:
@@ -253,10 +291,11 @@ def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Seq
     ax.set_xlabel(r"$x_1 = \theta_\mathrm{b}$ (rad)")
     ax.set_ylabel(r"$x_2 = \dot\theta_\mathrm{w}$ (rad/s)")
     ax.grid(True, lw=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)  # below: over no point
     ax.set_title("Fig. 2: equilibria of (4), (6) and (21) with the simulated end points", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path), pts
+    _place_labels(fig, ax, pts)
+    return fig, pts
 
 
 def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times: Sequence[float] | None = None,
