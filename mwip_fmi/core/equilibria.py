@@ -43,7 +43,32 @@ def x_bar_star_smc1(p: PlantParams, nominal: PlantParams, gains: SMC1Params,
                     dth_w_ref: float) -> Equilibrium:
     """Real equilibrium under SMC1, eq. (21), for the ideal (phi -> 0) sliding mode.
 
-    Solves x3 = 0, lam1 (x1 - x^1*) + lam2 (x2 - x^2*) = 0, G_b sin x1 = D_w x2 + Mt.
+    Solves `x3 = 0, lam1 (x1 - x^1*) + lam2 (x2 - x^2*) = 0, G_b sin x1 = D_w x2 + Mt`.
+
+    Parameters
+    ----------
+    p
+        The real plant (``ACTUAL``, with its slope ``alpha``).
+    nominal
+        The model the controller is designed with (``NOMINAL``).
+    gains
+        SMC1's gains (lam1, lam2, ...).
+    dth_w_ref
+        The desired wheel rate (rad/s).
+
+    Returns
+    -------
+    tuple of float
+        (x1, x2, x3) = (th_b in rad, dth_w in rad/s, dth_b in rad/s); ``NoEquilibrium`` is raised
+        where the slope leaves no upright equilibrium.
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.equilibria import x_bar_star_smc1
+    >>> from mwip_fmi.core.params import ACTUAL, NOMINAL, SMC1Params
+    >>> x1, x2, x3 = x_bar_star_smc1(ACTUAL, NOMINAL, SMC1Params(lam1=5.0), 7.0)
+    >>> round(x2, 3), x3  # SMC1 leaves a steady wheel-rate error: 8.486 rad/s, not 7
+    (8.486, 0.0)
     """
     from scipy.optimize import brentq
 
@@ -82,7 +107,30 @@ class Condition:
 
 
 def theorem2_conditions(p: PlantParams, gains: SMC1Params, x_bar: Equilibrium) -> list[Condition]:
-    """Condition (22) at the equilibrium ``x_bar``: lam1, lam2 > 0 and lam2 M2 - M1 < 0."""
+    """Condition (22) at the equilibrium ``x_bar``: lam1, lam2 > 0 and lam2 M2 - M1 < 0.
+
+    Parameters
+    ----------
+    p
+        The plant the equilibrium is of.
+    gains
+        SMC1's gains.
+    x_bar
+        The equilibrium, from [`x_bar_star_smc1`][mwip_fmi.core.equilibria.x_bar_star_smc1].
+
+    Returns
+    -------
+    list of Condition
+        One per inequality, each with its ``name``, both sides, ``holds`` and ``margin``.
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.equilibria import theorem2_conditions, x_bar_star_smc1
+    >>> from mwip_fmi.core.params import ACTUAL, NOMINAL, SMC1Params
+    >>> x = x_bar_star_smc1(ACTUAL, NOMINAL, SMC1Params(), 7.0)
+    >>> [(c.name, c.holds) for c in theorem2_conditions(ACTUAL, SMC1Params(), x)]
+    [('lam1 > 0', True), ('lam2 > 0', True), ('M1 > lam2 M2  (22)', True)]
+    """
     cm = compact(p, *x_bar)
     return [
         Condition("lam1 > 0", gains.lam1, 0.0),
