@@ -2,7 +2,7 @@
 
 Tables I-III of Huang et al. (2010) with names, units, descriptions and valid
 ranges.  FMU variables, ``.ssv`` parameter sets and the Modelica reference are
-generated from :data:`SPECS`; every parameter set in this package validates
+generated from [`SPECS`][mwip_fmi.core.params.SPECS]; every parameter set in this package validates
 against it.
 """
 from __future__ import annotations
@@ -43,12 +43,16 @@ class Spec:
     nominal: float | None = None
     tunable: bool = False  # a controller gain: may change during a run (variability="tunable")
 
+    def show(self, x: float) -> str:
+        """A value as the messages print it: an Integer's in full (2147483647, not 2.14748e+09)."""
+        return str(int(x)) if self.kind == "Integer" and float(x).is_integer() else f"{x:g}"
+
     def range_text(self) -> str:
         lo = "(" if self.low_open else "["
         hi = ")" if self.high_open else "]"
-        a = "-inf" if self.low is None else f"{self.low:g}"
+        a = "-inf" if self.low is None else self.show(self.low)
         lo = "(" if self.low is None else lo
-        b = "inf" if self.high is None else f"{self.high:g}"
+        b = "inf" if self.high is None else self.show(self.high)
         hi = ")" if self.high is None else hi
         return f"{lo}{a}, {b}{hi}"
 
@@ -57,7 +61,7 @@ class Spec:
         return text if self.unit in ("", "1") else f"{text} {self.unit}"
 
     def check(self, value: Any) -> Any:
-        """Return ``value`` if valid, else raise :class:`ParameterError` naming it."""
+        """Return ``value`` if valid, else raise [`ParameterError`][mwip_fmi.core.params.ParameterError] naming it."""
         if self.kind == "Boolean":
             if isinstance(value, (bool, int)) and value in (0, 1):
                 return bool(value)
@@ -74,7 +78,7 @@ class Spec:
         bad_high = self.high is not None and (x >= self.high if self.high_open else x > self.high)
         if bad_low or bad_high:
             raise ParameterError(
-                f"parameter {self.name} = {self._unit(f'{x:g}')} is out of range; "
+                f"parameter {self.name} = {self._unit(self.show(x))} is out of range; "
                 f"allowed {self._unit(self.range_text())}"
             )
         if self.kind == "Integer":
@@ -188,7 +192,7 @@ class Relation:
 
 
 class ParamSet:
-    """Frozen dataclass whose fields are validated against :data:`SPECS`.
+    """Frozen dataclass whose fields are validated against [`SPECS`][mwip_fmi.core.params.SPECS].
 
     A parameter set defined outside this module (a controller of one's own) may bring its
     own specs: ``specs = {**SPECS, **mine}`` as a class attribute.
@@ -293,7 +297,7 @@ NOMINAL = PlantParams(m_b=SPECS["m_b"].nominal, I_b=SPECS["I_b"].nominal)
 
 @dataclass(frozen=True)
 class DisturbanceParams(ParamSet):
-    """Table III random quantities and their sampling rules (see :mod:`disturbances`)."""
+    """Table III random quantities and their sampling rules (see [`disturbances`][mwip_fmi.core.disturbances])."""
 
     seed: int = _default("seed")
     damping_random: bool = _default("damping_random")

@@ -5,7 +5,7 @@ Used by ``python build_fmu.py`` and ``mwip-fmi build``.  Rebuilding is skipped w
 no source changed (a hash stamp beside the FMUs); validation always runs.  Both
 versions come from the same core and interface tables, and every kind the build
 iterates (the plant and each registered controller) gets both.  The linux64 and win64
-binaries of every FMU are this project's runtime (:mod:`mwip_fmi.fmu.runtime`), compiled here
+binaries of every FMU are this project's runtime ([`mwip_fmi.fmu.runtime`][mwip_fmi.fmu.runtime]), compiled here
 with the system C compiler and mingw-w64; for a platform without its compiler the FMUs keep
 pythonfmu's (pythonfmu3's) binary there, with a warning, and the table says which each carries.
 The Python of this machine is recorded in the FMUs only with ``record_python``.
@@ -40,7 +40,7 @@ DEFAULT_OUT = ROOT / "build" if IN_REPOSITORY else Path("build")
 
 CORE_ROOTS = ("fmu/glue.py", "fmu/glue3.py", *sorted(f"core/controllers/{p.name}" for p in (PACKAGE / "core" / "controllers").glob("*.py")))
 """Where an FMU enters the core (the FMI 2.0 and 3.0 bindings, and every controller module,
-found by scanning at run time); :func:`core_files` follows the imports from there."""
+found by scanning at run time); [`core_files`][mwip_fmi.fmu.build.core_files] follows the imports from there."""
 NOT_BUNDLED = ("_compat.py",)
 """Imported by the package's ``__init__`` but not needed inside an FMU: the old module names."""
 FMI_VERSIONS = ("2.0", "3.0")
@@ -239,9 +239,36 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
     """Build (if needed) and validate the plant FMU and one FMU per registered controller, as
     FMI 2.0 into ``out/fmus`` and as FMI 3.0 into ``out/fmus/fmi3`` (the FMI 2.0 ones first).
 
-    ``registry`` (default: the package's) may hold controllers defined outside the package.
-    ``record_python`` (default: :func:`record_python_default`) writes this machine's Python into
-    each FMU's record, for C hosts here; without it no file of an FMU names a path of this machine."""
+    The Python side of ``mwip-fmi build`` (which also builds the standalone and loop FMUs).
+
+    Parameters
+    ----------
+    out
+        The build folder (default ``build``).
+    force
+        Rebuild even when the sources did not change.
+    registry
+        The controllers (default: the package's); may hold controllers defined outside it.
+    record_python
+        Write this machine's Python into each FMU's record, for C hosts here (default:
+        `record_python_default()`); without it no file of an FMU names a path of this machine.
+
+    Returns
+    -------
+    list of FmuInfo
+        One per FMU: its path, size, whether it was rebuilt, and its validation problems
+        (``ok`` is true when there are none).
+
+    Examples
+    --------
+    Not run by the tests (it writes ``build/``; ``mwip-fmi build`` runs it):
+
+    >>> from pathlib import Path
+    >>> from mwip_fmi.fmu.build import build_fmus
+    >>> infos = build_fmus(Path("build"))  # doctest: +SKIP
+    >>> all(i.ok for i in infos), sorted({i.path.name for i in infos})[:2]  # doctest: +SKIP
+    (True, ['MwipLQR.fmu', 'MwipPID.fmu'])
+    """
     if record_python is None:
         record_python = record_python_default()
     from ..cosim.files import atomic_file
@@ -356,9 +383,35 @@ class SspInfo(_Checked):
 
 def build_ssps(out: Path = DEFAULT_OUT, registry: "Registry | None" = None,
                sources: Path | None = None) -> list[SspInfo]:
-    """Regenerate the SSP sources in ``sources`` (default: :func:`ssp_sources`) from the core, pack each
+    """Regenerate the SSP sources in ``sources`` (default: `ssp_sources()`) from the core, pack each
     system with the FMUs of each FMI version (the same SSD: SSP 1.0 types the connectors
-    Real, which stands for FMI 3.0 Float64 too), validate it."""
+    Real, which stands for FMI 3.0 Float64 too), validate it.
+
+    Parameters
+    ----------
+    out
+        The build folder whose ``fmus/`` holds the FMUs; the archives go to ``out/ssp``.
+    registry
+        The controllers (default: the package's): one system ``plant_<kind>`` each.
+    sources
+        Where the ``.ssd`` and ``.ssv`` sources are written (default: the repository's ``ssp/``,
+        or a folder of the build outside a checkout).
+
+    Returns
+    -------
+    list of SspInfo
+        One per archive: its path and its validation problems.
+
+    Examples
+    --------
+    Not run by the tests (it writes ``build/ssp``; ``mwip-fmi build`` runs it):
+
+    >>> from pathlib import Path
+    >>> from mwip_fmi.fmu.build import build_ssps
+    >>> infos = build_ssps(Path("build"))  # doctest: +SKIP
+    >>> all(i.ok for i in infos), "plant_smc2.ssp" in {i.path.name for i in infos}  # doctest: +SKIP
+    (True, True)
+    """
     from fmpy.ssp.ssd import read_ssd
 
     from ..cosim.errors import SSPError

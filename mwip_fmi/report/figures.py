@@ -80,6 +80,16 @@ def _fell(res: SimResult) -> bool:
     return res.status != "completed"
 
 
+def desired_rate(runs: Sequence[tuple[str, SimResult]]) -> float | None:
+    """The desired wheel rate the runs share (their input ``controller.dth_w_ref``), if constant."""
+    values = set()
+    for _, res in runs:
+        if "controller.dth_w_ref" not in res.names:
+            return None
+        values |= set(np.unique(res["controller.dth_w_ref"]).tolist())
+    return float(values.pop()) if len(values) == 1 else None
+
+
 def _limits(values: list[np.ndarray], reference: float | None) -> tuple[float, float]:
     lo = min(float(np.nanmin(v)) for v in values)
     hi = max(float(np.nanmax(v)) for v in values)
@@ -93,13 +103,22 @@ def figure_runs(runs: Sequence[tuple[str, SimResult]], title: str = "", referenc
                 t_axis: tuple[float, float] | None = None, tau1_window: Any = "auto"):
     """The figure (not saved) with ``runs`` (label, result) in four stacked panels.
 
-    ``t_axis`` defaults to 0-20 s (:data:`T_AXIS`), longer if a run is; ``tau1_window`` (start, end)
-    is shaded; "auto" shades where a run's recorded tau1 is non-zero, None nothing."""
+    ``t_axis`` defaults to 0-20 s (:data:`T_AXIS`), longer if a run is, and when every run fell to
+    just past the last fall (not a mostly empty axis); ``tau1_window`` (start, end) is shaded;
+    "auto" shades where a run's recorded tau1 is non-zero, None nothing.  ``reference`` (the
+    desired wheel rate, a dotted line) defaults to the runs' constant ``controller.dth_w_ref``."""
     plt = _plt()
     if isinstance(tau1_window, str):
         tau1_window = tau1_span(runs)
+    if reference is None:
+        reference = desired_rate(runs)
     if t_axis is None:
-        t_axis = (T_AXIS[0], max([T_AXIS[1], *(float(column(r, "time")[-1]) for _, r in runs)]))
+        ends = [float(column(r, "time")[-1]) for _, r in runs]
+        if all(_fell(r) for _, r in runs):
+            start = min(float(column(r, "time")[0]) for _, r in runs)
+            t_axis = (start, start + 1.1 * (max(ends) - start))
+        else:
+            t_axis = (T_AXIS[0], max([T_AXIS[1], *ends]))
     fig, axes = plt.subplots(len(PANELS), 1, figsize=(7.5, 9.5), sharex=True)
     survivors = [res for _, res in runs if not _fell(res)] or [res for _, res in runs]
     for i, (label, res) in enumerate(runs):
@@ -192,10 +211,51 @@ def equilibria_points(cases: Sequence[tuple[str, Any, Any, Any, float]], ref: fl
 
 def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Sequence[tuple[str, float, float]],
                     path: str | Path, ref: float) -> tuple[Path, dict[str, tuple[float, float]]]:
-    """Fig. 2: the curves (4) and (6), the lines (21) and their points in the x1-x2 plane, with the
-    simulated end points ``ends`` (label, x1, x2) of the settled runs. Returns the points drawn."""
+    """:func:`figure_equilibria` saved as a PNG; returns its path and the points drawn."""
+    fig, pts = figure_equilibria(cases, ends, ref)
+    return _save(fig, path), pts
+
+
+POINT_LABEL = "fig2 point label"
+"""The gid of Fig. 2's point labels (placed so that none covers another or another's point)."""
+LABEL_OFFSETS = ((6, 5, "left", "bottom"), (6, -5, "left", "top"), (-6, 5, "right", "bottom"),
+                 (-6, -5, "right", "top"), (6, 16, "left", "bottom"), (-6, -16, "right", "top"))
+"""Offsets (points) tried in turn for a label of Fig. 2: the first that is clear is kept."""
+
+
+def _place_labels(fig, ax, pts: dict[str, tuple[float, float]]) -> None:
+    """Annotate each point of ``pts`` where its label covers no other label, no other point and stays
+    inside the axes (white box, so a curve behind it does not cross the text)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    frame = ax.get_window_extent(renderer)
+    marks = {name: ax.transData.transform(xy) for name, xy in pts.items()}
+    placed = []
+    for name, (a, b) in pts.items():
+        if not frame.contains(*marks[name]):
+            continue  # a point outside the drawn window (a slope's x* beyond the x1 range) gets no label
+        head, _, rest = name.partition(" ")
+        text = f"{POINT_LABELS.get(head, head)} {rest}"
+        for dx, dy, ha, va in LABEL_OFFSETS:
+            ann = ax.annotate(text, (a, b), fontsize=8, xytext=(dx, dy), textcoords="offset points", ha=ha, va=va,
+                              gid=POINT_LABEL, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+            box = ann.get_window_extent(renderer)
+            clear = (frame.contains(box.x0, box.y0) and frame.contains(box.x1, box.y1)
+                     and not any(box.overlaps(o) for o in placed)
+                     and not any(box.expanded(1.0, 1.0).contains(*xy) for other, xy in marks.items() if other != name))
+            if clear or (dx, dy) == LABEL_OFFSETS[-1][:2]:
+                placed.append(box)
+                break
+            ann.remove()
+
+
+def figure_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Sequence[tuple[str, float, float]],
+                      ref: float):
+    """Fig. 2 (not saved): the curves (4) and (6), the lines (21) and their points in the x1-x2
+    plane, with the simulated end points ``ends`` (label, x1, x2) of the settled runs. Returns the
+    figure and the points drawn."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig, ax = plt.subplots(figsize=(7.5, 6.8))
     x2 = np.linspace(0.0, 1.6 * ref + 2.0, 300)
     drawn: set[str] = set()
     for label, p, nom, gains, deg in cases:
@@ -222,9 +282,6 @@ def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Seq
     pts = equilibria_points(cases, ref)
     for name, (a, b) in pts.items():
         ax.plot([a], [b], "o", ms=5, mfc="none", mec="k")
-        head, _, rest = name.partition(" ")
-        ax.annotate(f"{POINT_LABELS.get(head, head)} {rest}", (a, b), fontsize=8, xytext=(5, -12 if "bar" in head else 4),
-                    textcoords="offset points")
     for label, a, b in ends:
         ax.plot([a], [b], "+", ms=9, mew=1.5, color="tab:red")
     if ends:
@@ -234,17 +291,30 @@ def plot_equilibria(cases: Sequence[tuple[str, Any, Any, Any, float]], ends: Seq
     ax.set_xlabel(r"$x_1 = \theta_\mathrm{b}$ (rad)")
     ax.set_ylabel(r"$x_2 = \dot\theta_\mathrm{w}$ (rad/s)")
     ax.grid(True, lw=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)  # below: over no point
     ax.set_title("Fig. 2: equilibria of (4), (6) and (21) with the simulated end points", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path), pts
+    _place_labels(fig, ax, pts)
+    return fig, pts
 
 
 def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times: Sequence[float] | None = None,
            title: str = "", scale: float = 4.0) -> tuple[Path, int]:
+    """:func:`figure_stills` saved as a PNG; returns its path and the number of snapshots per run."""
+    fig, n = figure_stills(runs, times, title, scale)
+    return _save(fig, path), n
+
+
+FALL_POSE = "fall pose"
+"""The gid of the lines that draw a fallen run's last recorded pose in :func:`figure_stills`."""
+
+
+def figure_stills(runs: Sequence[tuple[str, float, SimResult]], times: Sequence[float] | None = None,
+                  title: str = "", scale: float = 4.0):
     """Figs. 6-7 as stills: per run (label, alpha rad, result), the vehicle along its slope in a fixed
     ground frame at equal time intervals, ground ticks every 5 m; the vehicle is drawn ``scale`` x
-    its size so it is visible over 40 m. Returns the path and the number of snapshots per run."""
+    its size so it is visible over 40 m.  A run that fell also shows its last recorded pose (the
+    fall), in red.  Returns the figure and the number of snapshots per run."""
     from ..core.params import ACTUAL
     from .animations import vehicle_lines
 
@@ -267,7 +337,10 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
             fade = 0.3 + 0.7 * (j + 1) / len(times)
             for xs, ys, kw in vehicle_lines(res, i, alpha, ACTUAL.r * scale, ACTUAL.l * scale):
                 ax.plot(xs, ys, alpha=fade, **kw)
-        fell = f" - falls at {res.stop_time:.2f} s" if res.status != "completed" else ""
+        if res.status != "completed":  # the pose at the fall, which no snapshot time may hit
+            for xs, ys, kw in vehicle_lines(res, len(t) - 1, alpha, ACTUAL.r * scale, ACTUAL.l * scale):
+                ax.plot(xs, ys, **{**kw, "color": "C3"}, gid=FALL_POSE)
+        fell = f" - falls at {res.stop_time:.2f} s (red: the pose then)" if res.status != "completed" else ""
         ax.set_title(f"{label}{fell}; snapshots every {times[1] - times[0]:g} s, distance at the end "
                      f"{column(res, 'distance')[-1]:.1f} m", fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")  # the panel keeps the figure's width; the view widens
@@ -280,4 +353,4 @@ def stills(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, times
     if title:
         fig.suptitle(f"{title} (vehicle drawn {scale:g}x its size)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, path), len(times)
+    return fig, len(times)

@@ -22,7 +22,26 @@ class ControlOutput(NamedTuple):
 
 
 class Controller(ABC):
-    """A sampled controller: ``output`` is a pure function of time, measurement and memory."""
+    """A sampled controller: ``output`` is a pure function of time, measurement and memory.
+
+    A host (the controller FMU, the reference simulator) calls ``start`` once, then per
+    communication step ``output`` and ``advance``; ``memory``/``set_memory`` are its FMU state.
+
+    Parameters
+    ----------
+    nominal
+        The plant model the controller is designed with (``NOMINAL``); flat ground only.
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.controllers import make_controller
+    >>> from mwip_fmi.core.controllers.base import Measured
+    >>> ctrl = make_controller("smc1")
+    >>> ctrl.start(7.0)
+    >>> out = ctrl.output(0.0, Measured(th_w=0.0, th_b=-0.175, dth_w=0.0, dth_b=0.0), dth_w_ref=7.0)
+    >>> out._fields
+    ('tau', 's')
+    """
 
     name: str = "controller"  # the kind, set by its ControllerRecord
     diagnostic: str = "s"  # the name of its second output, set by its ControllerRecord
@@ -41,7 +60,22 @@ class Controller(ABC):
 
     @abstractmethod
     def output(self, t: float, y: Measured, dth_w_ref: float) -> ControlOutput:
-        """tau and the diagnostic at time ``t`` for measurement ``y``."""
+        """tau and the diagnostic at time ``t`` for measurement ``y``.
+
+        Parameters
+        ----------
+        t
+            Time (s).
+        y
+            The measured state: th_w, th_b (rad), dth_w, dth_b (rad/s).
+        dth_w_ref
+            The desired wheel rate (rad/s).
+
+        Returns
+        -------
+        ControlOutput
+            ``tau`` (N.m) and the diagnostic ``s`` (the sliding variable, or the LQR/PID error).
+        """
 
     def start(self, dth_w_ref: float) -> None:
         """Called once when an FMU initialises (none by default; the LQR designs here)."""
@@ -62,7 +96,7 @@ class ReferenceIntegral:
 
     th_w - th_w_ref is then the integral of the wheel-rate error: z3 of SMC2 (32) and the
     integral part of the PID; a time-varying reference is handled, and for a constant one
-    th_w_ref equals dth_w* t.  Mixed in before :class:`Controller`.
+    th_w_ref equals dth_w* t.  Mixed in before [`Controller`][mwip_fmi.core.controllers.base.Controller].
     """
 
     th_w_ref: float = 0.0
@@ -91,7 +125,7 @@ def smc_torque(cm: Compact, w: float, v: float, s: float, beta: float, eta: floa
     With ds/dt = v + w x2' + x3' (``w`` = lam2 or mu3, ``v`` = lam1 x3 or mu1 z2 + mu2 z4):
     f^ = (a^ + w b^)/Mbar^, r = f^ - v, k = -(F_gain |f^| + beta |r| + eta)/(1 - beta) - 1 and
     tau = [a^ + w b^ - Mbar^ v + Mbar^ k sat(s/phi)] / (w M2^ - M1^), with ``cm`` the nominal
-    model's (8)-(10) at the measured state (:meth:`Controller.compact`).
+    model's (8)-(10) at the measured state ([`Controller.compact`][mwip_fmi.core.controllers.base.Controller.compact]).
     """
     f = (cm.a + w * cm.b) / cm.Mbar
     k = -(F_gain * abs(f) + beta * abs(f - v) + eta) / (1.0 - beta) - 1.0
@@ -109,15 +143,15 @@ class Surface(NamedTuple):
 def drift_and_gain(cm: Compact, w: float) -> tuple[Any, Any]:
     """f = (a + w b)/Mbar and g = (w M2 - M1)/Mbar of ds/dt = v - f + g tau, eq. (10) with (5)/(32).
 
-    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in :func:`smc_torque`); with the
+    With the nominal model's ``cm`` this is f^ of (14)/(37) (as in [`smc_torque`][mwip_fmi.core.controllers.base.smc_torque]); with the
     actual plant's the true f."""
     return (cm.a + w * cm.b) / cm.Mbar, (w * cm.M2 - cm.M1) / cm.Mbar
 
 
 class SlidingMode(Controller):
-    """SMC1 and SMC2: a surface (:meth:`surface`) and the shared law :func:`smc_torque`.
+    """SMC1 and SMC2: a surface ([`surface`][mwip_fmi.core.controllers.base.SlidingMode.surface]) and the shared law [`smc_torque`][mwip_fmi.core.controllers.base.smc_torque].
 
-    The assumption monitor evaluates the same :meth:`surface` and :func:`drift_and_gain`."""
+    The assumption monitor evaluates the same [`surface`][mwip_fmi.core.controllers.base.SlidingMode.surface] and [`drift_and_gain`][mwip_fmi.core.controllers.base.drift_and_gain]."""
 
     gains: Any
 
