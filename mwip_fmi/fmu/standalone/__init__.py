@@ -40,7 +40,8 @@ ADAPTER = {True: "mw_plant.h", False: "mw_controller.h"}
 LOOP_ADAPTERS = ("mw_plant.h", "mw_controller.h", "mw_loop.h")
 FMI_HEADERS = {"2.0": ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
                "3.0": ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wno-format-truncation")
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wno-format-truncation",
+          "-Werror=implicit-function-declaration")
 """No fast-math and no contraction into FMAs: the same IEEE operations as the Python core."""
 GLIBC_FLOOR = RUNTIME_DIR / "glibc_floor.h"
 TARGET_FLAGS = {
