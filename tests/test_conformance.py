@@ -53,9 +53,6 @@ CLEAN_STOP = 0.5
 NO_PYTHON = {"PATH": "/nonexistent"}
 FMPY = (sys.executable, "-m", "fmpy")
 """The `fmpy` command of this Python."""
-CONTAINER = ("today's loop FMU is the FMU Manipulation Toolbox's container (embedded pythonfmu FMUs): "
-             "issue 29.2 replaces it by a standalone C loop FMU")
-
 
 # --- the FMUs of each family ----------------------------------------------------------------------
 def kinds(family: str) -> list[str]:
@@ -125,34 +122,11 @@ def prop(text: str):
 
 
 EXEMPTIONS: dict[tuple, tuple[str, str]] = {
-    **{("loop", f, p): ("fails", f"{CONTAINER}: {why}") for f in FMIS for p, why in (
-        ("fall", "its fall step is refused without terminateSimulation / fmi2Terminated"),
-        ("init_mode_outputs", "its controller outputs in Initialization Mode are not those after it"),
-        ("dependencies", "its outputs' dependencies are not listed as the interface's"),
-        ("fall_message", "the plant's message comes with the container's own (FMI 3.0: a Warning that the FMU "
-                         "asked to end; FMI 2.0: an Error, and both read '%s' in a logger without C varargs, "
-                         "as fmpy's)"),
-        ("refused_parameter_message", "it exposes no parameter"),
-        ("bad_values_refused", "it exposes no input"),
-        ("state_round_trip", "fmi2GetFMUstate / fmi3GetFMUState return Error"),
-        ("fmpy_simulate", "the fall ends the run with the Error 'Container cannot Do Step': fmpy raises"),
-        ("fmusim", "the fall ends the run with the Error 'Container cannot Do Step': fmusim exits non-zero"),
-        ("clean_log", "it logs 'Solver configure....' as an Error and two Warnings on every run"),
-        ("compiles_from_sources", "it has no sources/ (its binary is the toolbox's)"),
-    )},
-    ("loop", "2.0", "compliance_checker"): ("fails", f"{CONTAINER}: fmuCheck shows its Error 'Solver "
-                                                     "configure....' and two Warnings"),
     **{("pythonfmu", f, "compiles_from_sources"): ("n/a", "the model is Python: no C sources to compile")
        for f in FMIS},
     **{(fam, "3.0", "compliance_checker"): ("n/a", "the FMU Compliance Checker reads FMI 1.0 and 2.0 only; "
                                              "FMI 3.0 is the clean_log and fmusim rows")
        for fam in FAMILIES},
-    **{("standalone", f, "dependencies", "lqr"):
-       ("fails", "the fixed-design LQR's outputs depend on its weights and nominal model, which are constants "
-                 "(causality local) in it, not knowns: issue 29.3 makes them parameters") for f in FMIS},
-    **{("standalone", f, "refused_parameter_message", "lqr"):
-       ("fails", "the standalone LQR is a fixed design today (its parameters are constants): issue 29.3 makes "
-                 "it parametric") for f in FMIS},
 }
 """(family, fmi, property[, kind]) -> ("fails" | "n/a", why)."""
 
@@ -382,6 +356,8 @@ def refused_parameter_message(family, fmi, tmp_path):
                 else kind
             _, ref = refused_parameter("pythonfmu", owner, fmi, bare)
             assert ref and all(s == "ERROR" for s, _ in ref) and bare in ref[-1][1], ref
+            # a loop FMU names the parameter as it calls it (plant.m_w: its controller has an m_w too)
+            ref = [(s, m.replace(f"parameter {bare} ", f"parameter {name} ")) for s, m in ref]
             assert ours == ref
 
 
