@@ -83,6 +83,13 @@ def finish_help(p: argparse.ArgumentParser, command: str | None) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
+    from .cosim.files import folder_lock
+
+    with folder_lock(Path(args.out)):  # two builds into one folder (pytest -n workers) take turns
+        return _build_locked(args)
+
+
+def _build_locked(args: argparse.Namespace) -> int:
     from .fmu.build import build_fmus, build_ssps, fmu_dir, ssp_table, table
 
     out = Path(args.out)
@@ -162,6 +169,11 @@ def _run(args: argparse.Namespace) -> int:
     from .report.output import check_out_dir, write_run
 
     check_out_dir(args.out, create=False)  # before the run, so no result is lost to an unwritable folder
+    from .cosim.results import format_problem
+    from .report.output import OutputError
+
+    if format_problem(args.format):  # pyarrow missing: said before the run, not after it
+        raise OutputError(format_problem(args.format))
     try:
         with file_hint(args.ssp):
             system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
@@ -170,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
                          record_every=args.record_every)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
-    paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot)
+    paths = write_run(result, args.out, name=Path(args.ssp).stem, plot=args.plot, fmt=args.format)
     ref = result.settings
     print(f"{Path(args.ssp).name}: {result.summary()}")
     if "plant.dth_w" in result.names:
@@ -240,6 +252,10 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--ssv", action="append", metavar="COMP=FILE.ssv",
                    help="bind another parameter set, e.g. plant=resources/slope_p5.ssv")
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
+    r.add_argument("--format", choices=("csv", "parquet", "mat"), default="csv",
+                   help="the results' file: csv (fmpy's read_csv, pandas, spreadsheets), parquet (pandas, "
+                        "polars, MATLAB parquetread; needs pyarrow) or mat (MATLAB/Octave load, scipy.io.loadmat); "
+                        "every value exact (default: csv)")
     r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--record-every", type=int, default=1, metavar="K",

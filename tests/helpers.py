@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -20,15 +21,28 @@ _BUILT = False
 
 
 def ensure_built() -> None:
-    """Build what ``python build_fmu.py`` builds, once per session (skipped when up to date): the
+    """Build what ``python build_fmu.py`` builds, once per test run (skipped when up to date): the
     FMUs, the standalone FMUs, the SSP archives and the loop FMUs, so that every test (and every
-    path the docs name) sees the user's build/."""
-    global _BUILT
-    if not _BUILT:
-        from mwip_fmi.cli import main
+    path the docs name) sees the user's build/.
 
-        assert main(["build"]) == 0, "python build_fmu.py failed (its tables above say which part)"
-        _BUILT = True
+    Under pytest-xdist (``-n 2``) the workers take turns (``mwip-fmi build`` locks build/) and the
+    first one builds: it leaves the run's id in build/.built-by, so the others only wait for it."""
+    global _BUILT
+    if _BUILT:
+        return
+    from mwip_fmi.cli import main
+    from mwip_fmi.cosim.files import folder_lock
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+
+    run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # the same in every worker of one run
+    mark = DEFAULT_OUT / ".built-by"
+    with folder_lock(DEFAULT_OUT):
+        if not (run_id and mark.exists() and mark.read_text() == run_id):
+            mark.unlink(missing_ok=True)
+            assert main(["build"]) == 0, "python build_fmu.py failed (its tables above say which part)"
+            if run_id:
+                mark.write_text(run_id)
+    _BUILT = True
 
 
 def venv_with(path: Path, modules: list[str]) -> Path:

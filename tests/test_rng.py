@@ -321,15 +321,65 @@ def test_tables_equal_numpy_binary(builddir, tmp_path):
     assert struct.unpack("<256Q", ki)[1] == 0
 
 
+def _numpy_sdist_header():
+    """numpy's ziggurat_constants.h of NUMPY_REV from numpy's sdist on PyPI (the simple index pip
+    uses, PIP_INDEX_URL if set), kept in a cache folder; (path, None) or (None, why not)."""
+    import hashlib
+    import re
+    import tarfile
+    import urllib.parse
+    import urllib.request
+
+    version = NUMPY_REV.lstrip("v")
+    cache = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "mwip-fmi", "numpy-src")
+    header = os.path.join(cache, "ziggurat_constants-%s.h" % version)
+    if os.path.exists(header):
+        return header, None
+    index = os.environ.get("PIP_INDEX_URL", "https://pypi.org/simple").rstrip("/")
+    name = "numpy-%s.tar.gz" % version
+    try:
+        with urllib.request.urlopen("%s/numpy/" % index, timeout=60) as r:
+            page = r.read().decode("utf-8", "replace")
+        m = re.search(r'href="([^"]*/%s)#sha256=([0-9a-f]{64})"' % re.escape(name), page)
+        if not m:
+            return None, "%s is not on %s/numpy/" % (name, index)
+        url = urllib.parse.urljoin("%s/numpy/" % index, m.group(1))
+        os.makedirs(cache, exist_ok=True)
+        tar = os.path.join(cache, name + ".%d.part" % os.getpid())
+        with urllib.request.urlopen(url, timeout=300) as r, open(tar, "wb") as fh:
+            shutil.copyfileobj(r, fh)
+    except OSError as e:  # no network, a proxy refusing: the reason is the skip's
+        return None, "cannot fetch numpy's sdist from %s (%s)" % (index, e)
+    try:
+        with open(tar, "rb") as fh:
+            if hashlib.sha256(fh.read()).hexdigest() != m.group(2):
+                return None, "%s from %s does not match its sha256" % (name, index)
+        with tarfile.open(tar) as t:
+            data = t.extractfile("numpy-%s/%s" % (version, HEADER_PATH)).read()
+        with open(header + ".part", "wb") as fh:
+            fh.write(data)
+        os.replace(header + ".part", header)
+    finally:
+        os.unlink(tar)
+    return header, None
+
+
+HEADER_PATH = "numpy/random/src/distributions/ziggurat_constants.h"
+
+
 def test_tables_file_is_generated(tmp_path):
-    """mwip_rng_tables.h is exactly what gen_tables.py produces from numpy's
-    header (needs the fetched numpy sources; skipped otherwise)."""
-    if not NUMPY_GIT_DIR or not os.path.isdir(NUMPY_GIT_DIR):
-        pytest.skip("numpy git dir not available (set NUMPY_GIT_DIR)")
+    """mwip_rng_tables.h is exactly what gen_tables.py produces from numpy's header: from a
+    numpy git clone (NUMPY_GIT_DIR), else from numpy's sdist of the same version on PyPI
+    (skipped, with the reason, when neither can be had)."""
     out = str(tmp_path / "tables.h")
-    subprocess.run([sys.executable, os.path.join(TESTS, "gen_tables.py"),
-                    "--git-dir", NUMPY_GIT_DIR, "--rev", NUMPY_REV, "-o", out],
-                   check=True)
+    gen = [sys.executable, os.path.join(TESTS, "gen_tables.py"), "-o", out]
+    if NUMPY_GIT_DIR and os.path.isdir(NUMPY_GIT_DIR):
+        subprocess.run(gen + ["--git-dir", NUMPY_GIT_DIR, "--rev", NUMPY_REV], check=True)
+    else:
+        header, why = _numpy_sdist_header()
+        if header is None:
+            pytest.skip("numpy's sources: NUMPY_GIT_DIR is not set and " + why)
+        subprocess.run(gen + ["--header", header, "--origin", "numpy %s:%s" % (NUMPY_REV, HEADER_PATH)], check=True)
     with open(out, "rb") as a, open(os.path.join(HERE, "mwip_rng_tables.h"), "rb") as b:
         assert a.read() == b.read()
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..cosim.files import OutputError, atomic_file, check_out_dir  # noqa: F401 (check_out_dir for the CLI)
-from ..cosim.results import SimResult, write_csv
+from ..cosim.results import SimResult, format_problem, write_results
 
 
 def _clean(value: Any) -> Any:
@@ -24,14 +24,16 @@ def _clean(value: Any) -> Any:
 
 
 def write_run(result: SimResult, out: str | Path, name: str = "results", plot: bool = False,
-              reference: float | None = None) -> dict[str, Path]:
+              reference: float | None = None, fmt: str = "csv") -> dict[str, Path]:
     """``out/name.csv``, ``out/name.json`` (status, stop time, message, settings), optional PNG.
+    ``fmt`` (one of :data:`~mwip_fmi.cosim.results.FORMATS`: csv, parquet, mat) writes ``name.parquet`` or
+    ``name.mat`` instead of the CSV.
 
     Each file is written to a temporary name and renamed, so a file is either complete or absent;
     a failing write (a full disk) is an :class:`OutputError` naming the folder.
     """
     try:
-        return _write_run(result, out, name, plot, reference)
+        return _write_run(result, out, name, plot, reference, fmt)
     except OutputError:
         raise
     except OSError as e:
@@ -56,15 +58,19 @@ def _sigint_deferred():
 
 
 def _write_run(result: SimResult, out: str | Path, name: str, plot: bool,
-               reference: float | None) -> dict[str, Path]:
+               reference: float | None, fmt: str = "csv") -> dict[str, Path]:
+    problem = format_problem(fmt)
+    if problem:
+        raise OutputError(problem)
     out = check_out_dir(out)
     paths = {}
     with _sigint_deferred():
-        with atomic_file(out / f"{name}.csv") as tmp:
-            write_csv(result.data, tmp)
-        paths["csv"] = out / f"{name}.csv"
+        with atomic_file(out / f"{name}.{fmt}") as tmp:
+            write_results(result.data, tmp, fmt)
+        paths[fmt] = out / f"{name}.{fmt}"
         summary = {"status": result.status, "stop_time": result.stop_time, "message": result.message,
-                   "points": len(result.data), "columns": list(result.names), "settings": result.settings}
+                   "points": len(result.data), "columns": list(result.names), "format": fmt,
+                   "settings": result.settings}
         with atomic_file(out / f"{name}.json") as tmp:
             tmp.write_text(json.dumps(_clean(summary), indent=2) + "\n")
         paths["json"] = out / f"{name}.json"

@@ -27,7 +27,7 @@ ziggurat_nor_r, ziggurat_nor_inv_r) are emitted.
 
 Usage
 -----
-    python3 gen_tables.py [--header PATH | --git-dir DIR [--rev REV]] [-o OUT]
+    python3 gen_tables.py [--header PATH [--origin TEXT] | --git-dir DIR [--rev REV]] [-o OUT]
 
 Default input: `git --git-dir=$NUMPY_GIT_DIR show
 v2.4.6:numpy/random/src/distributions/ziggurat_constants.h`.
@@ -58,7 +58,7 @@ def read_header(args):
     if args.header:
         with open(args.header, "rb") as fh:
             data = fh.read()
-        origin = os.path.basename(args.header)
+        origin = args.origin or os.path.basename(args.header)
     else:
         data = subprocess.run(
             ["git", "--git-dir=" + args.git_dir, "show",
@@ -194,6 +194,8 @@ def main(argv=None):
     g.add_argument("--git-dir", default=DEFAULT_GIT_DIR,
                    help="numpy git dir (default %(default)s)")
     ap.add_argument("--rev", default=DEFAULT_REV, help="numpy revision (default %(default)s)")
+    ap.add_argument("--origin", help="with --header: where the header comes from, as the output names it "
+                    "(e.g. numpy's sdist of --rev: 'numpy v2.4.6:%s')" % HEADER_PATH_IN_NUMPY)
     ap.add_argument("-o", "--output", default=DEFAULT_OUT)
     args = ap.parse_args(argv)
 
