@@ -11,7 +11,9 @@ Table III off (so that the loop stays upright for the whole horizon):
   and writes every step's row as CSV with ``%.17g`` (time and 5 signals);
 * ``CLI csv`` / ``CLI parquet`` / ``CLI mat``: ``mwip-fmi run build/ssp/plant_smc2_standalone.ssp
   --format ...``, which writes every step's row of all 21 columns (and the JSON);
-* ``CLI csv, Python writer``: the same with ``MWIP_FMI_CSV=python`` (the CSV formatted in Python).
+* ``CLI csv, Python writer``: the same with ``MWIP_FMI_CSV=python`` (the CSV formatted in Python);
+* ``C host, a row a second`` / ``CLI, a row a second``: both with ``--record-every 1000``, so what
+  is left is the stepping (the C host's floor: the six FMI calls of a step and nothing else).
 
 Each is a child process; its cost is the child's CPU time (user + system: the machine may be
 shared).  The per-step cost is the slope between a ``--short`` and a ``--long`` run, so start-up
@@ -97,6 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         "CLI parquet": lambda stop, tmp: [*cli, "--stop", str(stop), "--out", tmp, "--format", "parquet"],
         "CLI mat": lambda stop, tmp: [*cli, "--stop", str(stop), "--out", tmp, "--format", "mat"],
         "CLI csv, Python writer": lambda stop, tmp: [*cli, "--stop", str(stop), "--out", tmp],
+        # the stepping alone: a row every 1000 steps (1 s)
+        "C host, a row a second": lambda stop, tmp: [str(host), "--stop", str(stop), "--out", f"{tmp}/sparse.csv",
+                                                     "--record-every", "1000",
+                                                     *(x for q in QUIET for x in ("--set", f"plant.{q}")),
+                                                     str(fmus / "MwipPlant.fmu"), str(fmus / "MwipSMC2.fmu")],
+        "CLI, a row a second": lambda stop, tmp: [*cli, "--stop", str(stop), "--out", f"{tmp}/sparse",
+                                                  "--record-every", "1000"],
     }
     steps = (args.long - args.short) / H
     per_step: dict[str, list[float]] = {k: [] for k in engines}
@@ -114,14 +123,17 @@ def main(argv: list[str] | None = None) -> int:
     host_row, cli_row = same
     if host_row[:5] != cli_row[:5]:
         raise SystemExit(f"bench_run: the C host and the CLI ended apart: {host_row[:5]} vs {cli_row[:5]}")
-    floor = per_step["C host"]
-    ratios = {k: [v / f for v, f in zip(vals, floor)] for k, vals in per_step.items() if k != "C host"}
+    floor, sparse = per_step["C host"], per_step["C host, a row a second"]
+    ratios = {k: [v / f for v, f in zip(vals, floor)] for k, vals in per_step.items() if not k.startswith("C host")}
+    ratios["CLI, a row a second / C host, a row a second"] = [
+        v / f for v, f in zip(per_step["CLI, a row a second"], sparse)]
+    ratios["CLI csv / C host, a row a second"] = [v / f for v, f in zip(per_step["CLI csv"], sparse)]
     summary = {k: {"median": statistics.median(v), "min": min(v), "max": max(v)} for k, v in per_step.items()}
     ratio_summary = {k: {"median": statistics.median(v), "min": min(v), "max": max(v)} for k, v in ratios.items()}
     print(f"per-step CPU (us), slope {args.short:g} s -> {args.long:g} s, {args.repeat} repetitions:")
     for k, s in summary.items():
         print(f"  {k:<26} median {s['median']:7.3f}  range {s['min']:.3f} .. {s['max']:.3f}")
-    print("ratio to the C host in the same repetition:")
+    print("ratio to the C host (every row, unless named) in the same repetition:")
     for k, s in ratio_summary.items():
         print(f"  {k:<26} median {s['median']:6.2f}x  range {s['min']:.2f} .. {s['max']:.2f}x")
     ok = ratio_summary["CLI csv"]["median"] <= TARGET

@@ -31,6 +31,7 @@ COMMANDS = {
     "build_force": ["{python}", "build_fmu.py", "--force"],
     "reproduce": ["mwip-fmi", "reproduce", "--out", "{tmp}/reproduce"],
     "tests": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+    "tests_fast": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not slow"],
     "test_modelica": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_modelica.py"],
     "test_docs": ["{python}", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_docs.py"],
     "compare_modelica": ["mwip-fmi", "compare-modelica", "--out", "{tmp}/modelica"],

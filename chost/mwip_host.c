@@ -16,6 +16,8 @@
  *   --step H            communication step (default: the plant's DefaultExperiment)
  *   --set plant.NAME=VALUE | controller.NAME=VALUE   (repeatable) parameter or input
  *   --out FILE          CSV file (default: stdout)
+ *   --record-every K    write every K-th row (and the last of a completed run), as `mwip-fmi run --record-every`
+ *                       does (default 1: every row)
  *   --repeat N          run N times in this process, each time loading the libraries,
  *                       instantiating, simulating, freeing and unloading them (dlclose),
  *                       as a tool does for a second simulation; run k > 1 writes FILE.k
@@ -666,14 +668,15 @@ typedef struct {
     int nsets;
     int has_start, has_stop, has_step, verbose;
     double start, stop, step;
-    long repeat;
+    long repeat, record_every;
 } Options;
 
 static void usage(FILE *fp)
 {
     fprintf(fp,
             "usage: mwip_host [--start T] [--stop T] [--step H] [--set plant.NAME=VALUE]...\n"
-            "                 [--set controller.NAME=VALUE]... [--out FILE.csv] [--repeat N] [--verbose]\n"
+            "                 [--set controller.NAME=VALUE]... [--out FILE.csv] [--record-every K] [--repeat N]\n"
+            "                 [--verbose]\n"
             "                 PLANT CONTROLLER\n"
             "PLANT and CONTROLLER are extracted FMU folders or .fmu files.\n"
             "exit codes: 0 completed, 1 bad input (a message says which), 2 usage error,\n"
@@ -696,6 +699,7 @@ static int parse_args(int argc, char **argv, Options *o)
     int i, npos = 0;
     memset(o, 0, sizeof *o);
     o->repeat = 1;
+    o->record_every = 1;
     o->sets = xmalloc((size_t)argc * sizeof *o->sets);
     for (i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -706,7 +710,7 @@ static int parse_args(int argc, char **argv, Options *o)
         } else if (!strcmp(a, "--verbose") || !strcmp(a, "-v")) {
             o->verbose = 1;
         } else if (!strcmp(a, "--start") || !strcmp(a, "--stop") || !strcmp(a, "--step") || !strcmp(a, "--out") ||
-                   !strcmp(a, "--set") || !strcmp(a, "--repeat")) {
+                   !strcmp(a, "--set") || !strcmp(a, "--repeat") || !strcmp(a, "--record-every")) {
             if (!has_value) {
                 fprintf(stderr, "mwip_host: %s needs a value\n", a);
                 return 0;
@@ -714,7 +718,14 @@ static int parse_args(int argc, char **argv, Options *o)
             i++;
             if (!strcmp(a, "--out"))
                 o->out = argv[i];
-            else if (!strcmp(a, "--repeat")) {
+            else if (!strcmp(a, "--record-every")) {
+                char *end;
+                o->record_every = strtol(argv[i], &end, 10);
+                if (end == argv[i] || *end || o->record_every < 1 || o->record_every > 1000000000L) {
+                    fprintf(stderr, "mwip_host: --record-every %s: expected a whole number from 1 to 1e9\n", argv[i]);
+                    return 0;
+                }
+            } else if (!strcmp(a, "--repeat")) {
                 char *end;
                 o->repeat = strtol(argv[i], &end, 10);
                 if (end == argv[i] || *end || o->repeat < 1 || o->repeat > 1000) {
@@ -983,18 +994,24 @@ int main(int argc, char **argv)
         for (k = 0; k <= n_steps; k++) {
             double t = t0 + (double)k * h; /* not accumulated: the same t_k as the fmpy master */
             EXCHANGE();
-            mark = plant->nlog;
-            if ((rc = check(plant, plant->get_real(plant->c, rec_vr, 4, rec), mark, "fmi2GetReal")))
-                goto done;
-            fprintf(out, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, rec[0], rec[1], rec[2], rec[3], tau);
+            if (k % o.record_every == 0 || k == n_steps) { /* the coupling's six calls a step, and a row */
+                mark = plant->nlog;
+                if ((rc = check(plant, plant->get_real(plant->c, rec_vr, 4, rec), mark, "fmi2GetReal")))
+                    goto done;
+                fprintf(out, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", t, rec[0], rec[1], rec[2], rec[3], tau);
+            }
             if (k == n_steps)
                 break;
             for (i = 0; i < 2; i++) {
                 Fmu *f = &fmus[i];
+                fmi2Status st;
                 mark = f->nlog;
-                snprintf(what, sizeof what, "fmi2DoStep(t = %.9g s, h = %.9g s)", t, h);
-                if ((rc = check(f, f->do_step(f->c, t, h, fmi2True), mark, what)))
-                    goto done;
+                st = f->do_step(f->c, t, h, fmi2True);
+                if (st != fmi2OK) { /* the message's text only when there is one to print */
+                    snprintf(what, sizeof what, "fmi2DoStep(t = %.9g s, h = %.9g s)", t, h);
+                    if ((rc = check(f, st, mark, what)))
+                        goto done;
+                }
             }
         }
 done:

@@ -301,8 +301,17 @@ def _score(reading: str) -> str:
     return cell((f"`{reading}`",), "score")
 
 
-def _standalone(key: str, name: str, fmt: str) -> str:
-    return format(_json("benchmarks/results/bench_standalone.json")[key][name], fmt)
+def _standalone(key: str, name: str, fmt: str, part: str = "median",
+                file: str = "benchmarks/results/bench_standalone.json") -> str:
+    """A figure of a benchmark that reports each as its median and range over rounds."""
+    v = _json(file)[key][name]
+    if part == "range":
+        return f"{format(v['min'], fmt)}-{format(v['max'], fmt)}"
+    return format(v[part] if isinstance(v, dict) else v, fmt)
+
+
+def _run(key: str, name: str, fmt: str, part: str = "median") -> str:
+    return _standalone(key, name, fmt, part, "benchmarks/results/bench_run.json")
 
 
 VALUES: dict[str, Callable[[], str]] = {
@@ -320,6 +329,29 @@ VALUES: dict[str, Callable[[], str]] = {
     "standalone.loop_ratio": lambda: _standalone("ratios", "Python loop / C loop (standalone)", ".1f") + "x",
     "standalone.fmusim_ratio": lambda: _standalone("ratios", "fmusim pythonfmu / standalone (CPU)", ".1f") + "x",
     "standalone.load": lambda: conditions(_json("benchmarks/results/bench_standalone.json")["machine"]),
+    "standalone.rounds": lambda: f"{_json('benchmarks/results/bench_standalone.json')['repeat']} rounds",
+    "standalone.host_us": lambda: _standalone("us_per_step", "C host (a row a second)", ".2f") + " us",
+    "standalone.sparse_us": lambda: _standalone("us_per_step", "master standalone, a row a second", ".2f") + " us",
+    "standalone.master_range": lambda: _standalone("us_per_step", "master standalone", ".2f", "range") + " us",
+    "standalone.host_ratio": lambda: _standalone("ratios", "master standalone / C host", ".1f") + "x",
+    "standalone.host_ratio_range": lambda: _standalone("ratios", "master standalone / C host", ".1f", "range") + "x",
+    "standalone.sparse_ratio": lambda: _standalone("ratios", "master standalone, a row a second / C host", ".2f")
+    + "x",
+    "standalone.sparse_ratio_range": lambda: _standalone("ratios", "master standalone, a row a second / C host",
+                                                         ".2f", "range") + "x",
+    # benchmarks/bench_run.py
+    "run.load": lambda: conditions(_json("benchmarks/results/bench_run.json")["machine"]),
+    "run.rounds": lambda: f"{_json('benchmarks/results/bench_run.json')['repeat']} rounds",
+    "run.host_us": lambda: _run("summary", "C host", ".2f") + " us",
+    "run.host_sparse_us": lambda: _run("summary", "C host, a row a second", ".2f") + " us",
+    "run.csv_us": lambda: _run("summary", "CLI csv", ".2f") + " us",
+    "run.csv_ratio": lambda: _run("ratio_summary", "CLI csv", ".2f") + "x",
+    "run.csv_ratio_range": lambda: _run("ratio_summary", "CLI csv", ".2f", "range") + "x",
+    "run.parquet_ratio": lambda: _run("ratio_summary", "CLI parquet", ".2f") + "x",
+    "run.mat_ratio": lambda: _run("ratio_summary", "CLI mat", ".2f") + "x",
+    "run.python_ratio": lambda: _run("ratio_summary", "CLI csv, Python writer", ".1f") + "x",
+    "run.sparse_ratio": lambda: _run("ratio_summary", "CLI, a row a second / C host, a row a second", ".2f") + "x",
+    "run.csv_over_stepping": lambda: _run("ratio_summary", "CLI csv / C host, a row a second", ".1f") + "x",
     # benchmarks/bench_cosim.py --json
     "bench.machine": _bench_conditions,
     "bench.repeat": lambda: span([r["repeat"] for r in _bench_records()], "d"),

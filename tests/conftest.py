@@ -13,6 +13,27 @@ os.environ.setdefault("MWIP_FMI_RECORD_PYTHON", "1")
 
 _STATUS = {"code": 0}
 
+# The slow tier (`pytest -m "not slow"` leaves it out; CI and the README's command run it): a test
+# that drives a foreign host or builds something large.  Marked here, so that a new test named
+# for its host (test_..._under_wine, test_valgrind_...) or using the wine fixtures is slow
+# without a marker of its own; any other test can say @pytest.mark.slow itself.
+SLOW_MODULES = {
+    "test_judges.py": "OMSimulator and Ecos",
+    "test_runtime_sanitized.py": "the runtime under ASan/UBSan",
+    "test_wheel.py": "builds and installs the wheel",
+    "test_site.py": "builds the MkDocs site",
+}
+SLOW_WORDS = ("wine", "valgrind", "omsimulator", "sanitiz", "asan", "fmucheck", "fmusim", "libcosim", "ecos")
+SLOW_FIXTURES = {"wine", "win_host"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.name.lower()
+        if (item.path.name in SLOW_MODULES or SLOW_FIXTURES & set(getattr(item, "fixturenames", ()))
+                or any(w in name for w in SLOW_WORDS)):
+            item.add_marker(pytest.mark.slow)
+
 
 def pytest_sessionfinish(session, exitstatus):
     _STATUS["code"] = int(exitstatus)

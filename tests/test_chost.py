@@ -375,3 +375,18 @@ def test_python_below_the_floor_is_refused_by_name(host, folders, tmp_path):
                   out=tmp_path / "x.csv")
     assert r.returncode == EXIT_PYTHON, r.stderr
     assert "it is Python 3.8.18; the FMUs need Python >= %d.%d" % PYTHON_FLOOR in r.stderr
+
+
+def test_record_every_keeps_every_kth_row_and_the_last(host, folders, tmp_path):
+    """--record-every K writes the rows of steps 0, K, 2K, ... and the last, the same bytes as those
+    rows of a run that writes every row; K < 1 is a usage error."""
+    every, sparse = tmp_path / "every.csv", tmp_path / "sparse.csv"
+    args = ("--stop", "1.003", *_sets(QUIET))
+    assert _run_host(host, folders["plant"], folders["smc2"], _bare_env(), *args, out=every).returncode == 0
+    assert _run_host(host, folders["plant"], folders["smc2"], _bare_env(), *args, "--record-every", "250",
+                     out=sparse).returncode == 0
+    rows = every.read_text().splitlines()
+    assert len(rows) == 1 + 1004
+    assert sparse.read_text().splitlines() == [rows[0], *(rows[1 + k] for k in (0, 250, 500, 750, 1000, 1003))]
+    r = _run_host(host, folders["plant"], folders["smc2"], _bare_env(), "--record-every", "0")
+    assert r.returncode == 2 and "--record-every 0" in r.stderr, r.stderr

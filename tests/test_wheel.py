@@ -43,6 +43,8 @@ def test_wheel_holds_license_and_fmu_sources(wheel):
     assert not any(n.startswith(("ssp/", "tests/", "build/")) for n in names)
     loop = [n for n in names if n.startswith("mwip_fmi/cosim/_cloop")]
     assert loop or not _compiler(), "a C compiler is here, yet the wheel has no compiled loop"
+    csv = [n for n in names if n.startswith("mwip_fmi/cosim/_csvout")]
+    assert csv or not _compiler(), "a C compiler is here, yet the wheel has no compiled CSV writer"
 
 
 def _compiler() -> str | None:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..cosim.files import OutputError, atomic_file, check_out_dir  # noqa: F401 (check_out_dir for the CLI)
-from ..cosim.results import SimResult, format_problem, write_results
+from ..cosim.results import SimResult, format_problem, write_csv, write_results
 
 
 def _clean(value: Any) -> Any:
@@ -66,7 +66,10 @@ def _write_run(result: SimResult, out: str | Path, name: str, plot: bool,
     paths = {}
     with _sigint_deferred():
         with atomic_file(out / f"{name}.{fmt}") as tmp:
-            write_results(result.data, tmp, fmt)
+            if fmt == "csv":
+                write_csv(result.data, tmp)
+            else:
+                write_results(result.data, tmp, fmt)
         paths[fmt] = out / f"{name}.{fmt}"
         summary = {"status": result.status, "stop_time": result.stop_time, "message": result.message,
                    "points": len(result.data), "columns": list(result.names), "format": fmt,
