@@ -6,6 +6,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))  # tests/helpers.py
 
+# The installed pythonfmu packages, imported before any test runs a pythonfmu FMU in process: such
+# an FMU puts its own bundled copy (in a temporary folder) first on sys.path, and a later
+# `import pythonfmu` (helpers.with_pythonfmu_binary, helpers.venv_with) would get that copy, gone
+# when the FMU is freed.  A serial run imported them by chance in the build; under pytest-xdist the
+# build runs in one worker only.
+import pythonfmu  # noqa: E402,F401
+import pythonfmu3  # noqa: E402,F401
+
 # The suite's FMUs (build/) record this machine's Python, as `mwip-fmi build --record-python` does:
 # the C-host tests check that the runtime finds it by itself.  tests/test_binaries.py builds the
 # default, distributable FMUs (no record) apart and checks that no file of them names this machine.
