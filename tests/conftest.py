@@ -30,8 +30,15 @@ SLOW_MODULES = {
     "test_runtime_sanitized.py": "the runtime under ASan/UBSan",
     "test_wheel.py": "builds and installs the wheel",
     "test_site.py": "builds the MkDocs site",
+    "test_docs.py": "runs every documented command",
+    "test_modelica.py": "compiles and simulates the Modelica models",
+    "test_reproduce.py": "runs the paper's study",
+    "test_binaries.py": "builds the distributable FMUs; win64 under wine",
 }
-SLOW_WORDS = ("wine", "valgrind", "omsimulator", "sanitiz", "asan", "fmucheck", "fmusim", "libcosim", "ecos")
+# a host's name, or heavy work: worker processes and clusters, Ctrl-C of a running study, the
+# numpy fallbacks of the compiled batch step
+SLOW_WORDS = ("wine", "valgrind", "omsimulator", "sanitiz", "asan", "fmucheck", "fmusim", "libcosim", "ecos",
+              "ctrl_c", "cluster", "scheduler", "glibc", "numpy]")
 SLOW_FIXTURES = {"wine", "win_host"}
 
 
