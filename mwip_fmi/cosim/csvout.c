@@ -31,8 +31,6 @@ typedef struct {
     uint64_t hi, lo;
 } u128;
 
-static u128 POW5[MAX_Q + 1];
-static int pow5_ready = 0;
 
 /* a * b as (hi, lo), portable (no __int128: MSVC builds this file too) */
 static void mul64(uint64_t a, uint64_t b, uint64_t *hi, uint64_t *lo) {
@@ -43,18 +41,18 @@ static void mul64(uint64_t a, uint64_t b, uint64_t *hi, uint64_t *lo) {
     *hi = p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
 }
 
-static void init_pow5(void) {
+/* 5^0 .. 5^MAX_Q, exactly (a table per call: no shared state between threads) */
+static void init_pow5(u128 *pow5) {
     u128 p = {0, 1};
     int q;
     for (q = 0; q <= MAX_Q; q++) {
         uint64_t hi, lo, hi2, lo2;
-        POW5[q] = p;
+        pow5[q] = p;
         mul64(p.lo, 5, &hi, &lo); /* p * 5, p < 2^128 / 5 for q < MAX_Q */
         mul64(p.hi, 5, &hi2, &lo2);
         p.lo = lo;
         p.hi = lo2 + hi;
     }
-    pow5_ready = 1;
 }
 
 /* the 64 bits of the 192-bit w from bit `pos` on (zeros beyond) */
@@ -66,14 +64,14 @@ static uint64_t bits_at(const uint64_t w[3], int pos) {
 
 /* floor(a * 10^q) and whether to round it up (to nearest, ties to even), exactly; 0 when
  * a * 10^q is beyond what the integers here hold. */
-static int scaled(uint64_t m, int e2, int q, uint64_t *floor_out, int *up) {
+static int scaled(const u128 *pow5, uint64_t m, int e2, int q, uint64_t *floor_out, int *up) {
     uint64_t w[3], hi, lo, hi2, lo2, c;
     int s = e2 + q;
     if (q < 0 || q > MAX_Q)
         return 0;
     /* w = m * 5^q, 192 bits */
-    mul64(m, POW5[q].lo, &hi, &lo);
-    mul64(m, POW5[q].hi, &hi2, &lo2);
+    mul64(m, pow5[q].lo, &hi, &lo);
+    mul64(m, pow5[q].hi, &hi2, &lo2);
     w[0] = lo;
     w[1] = hi + lo2;
     c = w[1] < hi;
@@ -102,7 +100,7 @@ static int scaled(uint64_t m, int e2, int q, uint64_t *floor_out, int *up) {
 static const uint64_t P16 = 10000000000000000ULL, P17 = 100000000000000000ULL;
 
 /* "%.17g" of a finite a > 0 into out (no sign), or -1 when the integers do not reach it */
-static int fast17(double a, char *out) {
+static int fast17(const u128 *pow5, double a, char *out) {
     uint64_t bits, m, d;
     int e2, E, up, tries, nd, n = 0, i;
     char dig[18];
@@ -114,7 +112,7 @@ static int fast17(double a, char *out) {
     e2 -= 1075;
     E = (int)floor(log10(a));
     for (tries = 0;; tries++) {
-        if (tries > 3 || !scaled(m, e2, 16 - E, &d, &up))
+        if (tries > 3 || !scaled(pow5, m, e2, 16 - E, &d, &up))
             return -1;
         if (d >= P17)
             E++;
@@ -170,7 +168,7 @@ static int fast17(double a, char *out) {
 }
 
 /* one value, at most 24 characters */
-static int format17(double v, char *out) {
+static int format17(const u128 *pow5, double v, char *out) {
     int n;
     if (v != v) {
         memcpy(out, "nan", 3);
@@ -178,7 +176,7 @@ static int format17(double v, char *out) {
     }
     if (v != 0 && !isinf(v)) {
         double a = v < 0 ? -v : v;
-        n = fast17(a, out + (v < 0));
+        n = fast17(pow5, a, out + (v < 0));
         if (n >= 0) {
             if (v < 0)
                 out[0] = '-';
@@ -203,14 +201,14 @@ static int format17(double v, char *out) {
 MWCSV_EXPORT int64_t mwcsv_rows(const double *data, int64_t n_rows, int32_t n_cols, char *buf, int64_t cap) {
     int64_t r, n = 0;
     int32_t c;
-    if (!pow5_ready)
-        init_pow5();
+    u128 pow5[MAX_Q + 1];
+    init_pow5(pow5);
     if (n_rows < 0 || n_cols < 1 || cap < 0 || n_rows > cap / MWCSV_MAX_CHARS / n_cols)
         return -1;
     for (r = 0; r < n_rows; r++) {
         const double *row = data + r * n_cols;
         for (c = 0; c < n_cols; c++) {
-            int k = format17(row[c], buf + n);
+            int k = format17(pow5, row[c], buf + n);
             if (k < 0)
                 return -1;
             n += k;
