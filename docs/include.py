@@ -182,6 +182,14 @@ def _conditions_of(name: str) -> str:
             f"{span([r['machine']['load_avg'][0] for r in recs], '.1f')} at the start")
 
 
+def _cmd_time_last(name: str) -> str:
+    """The newest successful record only (the suite grows: older records timed fewer tests)."""
+    r = _cmd(name)[-1]
+    return (f"{_minutes_or_seconds([r['wall_s']])} wall, {_minutes_or_seconds([r['cpu_s']])} CPU "
+            f"({r['machine']['cores']} cores, load average {r['machine']['load_avg'][0]:.1f} at the start, "
+            f"{r['machine']['date'][:10]})")
+
+
 def _cmd_time(name: str) -> str:
     if not any(r["exit"] == 0 for r in _json("benchmarks/results/commands.json").get(name, [])):
         return f"not measured yet (`python benchmarks/time_commands.py --only {name}`)"
@@ -371,6 +379,8 @@ VALUES: dict[str, Callable[[], str]] = {
     "time.reproduce": lambda: _cmd_time("reproduce"),
     "time.build_force": lambda: _cmd_time("build_force"),
     "time.tests": lambda: _cmd_time("tests"),
+    "time.tests_fast": lambda: _cmd_time("tests_fast"),
+    "time.tests_last": lambda: _cmd_time_last("tests"),
     "time.test_modelica": lambda: _cmd_time("test_modelica"),
     "time.test_docs": lambda: _cmd_time("test_docs"),
     "time.compare_modelica": lambda: _cmd_time("compare_modelica"),
