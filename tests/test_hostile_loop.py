@@ -185,8 +185,10 @@ def test_sigterm_during_run_stops_like_ctrl_c(tmp_path):
 def test_wording(monkeypatch):
     with pytest.raises(CosimError, match=r"communication step 7\.0 s is longer than the run"):
         run(_system(), stop=1.0, step=7.0, progress=False)
-    with pytest.raises(CosimError, match=r"'q_th_b' is a local variable, not a parameter or input"):
-        run(_system(), stop=0.1, set=["controller.q_th_b=1"], progress=False)
+    with pytest.raises(CosimError, match=r"'tau' is an output variable, not a parameter or input"):
+        run(_system(), stop=0.1, set=["controller.tau=1"], progress=False)
+    with pytest.raises(CosimError, match=r"'tau' is an output variable, not a parameter or input"):
+        run(_system(), stop=0.1, set_at=["0.05:controller.tau=1"], progress=False)
 
 
 @pytest.mark.parametrize("what", ["garbage", "another library", "missing"])

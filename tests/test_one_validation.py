@@ -94,6 +94,11 @@ def test_every_parameter_edge_is_judged_alike(kind, fmi):
                     # the one text that differs: Python names the exception of the law (NoEquilibrium:
                     # eq. (6) ...), the C that the traced law hit a domain error or an overflow
                     a, b = a[1].split(law)[0], b[1].split(law)[0]
+                design = "NoEquilibrium: eq. (6): "
+                if a[0] == "init refused" and design in a[1] and design in b[1]:
+                    # the LQR's design has no equilibrium: Python prints the value sin(x1) would need,
+                    # the C (whose traced design only flags the failure) the reference it designs for
+                    a, b = a[1].split(design)[0], b[1].split(design)[0]
                 assert a == b, (kind, fmi, var.name, value, a, b)
                 seen += 1
                 refused += a[0] != "stepped"

@@ -277,7 +277,7 @@ def _set_at_calls(timed: list[tuple[float, str, Any]], points: list[int], comps:
         if v.causality == "input" and var in nodes[name].wired_names:
             raise CosimError(f"--set-at {t:g}:{key}: input {var} is fed by a connection at every step")
         if v.causality not in ("parameter", "input"):
-            raise CosimError(f"--set-at {t:g}:{key}: {var!r} is an {v.causality}, not a parameter or input")
+            raise CosimError(f"--set-at {t:g}:{key}: {var!r} is {_a(v.causality)} variable, not a parameter or input")
         calls.setdefault(k, []).append(_setter(comp, var, value, f"--set-at {t:g}:{key}={value}"))
         settings["set_at"].append({"time": t, "variable": key, "value": value, "step": k})
     return calls
@@ -403,9 +403,8 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
             raise UnknownVariable(f"--set {key}: component {name!r} ({comp.path.name}) has no variable {var!r}"
                                   f"{did_you_mean(var, settable, settable)}", component=name, variable=var)
         if comp.vars[var].causality not in ("parameter", "input"):
-            causality = comp.vars[var].causality
-            article = "an" if causality[:1] in "aeiou" else "a"
-            raise CosimError(f"--set {key}: {var!r} is {article} {causality} variable, not a parameter or input")
+            raise CosimError(f"--set {key}: {var!r} is {_a(comp.vars[var].causality)} variable, "
+                             "not a parameter or input")
         comp.set(var, value)
 
 
@@ -429,3 +428,6 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
     return nodes
 
 
+def _a(word: str) -> str:
+    """``word`` with its article: "an output", "a local"."""
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"

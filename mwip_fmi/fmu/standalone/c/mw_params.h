@@ -22,8 +22,13 @@ static int mw_check_parameter(const mw_state *s, int i, char *msg) {
     }
     if ((var->has_low && (var->low_open ? x <= var->low : x < var->low)) ||
         (var->has_high && (var->high_open ? x >= var->high : x > var->high))) {
-        snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g%s is out of range; allowed %s", var->name, x,
-                 var->unit, var->range);
+        /* Spec.show: an Integer's value in full (2147483648, not 2.14748e+09) */
+        if (var->type == MW_INTEGER && x == floor(x) && fabs(x) < 1e18)
+            snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %.0f%s is out of range; allowed %s", var->name,
+                     x, var->unit, var->range);
+        else
+            snprintf(msg, MW_MSG, "invalid parameter: parameter %s = %g%s is out of range; allowed %s", var->name, x,
+                     var->unit, var->range);
         return MW_ERROR;
     }
     if (var->type == MW_INTEGER && x != floor(x)) {
