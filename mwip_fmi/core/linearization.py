@@ -15,13 +15,14 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import signals as sig
 from .dynamics import derivative
 from .params import PlantParams
 from .trace import Tape, trace_derivative
 
 PLANT_NAMES = ("m11", "m12", "m22", "G_b", "Mt", "D_w", "D_b", "alpha")
 """The plant parameters the right-hand side reads (derived from the raw ones)."""
-STATES = ("th_w", "th_b", "dth_w", "dth_b")
+STATES = sig.STATE_NAMES
 INPUTS = ("tau", "tau1")
 
 

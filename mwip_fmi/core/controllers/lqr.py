@@ -37,7 +37,7 @@ def linear_model(p: PlantParams, x_eq: Sequence[Any], tau_eq: Any, eps: float = 
 
 def linearize(p: PlantParams, x_eq: np.ndarray, tau_eq: float, eps: float = 1e-6
               ) -> tuple[np.ndarray, np.ndarray]:
-    """A, B of dx/dt about (x_eq, tau_eq) as arrays (:func:`linear_model`)."""
+    """A, B of dx/dt about (x_eq, tau_eq) as arrays (`linear_model`)."""
     A, B = linear_model(p, [float(v) for v in x_eq], float(tau_eq), eps)
     return np.array(A).reshape(3, 3), np.array(B).reshape(3, 1)
 
@@ -54,12 +54,12 @@ def design_problem(nominal: PlantParams, w: LQRParams, dth_w_ref: Any) -> tuple[
 
 
 PLAN = ("K1", "K2", "K3", "x1_eq", "x2_eq", "x3_eq", "tau_eq")
-"""The LQR's design at one reference, what its law reads (:meth:`LQR.law`)."""
+"""The LQR's design at one reference, what its law reads ([`LQR.law`][mwip_fmi.core.controllers.lqr.LQR.law])."""
 
 
 def solve_plan(problem: Sequence[float]) -> tuple[float, ...]:
-    """:data:`PLAN` from :func:`design_problem`'s values: K by :func:`mwip_fmi.core.care.care`
-    (raises :class:`~mwip_fmi.core.care.CareError` without a stabilising solution)."""
+    """`PLAN` from `design_problem`'s values: K by `care`
+    (raises `CareError` without a stabilising solution)."""
     x_eq, tau_eq = problem[0:3], problem[3]
     A, B, q, r = problem[4:13], problem[13:16], problem[16:19], problem[19]
     K, _ = care(A, B, q, r)
@@ -118,7 +118,7 @@ class LQR(Controller):
 
     def design(self, dth_w_ref: float) -> None:
         """Linearise the nominal model at x^*(dth_w_ref) and solve the Riccati equation
-        (:func:`design_problem`, :func:`solve_plan`: plain float operations, as the standalone
+        (`design_problem`, `solve_plan`: plain float operations, as the standalone
         LQR's C, so that both design the same bits)."""
         problem = design_problem(self.nominal, self.weights, dth_w_ref)
         self.plan = solve_plan(problem)
@@ -139,7 +139,7 @@ class LQR(Controller):
 
     @staticmethod
     def law(y: Measured, dth_w_ref: Any, plan: Sequence[Any]) -> ControlOutput:
-        """tau = tau^* - K (x - x^*) with the design ``plan`` (:data:`PLAN`)."""
+        """tau = tau^* - K (x - x^*) with the design ``plan`` (`PLAN`)."""
         k1, k2, k3, x1, x2, x3, tau_eq = plan
         tau = tau_eq - (k1 * (y.th_b - x1) + k2 * (y.dth_w - x2) + k3 * (y.dth_b - x3))
         return ControlOutput(tau, y.dth_w - dth_w_ref)
