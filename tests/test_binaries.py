@@ -477,6 +477,21 @@ def _host_args(fmus: list[tuple[Path, dict[str, float]]], libs: list[str]) -> tu
     return entries[0][:3], rest
 
 
+def standalone_cases(folder: Path) -> list[tuple[str, list[tuple[Path, dict]]]]:
+    """:data:`WINE_CASES` over the standalone FMUs in ``folder``: the plant once, each controller
+    alone and in a loop with the plant, as (label, [(fmu, start values), ...])."""
+    from mwip_fmi.core.controllers import REGISTRY
+    from mwip_fmi.fmu.interface import PLANT, model_name
+
+    cases = []
+    for kind in REGISTRY.kinds():
+        fmu = {"plant": folder / f"{model_name(PLANT)}.fmu", "controller": folder / f"{model_name(kind)}.fmu"}
+        for case, parts in WINE_CASES.items():
+            if case != "plant" or kind == REGISTRY.kinds()[0]:
+                cases.append((f"{case} {kind}" if case != "plant" else case, [(fmu[p], sets) for p, sets in parts]))
+    return cases
+
+
 @pytest.mark.parametrize("fmi", ["2.0", "3.0"])
 def test_under_wine_each_standalone_dll_steps_to_its_linux_librarys_numbers(
         shipped, wine, win_host, native_host, tmp_path, fmi):
@@ -485,17 +500,9 @@ def test_under_wine_each_standalone_dll_steps_to_its_linux_librarys_numbers(
     constant inputs, and each plant + controller loop; the same source compiled natively steps
     the linux64 libraries.  The same rows (the same fall), within 1e-12 of each column's largest
     magnitude: the C libraries' sin, cos, exp may round differently in the last bit."""
-    from mwip_fmi.core.controllers import REGISTRY
-    from mwip_fmi.fmu.interface import PLANT, model_name
     from mwip_fmi.fmu.standalone import standalone_dir
 
-    folder = standalone_dir(shipped, fmi)
-    cases = []
-    for kind in REGISTRY.kinds():
-        fmu = {"plant": folder / f"{model_name(PLANT)}.fmu", "controller": folder / f"{model_name(kind)}.fmu"}
-        for case, parts in WINE_CASES.items():
-            if case != "plant" or kind == REGISTRY.kinds()[0]:
-                cases.append((f"{case} {kind}" if case != "plant" else case, [(fmu[p], sets) for p, sets in parts]))
+    cases = standalone_cases(standalone_dir(shipped, fmi))
     worst = 0.0
     for label, fmus in cases:
         tables = {}

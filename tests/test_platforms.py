@@ -25,7 +25,7 @@ from mwip_fmi.fmu.interface import PLANT, model_name
 from mwip_fmi.fmu.runtime import elf_versions, macho_info
 from mwip_fmi.fmu.standalone import CFLAGS, TARGET_FLAGS, c_files, standalone_dir
 
-from test_binaries import WINE_CASES, _binaries, _host_args, _rows, native_host  # noqa: F401 (fixture)
+from test_binaries import WINE_CASES, _binaries, standalone_cases, _host_args, _rows, native_host  # noqa: F401 (fixture)
 from test_standalone import standalone, standalone_built
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,13 +90,7 @@ def test_under_qemu_each_aarch64_library_steps_to_the_x86_64_numbers(aarch64_hos
     are glibc's libm, whose exp, sin, cos are correctly rounded on both CPUs in these runs)."""
     _, qemu = _need_aarch64()
     standalone_built()
-    folder = standalone_dir(DEFAULT_OUT, fmi)
-    cases = []
-    for kind in REGISTRY.kinds():
-        fmu = {"plant": folder / f"{model_name(PLANT)}.fmu", "controller": folder / f"{model_name(kind)}.fmu"}
-        for case, parts in WINE_CASES.items():
-            if case != "plant" or kind == REGISTRY.kinds()[0]:
-                cases.append((f"{case} {kind}" if case != "plant" else case, [(fmu[p], sets) for p, sets in parts]))
+    cases = standalone_cases(standalone_dir(DEFAULT_OUT, fmi))
     for label, fmus in cases:
         tables = {}
         for platform, cmd in (("aarch64-linux", [qemu, "-L", str(SYSROOT), str(aarch64_host)]),
