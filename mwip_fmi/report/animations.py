@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -32,18 +32,87 @@ def vehicle_lines(res: SimResult, i: int, alpha: float, r: float, l: float
              dict(color="tab:blue", lw=3, solid_capstyle="round"))]
 
 
-def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, t_stop: float = 20.0,
-                 fps: float = 5.0, title: str = "", scale: float = 4.0) -> tuple[Path, int]:
-    """One panel per (label, slope alpha in rad, result), stacked, in a fixed ground frame covering
-    the whole path (ground ticks every 5 m; the vehicle drawn ``scale`` x its size).
+class Animation:
+    """The figure of :func:`animate_runs` and how to move it: ``update(k)`` puts the vehicles and
+    time stamps at frame ``k``; ``animated`` are the artists it changes (everything else is static)."""
 
-    A run that fell stays drawn as it was at the fall.  Returns (path, number of frames).
-    """
+    def __init__(self, fig: Any, update: Callable[[int], list[Any]], n_frames: int, fps: float) -> None:
+        self.fig, self.update, self.n_frames, self.fps = fig, update, n_frames, fps
+        self.animated = update(0)
+
+    def frames(self) -> Iterator[Any]:
+        """Every frame as a PIL image (RGB), drawn the way blitting does: the static figure rendered
+        once without them, then per frame its pixels restored and only the moving artists (and the
+        spines, which a full draw puts over them) drawn, in a full draw's order, instead of
+        rendering the whole figure again per frame."""
+        from PIL import Image
+
+        canvas = self.fig.canvas
+        over = {a.axes: _drawn_after(a.axes, self.animated) for a in self.animated}
+        drawn = [a for order in over.values() for a in order]
+        for a in drawn:
+            a.set_animated(True)  # left out of canvas.draw(): the background has no vehicle, no spines
+        try:
+            canvas.draw()
+            background = canvas.copy_from_bbox(self.fig.bbox)
+            size = canvas.get_width_height()
+            for k in range(self.n_frames):
+                self.update(k)
+                canvas.restore_region(background)
+                for ax, order in over.items():
+                    for a in order:
+                        ax.draw_artist(a)
+                yield Image.frombuffer("RGBA", size, bytes(canvas.buffer_rgba()), "raw", "RGBA", 0, 1).convert("RGB")
+        finally:
+            for a in drawn:
+                a.set_animated(False)  # a full draw (savefig, full_frame) draws them again
+
+    def full_frame(self, k: int) -> Any:
+        """Frame ``k`` rendered as a whole figure (what matplotlib's FuncAnimation + PillowWriter
+        did for every frame): the reference :meth:`frames` is checked against."""
+        from io import BytesIO
+
+        from PIL import Image
+
+        self.update(k)
+        buf = BytesIO()
+        self.fig.savefig(buf, format="rgba", dpi=self.fig.dpi)
+        w, h = self.fig.canvas.get_width_height()
+        return Image.frombuffer("RGBA", (w, h), buf.getbuffer(), "raw", "RGBA", 0, 1).convert("RGB")
+
+    def save(self, path: str | Path) -> tuple[Path, int]:
+        """Write the GIF (as PillowWriter does: every frame, 1000 / fps ms each, looping)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        frames = list(self.frames())
+        frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / self.fps), loop=0)
+        return path, len(frames)
+
+    def close(self) -> None:
+        import matplotlib.pyplot as plt
+
+        plt.close(self.fig)
+
+
+def _drawn_after(ax: Any, animated: Sequence[Any]) -> list[Any]:
+    """The artists of ``ax`` each frame draws, in the order a full draw does (children sorted by
+    zorder, stably, as ``Axes.draw``): the animated ones and the spines.  The moving lines are
+    clipped to the axes, so of the static artists only the spines (on its edge) are drawn over
+    them; the spines leave the background and are drawn every frame, over the lines, as in a
+    full draw (drawing them again over their own pixels would darken their antialiased edges)."""
+    mine = [a for a in animated if a.axes is ax]
+    spines = list(ax.spines.values())
+    children = sorted((c for c in ax.get_children() if c is not ax.patch), key=lambda c: c.get_zorder())
+    return [c for c in children if c in mine or c in spines]
+
+
+def vehicle_figure(runs: Sequence[tuple[str, float, SimResult]], t_stop: float = 20.0, fps: float = 5.0,
+                   title: str = "", scale: float = 4.0) -> Animation:
+    """The figure of :func:`animate_runs` (one panel per run) and its update per frame."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
 
     r, l = ACTUAL.r * scale, ACTUAL.l * scale
     fig, axes = plt.subplots(len(runs), 1, figsize=(9.0, 1.9 * len(runs)), squeeze=False)
@@ -64,7 +133,7 @@ def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path,
         stamp = ax.text(0.01, 0.9, "", transform=ax.transAxes, fontsize=7, va="top")
         artists.append((alpha, lines, stamp))
 
-    def draw(k: int):
+    def update(k: int) -> list[Any]:
         out = []
         for (alpha, lines, stamp), (idx, res) in zip(artists, frames):
             i = idx[k]
@@ -78,9 +147,19 @@ def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path,
     fig.suptitle((title + "; " if title else "") + f"fixed ground frame, ticks every 5 m, vehicle {scale:g}x",
                  fontsize=8)
     fig.tight_layout()
-    anim = FuncAnimation(fig, draw, frames=n_frames, blit=False)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=PillowWriter(fps=fps))
-    plt.close(fig)
-    return path, n_frames
+    return Animation(fig, update, n_frames, fps)
+
+
+def animate_runs(runs: Sequence[tuple[str, float, SimResult]], path: str | Path, t_stop: float = 20.0,
+                 fps: float = 5.0, title: str = "", scale: float = 4.0) -> tuple[Path, int]:
+    """One panel per (label, slope alpha in rad, result), stacked, in a fixed ground frame covering
+    the whole path (ground ticks every 5 m; the vehicle drawn ``scale`` x its size).
+
+    A run that fell stays drawn as it was at the fall.  Returns (path, number of frames).
+    The static figure is rendered once and only the vehicles and stamps per frame (:class:`Animation`).
+    """
+    anim = vehicle_figure(runs, t_stop, fps, title, scale)
+    try:
+        return anim.save(path)
+    finally:
+        anim.close()

@@ -44,3 +44,4 @@ class Outputs:
     figures: dict[str, str]
     gifs: dict[str, str]
     seconds: float = 0.0
+    fmus: str = ""  # the FMU family of the "fmu" engine (standalone, pythonfmu); "" for the reference engine

@@ -21,7 +21,7 @@ from ..core.equilibria import NoEquilibrium, closed_loop_equilibrium, x_bar_star
 from ..core.params import SPECS, ParameterError, SMC1Params
 from ..core.scenarios import FIGURES, REF, Scenario, paper_scenarios
 from ..studies import study
-from ..studies.engine import run_scenario
+from ..studies.engine import FMU_FAMILIES, run_scenario, system_path
 from ..studies.monitor import metrics, monitor, nominal_model, realized_plant
 from ..studies.progress import Progress
 from .output import OutputError
@@ -29,11 +29,12 @@ from .records import Claim, Outputs, Run
 
 
 def run_all(scenarios: list[Scenario], engine: str = "fmu", log: Callable[[str], None] = print,
-            done: Callable[[], None] = lambda: None) -> dict[str, Run]:
+            done: Callable[[], None] = lambda: None, fmus: str = "standalone") -> dict[str, Run]:
+    """Run every scenario (``fmus``: the FMU family of the ``"fmu"`` engine), with its metrics and monitor."""
     runs = {}
     for sc in scenarios:
         t0 = time.perf_counter()
-        res = run_scenario(sc, engine)
+        res = run_scenario(sc, engine, fmus=fmus)
         m = metrics(res)
         runs[sc.key] = Run(sc, res, m, monitor(sc, res, m))
         log(f"  {sc.key:<44} {res.status:<9} t = {res.stop_time:5.2f} s  ({time.perf_counter() - t0:.1f} s)")
@@ -41,9 +42,10 @@ def run_all(scenarios: list[Scenario], engine: str = "fmu", log: Callable[[str],
     return runs
 
 
-STAGE_SECONDS = {"scenario": 0.1, "causal": 15.0, "slopes": 45.0, "lqr": 25.0, "readings": 420.0, "maps": 40.0,
+STAGE_SECONDS = {"scenario": 0.1, "scenario_fast": 0.005, "causal": 15.0, "slopes": 45.0, "lqr": 25.0, "readings": 420.0, "maps": 40.0,
                  "figures": 10.0, "gifs": 30.0}
-"""What each part of `reproduce` takes on 2 cores (s; "scenario": per simulated second of a run),
+"""What each part of `reproduce` takes on 2 cores (s; "scenario": per simulated second of a run through
+the pythonfmu FMUs or in process, "scenario_fast": through the standalone FMUs),
 the weights of its overall progress: the time left is an estimate from them and the time so far."""
 
 
@@ -262,13 +264,17 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
               gain_overrides: dict | None = None, reading: str = rdg.DEFAULT, readings: bool = False,
               lqr_sweep: bool = True, seeds: int = 10, jobs: int | None = None,
               log: Callable[[str], None] = print, maps: bool = False,
-              progress: bool | None = False) -> tuple[list[Claim], Path]:
+              progress: bool | None = False, fmus: str = "standalone") -> tuple[list[Claim], Path]:
     """Run the study, write figures, GIFs and REPORT.md into ``out``; return the claims.
 
+    ``fmus``: the FMU family of the ``"fmu"`` engine: ``standalone`` (the C FMUs, stepped by the
+    master's C loop; the default) or ``pythonfmu`` (the same numbers bit for bit, slower).
     ``progress``: None = an overall bar with the time left on a terminal, else a line every few
     seconds (the CLI's choice); False = none."""
     t0 = time.perf_counter()
     rdg.get(reading)
+    if fmus not in FMU_FAMILIES:
+        raise ParameterError(f"--fmus {fmus!r}: choose one of {', '.join(FMU_FAMILIES)}")
     if seeds < 1:
         raise ParameterError(f"--seeds {seeds}: at least one seed is needed")
     if jobs is not None and jobs < 1:
@@ -277,33 +283,31 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
     out.mkdir(parents=True, exist_ok=True)
     scenarios = [rdg.apply(reading, sc) for sc in paper_scenarios(gain_overrides)]
     w = STAGE_SECONDS
-    expected = (sum(sc.t_stop for sc in scenarios) * w["scenario"] + w["causal"] + slopes * w["slopes"]
+    per_second = w["scenario_fast"] if engine == "fmu" and fmus == "standalone" else w["scenario"]
+    expected = (sum(sc.t_stop for sc in scenarios) * per_second + w["causal"] + slopes * w["slopes"]
                 + lqr_sweep * w["lqr"] * (1 + readings) + readings * w["readings"] + maps * w["maps"]
                 + w["figures"] + gifs * w["gifs"])
     bar = Progress(100, "%", "reproduce", enabled=progress)
     try:
         return _reproduce(out, engine, gifs, reading, readings, slopes, lqr_sweep, seeds, jobs,
                           bar.write if log is print else log, maps, scenarios, t0,
-                          lambda seconds: bar.update(100.0 * seconds / expected))
+                          lambda seconds: bar.update(100.0 * seconds / expected), fmus, per_second)
     finally:
         bar.close()
 
 
 def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool, slopes: bool, lqr_sweep: bool,
                seeds: int, jobs: int | None, log: Callable[[str], None], maps: bool, scenarios: list[Scenario],
-               t0: float, advance: Callable[[float], None]) -> tuple[list[Claim], Path]:
+               t0: float, advance: Callable[[float], None], fmus: str = "standalone",
+               per_second: float = STAGE_SECONDS["scenario_fast"]) -> tuple[list[Claim], Path]:
     from .markdown import report_markdown, write_figures
 
     w = STAGE_SECONDS
     if engine == "fmu":
-        from ..fmu.build import build_fmus, build_ssps
-
-        if not (all(i.ok for i in build_fmus()) and all(i.ok for i in build_ssps())):
-            raise OutputError("the FMUs or SSP archives do not validate (see the tables above); "
-                              "fix the build, then run `python build_fmu.py`")
-    log(f"scenarios (reading '{reading}'):")
+        _check_build(fmus, {sc.controller for sc in scenarios})
+    log(f"scenarios (reading '{reading}'" + (f", {fmus} FMUs):" if engine == "fmu" else "):"))
     pending = iter(scenarios)
-    runs = run_all(scenarios, engine, log, done=lambda: advance(w["scenario"] * next(pending).t_stop))
+    runs = run_all(scenarios, engine, log, done=lambda: advance(per_second * next(pending).t_stop), fmus=fmus)
     log("causal test of the theorems' assumptions:")
     causal = study.causal_test([(r.scenario, r.metrics, r.monitor) for r in runs.values()], log)
     advance(w["causal"])
@@ -332,7 +336,7 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
     advance(w["figures"] + gifs * w["gifs"])
     cl = claims(runs, sl, lq)
     o = Outputs(reading, engine, runs, cl, sl, causal, lq, lq_best, rr, figures, anims,
-                time.perf_counter() - t0)
+                time.perf_counter() - t0, fmus if engine == "fmu" else "")
     text = report_markdown(o)
     if maps:  # issue 15: one stability map per controller (batch engine, a sample checked through the FMUs)
         from ..studies.stability import report_section
@@ -344,8 +348,33 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
     return cl, out / "REPORT.md"
 
 
+def _check_build(fmus: str, controllers: set[str]) -> None:
+    """Build what is stale and validate it: the pythonfmu FMUs and their SSPs, and with ``fmus =
+    standalone`` the standalone FMUs (made from those) and their SSPs; an error names what is missing."""
+    from ..fmu.build import build_fmus, build_ssps
+
+    if not (all(i.ok for i in build_fmus()) and all(i.ok for i in build_ssps())):
+        raise OutputError("the FMUs or SSP archives do not validate (see the tables above); "
+                          "fix the build, then run `python build_fmu.py`")
+    if fmus != "standalone":
+        return
+    from ..fmu.build import DEFAULT_OUT
+    from ..fmu.standalone import build_ssps as build_standalone_ssps
+    from ..fmu.standalone import build_standalone
+
+    alone = build_standalone(DEFAULT_OUT)
+    bad = [i for i in alone if i.fmi_version == "2.0" and not i.ok]
+    ssps = build_standalone_ssps(DEFAULT_OUT, alone)
+    missing = sorted(str(system_path(c, fmus)) for c in controllers if not system_path(c, fmus).exists())
+    if bad or missing or not all(i.ok for i in ssps):
+        why = "; ".join([*(f"{i.kind}: {i.note or '; '.join(i.problems)}" for i in bad),
+                         *(f"missing {m}" for m in missing)]) or "an SSP archive does not validate"
+        raise OutputError(f"the standalone FMUs or their SSP archives are not usable ({why}); fix the build "
+                          "(`python build_fmu.py`), or run the pythonfmu FMUs: `mwip-fmi reproduce --fmus pythonfmu`")
+
+
 def _cli(args) -> int:
-    cl, path = reproduce(args.out, engine=args.engine, slopes=not args.no_slopes, gifs=not args.no_gifs,
+    cl, path = reproduce(args.out, engine=args.engine, fmus=args.fmus, slopes=not args.no_slopes, gifs=not args.no_gifs,
                          reading=args.reading, readings=args.readings, lqr_sweep=not args.no_lqr_sweep,
                          seeds=args.seeds, jobs=args.jobs, maps=not args.no_maps,
                          progress=False if args.no_progress else None)
@@ -361,6 +390,9 @@ def register_cli(sub) -> None:
     p.add_argument("--engine", choices=("fmu", "reference"), default="fmu",
                    help="engine of the Figs. 3-5 and LQR runs: fmu = FMU co-simulation (default); "
                         "reference = in-process core (same numbers, faster). The studies always run in process")
+    p.add_argument("--fmus", choices=FMU_FAMILIES, default="standalone",
+                   help="FMU family of the fmu engine: standalone = the C FMUs, stepped by the master's C loop "
+                        "(default); pythonfmu = the Python FMUs (the same numbers bit for bit, slower)")
     p.add_argument("--reading", default=rdg.DEFAULT, choices=list(rdg.READINGS),
                    help="the reading of the paper to run the figures under (default: printed = Table II/III "
                         "as printed); see REPORT.md's readings section")

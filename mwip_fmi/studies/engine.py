@@ -1,7 +1,10 @@
 """Run a :class:`~mwip_fmi.core.scenarios.Scenario` through the FMU co-simulation or in process.
 
 Both give identical numbers (tests check 1e-9; measured 0.0): ``"fmu"`` is what the
-report uses, ``"reference"`` is the fast in-process path for searches and tests.
+report uses, ``"reference"`` is the fast in-process path for searches and tests.  The ``"fmu"``
+engine runs either FMU family (:data:`FMU_FAMILIES`): the pythonfmu FMUs (``plant_<kind>.ssp``) or
+the standalone C FMUs (``plant_<kind>_standalone.ssp``, stepped by the master's C loop), which
+give the pythonfmu FMUs' numbers bit for bit (tests/test_conformance.py, tests/test_standalone.py).
 Both name their columns the same way (``plant.th_b``, ``controller.tau``, see
 :mod:`mwip_fmi.core.signals`); the FMU result also has the master's other columns.  The ``"fmu"`` engine keeps one
 :class:`FmuSession` per process: the FMUs are instantiated once and reset between runs.
@@ -23,6 +26,8 @@ if TYPE_CHECKING:
     from ..cosim.ssp import SystemDescription
 
 ENGINES = ("fmu", "reference")
+FMU_FAMILIES = ("standalone", "pythonfmu")
+"""The FMU families the ``"fmu"`` engine runs: the standalone C FMUs or the pythonfmu FMUs."""
 
 
 def dist(sc: Scenario) -> DisturbanceParams:
@@ -47,16 +52,22 @@ def controller(sc: Scenario):
     return rec.make(rec.params(**sc.gains), NOMINAL.replace(**sc.nominal))
 
 
-def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None) -> SimResult:
-    """Run ``sc``; the result has (at least) the columns of :func:`mwip_fmi.studies.reference.columns`."""
+def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None, fmus: str = "pythonfmu") -> SimResult:
+    """Run ``sc``; the result has (at least) the columns of :func:`mwip_fmi.studies.reference.columns`.
+
+    ``fmus``: the FMU family of the ``"fmu"`` engine (one of :data:`FMU_FAMILIES`)."""
+    if fmus not in FMU_FAMILIES:
+        raise ValueError(f"fmus must be one of {FMU_FAMILIES}, not {fmus!r}")
     if engine == "reference":
         res = simulate(controller(sc), plant=ACTUAL.replace(**sc.plant),
                        dist=dist(sc), h=sc.h, t_stop=sc.t_stop, dth_w_ref=REF)
     elif engine == "fmu":
-        res = _fmu(sc)
+        res = _fmu(sc, fmus)
     else:
         raise ValueError(f"engine must be one of {ENGINES}, not {engine!r}")
     res.settings.update(scenario=sc.key, engine=engine)
+    if engine == "fmu":
+        res.settings.update(fmus=fmus)
     return res
 
 
@@ -111,13 +122,20 @@ def close_fmu_session() -> None:
         _SESSION = None
 
 
-def _fmu(sc: Scenario) -> SimResult:
-    from ..fmu.build import ssp_path
+def system_path(controller: str, fmus: str = "pythonfmu") -> Path:
+    """The built SSP archive (FMI 2.0) of ``controller``'s system with the FMUs of family ``fmus``."""
+    from ..fmu import build, standalone
+
+    system = REGISTRY[controller].system
+    return standalone.ssp_path(system, build.DEFAULT_OUT) if fmus == "standalone" else build.ssp_path(system)
+
+
+def _fmu(sc: Scenario, fmus: str) -> SimResult:
 
     sets = [f"plant.{k}={v!r}" for k, v in {**sc.plant, **sc.dist_overrides}.items()] + \
         [f"controller.{k}={v!r}" for k, v in {**sc.nominal, **sc.gains}.items()]
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
-    res = fmu_session().run(ssp_path(REGISTRY[sc.controller].system), stop=sc.t_stop, step=sc.h, set=sets,
+    res = fmu_session().run(system_path(sc.controller, fmus), stop=sc.t_stop, step=sc.h, set=sets,
                             ssv=ssv, progress=False)
     if res.status == "interrupted":  # Ctrl-C stopped the run between steps: stop the caller too
         raise KeyboardInterrupt
