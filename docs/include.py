@@ -377,6 +377,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "bench.bytes_target": lambda: f"{_bench_records()[-1]['bytes_target']:g}",
     # benchmarks/time_commands.py
     "time.reproduce": lambda: _cmd_time("reproduce"),
+    "time.reproduce_last": lambda: _cmd_time_last("reproduce"),
     "time.build_force": lambda: _cmd_time("build_force"),
     "time.tests": lambda: _cmd_time("tests"),
     "time.tests_fast": lambda: _cmd_time("tests_fast"),

@@ -171,6 +171,32 @@ def test_standalone_and_pythonfmu_give_the_same_report(tmp_path, monkeypatch):
         reproduce(tmp_path / "bad", fmus="fmi", log=_quiet)
 
 
+def test_slope_searches_on_the_batch_engine_equal_the_reference_engine():
+    """Issue 30: `reproduce` runs the slope searches on the batch engine (slope_engine()); what the
+    slope rule reads equals the reference engine's bit for bit on both sides of the limits the
+    report prints (tracks, stays up), and a coarse search gives the same limits and grid."""
+    from mwip_fmi.report.reproduce import slope_engine, slope_searches
+    from mwip_fmi.studies import study
+    from mwip_fmi.studies.kernel import numba_available
+
+    assert slope_engine() == ("batch" if numba_available() else "reference")
+    se = slope_searches("printed")
+    pts = [(("smc2 nominal", 1), 48.125), (("smc2 nominal", 1), 48.4375), (("smc1 actual", -1), 2.8125),
+           (("smc1 actual", -1), 3.125), (("smc1 actual", -1), 5.0), (("smc1 actual", -1), 5.3125)]
+    scs = [se[k](k[1] * math.radians(d)) for k, d in pts]
+    a, b = study.run_batch(scs, jobs=1), study.run_many(scs, jobs=1)
+    for x, y in zip(a, b):
+        for f in ("status", "stop_time", "final_dth_w", "steady_error", "settled", "peak_th_b", "ptp_last5"):
+            u, v = getattr(x, f), getattr(y, f)
+            assert u == v or (math.isnan(u) and math.isnan(v)), (f, u, v)
+    held = [study.slope_holds(m.status, m.ptp_last5, m.final_dth_w) for m in b]
+    assert held == [True, False, True, False, False, False] and [m.status for m in b][4:] == ["completed", "fallen"]
+    sub = {k: se[k] for k in (("smc1 actual", -1), ("smc2 actual", 1))}
+    batch = study.slope_limits(sub, 2, grid_step=5.0, tol=1.0, hi_deg=20.0, engine="batch")
+    assert batch == study.slope_limits(sub, 2, grid_step=5.0, tol=1.0, hi_deg=20.0, engine="reference")
+    assert [(r.up_deg, r.track_deg) for r in batch] == [(5.0, 2.5), (0.0, 0.0)]  # the bisection to 1 deg
+
+
 def test_reproduce_writes_report(tmp_path, monkeypatch):
     # short horizons keep it fast; the claims logic and the report are what is under test
     monkeypatch.setattr(scenarios_module, "T_STOP", 4.0)

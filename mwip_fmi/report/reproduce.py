@@ -260,6 +260,15 @@ def slope_searches(reading: str) -> dict[tuple[str, int], Callable[[float], Scen
     return out
 
 
+def slope_engine() -> str:
+    """The engine of the slope searches: the batch engine with its compiled step (numba, the batch
+    extra), whose runs equal the reference engine's bit for bit; else the reference engine (the
+    batch engine's numpy stepper costs more than it for rounds of a few runs)."""
+    from ..studies.kernel import numba_available
+
+    return "batch" if numba_available() else "reference"
+
+
 def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bool = True, gifs: bool = True,
               gain_overrides: dict | None = None, reading: str = rdg.DEFAULT, readings: bool = False,
               lqr_sweep: bool = True, seeds: int = 10, jobs: int | None = None,
@@ -312,7 +321,7 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
     causal = study.causal_test([(r.scenario, r.metrics, r.monitor) for r in runs.values()], log)
     advance(w["causal"])
     log("maximum slope:" if slopes else "maximum slope: skipped (--no-slopes)")
-    sl = study.slope_limits(slope_searches(reading), jobs) if slopes else []
+    sl = study.slope_limits(slope_searches(reading), jobs, engine=slope_engine()) if slopes else []
     advance(slopes * w["slopes"])
     for r in sl:
         log(f"  {r.name:<13} {'up' if r.direction > 0 else 'down':<4} stays up {r.up_deg:5.1f} deg, "

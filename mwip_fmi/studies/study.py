@@ -69,6 +69,48 @@ def run_many(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]:
     return [done[k] for k in keys]
 
 
+def _batch_group(scs: list[Scenario]) -> list[Metrics]:
+    """The runs of one controller (gains, nominal model, horizon, step, noise period) stepped together."""
+    from ..core.params import ACTUAL
+    from .batch import simulate_batch
+    from .engine import controller, dist
+
+    first = scs[0]  # a fresh controller per group: its memory (SMC2's th_w_ref) starts at 0
+    rows = simulate_batch(controller(first), [ACTUAL.replace(**sc.plant) for sc in scs], [dist(sc) for sc in scs],
+                          h=first.h, t_stop=first.t_stop, dth_w_ref=REF)
+    out = []
+    for row in rows:
+        final = row["final_dth_w"] if row["status"] == "completed" else math.nan
+        out.append(Metrics(row["status"], row["stop_time"], final, final - REF, row["settled"], math.nan,
+                           row["peak_th_b"], math.nan, math.nan, row["ptp_dth_w_5s"]))
+    return out
+
+
+def run_batch(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]:
+    """What the slope rule reads of each scenario's run (status, stop time, final and last-5-s ptp
+    of dth_w, settled, transient peak), on the batch engine: the runs of one controller stepped
+    together, the groups in ``jobs`` processes, each distinct run done once.
+
+    The batch engine's runs equal the reference engine's (:mod:`mwip_fmi.studies.batch`), so these
+    fields equal :func:`run_many`'s bit for bit (tests/test_reproduce.py); the fields that need the
+    whole trajectory (settling time, overshoot, distance) are NaN."""
+    from .engine import dist
+
+    keys = [scenario_key(sc) for sc in scs]
+    groups: dict[tuple, dict[tuple, Scenario]] = {}
+    for k, sc in zip(keys, scs):
+        groups.setdefault((sc.controller, k[1], k[3], sc.t_stop, sc.h, dist(sc).noise_period), {}).setdefault(k, sc)
+    todo = [list(g.values()) for g in groups.values()]
+    jobs = min(jobs or min(2, os.cpu_count() or 1), len(todo))
+    if jobs <= 1:
+        results = [_batch_group(g) for g in todo]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            results = list(pool.map(_batch_group, todo))
+    done = {k: m for g, ms in zip(groups.values(), results) for k, m in zip(g, ms)}
+    return [done[k] for k in keys]
+
+
 # --- maximum slope --------------------------------------------------------------------------
 
 SLOPE_T_STOP = 40.0  # s; near its limit SMC2 needs ~30 s to settle (at 45 deg: 0.07 rad/s drift in 35-40 s)
@@ -105,16 +147,23 @@ def _tracks(m: Metrics) -> bool:
 
 
 def slope_limits(searches: dict[tuple[str, int], Callable[[float], Scenario]], jobs: int | None = None,
-                 grid_step: float = SLOPE_GRID, tol: float = SLOPE_TOL, hi_deg: float = 89.5) -> list[SlopeResult]:
+                 grid_step: float = SLOPE_GRID, tol: float = SLOPE_TOL, hi_deg: float = 89.5,
+                 engine: str = "reference") -> list[SlopeResult]:
     """For each (name, direction) -> scenario factory of alpha (rad): the largest |alpha| that
-    stays up and the largest that tracks, all searches advancing together (one pool per round)."""
+    stays up and the largest that tracks, all searches advancing together (one pool per round).
+
+    ``engine``: ``reference`` (the runs in ``jobs`` processes) or ``batch`` (each round's runs of
+    one controller stepped together, the controllers in ``jobs`` processes: the same limits,
+    with less CPU when numba is installed)."""
+    if engine not in ("reference", "batch"):
+        raise ValueError(f"engine must be 'reference' or 'batch', not {engine!r}")
     grid = [i * grid_step for i in range(int(hi_deg // grid_step) + 1)]
     cache: dict[tuple, Metrics] = {}
 
     def outcomes(points: list[tuple[tuple[str, int], float]]) -> list[Metrics]:
         scs = [searches[key](key[1] * math.radians(deg)) for key, deg in points]
         new = [sc for sc in scs if scenario_key(sc) not in cache]
-        for sc, m in zip(new, run_many(new, jobs)):
+        for sc, m in zip(new, run_batch(new, jobs) if engine == "batch" else run_many(new, jobs)):
             cache[scenario_key(sc)] = m
         return [cache[scenario_key(sc)] for sc in scs]
 
