@@ -42,8 +42,8 @@ def run_all(scenarios: list[Scenario], engine: str = "fmu", log: Callable[[str],
     return runs
 
 
-STAGE_SECONDS = {"scenario": 0.1, "scenario_fast": 0.005, "causal": 15.0, "slopes": 45.0, "lqr": 25.0, "readings": 420.0, "maps": 40.0,
-                 "figures": 10.0, "gifs": 30.0}
+STAGE_SECONDS = {"scenario": 0.1, "scenario_fast": 0.005, "causal": 15.0, "slopes": 20.0, "lqr": 25.0,
+                 "readings": 420.0, "maps": 40.0, "figures": 10.0, "gifs": 12.0}
 """What each part of `reproduce` takes on 2 cores (s; "scenario": per simulated second of a run through
 the pythonfmu FMUs or in process, "scenario_fast": through the standalone FMUs),
 the weights of its overall progress: the time left is an estimate from them and the time so far."""
