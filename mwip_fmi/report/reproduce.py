@@ -371,10 +371,13 @@ def _check_build(fmus: str, controllers: set[str]) -> None:
     from ..fmu.standalone import build_ssps as build_standalone_ssps
     from ..fmu.standalone import build_standalone
 
+    from ..fmu.interface import PLANT
+
     alone = build_standalone(DEFAULT_OUT)
-    bad = [i for i in alone if i.fmi_version == "2.0" and not i.ok]
-    ssps = build_standalone_ssps(DEFAULT_OUT, alone)
-    missing = sorted(str(system_path(c, fmus)) for c in controllers if not system_path(c, fmus).exists())
+    bad = [i for i in alone if i.fmi_version == "2.0" and not i.ok and i.kind in controllers | {PLANT}]
+    used = {system_path(c, fmus) for c in controllers}
+    ssps = [i for i in build_standalone_ssps(DEFAULT_OUT, alone) if i.path in used]
+    missing = sorted(str(p) for p in used if not p.exists())
     if bad or missing or not all(i.ok for i in ssps):
         why = "; ".join([*(f"{i.kind}: {i.note or '; '.join(i.problems)}" for i in bad),
                          *(f"missing {m}" for m in missing)]) or "an SSP archive does not validate"
