@@ -73,7 +73,21 @@ def run_scenario(sc: Scenario, engine: str = "fmu", out: Any = None, fmus: str =
 
 class FmuSession:
     """The FMU engine's state in one process: each system read once, its FMUs instantiated once
-    and reset (fmi2Reset) between runs, so a worker pays for loading only at its first run."""
+    and reset (fmi2Reset) between runs, so a worker pays for loading only at its first run.
+
+    A reset instance gives exactly the numbers of a fresh one; [`close`][mwip_fmi.studies.engine.FmuSession.close]
+    frees the instances and removes the extracted archives.
+
+    Examples
+    --------
+    >>> from mwip_fmi.studies.engine import FmuSession
+    >>> session = FmuSession()
+    >>> a = session.run("build/ssp/plant_lqr_standalone.ssp", stop=0.2, progress=False)
+    >>> b = session.run("build/ssp/plant_lqr_standalone.ssp", stop=0.2, progress=False)  # no reload
+    >>> bool((a["plant.th_b"] == b["plant.th_b"]).all()), len(session.systems)
+    (True, 1)
+    >>> session.close()
+    """
 
     def __init__(self) -> None:
         from ..cosim.component import ComponentPool
@@ -82,6 +96,20 @@ class FmuSession:
         self.systems: dict[Path, SystemDescription] = {}
 
     def run(self, ssp: Path, **kwargs: Any) -> SimResult:
+        """One run of the system ``ssp`` with this session's instances.
+
+        Parameters
+        ----------
+        ssp
+            An ``.ssp`` archive or ``.ssd`` file, read at its first run only.
+        **kwargs
+            What [`run`][mwip_fmi.cosim.master.run] takes (``stop``, ``set``, ``set_at``, ...).
+
+        Returns
+        -------
+        SimResult
+            As [`run`][mwip_fmi.cosim.master.run] returns it.
+        """
         from ..cosim import read_system, run
 
         key = Path(ssp).resolve()
