@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,6 +164,23 @@ def test_a_getter_failing_mid_run_keeps_the_rows_and_names_the_time(monkeypatch,
     assert 0.2 < t < 0.3 and len(res.data) > 200 and res.data["time"][-1] < t
 
 
+def _wait_until_catches(pid: int, sig: int, timeout: float = 300.0) -> None:
+    """Wait until process ``pid`` catches ``sig`` (Linux: the SigCgt mask of /proc/PID/status).
+
+    A fixed sleep raced with the child's start-up on a loaded machine: SIGTERM came before the
+    loop installed its handler and killed the process by default (returncode -15)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = Path(f"/proc/{pid}/status")
+        if not status.exists():
+            pytest.fail("the run ended before it began stepping")
+        caught = next(int(line.split()[1], 16) for line in status.read_text().splitlines() if line.startswith("SigCgt:"))
+        if caught >> (int(sig) - 1) & 1:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"the run did not install a {signal.Signals(sig).name} handler within {timeout:.0f} s")
+
+
 def test_sigterm_during_run_stops_like_ctrl_c(tmp_path):
     """SIGTERM while `run` steps: the rows so far written (CSV and JSON), no .part file, exit 143."""
     out = tmp_path / "out"
@@ -171,7 +189,8 @@ def test_sigterm_during_run_stops_like_ctrl_c(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", code, "run", str(_system()), "--stop", "20000", "--record-every", "100",
                           "--no-progress",
                           "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(float(os.environ.get("MWIP_TEST_SIGTERM_AFTER", "6")))
+    _wait_until_catches(p.pid, signal.SIGTERM)  # the loop has begun stepping: its handler is in
+    time.sleep(float(os.environ.get("MWIP_TEST_SIGTERM_AFTER", "1")))
     p.send_signal(signal.SIGTERM)
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == 143, stderr[-2000:]
