@@ -28,6 +28,12 @@ def upright(q: State):
     return np.isfinite(q[0]) & np.isfinite(q[1]) & np.isfinite(q[2]) & np.isfinite(q[3]) & (np.abs(q[1]) < FALL_ANGLE)
 
 
+def fall_margin(q: State):
+    """How far the body is from the fall: 90 deg - |th_b| (rad), > 0 exactly while :func:`upright`
+    holds for a finite state; the fall's event indicator in the Model Exchange plant."""
+    return FALL_ANGLE - abs(q[1])
+
+
 def measure(q: State, n) -> Measured:
     """What the controllers read: the state plus the held noise ``n`` on (th_b, dth_w, dth_b)."""
     th_w, th_b, dw, db = q

@@ -138,12 +138,13 @@ class Binary:
     note: str          # "gcc 12.2.0, needs GLIBC_2.17" or why there is none
 
 
-def fmi3_stubs(impl: Path = HERE / "fmi3.c", unsupported: str = "mwip_fmi3_unsupported") -> str:
-    """C definitions of every FMI 3.0 function ``impl`` does not implement: each calls ``unsupported``
-    (which logs that it is not supported and returns fmi3Error; hosts such as fmusim look every
-    function up)."""
+def fmi3_stubs(impl: "Path | tuple[Path, ...]" = HERE / "fmi3.c", unsupported: str = "mwip_fmi3_unsupported") -> str:
+    """C definitions of every FMI 3.0 function ``impl`` (a C file, or several) does not implement:
+    each calls ``unsupported`` (which logs that it is not supported and returns fmi3Error; hosts
+    such as fmusim look every function up)."""
     types = (fmi_include() / "fmi3FunctionTypes.h").read_text()
-    done = set(re.findall(r"^\S.*?\b(fmi3\w+)\s*\(", impl.read_text(), re.M))
+    text = "\n".join(f.read_text() for f in (impl if isinstance(impl, tuple) else (impl,)))
+    done = set(re.findall(r"^\S.*?\b(fmi3\w+)\s*\(", text, re.M))
     out = ['#include "fmi3Functions.h"', f"fmi3Status {unsupported}(fmi3Instance c, const char *what);",
            '#pragma GCC diagnostic ignored "-Wunused-parameter"']
     for name, params in re.findall(r"typedef\s+fmi3Status\s+(fmi3\w+)TYPE\s*\((.*?)\);", types, re.S):

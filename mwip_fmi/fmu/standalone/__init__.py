@@ -90,21 +90,29 @@ class StandaloneInfo:
         return not self.problems
 
 
-def sources(model: ModelSource, fmi: str, adapters: tuple[str, ...]) -> dict[str, bytes]:
+def sources(model: ModelSource, fmi: str, adapters: tuple[str, ...], layer: str | None = None) -> dict[str, bytes]:
     """The files of ``sources/``: the generated model file and the shared C (``adapters``: the
-    step logic it includes, ``mw_plant.h``, ``mw_controller.h``, ``mw_loop.h``)."""
+    step logic it includes, ``mw_plant.h``, ``mw_controller.h``, ``mw_loop.h``; ``layer``: a layer
+    that includes the co-simulation one, the Model Exchange ``fmi2me.c``)."""
     files = {"model.c": model.c.encode()}
-    for name in (*COMMON, LAYER[fmi], *adapters):
+    layers = (LAYER[fmi], *([layer] if layer else []))
+    for name in (*COMMON, *layers, *adapters):
         files[name] = (C_DIR / name).read_bytes()
     for name in FMI_HEADERS[fmi]:
         files[name] = (fmi_include() / name).read_bytes()
     if fmi == "3.0":
-        files["fmi3_stubs.c"] = fmi3_stubs(C_DIR / "fmi3.c", "mw_fmi3_unsupported").encode()
+        files["fmi3_stubs.c"] = fmi3_stubs(tuple(C_DIR / n for n in layers), "mw_fmi3_unsupported").encode()
     return files
 
 
+INCLUDED = {"fmi2me.c": "fmi2.c", "fmi3me.c": "fmi3.c"}
+"""A layer that includes another (the Model Exchange ones the co-simulation ones): compiled in its place."""
+
+
 def c_files(files: dict[str, bytes]) -> list[str]:
-    return sorted(n for n in files if n.endswith(".c"))
+    """The files to compile: every C file but those another one includes."""
+    inside = {INCLUDED[n] for n in files if n in INCLUDED}
+    return sorted(n for n in files if n.endswith(".c") and n not in inside)
 
 
 class NoCompiler(RuntimeError):
@@ -132,7 +140,7 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise RuntimeError(f"{Path(cc).name} failed for {target}: {r.stderr.strip()[-2000:]}")
-    problem = check(out, target, "3.0" if LAYER["3.0"] in files else "2.0")
+    problem = check(out, target, "3.0" if any(f.startswith("fmi3") for f in files) else "2.0")
     if problem:
         raise RuntimeError(f"the {target} binary {problem}")
     return f"{compiler_version(cc)}, {describe_binary(out, target)}"
@@ -238,14 +246,21 @@ def build_one(kind: str, pythonfmu: Path, dest_dir: Path, fmi: str, registry: "R
 
 
 def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], ModelSource]", blank: ModelSource,
-                dest_dir: Path, fmi: str, adapters: tuple[str, ...]) -> StandaloneInfo:
+                dest_dir: Path, fmi: str, adapters: tuple[str, ...], layer: str | None = None,
+                describe: "Callable[[bytes, str, tuple[str, ...]], bytes] | None" = None) -> StandaloneInfo:
     """The standalone FMU ``name`` of the model ``source(token)`` (``blank``: its source with an
     empty token), its description the pythonfmu-style ``xml``, its step logic ``adapters``
-    (``mw_plant.h``, ...): compiled for each platform, checked, packed (kept when unchanged)."""
+    (``mw_plant.h``, ...): compiled for each platform, checked, packed (kept when unchanged).
+    The Model Exchange plant passes its ``layer`` and ``describe`` (its description from the
+    co-simulation one, with the FMI 2.0 source files)."""
     tok = token(xml, blank)
     model = source(tok)
-    files = sources(model, fmi, adapters)
-    md = model_description(xml, fmi, tok, model.constants, tuple(c_files(files)) if fmi == "2.0" else ())
+    files = sources(model, fmi, adapters, layer)
+    listed = tuple(c_files(files)) if fmi == "2.0" else ()
+    if describe is None:
+        md = model_description(xml, fmi, tok, model.constants, listed)
+    else:
+        md = describe(model_description(xml, fmi, tok, model.constants), fmi, listed)
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.fmu"
     stamp = dest_dir / f".{name}.stamp"
@@ -294,11 +309,16 @@ def build_standalone(out: Path, registry: "Registry | None" = None, validate: bo
     """Every standalone FMU (FMI 2.0, then 3.0) beside the pythonfmu FMUs in ``out/fmus``."""
     from ..build import FMI_VERSIONS, fmu_path, slaves
 
+    from ..interface import PLANT
+    from .me import build_me
+
     infos = []
     for fmi in FMI_VERSIONS:
         folder = standalone_dir(out, fmi)
-        for kind in slaves(registry):
-            info = build_one(kind, fmu_path(kind, out, registry, fmi), folder, fmi, registry)
+        built = [build_one(kind, fmu_path(kind, out, registry, fmi), folder, fmi, registry)
+                 for kind in slaves(registry)]
+        built.append(build_me(fmu_path(PLANT, out, registry, fmi), folder, fmi))  # MwipPlantME.fmu
+        for info in built:
             if validate and info.path is not None:
                 from fmpy.validation import validate_fmu
 

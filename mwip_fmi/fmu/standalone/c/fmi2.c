@@ -4,6 +4,10 @@
 #include "fmi2Functions.h"
 #include "mw_instance.h"
 
+#ifndef MW_ME /* fmi2me.c (the Model Exchange layer) includes this file with MW_ME 1 */
+#define MW_ME 0
+#endif
+
 #define IN ((mw_instance *)c)
 
 static void mw_log2(void *env, const char *instance, int status, const char *category, const char *message);
@@ -37,9 +41,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     (void)resources;
     (void)visible;
     if (!functions || !functions->logger) return NULL; /* FMI 2.0: the logger is mandatory */
-    if (type != fmi2CoSimulation) {
+    if (type != (MW_ME ? fmi2ModelExchange : fmi2CoSimulation)) {
         functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
-                          "this FMU supports co-simulation only");
+                          MW_ME ? "this FMU supports model exchange only (its co-simulation twin has the same "
+                                  "variables)" : "this FMU supports co-simulation only");
         return NULL;
     }
     fmi2_instance tmp;
@@ -54,6 +59,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     }
     in->cb = *functions;
     in->base.env = in;
+    in->base.me = MW_ME;
     if (!mw_live_add(in)) {
         free(in);
         return NULL;
@@ -101,7 +107,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     if (!mw_live(c)) return fmi2Error;
-    if (IN->s.phase != MW_STEP_MODE) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2Terminate: not initialized");
+    if (!MW_RUNNING(IN->s.phase)) return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2Terminate: not initialized");
     IN->s.phase = MW_TERMINATED;
     IN->s.valid = 0;
     snprintf(IN->s.invalid, MW_MSG, "the instance was terminated (fmi2Terminate)");

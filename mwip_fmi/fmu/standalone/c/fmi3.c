@@ -28,21 +28,9 @@ fmi3Status mw_fmi3_unsupported(fmi3Instance c, const char *what) {
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
-fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
-                                          fmi3Boolean logging, fmi3InstanceEnvironment env,
-                                          fmi3LogMessageCallback log) {
-    (void)name, (void)token, (void)resources, (void)visible, (void)logging;
-    if (log) log(env, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
-    return NULL;
-}
-
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
-                                         fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
-                                         const fmi3ValueReference required[], size_t n_required,
-                                         fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
-                                         fmi3IntermediateUpdateCallback update) {
-    (void)resources, (void)visible, (void)event_mode, (void)early_return, (void)required, (void)n_required,
-        (void)update;
+/* a new instance (the model exchange one: ``me``) */
+static fmi3Instance mw_instantiate3(fmi3String name, fmi3String token, fmi3Boolean logging, fmi3InstanceEnvironment env,
+                                    fmi3LogMessageCallback log, int me) {
     fmi3_instance tmp;
     memset(&tmp, 0, sizeof tmp);
     tmp.log = log;
@@ -57,6 +45,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     in->log = log;
     in->env = env;
     in->base.env = in;
+    in->base.me = me;
     if (!mw_live_add(in)) {
         free(in);
         return NULL;
@@ -64,12 +53,43 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     return in;
 }
 
+#ifndef MW_ME /* fmi3me.c (the Model Exchange layer) includes this file with MW_ME and defines it */
+fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
+                                          fmi3Boolean logging, fmi3InstanceEnvironment env,
+                                          fmi3LogMessageCallback log) {
+    (void)name, (void)token, (void)resources, (void)visible, (void)logging;
+    if (log) log(env, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
+    return NULL;
+}
+#endif
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
+                                         fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
+                                         const fmi3ValueReference required[], size_t n_required,
+                                         fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
+                                         fmi3IntermediateUpdateCallback update) {
+    (void)resources, (void)visible, (void)event_mode, (void)early_return, (void)required, (void)n_required,
+        (void)update;
+#ifdef MW_ME
+    (void)name, (void)token, (void)logging;
+    if (log) log(env, fmi3Error, "logStatusError", "this FMU supports model exchange only (its co-simulation twin "
+                 "has the same variables)");
+    return NULL;
+#else
+    return mw_instantiate3(name, token, logging, env, log, 0);
+#endif
+}
+
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
                                                fmi3Boolean visible, fmi3Boolean logging, fmi3InstanceEnvironment env,
                                                fmi3LogMessageCallback log, fmi3ClockUpdateCallback clock,
                                                fmi3LockPreemptionCallback lock, fmi3UnlockPreemptionCallback unlock) {
     (void)name, (void)token, (void)resources, (void)visible, (void)logging, (void)clock, (void)lock, (void)unlock;
+#ifdef MW_ME
+    if (log) log(env, fmi3Error, "logStatusError", "this FMU supports model exchange only");
+#else
     if (log) log(env, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
+#endif
     return NULL;
 }
 
@@ -112,7 +132,7 @@ fmi3Status fmi3EnterStepMode(fmi3Instance c) {
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
     if (!mw_live(c)) return fmi3Error;
-    if (IN->s.phase != MW_STEP_MODE) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3Terminate: not initialized");
+    if (!MW_RUNNING(IN->s.phase)) return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3Terminate: not initialized");
     IN->s.phase = MW_TERMINATED;
     IN->s.valid = 0;
     snprintf(IN->s.invalid, MW_MSG, "the instance was terminated (fmi3Terminate)");

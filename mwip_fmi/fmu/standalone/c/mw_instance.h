@@ -17,6 +17,7 @@ typedef struct {
     void *env;
     mw_log_fn log;
     int logging;
+    int me; /* a Model Exchange instance: Event Mode after initialization, no doStep */
     char msg[MW_MSG];
 } mw_instance;
 
@@ -197,7 +198,7 @@ static void mw_preview(mw_instance *in) {
         return;
     }
     for (int i = 0; i < MW_NVARS; i++)
-        if (MW_VARS[i].causality == MW_OUTPUT) in->s.v[i] = trial.v[i];
+        if (MW_VARS[i].causality == MW_OUTPUT || MW_VARS[i].causality == MW_LOCAL) in->s.v[i] = trial.v[i];
 }
 
 /* MW_OK if a call may read n values through vr and values (live instance, sane count) */
@@ -230,10 +231,12 @@ static int mw_set1(mw_instance *in, unsigned vr, double x, int type, const char 
     if (var->causality == MW_CONSTANT)
         return mw_say(in, MW_ERROR, "%s: %s is a constant of this standalone FMU (%.17g, designed at build time); "
                       "%.17g refused: use the Python FMU to change it", fn, var->name, in->s.v[vr], x);
-    if (var->causality == MW_OUTPUT || var->causality == MW_CONSTANT || var->causality == MW_INDEPENDENT)
+    if (var->causality == MW_OUTPUT || var->causality == MW_CONSTANT || var->causality == MW_INDEPENDENT ||
+        var->causality == MW_LOCAL)
         return mw_say(in, MW_ERROR, "%s: %s is %s and cannot be set", fn, var->name,
                       var->causality == MW_OUTPUT ? "an output"
-                      : var->causality == MW_CONSTANT ? "a constant" : "the independent variable");
+                      : var->causality == MW_CONSTANT ? "a constant"
+                      : var->causality == MW_LOCAL ? "computed by the model" : "the independent variable");
     if (var->causality == MW_PARAMETER && in->s.valid && var->tunable) {
         /* as the Python FMUs (ControllerModel.tune): checked, then used from the next step on */
         double old = in->s.v[vr];
@@ -294,7 +297,7 @@ static int mw_set_ints(mw_instance *in, const unsigned *vr, size_t n, const int 
 
 static int mw_exit_init(mw_instance *in) {
     int st = mw_initialize(&in->s, in->msg);
-    in->s.phase = MW_STEP_MODE;
+    in->s.phase = in->me ? MW_EVENT_MODE : MW_STEP_MODE; /* Model Exchange: Event Mode (FMI 2.0 3.2.2) */
     if (st != MW_OK) {
         in->s.valid = 0;
         snprintf(in->s.invalid, MW_MSG, "initialization failed: %s", in->msg);
@@ -309,6 +312,7 @@ static int mw_exit_init(mw_instance *in) {
  * step in which the body fell is logged with status ``fall_status`` (FMI 2.0: the step's Discard;
  * FMI 3.0: a Warning, the step being fmi3OK with terminateSimulation, as the pythonfmu FMUs). */
 static int mw_do_step(mw_instance *in, double t, double h, const char *fn, int fall_status) {
+    if (in->me) return mw_say(in, MW_ERROR, "%s: %s: a Model Exchange instance takes no steps", in->name, fn);
     if (in->s.phase != MW_STEP_MODE)
         return mw_say(in, MW_ERROR, "%s: %s called %s", in->name, fn,
                       in->s.phase == MW_TERMINATED ? "after the instance was terminated" : "before initialization");
@@ -316,6 +320,10 @@ static int mw_do_step(mw_instance *in, double t, double h, const char *fn, int f
     int finished = mw_finished(&in->s);
     int st = mw_step(&in->s, t, h, in->msg);
     if (st == MW_OK) return MW_OK;
+    if (st == MW_WARNING) { /* taken; the model has something to say (a fall with fall_action = hold) */
+        mw_say(in, MW_WARNING, "%s at t = %.9g s: %s", in->name, t, in->msg);
+        return MW_OK;
+    }
     int fell = !finished && mw_finished(&in->s);
     mw_say(in, fell ? fall_status : MW_DISCARD, "%s at t = %.9g s: %s", in->name, t, in->msg);
     return MW_DISCARD;
@@ -330,7 +338,7 @@ static int mw_state_fits(mw_instance *in, const mw_state *st, const char *fn) {
     if (st->token != mw_token_hash())
         return mw_say(in, MW_ERROR, "%s: a state of another FMU (not %s); the instance keeps its current state", fn,
                       MW_MODEL_NAME);
-    if (st->phase < MW_INSTANTIATED || st->phase > MW_TERMINATED || st->invalid[MW_MSG - 1] != 0 ||
+    if (st->phase < MW_INSTANTIATED || st->phase > MW_CT_MODE || st->invalid[MW_MSG - 1] != 0 ||
         st->output_error[MW_MSG - 1] != 0)
         return mw_say(in, MW_ERROR, "%s: a corrupt state; the instance keeps its current state", fn);
     if (mw_state_reachable(st, why) != MW_OK)

@@ -38,11 +38,14 @@ int mw_step(mw_state *s, double t, double h, char *msg) {
         return MW_DISCARD;
     }
     int st = mw_plant_step(s, t, h, msg);
-    if (st != MW_OK) return st; /* a fall: the master stops there too, the controller not stepped */
-    s->time = time;             /* each part keeps the communication time as its own FMU does */
-    st = mw_ctl_step(s, t, h, msg);
+    if (st != MW_OK && st != MW_WARNING) return st; /* a fall: the master stops there too, the controller not stepped */
+    s->time = time; /* each part keeps the communication time as its own FMU does */
+    char said[MW_MSG];
+    memcpy(said, msg, MW_MSG); /* the plant's warning (a fall with fall_action = hold): the loop goes on */
+    int ctl = mw_ctl_step(s, t, h, msg);
     s->time = t + h;
-    return st;
+    if (ctl == MW_OK && st == MW_WARNING) memcpy(msg, said, MW_MSG);
+    return ctl == MW_OK ? st : ctl;
 }
 
 int mw_finished(const mw_state *s) { return mw_plant_finished(s) || mw_ctl_finished(s); }

@@ -19,10 +19,14 @@
 #define MW_MSG 512
 
 enum { MW_REAL = 0, MW_INTEGER = 1, MW_BOOLEAN = 2 };
-enum { MW_PARAMETER = 0, MW_INPUT = 1, MW_OUTPUT = 2, MW_CONSTANT = 3, MW_INDEPENDENT = 4 /* FMI 3.0 time */ };
+enum { MW_PARAMETER = 0, MW_INPUT = 1, MW_OUTPUT = 2, MW_CONSTANT = 3, MW_INDEPENDENT = 4 /* FMI 3.0 time */,
+       MW_LOCAL = 5 /* Model Exchange: a state derivative, the event indicator */ };
 enum { MW_OK = 0, MW_WARNING = 1, MW_DISCARD = 2, MW_ERROR = 3 };
-/* life cycle, as the FMI layers see it */
-enum { MW_INSTANTIATED = 0, MW_INIT_MODE = 1, MW_STEP_MODE = 2, MW_TERMINATED = 3 };
+/* life cycle, as the FMI layers see it (Model Exchange: Event Mode and Continuous-Time Mode for
+ * Step Mode) */
+enum { MW_INSTANTIATED = 0, MW_INIT_MODE = 1, MW_STEP_MODE = 2, MW_TERMINATED = 3, MW_EVENT_MODE = 4,
+       MW_CT_MODE = 5 };
+#define MW_RUNNING(phase) ((phase) == MW_STEP_MODE || (phase) == MW_EVENT_MODE || (phase) == MW_CT_MODE)
 
 typedef struct {
     const char *name;
@@ -50,6 +54,7 @@ typedef struct mw_state {
     double noise[3];
     int64_t noise_index;
     int fallen;
+    double tau1_held;               /* Model Exchange: the body disturbance since the last event */
     mwip_rng rng;
     /* controller */
     double mem[MW_MAXMEM];
@@ -60,7 +65,8 @@ typedef struct mw_state {
 } mw_state;
 
 #define MW_STATE_MAGIC 0x4d574950u /* "MWIP" */
-#define MW_STATE_VERSION 3u /* 2: the checksum is keyed; 3: a designed law's plan (the LQR's K), the controller's `ready` */
+#define MW_STATE_VERSION 4u /* 2: the checksum is keyed; 3: a designed law's plan (the LQR's K), the controller's
+                               `ready`; 4: Model Exchange (its phases, tau1_held) */
 
 /* the generated model file defines these */
 extern const mw_var MW_VARS[];
@@ -71,7 +77,8 @@ extern const char MW_MODEL_NAME[];
 /* and, through mw_plant.h or mw_controller.h, these */
 void mw_reset(mw_state *s);                                  /* start values, not initialized */
 int mw_initialize(mw_state *s, char *msg);                   /* MW_OK or MW_ERROR (msg says why) */
-int mw_step(mw_state *s, double t, double h, char *msg);     /* MW_OK or MW_DISCARD (msg says why) */
+int mw_step(mw_state *s, double t, double h, char *msg);     /* MW_OK, MW_WARNING (taken; msg for the log) or
+                                                               MW_DISCARD (msg says why) */
 void mw_refresh(mw_state *s);                                /* outputs computed on read */
 int mw_finished(const mw_state *s);                          /* no further step possible (a fall) */
 int mw_state_reachable(const mw_state *s, char *msg);        /* MW_OK, or MW_ERROR: no run reaches it (why) */

@@ -56,7 +56,7 @@ static int mw_state_common(const mw_state *s, char *msg) {
         snprintf(msg, MW_MSG, "its time %g is not finite", isfinite(s->time) ? s->start_time : s->time);
         return MW_ERROR;
     }
-    if (((s->valid | s->stale | s->fallen) & ~1) || (s->valid && s->phase != MW_STEP_MODE)) {
+    if (((s->valid | s->stale | s->fallen) & ~1) || (s->valid && !MW_RUNNING(s->phase))) {
         snprintf(msg, MW_MSG, "not a state of a run: flags %d %d %d in phase %d", s->valid, s->stale, s->fallen,
                  s->phase);
         return MW_ERROR;

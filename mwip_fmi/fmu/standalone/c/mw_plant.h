@@ -120,6 +120,7 @@ int mw_initialize(mw_state *s, char *msg) {
     s->fallen = 0;
     s->fall_time = NAN;
     s->tau1_applied = 0.0;
+    s->tau1_held = 0.0;
     if (plant_upright(s->q) == 0.0) {
         s->fallen = 1;
         s->fall_time = s->t;
@@ -139,8 +140,26 @@ static int plant_reject(char *msg, const char *why, double t) {
     return MW_DISCARD;
 }
 
+/* fall_action = hold (core/params.py FALL_ACTIONS): after the fall the body lies still */
+static int plant_holds(const mw_state *s) { return s->v[IX_fall_action] == 1.0; }
+
+/* Plant.lie_still: at rest where it fell, no torque acting, while time goes on (fall_action = hold) */
+static int plant_lie_still(mw_state *s, double t, double h, char *msg) {
+    if (mw_check_step(s, t, h, msg) != MW_OK) return MW_DISCARD;
+    if (plant_noise_bound(s, t + h, msg) != MW_OK) return MW_DISCARD;
+    s->q[2] = s->q[3] = 0.0;
+    s->tau1_applied = 0.0;
+    s->t = t + h;
+    s->time = t + h;
+    plant_publish(s);
+    return MW_OK;
+}
+
+/* MW_OK; MW_WARNING: the step was taken and msg is for the log (the fall, fall_action = hold);
+ * MW_DISCARD with msg: refused, or the step in which the body fell (fall_action = stop) */
 int mw_step(mw_state *s, double t, double h, char *msg) {
     double tau = s->v[IX_tau], tau_ext = s->v[IX_tau_ext];
+    if (s->fallen && plant_holds(s)) return plant_lie_still(s, t, h, msg);
     if (s->fallen) return plant_reject(msg, "the body fell at t = %.6g s; no further steps", s->fall_time);
     if (mw_check_step(s, t, h, msg) != MW_OK) return MW_DISCARD;
     if (!isfinite(tau)) return plant_reject(msg, "input tau = %g is not finite", tau);
@@ -182,6 +201,12 @@ int mw_step(mw_state *s, double t, double h, char *msg) {
     if (!fell) s->t += h;
     s->time = t + h;
     plant_publish(s);
+    if (fell && plant_holds(s)) { /* as PlantModel.step: taken, its time the fall's, said as a warning */
+        size_t n = strlen(msg);
+        snprintf(msg + n, MW_MSG - n, "; the body lies still from here (fall_action = hold)");
+        s->time = s->t;
+        return MW_WARNING;
+    }
     return fell ? MW_DISCARD : MW_OK;
 }
 
@@ -198,9 +223,9 @@ int mw_state_reachable(const mw_state *s, char *msg) {
     if (mw_state_common(s, msg) != MW_OK) return MW_ERROR;
     if (!s->valid) return MW_OK; /* not initialized: only the values, checked at initialization */
     const double f[] = {s->t, s->t0, s->tau1_applied, s->th_w0, s->q[0], s->q[1], s->q[2], s->q[3],
-                        s->noise[0], s->noise[1], s->noise[2]};
+                        s->noise[0], s->noise[1], s->noise[2], s->tau1_held};
     static const char *const fn[] = {"t", "t0", "tau1_applied", "th_w0", "q[0]", "q[1]", "q[2]", "q[3]",
-                                     "noise[0]", "noise[1]", "noise[2]"};
+                                     "noise[0]", "noise[1]", "noise[2]", "tau1_held"};
     for (size_t i = 0; i < sizeof f / sizeof f[0]; i++)
         if (!isfinite(f[i])) return plant_unreachable(msg, fn[i], f[i]);
     if (!(isfinite(s->D_w) && s->D_w >= 0)) return plant_unreachable(msg, "realised D_w", s->D_w);
@@ -226,7 +251,8 @@ int mw_state_reachable(const mw_state *s, char *msg) {
     return MW_OK;
 }
 
-int mw_finished(const mw_state *s) { return s->fallen; }
+/* a fall ends the run unless the body is to lie still (fall_action = hold) */
+int mw_finished(const mw_state *s) { return s->fallen && !plant_holds(s); }
 
 /* the plant has no tunable parameter (its masses and geometry shape the run) */
 int mw_tune(mw_state *s, int vr, double x, char *msg) {
