@@ -13,6 +13,9 @@ FMI version or property adds its cells by itself; a cell cannot be left out, onl
 An exemption may name one kind (``(family, fmi, property, kind)``): the other kinds of the cell
 must pass.  ``test_every_cell_is_run_or_exempted`` checks the table and prints the matrix.
 The pythonfmu family is the reference where two families are compared (messages, values).
+The ``me`` family is the Model Exchange plant (``MwipPlantME.fmu``), driven by the test host
+``tests/me_host.py`` (RK4 over the FMU's derivatives, its time and state events) where a property
+steps a component, and by the foreign hosts in their Model Exchange mode.
 """
 from __future__ import annotations
 
@@ -27,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import read_model_description
+from fmpy import extract, read_model_description
 from helpers import ensure_built
+from me_host import MeComponent
 from test_chost import _bare_env
 from test_init_mode import Slave
 from test_runtime import _host_tool
@@ -39,8 +43,9 @@ from mwip_fmi.fmu.build import DEFAULT_OUT, FMI_VERSIONS, fmu_path
 from mwip_fmi.fmu.interface import PLANT, model_name, variables
 from mwip_fmi.fmu.loop import loop_dir, loop_name
 from mwip_fmi.fmu.standalone import standalone_dir
+from mwip_fmi.fmu.standalone.me import ME_MODEL
 
-FAMILIES = ("pythonfmu", "standalone", "loop")
+FAMILIES = ("pythonfmu", "standalone", "loop", "me")
 FMIS = FMI_VERSIONS
 H = 1e-3
 FALLING = {"noise_on": False, "th_b0": 1.5}
@@ -56,7 +61,10 @@ FMPY = (sys.executable, "-m", "fmpy")
 
 # --- the FMUs of each family ----------------------------------------------------------------------
 def kinds(family: str) -> list[str]:
-    """The FMU kinds a family has: the plant and every controller, or a loop per controller."""
+    """The FMU kinds a family has: the plant and every controller, a loop per controller, or (Model
+    Exchange) the plant."""
+    if family == "me":
+        return [PLANT]
     return list(REGISTRY.kinds()) if family == "loop" else [PLANT, *REGISTRY.kinds()]
 
 
@@ -67,7 +75,14 @@ def fmu(family: str, kind: str, fmi: str) -> Path:
         return standalone_dir(DEFAULT_OUT, fmi) / f"{model_name(kind)}.fmu"
     if family == "loop":
         return loop_dir(DEFAULT_OUT, fmi) / f"{loop_name(kind)}.fmu"
+    if family == "me":
+        return standalone_dir(DEFAULT_OUT, fmi) / f"{ME_MODEL}.fmu"
     raise ValueError(f"no FMU family {family!r}")
+
+
+def new_component(family: str, name: str, path: Path) -> FmuComponent:
+    """An instance of the FMU ``path`` of ``family``: a co-simulation one, or the test host's Model Exchange one."""
+    return (MeComponent if family == "me" else FmuComponent)(name, path)
 
 
 def falling(family: str) -> str:
@@ -78,7 +93,7 @@ def falling(family: str) -> str:
 def fall_sets(family: str, fmi: str) -> dict:
     """The start values of the fall scenario as the falling FMU names them: :data:`FALLING` if it
     has them all (a loop FMU may not), else none (the paper's disturbances: SMC2 falls at 3.894 s)."""
-    c = FmuComponent("x", fmu(family, falling(family), fmi))
+    c = new_component(family, "x", fmu(family, falling(family), fmi))
     names = {k: name_in(c, k) for k in FALLING}
     c.free()
     return {names[k]: v for k, v in FALLING.items()} if all(names.values()) else {}
@@ -86,7 +101,12 @@ def fall_sets(family: str, fmi: str) -> dict:
 
 def host_env(family: str) -> dict[str, str]:
     """The environment a foreign host runs the family in: nothing at all for the standalone FMUs."""
-    return NO_PYTHON if family == "standalone" else _bare_env()
+    return NO_PYTHON if family in ("standalone", "me") else _bare_env()
+
+
+def interface(family: str) -> str:
+    """The interface type a foreign host is told to use (fmusim --interface-type, fmuCheck -k)."""
+    return "me" if family == "me" else "cs"
 
 
 def name_in(c: FmuComponent | Slave, name: str) -> str | None:
@@ -99,7 +119,7 @@ def name_in(c: FmuComponent | Slave, name: str) -> str | None:
 
 def component(family: str, kind: str, fmi: str, sets: dict | None = None, name: str = "plant") -> FmuComponent:
     """An initialized component, with those of ``sets`` the FMU has."""
-    c = FmuComponent(name, fmu(family, kind, fmi))
+    c = new_component(family, name, fmu(family, kind, fmi))
     for k, v in (sets or {}).items():
         if name_in(c, k):
             c.set(name_in(c, k), v)
@@ -186,7 +206,14 @@ def _state(c: FmuComponent) -> tuple:
 
 
 def until_fall(c: FmuComponent) -> tuple[int, float, int, bool, float]:
-    """Step until a step is not a plain OK: (k, t, status, terminate, last successful time)."""
+    """Step until a step is not a plain OK: (k, t, status, terminate, last successful time).  For
+    the Model Exchange plant: the status of its event update (0: OK) and the time of the event."""
+    if isinstance(c, MeComponent):
+        for k in range(int(round(FALL_STOP / H))):
+            ok, _ = c.do_step(k * H, H)
+            if not ok or _state(c)[-1]:
+                return k, k * H, 0 if c.terminated else 2, c.terminated, c.time
+        raise AssertionError("the body did not fall")
     s = Stepper(c)
     for k in range(int(round(FALL_STOP / H))):
         t = k * H
@@ -205,10 +232,15 @@ def fall(family, fmi, tmp_path):
         k, t, status, term, last = until_fall(c)
         fell = _state(c)
         assert fell[-1] == 1 and abs(fell[1]) >= math.pi / 2 and k > 10, fell
-        assert term and last == t + H, (term, last, t)
-        assert status == (0 if fmi == "3.0" else 2), status  # fmi3OK / fmi2Discard
-        again = Stepper(c).step(t + H)
-        assert again[0] == 2 and again[1], again  # refused, still terminated
+        if family == "me":  # the state event inside the step: the event update is OK with terminateSimulation
+            assert term and t < last <= t + H and status == 0, (term, last, t)
+            ok, msg = c.do_step(last, H)
+            assert not ok and "no further steps" in msg, msg  # refused, the time stays
+        else:
+            assert term and last == t + H, (term, last, t)
+            assert status == (0 if fmi == "3.0" else 2), status  # fmi3OK / fmi2Discard
+            again = Stepper(c).step(t + H)
+            assert again[0] == 2 and again[1], again  # refused, still terminated
         assert _state(c) == fell
         c.free()
 
@@ -222,12 +254,30 @@ def _known_to_change(s: Slave) -> tuple[str, float] | None:
     return None
 
 
+class MeSlave(Slave):
+    """test_init_mode's Slave, instantiated for Model Exchange."""
+
+    def __init__(self, kind: str, fmi: str, tmp_path, path: Path) -> None:
+        from fmpy.fmi2 import FMU2Model
+        from fmpy.fmi3 import FMU3Model
+
+        self.md = read_model_description(str(path))
+        self.fmi3 = fmi == "3.0"
+        self.fmu = (FMU3Model if self.fmi3 else FMU2Model)(
+            guid=self.md.guid, unzipDirectory=extract(str(path), str(tmp_path / f"{kind}{fmi}")),
+            modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=kind)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmu.instantiate()
+        if not self.fmi3:
+            self.fmu.setupExperiment(startTime=0.0)
+
+
 @prop("outputs in Initialization Mode equal those after it, also after a value set in it; "
       "the pythonfmu FMU's values bit for bit")
 def init_mode_outputs(family, fmi, tmp_path):
     for kind, case in each_kind(family, fmi, "init_mode_outputs"):
         with case:
-            ours = Slave(kind, fmi, tmp_path / family / kind, fmu(family, kind, fmi))
+            ours = (MeSlave if family == "me" else Slave)(kind, fmi, tmp_path / family / kind, fmu(family, kind, fmi))
             ref = None if family == "loop" else Slave(kind, fmi, tmp_path / "ref" / kind, fmu("pythonfmu", kind, fmi))
             both = [s for s in (ours, ref) if s]
             for s in both:
@@ -253,27 +303,37 @@ def init_mode_outputs(family, fmi, tmp_path):
                 s.close()
 
 
-@prop("every output and InitialUnknown lists its dependencies (dependenciesKind 'dependent'), those of the "
-      "interface tables; the plant's outputs depend on no torque")
+@prop("every output and InitialUnknown (Model Exchange: and derivative) lists its dependencies "
+      "(dependenciesKind 'dependent'), those of the interface tables; the plant's outputs depend on no "
+      "torque (Model Exchange: on no motor torque, tau1 on tau_ext)")
 def dependencies(family, fmi, tmp_path):
+    from mwip_fmi.fmu.standalone.me import dependencies as me_dependencies
+
     for kind, case in each_kind(family, fmi, "dependencies"):
         with case:
             md = read_model_description(str(fmu(family, kind, fmi)))
             knowns = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
+            # Model Exchange: in Continuous-Time and Event Mode the knowns are the inputs and the states
+            states = {d.variable.derivative.name for d in md.derivatives}
+            running = {v.name for v in md.modelVariables if v.causality == "input"} | states
             specs = None if family == "loop" else {v.name: v for v in variables(kind)}
-            for group in (md.outputs, md.initialUnknowns):
-                assert group
+            me = me_dependencies() if family == "me" else None
+            assert (len(states) == 4) == (family == "me"), states
+            for group in (md.outputs, md.initialUnknowns, md.derivatives):
+                assert group or group is md.derivatives
                 for u in group:
                     assert u.dependencies is not None, u.variable.name
                     assert (u.dependenciesKind or []) == ["dependent"] * len(u.dependencies), u.variable.name
                     names = {d.name for d in u.dependencies}
-                    assert names <= knowns, u.variable.name
-                    if specs is not None:
+                    assert names <= (knowns if group is md.initialUnknowns or me is None else running), u.variable.name
+                    if me is not None:
+                        assert names == set(me[u.variable.name][group is md.initialUnknowns]), u.variable.name
+                    elif specs is not None:
                         spec = specs[u.variable.name]
                         expected = spec.depends_on if group is md.outputs else spec.initial_depends_on
                         assert names == set(expected), u.variable.name
-                    if kind == PLANT:
-                        assert not names & {"tau", "tau_ext"}
+                    if kind == PLANT and group is md.outputs:
+                        assert not names & ({"tau"} if me else {"tau", "tau_ext"}), u.variable.name
 
 
 def fall_log(family: str, fmi: str) -> list[tuple[str, str]]:
@@ -317,7 +377,44 @@ def fall_message(family, fmi, tmp_path):
         else:
             ref = fall_log("pythonfmu", fmi)
         assert len(ref) == 1 and "the body fell" in ref[0][1], ref
-        assert ours == ref
+        if family == "me":  # at the state event (not the end of a step), said by an OK event update
+            number = r"\d+\.\d+|\d+"
+            assert [(s, re.sub(number, "#", m)) for s, m in ours] == [("WARNING", re.sub(number, "#", ref[0][1]))]
+        else:
+            assert ours == ref
+
+
+HOLD = {"fall_action": 1}
+"""The plant's fall_action = hold (core/params.py FALL_ACTIONS)."""
+
+
+@prop("fall_action = hold: the fall and every step after it are OK without terminate, the body lies still "
+      "where it fell (rates 0, fallen true); the fall is said once, as a Warning, and nothing else is")
+def fall_hold(family, fmi, tmp_path):
+    kind = falling(family)
+    with for_kind(family, fmi, "fall_hold", kind):
+        c = component(family, kind, fmi, {**fall_sets(family, fmi), **HOLD})
+        assert c.getter([name_in(c, "fall_action")])() == [1.0]
+        n, fell_at, first = len(c.log), None, None
+        for k in range(int(round(FALL_STOP / H))):
+            if family == "me":
+                ok, _ = c.do_step(k * H, H)
+                status, term = (0 if ok else 2), c.terminated
+            else:
+                status, term, _ = Stepper(c).step(k * H)
+            assert (status, term) == (0, False), (k, status, term, c.log[-2:])
+            st = _state(c)
+            if st[-1] and fell_at is None:
+                fell_at, first = k, st
+                assert abs(st[1]) >= math.pi / 2, st
+            elif fell_at is not None:
+                assert st == (first[0], first[1], 0.0, 0.0, 1.0), (k, st)  # at rest where it fell
+                if k > fell_at + 20:
+                    break
+        assert fell_at is not None and fell_at > 10, "the body did not fall"
+        said = [(s, m) for s, m in c.log[n:] if s != "OK"]
+        assert len(said) == 1 and said[0][0] == "WARNING" and "lies still" in said[0][1], said
+        c.free()
 
 
 def _bad_parameter(c: FmuComponent) -> str | None:
@@ -331,7 +428,7 @@ def _bad_parameter(c: FmuComponent) -> str | None:
 def refused_parameter(family: str, kind: str, fmi: str, name: str | None = None) -> tuple[str, list]:
     """A negative value of a parameter whose minimum is 0 (``name``, or the FMU's first): (its
     name, the FMU's non-OK log), the instance named 'fmu' in every family."""
-    c = FmuComponent("fmu", fmu(family, kind, fmi))
+    c = new_component(family, "fmu", fmu(family, kind, fmi))
     name = name or _bad_parameter(c)
     assert name is not None, f"{family} {kind}: no parameter with a lower bound"
     n = len(c.log)
@@ -457,12 +554,20 @@ def _starts(family: str, fmi: str, style: str) -> list[str]:
     return ["--start-values", *(a for p in pairs for a in p)] if pairs else []
 
 
-def _fall_rows(rows: dict[str, np.ndarray]) -> None:
-    """One row per output time from 0 up to and including the fall, the last one fallen."""
+def _fall_rows(rows: dict[str, np.ndarray], me: bool = False) -> None:
+    """One row per output time from 0 up to and including the fall, the last one fallen (Model
+    Exchange: the last row at the state event, between two output times)."""
     fallen = rows.get("fallen", rows.get("plant.fallen"))
     t = rows["time"]
     assert 10 < len(t) < int(FALL_STOP / H), len(t)
-    np.testing.assert_allclose(t, np.arange(len(t)) * H, rtol=0, atol=1e-9)
+    if me:  # the host may write the event's row before or after the event update (fallen false or true)
+        grid = np.unique(t[t < t[-1] - 1e-12])
+        np.testing.assert_allclose(grid, np.arange(len(grid)) * H, rtol=0, atol=1e-9)
+        assert len(grid) * H >= t[-1] > (len(grid) - 1) * H, t[-3:]
+        assert not np.any(fallen[:-1]) and abs(rows.get("th_b", rows.get("plant.th_b"))[-1]) >= math.pi / 2 - 1e-9
+        return
+    else:
+        np.testing.assert_allclose(t, np.arange(len(t)) * H, rtol=0, atol=1e-9)
     assert fallen[-1] == 1 and not np.any(fallen[:-1])
     th_b = rows.get("th_b", rows.get("plant.th_b"))
     assert abs(th_b[-1]) >= math.pi / 2
@@ -476,7 +581,7 @@ def fmpy_simulate(family, fmi, tmp_path):
                             str(FALL_STOP), "--output-interval", str(H), *_starts(family, fmi, "fmpy"),
                             "--output-file", str(out)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
         assert r.returncode == 0 and out.exists(), r.stdout[-2000:] + r.stderr[-2000:]
-        _fall_rows(_csv(out))
+        _fall_rows(_csv(out), family == "me")
 
 
 @prop("fmusim (Reference-FMUs) on the falling FMU exits 0 with one row per time up to the fall")
@@ -484,19 +589,19 @@ def fmusim(family, fmi, tmp_path):
     exe = _host_tool("fmusim")
     with for_kind(family, fmi, "fmusim", falling(family)):
         out = tmp_path / "out.csv"
-        r = subprocess.run([str(exe), "--interface-type", "cs", "--stop-time", str(FALL_STOP), "--output-interval",
+        r = subprocess.run([str(exe), "--interface-type", interface(family), "--stop-time", str(FALL_STOP), "--output-interval",
                             str(H), *_starts(family, fmi, "fmusim"), "--output-file", str(out),
                             str(fmu(family, falling(family), fmi))], capture_output=True, text=True, timeout=600,
                            cwd=tmp_path, env=host_env(family))
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-        _fall_rows(_csv(out))
+        _fall_rows(_csv(out), family == "me")
 
 
 @prop("a clean run (0.5 s, no fall) of every FMU logs no Warning, Discard, Error or Fatal")
 def clean_log(family, fmi, tmp_path):
     for kind, case in each_kind(family, fmi, "clean_log"):
         with case:
-            c = FmuComponent("plant" if kind == PLANT else "controller", fmu(family, kind, fmi))
+            c = new_component(family, "plant" if kind == PLANT else "controller", fmu(family, kind, fmi))
             c.initialize()
             _drive(c)
             for k in range(int(round(CLEAN_STOP / H))):
@@ -513,7 +618,7 @@ def compliance_checker(family, fmi, tmp_path):
             work = tmp_path / kind
             work.mkdir()
             out, log = work / "out.csv", work / "check.log"
-            r = subprocess.run([str(tool), "-k", "cs", "-l", "3", "-h", str(H), "-s", str(CLEAN_STOP), "-o",
+            r = subprocess.run([str(tool), "-k", interface(family), "-l", "3", "-h", str(H), "-s", str(CLEAN_STOP), "-o",
                                 str(out), "-e", str(log), str(fmu(family, kind, fmi))], capture_output=True,
                                text=True, env=host_env(family), timeout=600, cwd=work)
             text = log.read_text()
@@ -528,9 +633,9 @@ def compliance_checker(family, fmi, tmp_path):
             assert not re.search(r"\[FMU\]\[(Error|Warning)\]", text), text[-3000:]
 
 
-def run_rows(path: Path, fmi: str, kind: str) -> np.ndarray:
+def run_rows(path: Path, fmi: str, kind: str, family: str = "standalone") -> np.ndarray:
     """1 s of an FMU alone (every output, every step), the disturbances on."""
-    c = FmuComponent("plant" if kind == PLANT else "controller", path)
+    c = new_component(family, "plant" if kind == PLANT else "controller", path)
     if "seed" in c.vars:
         c.set("seed", 7)
     c.initialize()
@@ -568,7 +673,7 @@ def compiles_from_sources(family, fmi, tmp_path):
             assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
             with zipfile.ZipFile(bare) as z:
                 assert any(n.startswith("binaries/") and n.endswith(".so") for n in z.namelist())
-            a, b = run_rows(shipped, fmi, kind), run_rows(bare, fmi, kind)
+            a, b = run_rows(shipped, fmi, kind, family), run_rows(bare, fmi, kind, family)
             assert a.shape == b.shape and len(a) > 100
             assert np.array_equal(a, b, equal_nan=True)
 
