@@ -522,7 +522,8 @@ def state_round_trip(family, fmi, tmp_path):
             assert run(100, 100) == first
             c.set_state(c.deserialize(blob))
             assert run(100, 1) == first[:1]
-            foreign = component(family, other[kind], fmi)
+            # another FMU's state (the Model Exchange family has one FMU: its co-simulation twin's)
+            foreign = component(family, other[kind], fmi) if other[kind] != kind else component("standalone", kind, fmi)
             alien = foreign.serialize(foreign.get_state())
             foreign.free()
             corrupt = bytearray(blob)

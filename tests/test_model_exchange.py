@@ -341,11 +341,26 @@ SSC = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
 OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 
 
-def me_ssp(system: str, dest: Path, rtol: float = 1e-10) -> Path:
+UPRIGHT_SSV = """<?xml version='1.0' encoding='UTF-8'?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="upright">
+  <ssv:Parameters>
+    <ssv:Parameter name="th_b0"><ssv:Real value="0.0"/></ssv:Parameter>
+  </ssv:Parameters>
+</ssv:ParameterSet>
+"""
+"""The plant starting upright at rest (see :func:`me_ssp`)."""
+OMS_SETS = {"th_b0": 0.0}
+
+
+def me_ssp(system: str, dest: Path, h: float = H, rtol: float = 1e-10) -> Path:
     """``<system>_standalone.ssp`` with its plant replaced by the ME plant: OMSimulator takes a
     Model Exchange FMU only in a strongly coupled sub-system (its CVODE, ``rtol``, steps up to
     the communication step), which sits in the weakly coupled system beside the CS controller;
-    the connections go through the sub-system's connectors."""
+    the connections go through the sub-system's connectors.  OMSimulator passes no output of such
+    a sub-system to the controller before the first step (the controller's first torque is that of
+    its start inputs, 0, where the master's initial exchange gives it the plant's measurement), so
+    the plant starts where those inputs are: upright at rest (th_b0 = 0, OMS_SETS) and with the
+    disturbances off."""
     from mwip_fmi.fmu.standalone import ssp_path
 
     with zipfile.ZipFile(ssp_path(system, DEFAULT_OUT)) as z:
@@ -355,9 +370,14 @@ def me_ssp(system: str, dest: Path, rtol: float = 1e-10) -> Path:
     ET.register_namespace("oms", OMS_NS)
     root = ET.fromstring(files.pop("SystemStructure.ssd"))
     top = root.find(f"{SSD}System")
+    top.find(f".//{{{OMS_NS}}}FixedStepMaster").set("stepSize", repr(h))
     elements = top.find(f"{SSD}Elements")
     plant = next(c for c in elements if c.get("name") == sig.PLANT)
     plant.set("source", f"resources/{ME_MODEL}.fmu")
+    bindings = plant.find(f"{SSD}ParameterBindings")
+    for b in bindings:
+        b.set("source", b.get("source").replace("disturbances_paper.ssv", "disturbances_off.ssv"))
+    ET.SubElement(bindings, f"{SSD}ParameterBinding", {"source": "resources/upright.ssv"})
     elements.remove(plant)
     sc = ET.SubElement(elements, f"{SSD}System", {"name": "sc"})
     sc.append(plant.find(f"{SSD}Connectors").__copy__())
@@ -378,10 +398,11 @@ def me_ssp(system: str, dest: Path, rtol: float = 1e-10) -> Path:
                          f"{{{OMS_NS}}}SimulationInformation")
     ET.SubElement(info, f"{{{OMS_NS}}}VariableStepSolver",
                   {"description": "cvode", "relativeTolerance": repr(rtol), "minimumStepSize": "1e-12",
-                   "maximumStepSize": repr(H), "initialStepSize": "1e-6"})
+                   "maximumStepSize": repr(h), "initialStepSize": "1e-6"})
     del files["resources/MwipPlant.fmu"]
     files[f"resources/{ME_MODEL}.fmu"] = me_fmu("2.0").read_bytes()
-    out = dest / f"{system}_me.ssp"
+    files["resources/upright.ssv"] = UPRIGHT_SSV.encode()
+    out = dest / f"{system}_me_{h:g}.ssp"
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", ET.tostring(root, encoding="utf-8", xml_declaration=True))
         for n, data in files.items():
@@ -389,38 +410,49 @@ def me_ssp(system: str, dest: Path, rtol: float = 1e-10) -> Path:
     return out
 
 
-OMS_RK4_FACTOR = (8.0, 24.0)
-"""Halving the CS plant's RK4 step (substeps 1 -> 2) divides its difference from the ME plant
-under OMSimulator's CVODE by 2^4 = 16 (a fourth-order method's global error) within this range."""
+OMS_STEPS = (2e-3, 1e-3)
+OMS_BOUND_PER_H = {"plant.th_b": 0.6, "plant.dth_w": 10.0, "plant.dth_b": 3.0}
+"""max |OMSimulator - master| <= K h over the 2 s run (th_b, dth_w, dth_b: rad/s, rad/s2, rad/s2):
+measured K = 0.46, 8.1, 2.3 at h = 2 ms, 0.44, 7.8, 2.2 at 1 ms and 0.45, 8.0, 2.2 at 0.5 ms."""
 
 
 def test_omsimulator_runs_the_me_plant_with_a_cs_controller(tmp_path):
-    """OMSimulator: the ME plant (FMI 2.0; CVODE rtol 1e-10 in a strongly coupled sub-system) and the
-    standalone SMC1 (CS, h = 1 ms, Gauss-Seidel) equal the master's CS loop plant_smc1 (RK4 in the
-    plant) to the RK4 step's error: halving the RK4 step divides the difference by about 16."""
+    """OMSimulator runs the ME plant (FMI 2.0; CVODE rtol 1e-10 in a strongly coupled sub-system)
+    with the standalone SMC1 (CS, Gauss-Seidel), exit 0 and a clean log.  Against the master's CS
+    loop (RK4 in the plant): the first step agrees to the integrators' error (< 1e-9); after it
+    OMSimulator couples the sub-system differently (its torque input lags the master's by up to a
+    step), so the runs differ by a first-order term: halving h halves it (ratio 1.7 .. 2.3), it is
+    within OMS_BOUND_PER_H h, and RK4's step is not it (8 substeps instead of 1 change it by < 1e-8)."""
     if not OMS.exists():
         pytest.skip(f"OMSimulator is not built ({OMS}; .ci/run builds it with ../shared/tools/omsimulator/build.sh)")
     from test_judges import _oms_rows
 
     from mwip_fmi.cosim import run
     from mwip_fmi.fmu.standalone import ssp_path
+    from mwip_fmi.studies.engine import quiet
 
-    csv = tmp_path / "out.csv"
-    r = subprocess.run([str(OMS), str(me_ssp("plant_smc1", tmp_path)), f"--stopTime={OMS_STOP}", f"--stepSize={H}",
-                        f"--intervals={round(OMS_STOP / H)}", f"--resultFile={csv}"], capture_output=True,
-                       text=True, timeout=600, cwd=tmp_path)
-    log = r.stdout + r.stderr
-    assert r.returncode == 0 and "error" not in log.lower() and "warning" not in log.lower(), log[-3000:]
-    oms = _oms_rows(csv)
     names = [sig.plant(n) for n in sig.STATE_NAMES]
+    sets = {**{k: str(v).lower() for k, v in quiet().items()}, **{sig.plant(n): repr(v) for n, v in OMS_SETS.items()}}
     diffs = {}
-    for substeps in (1, 2):
-        ours = run(ssp_path("plant_smc1", DEFAULT_OUT), stop=OMS_STOP, set={"plant.substeps": str(substeps)},
-                   progress=False)
-        assert len(ours["time"]) == len(oms["time"])
-        np.testing.assert_allclose(oms["time"], ours["time"], rtol=0, atol=1e-12)
-        diffs[substeps] = {n: float(np.max(np.abs(oms[n] - ours[n]))) for n in names}
+    for h in OMS_STEPS:
+        csv = tmp_path / f"out_{h:g}.csv"
+        r = subprocess.run([str(OMS), str(me_ssp("plant_smc1", tmp_path, h)), f"--stopTime={OMS_STOP}",
+                            f"--stepSize={h}", f"--intervals={round(OMS_STOP / h)}", f"--resultFile={csv}"],
+                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        log = r.stdout + r.stderr
+        assert r.returncode == 0 and not re.search(r"error|warning", log, re.I), log[-3000:]
+        oms = _oms_rows(csv)
+        for substeps in ((1, 8) if h == H else (1,)):
+            ours = run(ssp_path("plant_smc1", DEFAULT_OUT), stop=OMS_STOP, step=h,
+                       set={**sets, "plant.substeps": str(substeps)}, progress=False)
+            assert len(ours["time"]) == len(oms["time"])
+            np.testing.assert_allclose(oms["time"], ours["time"], rtol=0, atol=1e-12)
+            diffs[h, substeps] = {n: np.abs(oms[n] - ours[n]) for n in names}
     for n in names:
-        lo, hi = OMS_RK4_FACTOR
-        assert lo <= diffs[1][n] / diffs[2][n] <= hi, (n, diffs)
-    print({k: {n: f"{e:.2e}" for n, e in d.items()} for k, d in diffs.items()})
+        assert diffs[H, 1][n][1] <= 1e-9, (n, diffs[H, 1][n][:3])  # the first step: integration error only
+        e = {h: float(diffs[h, 1][n].max()) for h in OMS_STEPS}
+        if n in OMS_BOUND_PER_H:
+            assert all(e[h] <= OMS_BOUND_PER_H[n] * h for h in OMS_STEPS), (n, e)
+        assert 1.7 <= e[2e-3] / e[1e-3] <= 2.3, (n, e)
+        assert abs(float(diffs[H, 8][n].max()) - e[H]) <= 1e-8 * max(e[H], 1e-3), n
+    print({f"{h:g}": {n: f"{float(diffs[h, 1][n].max()):.2e}" for n in names} for h in OMS_STEPS})
