@@ -35,9 +35,12 @@ MEASURED: dict[str, float] = {}
 
 
 def _fmus() -> list[Path]:
+    """Every standalone FMU: the plant, each controller and the Model Exchange plant."""
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
     standalone_built()
-    return [standalone_dir(DEFAULT_OUT, fmi) / f"{model_name(k)}.fmu"
-            for fmi in ("2.0", "3.0") for k in (PLANT, *REGISTRY.kinds())]
+    return [standalone_dir(DEFAULT_OUT, fmi) / f"{name}.fmu" for fmi in ("2.0", "3.0")
+            for name in (*(model_name(k) for k in (PLANT, *REGISTRY.kinds())), ME_MODEL)]
 
 
 def _need_aarch64() -> tuple[str, str]:
