@@ -246,21 +246,27 @@ def test_fall_is_a_state_event_at_the_dense_reference_time(fmi):
 
 
 # --- the Modelica reference -------------------------------------------------------------------------------
-ME_RTOLS = (1e-6, 1e-8, 1e-10)
+ME_RTOLS = (1e-8, 1e-10, 1e-12)
 """CVODE tolerances of the ME plant against the Modelica OpenLoop at rtol 1e-12."""
+CVODE_ERROR_PER_RTOL = 5000
+"""fmpy's CVODE (BDF) keeps its global error over the 1 s run within ~300 (rtol 1e-8) to ~3300
+(rtol 1e-12) times rtol max(1, |x|), measured; allowed 5000."""
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi", FMIS)
 def test_me_open_loop_equals_modelica_and_follows_the_tolerance(fmi, tmp_path):
     """fmpy simulate (CVODE) of the ME plant under OpenLoop's piecewise-constant torque (its steps
-    as fmpy input events) equals MWIP.Examples.OpenLoop (rumoca, rtol 1e-12) to CVODE's tolerance,
-    and the difference falls with it: 1e-6 -> 1e-10 shrinks it >= 100x."""
+    as fmpy input events) equals MWIP.Examples.OpenLoop (rumoca, rtol 1e-12) to CVODE's error, and
+    the difference falls with the tolerance: rtol 1e-8 -> 1e-12 shrinks it >= 300x (measured
+    ~900x); a 1 % change of the drive-train damping D_b in the Modelica plant is far outside."""
     M = pytest.importorskip("mwip_fmi.modelica")
     try:
         compiler = M.Compiler()
     except ImportError as e:
         pytest.skip(str(e))
+    from mwip_fmi.core.params import SPECS
+
     prof = M.open_loop_profile(compiler)
     stop, T = prof["stop"], prof["T_hold"]
     mo = compiler.simulate(M.OPEN_LOOP, stop, H, rtol=1e-12)
@@ -271,22 +277,25 @@ def test_me_open_loop_equals_modelica_and_follows_the_tolerance(fmi, tmp_path):
     u = np.array(rows, dtype=[("time", float), ("tau", float)])
     sets = {**DisturbanceParams.OFF.as_dict(), **prof["plant"], "tau_ext": prof["tau_ext"]}
     signals = [s.split(".", 1)[1] for s in M.OPEN_LOOP_SIGNALS]
-    diff = {}
+    diff, last = {}, None
     for rtol in ME_RTOLS:
         res = simulate_fmu(str(me_fmu(fmi)), fmi_type="ModelExchange", solver="CVode", relative_tolerance=rtol,
                            stop_time=stop, output_interval=H, start_values=sets, input=u, output=signals)
         t = res["time"]
         keep = np.r_[np.diff(t) > 1e-12, True]  # fmpy writes an event's time twice: the row after it
-        t = t[keep]
-        assert np.allclose(t, mo.time, atol=1e-9), (len(t), len(mo.time))
-        diff[rtol] = {s: float(np.max(np.abs(res[s.split(".", 1)[1]][keep] - mo[s]))) for s in M.OPEN_LOOP_SIGNALS}
+        assert np.allclose(t[keep], mo.time, rtol=0, atol=1e-9), (len(t), len(mo.time))
+        last = {s: res[s.split(".", 1)[1]][keep] for s in M.OPEN_LOOP_SIGNALS}
+        diff[rtol] = {s: float(np.max(np.abs(last[s] - mo[s]))) for s in M.OPEN_LOOP_SIGNALS}
     scale = {s: float(np.max(np.abs(mo[s]))) for s in M.OPEN_LOOP_SIGNALS}
     for rtol, d in diff.items():
         for s, e in d.items():
-            assert e <= 100 * rtol * max(1.0, scale[s]), (rtol, s, e)
+            assert e <= CVODE_ERROR_PER_RTOL * rtol * max(1.0, scale[s]), (rtol, s, e)
     for s in M.OPEN_LOOP_SIGNALS:
-        assert diff[1e-6][s] >= 100 * diff[1e-10][s], (s, diff)
-    print({r: {s: f"{e:.1e}" for s, e in d.items()} for r, d in diff.items()})
+        assert diff[1e-8][s] >= 300 * diff[1e-12][s], (s, diff)
+    wrong = compiler.simulate(M.OPEN_LOOP, stop, H, rtol=1e-12, params={"plant.D_b": 1.01 * SPECS["D_b"].default})
+    e = float(np.max(np.abs(wrong["plant.dth_w"] - last["plant.dth_w"])))
+    assert e > 100 * CVODE_ERROR_PER_RTOL * 1e-12 * max(1.0, scale["plant.dth_w"]), e
+    print({r: {s: f"{e:.1e}" for s, e in d.items()} for r, d in diff.items()}, f"1 % D_b: {e:.1e}")
 
 
 # --- foreign hosts -----------------------------------------------------------------------------------------
