@@ -80,14 +80,17 @@ def _run(plant_fmu: Path, ctrl_fmu: Path, sets: dict, t_stop: float, h: float = 
 
 
 def test_every_kind_has_a_standalone_fmu_with_zero_problems():
+    from mwip_fmi.fmu.standalone.me import ME_KIND
+
     infos = standalone_built()
-    kinds = (PLANT, *REGISTRY.kinds())
+    kinds = (PLANT, *REGISTRY.kinds(), ME_KIND)  # ME_KIND: the Model Exchange plant
     assert {(i.kind, i.fmi_version) for i in infos} == {(k, f) for f in FMI_VERSIONS for k in kinds}
     for i in infos:
         assert i.path is not None and i.path.exists(), i.note
         assert i.ok, (i.path, i.problems)
     # every registered controller, the LQR too (its Riccati equation solved in C, mw_care.c)
-    assert {i.kind: i.mode for i in infos if i.kind != PLANT} == {k: "parametric" for k in REGISTRY.kinds()}
+    assert {i.kind: i.mode for i in infos if i.kind not in (PLANT, ME_KIND)} == {
+        k: "parametric" for k in REGISTRY.kinds()}
 
 
 @pytest.mark.parametrize("fmi", FMI_VERSIONS)
