@@ -11,7 +11,8 @@ the pythonfmu FMU's with only the attributes that must differ changed
 compiler for (:func:`compile_binary`): linux64 with the system compiler (glibc >= 2.17), win64
 with mingw-w64 (Windows system DLLs only), aarch64-linux with Debian's gcc-aarch64-linux-gnu
 (glibc >= 2.17), darwin64 and aarch64-darwin with ``zig cc`` (libSystem only; built, not run);
-each checked as the native runtime's are.
+each checked as the native runtime's are.  Beside the plant, ``MwipPlantME.fmu`` is the plant as
+Model Exchange (:mod:`.me`): the same generated C, the host's solver integrating it.
 """
 from __future__ import annotations
 
@@ -308,7 +309,6 @@ def _key(md: bytes, files: dict[str, bytes]) -> str:
 def build_standalone(out: Path, registry: "Registry | None" = None, validate: bool = True) -> list[StandaloneInfo]:
     """Every standalone FMU (FMI 2.0, then 3.0) beside the pythonfmu FMUs in ``out/fmus``."""
     from ..build import FMI_VERSIONS, fmu_path, slaves
-
     from ..interface import PLANT
     from .me import build_me
 
