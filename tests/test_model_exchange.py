@@ -147,6 +147,36 @@ def test_description_has_the_states_units_and_the_event_indicator(fmi):
         assert root.get("numberOfEventIndicators") == "1"
 
 
+@pytest.mark.parametrize("fmi", FMIS)
+def test_bad_model_exchange_calls_are_refused_with_a_message(fmi):
+    """A wrong count, NULL, a non-finite state or time, a call in the wrong mode: refused (Error or
+    Discard) with a message naming it; the instance keeps its state and goes on."""
+    import ctypes
+
+    c = MeComponent("plant", me_fmu(fmi))
+    get = "fmi3GetContinuousStateDerivatives" if fmi == "3.0" else "fmi2GetDerivatives"
+    buf = (ctypes.c_double * 4)()
+    assert c._c(get, buf, ctypes.c_size_t(4)) == 3  # before initialization
+    assert "before initialization" in c.log[-1][1]
+    _start(c, {})
+    x = c.states()
+    cases = [(lambda: c._vec("fmi2SetContinuousStates", "fmi3SetContinuousStates", 3, [0.0] * 3)[0], 3,
+              "3 values, this FMU has 4"),
+             (lambda: c._vec("fmi2SetContinuousStates", "fmi3SetContinuousStates", 4, [0.0, math.nan, 0.0, 0.0])[0],
+              2, "continuous state th_b = nan is not finite"),
+             (lambda: c._c("fmi3SetTime" if fmi == "3.0" else "fmi2SetTime", ctypes.c_double(math.inf)), 2,
+              "time inf is not finite"),
+             (lambda: c._c(get, None, ctypes.c_size_t(4)), 3, "NULL array"),
+             (lambda: c._vec("fmi2GetEventIndicators", "fmi3GetEventIndicators", 2)[0], 3, "2 values, this FMU has 1")]
+    for call, status, words in cases:
+        n = len(c.log)
+        assert call() == status, words
+        assert any(words in m for _, m in c.log[n:]), (words, c.log[n:])
+    assert c.states() == x
+    assert c.do_step(0.0, H)[0]  # still usable
+    c.free()
+
+
 # --- time events: the noise samples and tau1 --------------------------------------------------------
 @pytest.mark.parametrize("fmi", FMIS)
 def test_noise_and_tau1_are_time_events_with_the_co_simulation_stream(fmi):
