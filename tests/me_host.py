@@ -197,4 +197,6 @@ class MeComponent(FmuComponent):
         self._mode(False)
 
     def reset(self, start_time: float = 0.0) -> None:
-        raise NotImplementedError("the test ME host makes a new instance instead")
+        """fmiXReset: as just instantiated (the host forgets its events too)."""
+        super().reset(start_time)
+        self.terminated, self.next_event, self.events = False, None, []

@@ -126,7 +126,7 @@ def dependencies() -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
     mtape = Tape("cm")
     y = measure(tuple(mtape.inputs("q0", "q1", "q2", "q3")), mtape.inputs("n0", "n1", "n2"))
     base = {v.name: v for v in fmu_variables(PLANT, "2.0")}
-    for s, m in zip(states, sig.MEASURED_NAMES):
+    for s in states:
         deps[s] = ((s,), base[s].initial_depends_on)
     for m, v in zip(sig.MEASURED_NAMES, y):
         deps[m] = (known(_reads(mtape, mtape.operand(v)) - {"n0", "n1", "n2"}, False), base[m].initial_depends_on)
@@ -207,7 +207,7 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
     for el in mv:
         if el.get("name") in ME_DESCRIPTIONS:
             el.set("description", ME_DESCRIPTIONS[el.get("name")])
-    for v in vars_[len(vars_) - 5:]:
+    for v in vars_[len(fmu_variables(PLANT, fmi)):]:  # the derivatives and the indicator
         attrs = {"name": v.name, "valueReference": str(vr[v.name]), "description": v.description,
                  "causality": "local", "variability": "continuous", "initial": "calculated"}
         state = v.name[4:-1] if v.name.startswith("der(") else None
