@@ -10,7 +10,6 @@ from the FMI standard's Model Exchange pseudo-code; it is a test host, not a mas
 from __future__ import annotations
 
 import ctypes
-import math
 from pathlib import Path
 
 from fmpy import extract

@@ -306,11 +306,22 @@ def _key(md: bytes, files: dict[str, bytes]) -> str:
     return h.hexdigest()
 
 
+def build_me(pythonfmu: Path, dest_dir: Path, fmi: str) -> StandaloneInfo:
+    """``MwipPlantME.fmu``, the Model Exchange plant (:mod:`.me`), beside the standalone
+    co-simulation plant (its description from the pythonfmu plant's, as the co-simulation plant's)."""
+    from .me import ME_FILES, ME_KIND, ME_LAYER, ME_MODEL, me_description, plant_me_source
+
+    with zipfile.ZipFile(pythonfmu) as z:
+        xml = z.read("modelDescription.xml")
+    return build_model(ME_KIND, ME_MODEL, xml, lambda tok: plant_me_source(ME_MODEL, tok, fmi),
+                       plant_me_source(ME_MODEL, "", fmi), dest_dir, fmi, ("mw_plant.h", *ME_FILES),
+                       layer=ME_LAYER[fmi], describe=me_description)
+
+
 def build_standalone(out: Path, registry: "Registry | None" = None, validate: bool = True) -> list[StandaloneInfo]:
     """Every standalone FMU (FMI 2.0, then 3.0) beside the pythonfmu FMUs in ``out/fmus``."""
     from ..build import FMI_VERSIONS, fmu_path, slaves
     from ..interface import PLANT
-    from .me import build_me
 
     infos = []
     for fmi in FMI_VERSIONS:

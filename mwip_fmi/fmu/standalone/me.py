@@ -20,12 +20,11 @@ default): the co-simulation plant stays the very FMU it was, every existing resu
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from pathlib import Path
 from typing import Sequence
 
 from ...core import signals as sig
 from ...core.dynamics import derivative
-from ...core.params import DisturbanceParams, InitialState, PlantParams
+from ...core.params import InitialState, PlantParams
 from ...core.plant import fall_margin, measure
 from ...core.trace import Tape, symbolic, trace_derivative
 from ..interface import PLANT, Var
@@ -234,17 +233,3 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
                 ET.SubElement(ms, tag, {"valueReference": str(ref[n]), **_deps_attrs(deps[n][which], ref)})
     ET.indent(root, "\t")
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
-
-
-def build_me(pythonfmu: Path, dest_dir: Path, fmi: str):
-    """``MwipPlantME.fmu`` beside the standalone co-simulation plant (its description from the
-    pythonfmu plant's, as the co-simulation plant's)."""
-    import zipfile
-
-    from . import build_model
-
-    with zipfile.ZipFile(pythonfmu) as z:
-        xml = z.read("modelDescription.xml")
-    return build_model(ME_KIND, ME_MODEL, xml, lambda tok: plant_me_source(ME_MODEL, tok, fmi),
-                       plant_me_source(ME_MODEL, "", fmi), dest_dir, fmi, ("mw_plant.h", *ME_FILES),
-                       layer=ME_LAYER[fmi], describe=me_description)
