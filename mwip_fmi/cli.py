@@ -27,7 +27,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
               "mwip-fmi build --out dist --force        # rebuild everything into dist/"),
     "run": ("mwip-fmi run build/ssp/plant_lqr.ssp --plot            # the LQR loop, 20 s; exits 0",
             "mwip-fmi run build/ssp/plant_smc2.ssp                  # the body falls at 3.9 s; exits 3",
-            "mwip-fmi run build/ssp/plant_smc1.ssp --set plant.m_b=200 --ssv plant=resources/slope_p5.ssv"),
+            "mwip-fmi run build/ssp/plant_smc1.ssp --set plant.m_b=200 --ssv plant=resources/slope_p5.ssv",
+            "mwip-fmi run build/fmus/standalone/MwipPlant.fmu --stop 2 --set tau=1   # one FMU alone"),
     "info": ("mwip-fmi info build/ssp/plant_smc2.ssp             # components, connections, parameters",
              "mwip-fmi info build/fmus/MwipPlant.fmu             # one FMU: variables, units, FMI version",
              "mwip-fmi info ssp/plant_lqr.ssd --fmu-dir build/fmus"),
@@ -170,14 +171,23 @@ def missing_file_hint(path: str) -> str:
     return did_you_mean(p.name, [q.name for q in p.parent.iterdir() if q.suffix.lower() in (".ssp", ".ssd", ".fmu")])
 
 
-def single_fmu_hint(path: str) -> str:
-    """What to do instead of `run` on one FMU: `run` co-simulates a system (plant + controller)."""
-    p = Path(path)
-    role = "plant" if "plant" in p.stem.lower() else "controller"
-    return (f"{path} is a single FMU; `run` co-simulates an SSP system (.ssp or .ssd: plant + controller). "
-            f"To run it in a closed loop, swap it into a system: `mwip-fmi run build/ssp/plant_lqr.ssp "
-            f"--swap {role}={path}`; to simulate it alone, use fmpy (`fmpy simulate {path}`); "
-            f"`mwip-fmi info {path}` lists its variables")
+ALONE_ONLY = ("input",)
+"""Options of `run` for one FMU alone only."""
+SYSTEM_ONLY = ("swap", "ssv", "fmu_dir", "set_at")
+"""Options of `run` for an SSP system only (an FMU alone has no components to swap or bind)."""
+
+
+def _check_alone_options(args: argparse.Namespace, alone: bool) -> None:
+    """Refuse an option that does not apply to what is run, naming it and what it needs."""
+    from .cosim.errors import CosimError
+
+    for dest in SYSTEM_ONLY if alone else ALONE_ONLY:
+        if getattr(args, dest):
+            option = "--" + dest.replace("_", "-")
+            raise CosimError(f"{option} applies to an SSP system (.ssp, .ssd), not to the FMU {args.ssp} alone"
+                             if alone else f"{option} applies to one FMU run alone (mwip-fmi run MODEL.fmu "
+                             f"{option} FILE), not to the system {args.ssp}, whose inputs are fed by its connections "
+                             "(change an unconnected one during the run with --set-at)")
 
 
 @contextlib.contextmanager
@@ -199,8 +209,8 @@ def _run(args: argparse.Namespace) -> int:
     from .cosim.errors import SSPError, UnknownVariable
     from .report.output import check_out_dir, write_run
 
-    if Path(args.ssp).suffix.lower() == ".fmu":
-        raise SSPError(single_fmu_hint(args.ssp))
+    alone = Path(args.ssp).suffix.lower() == ".fmu"  # one FMU run alone (mwip_fmi/cosim/single.py)
+    _check_alone_options(args, alone)
     check_out_dir(args.out, create=False)  # before the run, so no result is lost to an unwritable folder
     from .cosim.results import format_problem
     from .report.output import OutputError
@@ -209,10 +219,18 @@ def _run(args: argparse.Namespace) -> int:
         raise OutputError(format_problem(args.format))
     try:
         with file_hint(args.ssp):
-            system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
-            result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
-                         set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None,
-                         record_every=args.record_every, set_at=args.set_at)
+            if alone:
+                from .cosim.single import run_fmu
+
+                result = run_fmu(args.ssp, start=args.start, stop=args.stop, step=args.step, set=args.set,
+                                 input=args.input, progress=False if args.no_progress else None,
+                                 record_every=args.record_every)
+            else:
+                system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
+                result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
+                             set=args.set, swap=args.swap, ssv=args.ssv,
+                             progress=False if args.no_progress else None,
+                             record_every=args.record_every, set_at=args.set_at)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
     earlier = set(Path(args.out).glob(f"{Path(args.ssp).stem}.*"))
@@ -274,16 +292,21 @@ def parser() -> argparse.ArgumentParser:
                    help="record this machine's Python (absolute paths) in the FMUs, for C hosts on this "
                         "machine; by default no file of an FMU names a path of the building machine")
     b.set_defaults(func=_build)
-    r = sub.add_parser("run", help="co-simulate an SSP system (fmpy master)")
-    r.add_argument("ssp", help=".ssp archive or .ssd file")
-    r.add_argument("--start", type=float, help="start time (s); default from the SSD")
-    r.add_argument("--stop", type=float, help="stop time (s); default from the SSD")
-    r.add_argument("--step", type=float, help="communication step (s); default from the SSD annotation")
+    r = sub.add_parser("run", help="co-simulate an SSP system, or run one FMU alone (fmpy master)")
+    r.add_argument("ssp", metavar="ssp", help=".ssp archive or .ssd file, or one co-simulation .fmu (ours or anyone's)")
+    r.add_argument("--start", type=float, help="start time (s); default from the SSD (an FMU: its DefaultExperiment)")
+    r.add_argument("--stop", type=float, help="stop time (s); default from the SSD (an FMU: its DefaultExperiment)")
+    r.add_argument("--step", type=float, help="communication step (s); default from the SSD annotation (an FMU: its "
+                   "DefaultExperiment's stepSize, else fmpy's rule 10^(round(log10(stop - start)) - 3))")
     r.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="gauss-seidel: the controller sees this step's measurement; jacobi: last step's "
                         "(a one-step delay)")
     r.add_argument("--set", action="append", metavar="COMP.NAME=VALUE",
-                   help="override a parameter or input start value, e.g. plant.m_b=200 (repeatable)")
+                   help="override a parameter or input start value, e.g. plant.m_b=200 (repeatable); for an FMU "
+                        "alone NAME=VALUE with the FMU's own names, e.g. h=2")
+    r.add_argument("--input", metavar="FILE.csv",
+                   help="an FMU alone: its inputs over time, a CSV in fmpy's format (time, then one column per "
+                        "input; interpolated as fmpy does)")
     r.add_argument("--set-at", action="append", metavar="TIME:COMP.NAME=VALUE",
                    help="change a tunable parameter (a controller gain) or an unconnected input during the run, "
                         "e.g. 5:controller.mu1=2: from t = 5 s on (repeatable)")
@@ -296,7 +319,8 @@ def parser() -> argparse.ArgumentParser:
                    help="the results' file: csv (fmpy's read_csv, pandas, spreadsheets), parquet (pandas, "
                         "polars, MATLAB parquetread; needs pyarrow) or mat (MATLAB/Octave load, scipy.io.loadmat); "
                         "every value exact (default: csv)")
-    r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau")
+    r.add_argument("--plot", action="store_true", help="also write a PNG of th_b, dth_w, dth_b, tau (another "
+                   "system or FMU: of its outputs)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--record-every", type=int, default=1, metavar="K",
                    help="keep every K-th communication point (and the last) in the results (default 1)")

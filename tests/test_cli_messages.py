@@ -37,19 +37,6 @@ def test_an_unknown_option_with_no_close_match_is_still_named(capsys):
     assert "mwip-fmi run: error: unrecognized arguments: --zzzzzz" in err and "did you mean" not in err
 
 
-def test_run_on_a_single_fmu_says_what_to_do_instead(tmp_path, capsys):
-    ensure_built()
-    from mwip_fmi.fmu.build import fmu_path
-
-    fmu = str(fmu_path("smc2"))
-    assert main(["run", fmu, "--out", str(tmp_path)]) == exits.BAD_INPUT
-    err = capsys.readouterr().err
-    assert "single FMU" in err and f"--swap controller={fmu}" in err and "fmpy" in err, err
-    assert "SystemStructure.ssd" not in err
-    assert main(["run", str(fmu_path("plant")), "--out", str(tmp_path)]) == exits.BAD_INPUT
-    assert "--swap plant=" in capsys.readouterr().err
-
-
 def test_a_run_that_replaces_an_earlier_runs_files_says_so(tmp_path, capsys):
     ensure_built()
     from mwip_fmi.fmu.build import ssp_path

@@ -220,7 +220,7 @@ def test_model_exchange_only_fmu_is_refused_with_its_version(tmp_path):
             if item.filename == "modelDescription.xml":
                 data = data.replace(b"<CoSimulation ", b"<ModelExchange ")
             dst.writestr(item, data)
-    with pytest.raises(CosimError, match="is not an FMI 2.0 or 3.0 co-simulation FMU"):
+    with pytest.raises(CosimError, match=r"Me.fmu has no co-simulation interface \(Model Exchange only\)"):
         FmuComponent("c", bad)
 
 

@@ -71,6 +71,42 @@ FMI = {
 _SUPPORTED = {"2.0": ("Real", "Integer", "Enumeration", "Boolean"), "3.0": ("Float64", "Int32", "Boolean")}
 
 
+def unsupported(md: Any, label: str) -> str:
+    """Why the master cannot run the FMU of model description ``md`` ("" if it can): another FMI
+    version, no co-simulation interface (Model Exchange or Scheduled Execution only), clocks,
+    array variables, or inputs/outputs of a type the master does not exchange."""
+    interfaces = [k for k, a in (("Model Exchange", "modelExchange"), ("Scheduled Execution", "scheduledExecution"))
+                  if getattr(md, a, None) is not None]
+    if md.fmiVersion not in FMI:
+        return f"{label} is an FMI {md.fmiVersion} FMU; the master runs FMI 2.0 and 3.0 co-simulation FMUs"
+    if md.coSimulation is None and "Model Exchange" in interfaces:
+        return (f"{label} has no co-simulation interface (Model Exchange only): the master steps co-simulation "
+                f"FMUs and has no ODE solver of its own (fmpy integrates it: `fmpy simulate {label}`)")
+    if md.coSimulation is None:
+        return (f"{label} has no co-simulation interface ({' and '.join(interfaces) or 'no interface'} only): the "
+                "master steps co-simulation FMUs and does not run Scheduled Execution (FMI 3.0 clocks)")
+    clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
+    if clocks:
+        return (f"{label} has clocks ({_names(clocks)}): the master does not support FMI 3.0 clocks "
+                "(no Event Mode, no clock activation)")
+    arrays = [v.name for v in md.modelVariables if getattr(v, "dimensions", None)]
+    if arrays:
+        return (f"{label} has array variables ({_names(arrays)}): the master exchanges scalar variables "
+                "only")
+    ok = _SUPPORTED[md.fmiVersion]
+    bad = [f"{v.name} ({v.type})" for v in md.modelVariables
+           if v.causality in ("input", "output") and v.type not in ok]
+    if bad:
+        return (f"{label} has inputs or outputs of types the master does not exchange ({_names(bad)}); "
+                f"it exchanges {', '.join(ok)} (FMI {md.fmiVersion})")
+    return ""
+
+
+def _names(items: list[str], n: int = 4) -> str:
+    """The first ``n`` of ``items`` and how many more."""
+    return ", ".join(items[:n]) + (f" and {len(items) - n} more" if len(items) > n else "")
+
+
 @dataclass(frozen=True)
 class FmiCall:
     """One prepared bare C call: ``fn(*args)`` returns the FMI status.  The master's loop calls
@@ -161,9 +197,9 @@ class FmuComponent:
             self.md = model_description(self.path, f"component {name!r}: {self.path.name}")
         except SSPError as e:
             raise CosimError(str(e)) from None
-        if self.md.fmiVersion not in FMI or self.md.coSimulation is None:
-            raise CosimError(f"component {name!r}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
-                             f"(FMI {self.md.fmiVersion})")
+        problem = unsupported(self.md, self.path.name)
+        if problem:
+            raise CosimError(f"component {name!r}: {problem}")
         self.api = FMI[self.md.fmiVersion]
         self.fmi_version = self.api.version
         self.start_time = start_time

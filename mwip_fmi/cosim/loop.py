@@ -140,7 +140,8 @@ Op = tuple[list[tuple[int, int]], FmiCall]  # (row copies dst <- src, then one F
 class _Plan:
     """The loop's FMI calls, prepared once: each reads from or writes to one shared row of doubles."""
 
-    def __init__(self, nodes: dict[str, Node], columns: list[str]) -> None:
+    def __init__(self, nodes: dict[str, Node], columns: list[str], changed: frozenset[str] = frozenset()) -> None:
+        """``changed``: the unconnected inputs (``component.name``) that ``set_at`` changes during the run."""
         self.nodes = nodes
         self.row = (ctypes.c_double * len(columns))()
         col = {c: i for i, c in enumerate(columns)}
@@ -160,8 +161,11 @@ class _Plan:
             parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
             self.set_in[name] = {k: (copies[a:b], c.writer_from(n.wired_names[a:b], row, w0 + a))
                                  for k, (a, b) in parts.items() if b > a}
-            for read in self._readers(c, n.other_in, w0 + len(n.wired_names)):
-                read()  # nothing sets them during the run: read once
+            for i, inp in enumerate(n.other_in):
+                read = self._readers(c, [inp], w0 + len(n.wired_names) + i)[0]
+                read()
+                if f"{name}.{inp}" in changed:  # set during the run: every kept row reads it
+                    self.record_other.append(read)
 
     def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[FmiCall]:
         """One reader per run of consecutive names of the same FMI type (and held or not)."""
@@ -265,7 +269,7 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
         raise CosimError(f"the results would hold {rows:.3g} rows of {len(columns)} columns "
                          f"({rows * len(columns) * 8 / 2**30:.3g} GiB), more than half of this machine's memory; "
                          f"keep fewer rows with record_every (--record-every), or shorten the run")
-    plan = _Plan(nodes, columns)
+    plan = _Plan(nodes, columns, frozenset(d["variable"] for d in settings.get("set_at", ())))
     row = plan.row
     for name in nodes:  # every output once, so that the first feeds have values
         if name in plan.get:

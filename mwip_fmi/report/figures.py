@@ -188,6 +188,36 @@ def plot_runs(runs: Sequence[tuple[str, SimResult]], path: str | Path, title: st
     return _save(fig, path), n
 
 
+MAX_SIGNAL_PANELS = 8
+"""Panels of :func:`figure_signals` at most (an FMU with more outputs: the first ones, said in the title)."""
+
+
+def figure_signals(result: SimResult, title: str = ""):
+    """Every output of a run that is not an MWIP loop (an FMU alone, another system) against time,
+    one panel each (at most :data:`MAX_SIGNAL_PANELS`; the title says how many were left out)."""
+    plt = _plt()
+    names = list(result.settings.get("outputs") or [n for n in result.names if n != "time"])
+    shown = names[:MAX_SIGNAL_PANELS]
+    if len(names) > len(shown):
+        title += f" (first {len(shown)} of {len(names)} signals)"
+    fig, axes = plt.subplots(max(len(shown), 1), 1, figsize=(7.5, 1.6 + 1.4 * max(len(shown), 1)), sharex=True,
+                             squeeze=False)
+    t = result["time"]
+    for ax, name in zip(axes[:, 0], shown):
+        ax.plot(t, result[name], lw=1.0, drawstyle="default")
+        ax.set_ylabel(name.partition(".")[2] or name, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_signals(result: SimResult, path: str | Path, title: str = "") -> Path:
+    """:func:`figure_signals` saved as a PNG."""
+    return _save(figure_signals(result, title), path)
+
+
 def equilibria_points(cases: Sequence[tuple[str, Any, Any, Any, float]], ref: float) -> dict[str, tuple[float, float]]:
     """Named points of Fig. 2 from :mod:`mwip_fmi.core.equilibria`: x* (4) per plant, x^* (6), x_bar* (21).
 

@@ -83,10 +83,14 @@ def _write_run(result: SimResult, out: str | Path, name: str, plot: bool,
             tmp.write_text(json.dumps(_clean(summary), indent=2) + "\n")
         paths["json"] = out / f"{name}.json"
     if plot:
-        from .figures import plot_runs
+        from .figures import PANELS, plot_runs, plot_signals
 
+        title = f"{result.settings.get('system', name)}: {result.summary()}"
+        loop = all(any(n == s or n.endswith("." + s) for n in result.names) for s, _ in PANELS)
         with atomic_file(out / f"{name}.png") as tmp:
-            plot_runs([(name, result)], tmp, title=f"{result.settings.get('system', name)}: {result.summary()}",
-                      reference=reference)
+            if loop:  # an MWIP loop: the paper's four panels
+                plot_runs([(name, result)], tmp, title=title, reference=reference)
+            else:  # an FMU alone, another system: its outputs
+                plot_signals(result, tmp, title=title)
         paths["png"] = out / f"{name}.png"
     return paths

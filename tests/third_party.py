@@ -1,0 +1,381 @@
+#!/usr/bin/env python3
+"""Other people's FMUs, run by our master and compared with their references (issue 34).
+
+Two sources, each cached outside the repository (no third-party binary is ever committed):
+
+* the Reference-FMUs 0.0.39, built here with cmake from ``../shared/tools/fmi-hosts/`` (the
+  archive has no stored results: their references are fmpy's and fmusim's runs);
+* the FMUs exported by MapleSim (``Maplesoft-fmigroup/MapleSim_FMI`` on GitHub, at the pinned
+  :data:`MAPLESIM_COMMIT`), with x86_64-linux binaries and the vendor's reference CSVs.
+
+Each case runs in our master (``mwip_fmi.cosim.single.run_fmu``), in fmpy's ``simulate_fmu`` (and
+fmusim, for the Reference-FMUs) with the same start, stop, step and input, and is compared with
+every reference it has.  A case the master cannot run is a refusal with the master's message.
+
+    python tests/third_party.py build              # the Reference-FMUs into the cache (skipped when there)
+    python tests/third_party.py maplesim CLONE     # MapleSim's FMUs from a clone (or its bare git dir)
+    python tests/third_party.py table              # run every case, rewrite the table in docs/third-party.md
+
+The cache is ``$XDG_CACHE_HOME/mwip-fmi`` (default ``~/.cache/mwip-fmi``); ``MWIP_FMI_MAPLESIM``
+may name a clone of MapleSim_FMI instead of the ``maplesim`` step.
+"""
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mwip-fmi"
+RF_VERSION = "0.0.39"
+RF_TAR = Path(os.environ.get("MWIP_FMI_REFERENCE_FMUS_TAR")
+              or ROOT.parent / "shared" / "tools" / "fmi-hosts" / f"reference-fmus-{RF_VERSION}.tar.gz")
+RF_DIR = CACHE / f"reference-fmus-{RF_VERSION}"
+MAPLESIM_REPO = "https://github.com/Maplesoft-fmigroup/MapleSim_FMI"
+MAPLESIM_COMMIT = "898346f1a3b6d6531a83eca036e6bf3414f46d87"  # "Merge pull request #7 (MapleSim2024_Update)"
+MAPLESIM_DIR = CACHE / f"maplesim-fmi-{MAPLESIM_COMMIT[:12]}"
+MAPLESIM_HOW = (f"MapleSim's FMUs are not in the cache ({MAPLESIM_DIR.name}): `git clone {MAPLESIM_REPO}` "
+                f"(commit {MAPLESIM_COMMIT[:12]}), then `python tests/third_party.py maplesim CLONE` or set "
+                "MWIP_FMI_MAPLESIM=CLONE")
+DOC = ROOT / "docs" / "third-party.md"
+TABLE = re.compile(r"(<!-- third-party table: python tests/third_party.py table -->\n)(.*?)(<!-- /third-party table -->)",
+                   re.S)
+
+FMPY_TOL = 1e-12
+"""Our master against fmpy's simulate_fmu (and fmusim) on the same FMU: the same FMI calls with the same
+arguments, so the same numbers up to the last bits (relative to the signal's largest magnitude)."""
+VENDOR_TOL = 1e-6
+"""Our master against the vendor's reference CSV: the same FMU and steps on another machine and build of
+the importer (the MapleSim references were written by MapleSim itself, RelTol 0 in their _ref.opt)."""
+
+
+# --- the Reference-FMUs ------------------------------------------------------------------------
+@contextlib.contextmanager
+def _locked(path: Path):
+    """One builder at a time (pytest-xdist workers), the others wait and find the result."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def reference_fmus() -> dict[str, list[Path]]:
+    """The built Reference-FMUs by FMI version ("2.0", "3.0"), building them first if needed.
+
+    Raises ``FileNotFoundError`` (with what to do) when the source archive or cmake is missing."""
+    done = RF_DIR / "DONE"
+    if not done.is_file():
+        with _locked(CACHE / f"reference-fmus-{RF_VERSION}.lock"):
+            if not done.is_file():
+                _build_reference_fmus()
+    return {v: sorted((RF_DIR / f"fmi{v[0]}").glob("*.fmu")) for v in ("2.0", "3.0")}
+
+
+def _build_reference_fmus() -> None:
+    cmake = shutil.which("cmake")
+    if not RF_TAR.is_file():
+        raise FileNotFoundError(f"the Reference-FMUs source {RF_TAR.name} is not in ../shared/tools/fmi-hosts/ "
+                                "(or MWIP_FMI_REFERENCE_FMUS_TAR)")
+    if cmake is None:
+        raise FileNotFoundError("cmake is not installed (apt-get install cmake)")
+    with tempfile.TemporaryDirectory(prefix="reference-fmus-") as work:
+        w = Path(work)
+        subprocess.run(["tar", "-xzf", str(RF_TAR), "-C", work], check=True)
+        src = w / f"reference-fmus-{RF_VERSION}"
+        for major in ("2", "3"):
+            out = w / f"fmi{major}"
+            # gcc >= 12 warns on Resource/model.c's strncpy bound, and the project builds with -Werror
+            _quiet([cmake, "-S", str(src), "-B", str(w / f"build{major}"), f"-DFMI_VERSION={major}",
+                    "-DCMAKE_BUILD_TYPE=Release", "-DCMAKE_C_FLAGS=-Wno-error=stringop-truncation",
+                    f"-DCMAKE_INSTALL_PREFIX={out}"])
+            _quiet([cmake, "--build", str(w / f"build{major}"), "-j", str(os.cpu_count() or 2)])
+            _quiet([cmake, "--install", str(w / f"build{major}")])
+        tmp = RF_DIR.with_name(RF_DIR.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for major in ("2", "3"):
+            shutil.copytree(w / f"fmi{major}", tmp / f"fmi{major}")
+        (tmp / "DONE").write_text(f"Reference-FMUs {RF_VERSION} from {RF_TAR.name}\n")
+        shutil.rmtree(RF_DIR, ignore_errors=True)
+        tmp.rename(RF_DIR)
+
+
+def _quiet(cmd: list[str]) -> None:
+    """Run a build step; on failure raise with the last lines of its output."""
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode:
+        tail = "\n".join((p.stdout + p.stderr).splitlines()[-20:])
+        raise RuntimeError(f"{' '.join(cmd[:3])} ... failed (exit {p.returncode}):\n{tail}")
+
+
+# --- MapleSim's FMUs ----------------------------------------------------------------------------
+def fetch_maplesim(clone: Path) -> Path:
+    """Copy the files of MapleSim_FMI at :data:`MAPLESIM_COMMIT` from ``clone`` (a work tree or a bare
+    git dir) into the cache; a file the clone lacks (a partial snapshot) is left out."""
+    git = ["git", "--git-dir", str(clone if (clone / "objects").is_dir() else clone / ".git")]
+    full = subprocess.run(git + ["rev-parse", "--verify", f"{MAPLESIM_COMMIT}^{{commit}}"], capture_output=True,
+                          text=True)
+    if full.returncode:
+        raise FileNotFoundError(f"{clone} has no commit {MAPLESIM_COMMIT} of {MAPLESIM_REPO}: {full.stderr.strip()}")
+    names = subprocess.run(git + ["ls-tree", "-r", "--name-only", MAPLESIM_COMMIT], capture_output=True, text=True,
+                           check=True).stdout.split("\n")
+    tmp = MAPLESIM_DIR.with_name(MAPLESIM_DIR.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    missing = []
+    for name in (n for n in names if n.startswith("MapleSim_")):
+        blob = subprocess.run(git + ["show", f"{MAPLESIM_COMMIT}:{name}"], capture_output=True)
+        if blob.returncode:
+            missing.append(name)
+            continue
+        (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / name).write_bytes(blob.stdout)
+    (tmp / "COMMIT").write_text(full.stdout.strip() + "\n" + "".join(f"missing {m}\n" for m in missing))
+    shutil.rmtree(MAPLESIM_DIR, ignore_errors=True)
+    tmp.rename(MAPLESIM_DIR)
+    return MAPLESIM_DIR
+
+
+def maplesim_dir() -> Path | None:
+    """The cached MapleSim files (fetched from ``MWIP_FMI_MAPLESIM`` first if that is set), or None."""
+    if not (MAPLESIM_DIR / "COMMIT").is_file() and os.environ.get("MWIP_FMI_MAPLESIM"):
+        with _locked(CACHE / "maplesim-fmi.lock"):
+            if not (MAPLESIM_DIR / "COMMIT").is_file():
+                fetch_maplesim(Path(os.environ["MWIP_FMI_MAPLESIM"]))
+    return MAPLESIM_DIR if (MAPLESIM_DIR / "COMMIT").is_file() else None
+
+
+# --- the cases ---------------------------------------------------------------------------------
+@dataclass
+class Case:
+    """One FMU of the set, with what its vendor ships beside it."""
+
+    source: str  # "Reference-FMUs 0.0.39", "MapleSim 2023"
+    name: str  # "BouncingBall"
+    fmi: str  # "2.0" / "3.0"
+    fmu: Path
+    ref: Path | None = None  # the vendor's reference CSV
+    inputs: Path | None = None  # *_in.csv
+    opt: dict[str, float] = field(default_factory=dict)  # *_ref.opt: StartTime, StopTime, StepSize, RelTol
+    kind: str = ""  # "CS" / "ME": the folder the vendor put it in
+
+    @property
+    def id(self) -> str:
+        return f"{self.source.split()[0]}-{self.source.split()[-1]}-{self.fmi}-{self.kind}-{self.name}"
+
+
+def reference_cases() -> list[Case]:
+    return [Case(f"Reference-FMUs {RF_VERSION}", f.stem, v, f, kind="CS")
+            for v, fmus in reference_fmus().items() for f in fmus]
+
+
+def maplesim_cases(base: Path) -> list[Case]:
+    """Every FMU of the snapshot, with its reference CSV (``X_ref.csv``, ``X.csv`` or ``XCS.csv``: the
+    layouts of the three releases), ``X_in.csv`` and ``X_ref.opt``."""
+    cases = []
+    for fmu in sorted(base.glob("MapleSim_*/FMI_Export/FMI_*/**/*.fmu")):
+        parts = fmu.relative_to(base).parts
+        release, fmi = parts[0].split("_")[1], parts[2].split("_")[1] + ".0"
+        kind = parts[3] if parts[3] in ("CS", "ME") else "CS"
+        d, stem = fmu.parent, fmu.stem
+        ref = next((p for p in (d / f"{stem}_ref.csv", d / f"{stem}.csv", d / f"{stem}{kind}.csv") if p.is_file()),
+                   None)
+        opt = {}
+        if (d / f"{stem}_ref.opt").is_file():
+            for line in (d / f"{stem}_ref.opt").read_text().splitlines():
+                key, _, value = line.partition(",")
+                if value.strip():
+                    opt[key.strip()] = float(value)
+        inputs = next(iter(sorted(d.glob("*_in.csv"))), None)
+        cases.append(Case(f"MapleSim {release}", stem, fmi, fmu, ref, inputs, opt, kind))
+    return cases
+
+
+def missing_in_snapshot(base: Path) -> list[str]:
+    """Files of the pinned commit the clone did not have (a partial snapshot)."""
+    return [line.split(" ", 1)[1] for line in (base / "COMMIT").read_text().splitlines()[1:]]
+
+
+# --- running and comparing ---------------------------------------------------------------------
+@dataclass
+class Outcome:
+    """What one case gave: refused (with the master's message) or the errors against each reference."""
+
+    case: Case
+    refused: str = ""
+    status: str = ""  # our run's status (completed, or error when the FMU asked to stop)
+    stop_time: float = math.nan
+    errors: dict[str, float] = field(default_factory=dict)  # "fmpy", "fmusim", "vendor" -> max relative error
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        if self.refused:
+            return False
+        limits = {"fmpy": FMPY_TOL, "fmusim": FMPY_TOL, "vendor": VENDOR_TOL}
+        return all(e <= limits[k] for k, e in self.errors.items())
+
+
+def experiment(case: Case) -> tuple[float | None, float | None, float | None]:
+    """Start, stop and step: the vendor's _ref.opt where it has one, else the FMU's DefaultExperiment."""
+    return case.opt.get("StartTime"), case.opt.get("StopTime"), case.opt.get("StepSize")
+
+
+def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
+    """Run ``case`` in our master, then in fmpy (and fmusim), and compare."""
+    from mwip_fmi.cosim.errors import CosimError
+    from mwip_fmi.cosim.single import run_fmu
+
+    start, stop, step = experiment(case)
+    try:
+        ours = run_fmu(case.fmu, start=start, stop=stop, step=step, input=case.inputs, progress=False)
+    except CosimError as e:
+        return Outcome(case, refused=str(e))
+    out = Outcome(case, status=ours.status, stop_time=ours.stop_time)
+    s = ours.settings
+    comp = next(iter(n.partition(".")[0] for n in s["outputs"]))
+    outputs = [n.partition(".")[2] for n in s["outputs"]]
+    t = ours["time"]
+    mine = {n: ours[f"{comp}.{n}"] for n in outputs}
+    other = fmpy_run(case, s["start"], s["stop"], s["step"], outputs)
+    out.errors["fmpy"] = max_error(t, mine, other["time"], other)
+    if fmusim is not None and case.source.startswith("Reference-FMUs"):
+        ref = fmusim_run(fmusim, case, s["start"], s["stop"], s["step"])
+        out.errors["fmusim"] = max_error(t, mine, ref["time"], ref)
+    if case.ref is not None:
+        from fmpy.util import read_csv
+
+        ref = read_csv(str(case.ref))
+        out.errors["vendor"] = max_error(t, mine, ref[ref.dtype.names[0]], ref)
+    if ours.status != "completed":
+        out.notes.append(f"stops at t = {ours.stop_time:g} s as the FMU asks (fmpy too)")
+    return out
+
+
+def fmpy_run(case: Case, start: float, stop: float, step: float, outputs: list[str]) -> np.ndarray:
+    """fmpy's own simulate_fmu of the case, with our start, stop, step and input."""
+    from fmpy import simulate_fmu
+    from fmpy.util import read_csv
+
+    return simulate_fmu(str(case.fmu), start_time=start, stop_time=stop, output_interval=step, fmi_type="CoSimulation",
+                        input=read_csv(str(case.inputs)) if case.inputs else None, output=outputs)
+
+
+def fmusim_run(fmusim: Path, case: Case, start: float, stop: float, step: float) -> np.ndarray:
+    """fmusim (Reference-FMUs 0.0.39) on the case, co-simulation, with our start, stop and step."""
+    from fmpy.util import read_csv
+
+    with tempfile.TemporaryDirectory() as d:
+        csv = Path(d) / "out.csv"
+        subprocess.run([str(fmusim), "--interface-type", "cs", "--start-time", repr(start), "--stop-time", repr(stop),
+                        "--output-interval", repr(step), "--output-file", str(csv), str(case.fmu)],
+                       check=True, capture_output=True, timeout=120)
+        return read_csv(str(csv))
+
+
+def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref: np.ndarray) -> float:
+    """The largest difference of any output over the reference's times (inside our run), relative to
+    that output's largest magnitude in the reference; an output the reference lacks is skipped."""
+    worst = 0.0
+    t_ref = np.asarray(t_ref, dtype=np.float64)
+    inside = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
+    for name, y in mine.items():
+        if name not in ref.dtype.names:
+            continue
+        y_ref = np.asarray(ref[name], dtype=np.float64)[inside]
+        y_at = np.interp(t_ref[inside], t, np.asarray(y, dtype=np.float64))
+        scale = max(float(np.max(np.abs(y_ref))) if y_ref.size else 0.0, 1e-300)
+        worst = max(worst, float(np.max(np.abs(y_at - y_ref))) / scale if y_ref.size else 0.0)
+    return worst
+
+
+# --- the table in the docs ---------------------------------------------------------------------
+def row_result(o: Outcome) -> str:
+    """The verdict column: passed / refused: why / FAILED."""
+    if o.refused:
+        return "refused: " + _why(o.refused)
+    return ("passed" if o.passed else "FAILED") + ("; " + "; ".join(o.notes) if o.notes else "")
+
+
+def _why(message: str) -> str:
+    """The master's refusal without the component prefix (the row names the FMU)."""
+    return re.sub(r"^component '[^']*': \S+\.fmu ", "", message).split(" (fmpy integrates")[0]
+
+
+def table(outcomes: list[Outcome], missing: list[str] | None = None) -> str:
+    """The Markdown table of ``outcomes`` (the errors as measured, the limits of this module)."""
+    def err(o: Outcome, key: str) -> str:
+        return f"{o.errors[key]:.1e}" if key in o.errors else ("" if o.refused else "-")
+
+    lines = ["| source | FMU | FMI | vendor's folder | vs vendor CSV | vs fmpy | vs fmusim | result |",
+             "|---|---|---|---|---|---|---|---|"]
+    for o in outcomes:
+        c = o.case
+        lines.append(f"| {c.source} | {c.name} | {c.fmi} | {c.kind} | {err(o, 'vendor')} | {err(o, 'fmpy')} | "
+                     f"{err(o, 'fmusim')} | {row_result(o)} |")
+    for m in missing or ():
+        lines.append(f"| {'MapleSim ' + m.split('/')[0].split('_')[1]} | {Path(m).name} | | | | | | "
+                     "not in the snapshot (a file of the pinned commit the clone lacked) |")
+    return "\n".join(lines) + "\n"
+
+
+def all_outcomes(fmusim: Path | None) -> tuple[list[Outcome], list[str]]:
+    cases = reference_cases()
+    base = maplesim_dir()
+    missing: list[str] = []
+    if base is not None:
+        cases += maplesim_cases(base)
+        missing = [m for m in missing_in_snapshot(base) if m.endswith(".csv")]
+    return [run_case(c, fmusim) for c in cases], missing
+
+
+def fmusim_path() -> Path | None:
+    p = Path(os.environ.get("FMI_HOSTS_DIR") or CACHE.parent / "fmi-hosts") / "bin" / "fmusim"
+    return p if p.is_file() else None
+
+
+def write_table() -> str:
+    fmusim = fmusim_path()
+    if fmusim is None:
+        raise SystemExit("fmusim not found (FMI_HOSTS_DIR/bin/fmusim): the table needs its column")
+    if maplesim_dir() is None:
+        raise SystemExit(MAPLESIM_HOW)
+    outcomes, missing = all_outcomes(fmusim)
+    text = table(outcomes, missing)
+    doc = DOC.read_text()
+    if not TABLE.search(doc):
+        raise SystemExit(f"{DOC.relative_to(ROOT)} has no table markers")
+    DOC.write_text(TABLE.sub(lambda m: m.group(1) + text + m.group(3), doc))
+    return text
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["build"]:
+        for v, fmus in reference_fmus().items():
+            print(f"FMI {v}: {', '.join(f.name for f in fmus)} in {RF_DIR / ('fmi' + v[0])}")
+        return 0
+    if argv[:1] == ["maplesim"] and len(argv) == 2:
+        print(fetch_maplesim(Path(argv[1])))
+        return 0
+    if argv[:1] == ["table"]:
+        print(write_table(), end="")
+        return 0
+    print(__doc__, file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    sys.exit(main(sys.argv[1:]))
