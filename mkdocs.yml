@@ -55,6 +55,7 @@ nav:
       - The FMUs: fmus.md
       - Standalone FMUs: standalone.md
       - SSP systems: ssp.md
+      - Other people's FMUs: third-party.md
       - Outside Python: outside-python.md
       - Modelica: modelica.md
   - Reference:

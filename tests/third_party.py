@@ -58,6 +58,20 @@ VENDOR_TOL = 1e-6
 """Our master against the vendor's reference CSV: the same FMU and steps on another machine and build of
 the importer (the MapleSim references were written by MapleSim itself, RelTol 0 in their _ref.opt)."""
 
+DEVIATIONS = {
+    "MapleSim-2023-2.0-CS-CoupledClutches": (
+        "vendor", "its CSV starts the input step of t = 0.9 s one step later than fmpy and our master do (the "
+        "CSV holds the numbers of the 2024 release's)"),
+    "MapleSim-2023-2.0-CS-Rectifier": (
+        "vendor", "our master and fmpy agree to 4e-14, the CSV is 5e-4 of the signal's magnitude away (the 2024 "
+        "release's CSV of the same model is met to 1e-13)"),
+    "MapleSim-2024-2.0-CS-CoupledClutches": (
+        "fmpy", "this FMU's result depends on the order of calls at the input step: our master reads the outputs "
+        "after setting the inputs (its exchange), fmpy before; ours is the vendor's CSV to 1e-15"),
+}
+"""Cases measured beyond a limit, with the reference they miss and why (tests/test_third_party.py checks
+that each still misses it and meets every other one, so the list stays true)."""
+
 
 # --- the Reference-FMUs ------------------------------------------------------------------------
 @contextlib.contextmanager
@@ -218,14 +232,13 @@ class Outcome:
     status: str = ""  # our run's status (completed, or error when the FMU asked to stop)
     stop_time: float = math.nan
     errors: dict[str, float] = field(default_factory=dict)  # "fmpy", "fmusim", "vendor" -> max relative error
+    outside_band: int = -1  # our samples outside the cross-check band around the vendor's CSV (-1: no CSV)
     notes: list[str] = field(default_factory=list)
 
-    @property
-    def passed(self) -> bool:
-        if self.refused:
-            return False
+    def beyond(self) -> list[str]:
+        """The references this case misses (its error above the limit)."""
         limits = {"fmpy": FMPY_TOL, "fmusim": FMPY_TOL, "vendor": VENDOR_TOL}
-        return all(e <= limits[k] for k, e in self.errors.items())
+        return [k for k, e in self.errors.items() if not e <= limits[k]]
 
 
 def experiment(case: Case) -> tuple[float | None, float | None, float | None]:
@@ -259,6 +272,7 @@ def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
 
         ref = read_csv(str(case.ref))
         out.errors["vendor"] = max_error(t, mine, ref[ref.dtype.names[0]], ref)
+        out.outside_band = outside_band(t, mine, ref)
     if ours.status != "completed":
         out.notes.append(f"stops at t = {ours.stop_time:g} s as the FMU asks (fmpy too)")
     return out
@@ -301,12 +315,34 @@ def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref
     return worst
 
 
+def outside_band(t: np.ndarray, mine: dict[str, np.ndarray], ref: np.ndarray) -> int:
+    """Our samples outside the band the FMI cross-check puts around a reference (fmpy's
+    ``validate_signal``: 10 % of the signal's range, 20 of 1000 samples wide), over every output."""
+    from fmpy.util import validate_signal
+
+    t_ref = np.array(ref[ref.dtype.names[0]], dtype=np.float64)
+    n = 0
+    for name, y in mine.items():
+        if name in ref.dtype.names:
+            n += int(np.count_nonzero(validate_signal(t, np.asarray(y, dtype=np.float64), t_ref.copy(),
+                                                      np.asarray(ref[name], dtype=np.float64))[3]))
+    return n
+
+
 # --- the table in the docs ---------------------------------------------------------------------
 def row_result(o: Outcome) -> str:
     """The verdict column: passed / refused: why / FAILED."""
     if o.refused:
         return "refused: " + _why(o.refused)
-    return ("passed" if o.passed else "FAILED") + ("; " + "; ".join(o.notes) if o.notes else "")
+    beyond = o.beyond()
+    known = DEVIATIONS.get(o.case.id)
+    if not beyond:
+        verdict = "passed"
+    elif known is not None and beyond == [known[0]]:
+        verdict = f"passed but for {'the vendor CSV' if known[0] == 'vendor' else known[0]}: {known[1]}"
+    else:
+        verdict = "FAILED against " + ", ".join(beyond)
+    return verdict + ("; " + "; ".join(o.notes) if o.notes else "")
 
 
 def _why(message: str) -> str:
@@ -314,31 +350,28 @@ def _why(message: str) -> str:
     return re.sub(r"^component '[^']*': \S+\.fmu ", "", message).split(" (fmpy integrates")[0]
 
 
-def table(outcomes: list[Outcome], missing: list[str] | None = None) -> str:
+def table(outcomes: list[Outcome]) -> str:
     """The Markdown table of ``outcomes`` (the errors as measured, the limits of this module)."""
     def err(o: Outcome, key: str) -> str:
         return f"{o.errors[key]:.1e}" if key in o.errors else ("" if o.refused else "-")
 
-    lines = ["| source | FMU | FMI | vendor's folder | vs vendor CSV | vs fmpy | vs fmusim | result |",
-             "|---|---|---|---|---|---|---|---|"]
+    def band(o: Outcome) -> str:
+        return "" if o.refused else "-" if o.outside_band < 0 else "yes" if o.outside_band == 0 else \
+            f"no ({o.outside_band} samples out)"
+
+    lines = ["| source | FMU | FMI | interface | vs vendor CSV | in the cross-check band | vs fmpy | vs fmusim "
+             "| result |", "|---|---|---|---|---|---|---|---|---|"]
     for o in outcomes:
         c = o.case
-        lines.append(f"| {c.source} | {c.name} | {c.fmi} | {c.kind} | {err(o, 'vendor')} | {err(o, 'fmpy')} | "
-                     f"{err(o, 'fmusim')} | {row_result(o)} |")
-    for m in missing or ():
-        lines.append(f"| {'MapleSim ' + m.split('/')[0].split('_')[1]} | {Path(m).name} | | | | | | "
-                     "not in the snapshot (a file of the pinned commit the clone lacked) |")
+        lines.append(f"| {c.source} | {c.name} | {c.fmi} | {c.kind} | {err(o, 'vendor')} | {band(o)} | "
+                     f"{err(o, 'fmpy')} | {err(o, 'fmusim')} | {row_result(o)} |")
     return "\n".join(lines) + "\n"
 
 
-def all_outcomes(fmusim: Path | None) -> tuple[list[Outcome], list[str]]:
-    cases = reference_cases()
+def all_cases() -> list[Case]:
+    """The Reference-FMUs, and MapleSim's FMUs when they are in the cache."""
     base = maplesim_dir()
-    missing: list[str] = []
-    if base is not None:
-        cases += maplesim_cases(base)
-        missing = [m for m in missing_in_snapshot(base) if m.endswith(".csv")]
-    return [run_case(c, fmusim) for c in cases], missing
+    return reference_cases() + (maplesim_cases(base) if base is not None else [])
 
 
 def fmusim_path() -> Path | None:
@@ -352,8 +385,7 @@ def write_table() -> str:
         raise SystemExit("fmusim not found (FMI_HOSTS_DIR/bin/fmusim): the table needs its column")
     if maplesim_dir() is None:
         raise SystemExit(MAPLESIM_HOW)
-    outcomes, missing = all_outcomes(fmusim)
-    text = table(outcomes, missing)
+    text = table([run_case(c, fmusim) for c in all_cases()])
     doc = DOC.read_text()
     if not TABLE.search(doc):
         raise SystemExit(f"{DOC.relative_to(ROOT)} has no table markers")

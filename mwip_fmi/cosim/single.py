@@ -172,8 +172,14 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
                 raise CosimError(f"--set {var}=... and --input both give input {var!r}: keep one")
             sets[key] = first[var][0]  # in Initialization Mode, as fmpy: the value before an event at t0
             timed += [(float(t), key, float(x)) for t, x in zip(times, values)]  # before each step
-    result = run(desc, start=t0, stop=t1, step=h, set=sets, set_at=timed, progress=progress,
-                 record_every=record_every)
+    try:
+        result = run(desc, start=t0, stop=t1, step=h, set=sets, set_at=timed, progress=progress,
+                     record_every=record_every)
+    except CosimError as e:  # the user's names had no component prefix: the message neither
+        text = str(e).replace(f"--set {name}.", "--set ", 1)
+        if isinstance(e, UnknownVariable):
+            raise UnknownVariable(text, e.component, e.variable) from None
+        raise type(e)(text) from None
     result.settings.update(system=desc.label, fmu=str(Path(fmu)), set_at=[],
                            input=None if input is None else str(input),
                            outputs=[f"{name}.{v.name}" for v in md.modelVariables if v.causality == "output"])
