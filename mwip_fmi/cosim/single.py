@@ -121,7 +121,7 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
         An FMI 2.0 or 3.0 co-simulation FMU (ours or anyone's).
     start, stop, step
         Start time, stop time and communication step (s); by default the FMU's DefaultExperiment
-        (a missing stepSize: fmpy's rule, :func:`default_step`).
+        (a missing stepSize: fmpy's rule, 10^(round(log10(stop - start)) - 3) s).
     set
         Start values of parameters or inputs by the FMU's own names, ``["h=2"]`` or ``{"h": 2}``.
     input
