@@ -4,6 +4,7 @@ outputs, exit codes and plots of a system run; bad input named."""
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from pathlib import Path
 
@@ -109,16 +110,23 @@ def test_a_foreign_fmu_takes_its_default_experiment_and_plots_its_outputs(tmp_pa
     assert len(figure_signals(res).axes) == 1  # its one output, y
 
 
-def _model_exchange_only(tmp_path: Path) -> Path:
-    bad = tmp_path / "MeOnly.fmu"
+def _edited(tmp_path: Path, name: str, edit) -> Path:
+    """The standalone LQR FMU with its modelDescription.xml changed by ``edit`` (bytes -> bytes)."""
+    bad = tmp_path / name
     with zipfile.ZipFile(fmu("standalone 2.0", "MwipLQR")) as src, zipfile.ZipFile(bad, "w") as dst:
         for item in src.infolist():
             data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b"<CoSimulation", b"<ModelExchange").replace(b"</CoSimulation>",
-                                                                                 b"</ModelExchange>")
-            dst.writestr(item, data)
+            dst.writestr(item, edit(data) if item.filename == "modelDescription.xml" else data)
     return bad
+
+
+def _model_exchange_only(tmp_path: Path) -> Path:
+    return _edited(tmp_path, "MeOnly.fmu", lambda md: md.replace(b"<CoSimulation", b"<ModelExchange").replace(
+        b"</CoSimulation>", b"</ModelExchange>"))
+
+
+def _no_stop_time(tmp_path: Path) -> Path:
+    return _edited(tmp_path, "NoStop.fmu", lambda md: re.sub(rb'stopTime="[^"]*"', b"", md))
 
 
 BAD = {
@@ -135,6 +143,8 @@ BAD = {
                           "no.csv: no such file"),
     "Model Exchange only": (lambda d: ["run", str(_model_exchange_only(d))],
                             "MeOnly.fmu has no co-simulation interface (Model Exchange only)"),
+    "no stop time": (lambda d: ["run", str(_no_stop_time(d))], "NoStop.fmu: its DefaultExperiment has no stopTime; "
+                                                                 "give one with --stop"),
     "--swap on an FMU": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--swap", "controller=x.fmu"],
                          "--swap applies to an SSP system"),
     "--input on a system": (lambda d: ["run", _ssp(), "--input", "in.csv"], "--input applies to one FMU run alone"),

@@ -2,6 +2,8 @@
 values to copy, which component to call), the recorder of rows, a refused step, Ctrl-C, progress."""
 from __future__ import annotations
 
+import bisect
+
 import ctypes
 import math
 import os
@@ -362,8 +364,8 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
     for apply in set_at.get(0, ()):
         apply()
     while True:
-        later = [p for p in points if p > k]
-        nxt = later[0] if later else None
+        i = bisect.bisect_right(points, k)  # the next point with a value to set (not a scan: inputs set at every point)
+        nxt = points[i] if i < len(points) else None
         if resume and nxt == k + 1:
             # a value is set at the next point: step into it alone, set, then exchange there (as
             # the Python loop does at the top of point k)
