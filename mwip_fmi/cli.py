@@ -303,7 +303,7 @@ def parser() -> argparse.ArgumentParser:
                         "(a one-step delay)")
     r.add_argument("--set", action="append", metavar="COMP.NAME=VALUE",
                    help="override a parameter or input start value, e.g. plant.m_b=200 (repeatable); for an FMU "
-                        "alone NAME=VALUE with the FMU's own names, e.g. h=2")
+                        "alone NAME=VALUE with the FMU's own names, e.g. th_b0=0.1")
     r.add_argument("--input", metavar="FILE.csv",
                    help="an FMU alone: its inputs over time, a CSV in fmpy's format (time, then one column per "
                         "input; interpolated as fmpy does)")

@@ -217,11 +217,6 @@ def maplesim_cases(base: Path) -> list[Case]:
     return cases
 
 
-def missing_in_snapshot(base: Path) -> list[str]:
-    """Files of the pinned commit the clone did not have (a partial snapshot)."""
-    return [line.split(" ", 1)[1] for line in (base / "COMMIT").read_text().splitlines()[1:]]
-
-
 # --- running and comparing ---------------------------------------------------------------------
 @dataclass
 class Outcome:

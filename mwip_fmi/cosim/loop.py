@@ -3,7 +3,6 @@ values to copy, which component to call), the recorder of rows, a refused step, 
 from __future__ import annotations
 
 import bisect
-
 import ctypes
 import math
 import os

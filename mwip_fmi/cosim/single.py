@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .archive import model_description
+from .component import unsupported
 from .errors import CosimError, SSPError, UnknownVariable
 from .names import did_you_mean
 from .results import SimResult
@@ -123,7 +124,7 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
         Start time, stop time and communication step (s); by default the FMU's DefaultExperiment
         (a missing stepSize: fmpy's rule, 10^(round(log10(stop - start)) - 3) s).
     set
-        Start values of parameters or inputs by the FMU's own names, ``["h=2"]`` or ``{"h": 2}``.
+        Start values of parameters or inputs by the FMU's own names, ``["th_b0=0.1"]`` or ``{"th_b0": 0.1}``.
     input
         A CSV in fmpy's format (``time`` then one column per input), applied at every
         communication point as fmpy's ``simulate_fmu`` applies it.
@@ -143,8 +144,6 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
     ('completed', 101, ('time', 'MwipPlant.th_w'))
     """
     from .master import parse_assignments, run
-
-    from .component import unsupported
 
     desc, md = fmu_system(fmu)
     name = next(iter(desc.components))

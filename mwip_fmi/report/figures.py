@@ -204,7 +204,7 @@ def figure_signals(result: SimResult, title: str = ""):
                              squeeze=False)
     t = result["time"]
     for ax, name in zip(axes[:, 0], shown):
-        ax.plot(t, result[name], lw=1.0, drawstyle="default")
+        ax.plot(t, result[name], lw=1.0)
         ax.set_ylabel(name.partition(".")[2] or name, fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
