@@ -32,8 +32,10 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy only where results are compared: `build` runs with a bare python3 (.ci/run)
+    import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mwip-fmi"
@@ -297,6 +299,8 @@ def fmusim_run(fmusim: Path, case: Case, start: float, stop: float, step: float)
 def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref: np.ndarray) -> float:
     """The largest difference of any output over the reference's times (inside our run), relative to
     that output's largest magnitude in the reference; an output the reference lacks is skipped."""
+    import numpy as np
+
     worst = 0.0
     t_ref = np.asarray(t_ref, dtype=np.float64)
     inside = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
@@ -313,6 +317,7 @@ def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref
 def outside_band(t: np.ndarray, mine: dict[str, np.ndarray], ref: np.ndarray) -> int:
     """Our samples outside the band the FMI cross-check puts around a reference (fmpy's
     ``validate_signal``: 10 % of the signal's range, 20 of 1000 samples wide), over every output."""
+    import numpy as np
     from fmpy.util import validate_signal
 
     t_ref = np.array(ref[ref.dtype.names[0]], dtype=np.float64)
