@@ -30,6 +30,7 @@ class Node:
     other_in: list[str]  # unconnected inputs: constant during the run, read once
     wired_names: list[str] = field(default_factory=list)  # connected (Real) inputs
     sources: list[tuple[str, str]] = field(default_factory=list)  # per connected input: (component, output)
+    linear: dict[str, tuple[float, float]] = field(default_factory=dict)  # input -> (factor, offset) of its feed
     pre: int = 0  # the first ``pre`` connected inputs are set before this node's outputs are read
     col: int = 0  # this node's first column in the row
 
@@ -158,10 +159,26 @@ class _Plan:
             w0 = n.col + len(n.out_names)
             copies = [(w0 + i, col[f"{src}.{out}"]) for i, (src, out) in enumerate(n.sources)]
             parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
-            self.set_in[name] = {k: (copies[a:b], c.writer_from(n.wired_names[a:b], row, w0 + a))
-                                 for k, (a, b) in parts.items() if b > a}
+            self.set_in[name] = {k: self._feed(n, copies, a, b, w0) for k, (a, b) in parts.items() if b > a}
             for read in self._readers(c, n.other_in, w0 + len(n.wired_names)):
                 read()  # nothing sets them during the run: read once
+
+    def _feed(self, n: Node, copies: list[tuple[int, int]], a: int, b: int, w0: int) -> Op:
+        """Copy the sources of the connected inputs ``a:b`` of ``n`` into the row, then set them.
+        A connection with a unit conversion or linear transformation copies ``factor * x + offset``
+        in a Python call before the set (so such a plan runs the loop in Python)."""
+        call = n.comp.writer_from(n.wired_names[a:b], self.row, w0 + a)
+        maps = [(d, s, *n.linear[w]) for (d, s), w in zip(copies[a:b], n.wired_names[a:b]) if w in n.linear]
+        if not maps:
+            return copies[a:b], call
+        row, fn, args = self.row, call.fn, call.args
+
+        def convert_and_set() -> int:
+            for dst, src, factor, offset in maps:
+                row[dst] = factor * row[src] + offset
+            return fn(*args)
+        plain = [cp for cp, w in zip(copies[a:b], n.wired_names[a:b]) if w not in n.linear]
+        return plain, FmiCall(convert_and_set, (), f"{call.what} (units converted)", call.comp)
 
     def _readers(self, c: FmuComponent, names: list[str], first: int) -> list[FmiCall]:
         """One reader per run of consecutive names of the same FMI type (and held or not)."""

@@ -96,7 +96,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         set: list[str] | dict[str, Any] | None = None, swap: list[str] | dict[str, Any] | None = None,
         ssv: list[str] | None = None, initial_exchange: bool = True,
         progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None,
-        set_at: list[str] | list[tuple[float, str, Any]] | None = None) -> SimResult:
+        set_at: list[str] | list[tuple[float, str, Any]] | None = None,
+        map: list[str] | dict[str, Any] | None = None, map_file: list[str | Path] | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     The Python side of ``mwip-fmi run``.  Precedence of the parameter values: the component's
@@ -136,6 +137,10 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         run, ``["5:controller.mu1=2"]`` or ``[(5.0, "controller.mu1", 2.0)]``: set at the
         communication point t = 5 s, after the step into it and before its exchange, so the
         outputs of t = 5 s and the step from it use the new value.
+    map, map_file
+        Names (and units) of a swapped FMU that differ from the SSD's connectors, ``["th_b=theta_deg"]``
+        (``[COMPONENT.]OURS=THEIRS[UNIT]``) and TOML/JSON files of them; see
+        [`mapping`][mwip_fmi.cosim.mapping].
 
     Returns
     -------
@@ -157,7 +162,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     desc = system if isinstance(system, SystemDescription) else read_system(system)
     try:
         return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every,
-                    pool, set_at)
+                    pool, set_at, (map, map_file))
     finally:  # an archive extracted here is removed however the run ends
         if desc.workdir is not None and not isinstance(system, SystemDescription):
             desc.workdir.cleanup()
@@ -165,7 +170,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
 
 def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
          set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None,
-         record_every: int, pool: ComponentPool | None = None, set_at: Any = None) -> SimResult:
+         record_every: int, pool: ComponentPool | None = None, set_at: Any = None,
+         maps: tuple[Any, Any] = (None, None)) -> SimResult:
     sets = parse_assignments(set, "--set")
     timed = parse_set_at(set_at)
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
@@ -207,6 +213,13 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
     settings: dict[str, Any] = dict(system=str(desc.label), start=t0, stop=t1, step=h,
                                     algorithm=algorithm, sets=sets, swaps={k: str(v) for k, v in swaps.items()},
                                     ssv=bound, dropped_parameters={})
+    if any(maps):  # the swapped FMUs' own names and units (mwip_fmi.cosim.mapping)
+        from .mapping import apply, parse_maps
+
+        mapped = apply(desc, swaps, parse_maps(*maps, swapped=list(swaps)), sets)
+        desc = mapped.system
+        settings.update(maps={c: {k: str(v) for k, v in t.items()} for c, t in mapped.maps.items()},
+                        conversions=mapped.conversions, dropped_connections=mapped.dropped)
     timed_points = _set_at_points(timed, desc, t0, t1, h, n_steps)
     stop_request = InterruptFlag()
     try:
@@ -424,6 +437,8 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
                 raise CosimError(f"component {name!r}: input {x.end_connector} is not Real")
             node.sources.append((x.start_element, x.start_connector))
             node.wired_names.append(x.end_connector)
+            if x.linear:
+                node.linear[x.end_connector] = (x.factor, x.offset)
         node.other_in = [v for v in node.comp.inputs if v not in node.wired_names]
     return nodes
 

@@ -55,6 +55,13 @@ class Connection:
     start_connector: str
     end_element: str
     end_connector: str
+    factor: float = 1.0  # end = factor * start + offset: unit conversion and ssc:LinearTransformation
+    offset: float = 0.0
+
+    @property
+    def linear(self) -> bool:
+        """Does the value change on its way (a unit conversion or a linear transformation)?"""
+        return (self.factor, self.offset) != (1.0, 0.0)
 
     def __str__(self) -> str:
         return f"{self.start_element}.{self.start_connector} -> {self.end_element}.{self.end_connector}"
@@ -354,6 +361,7 @@ def _read_ssd(ssd: Path, origin: Path, roots: _Roots) -> SystemDescription:
             comp.connectors[c.get("name")] = Connector(c.get("name"), c.get("kind"), ctype, unit)
         components[name] = comp
     connections = []
+    units = {u.get("name"): _unit_def(u) for u in root.findall("ssd:Units/ssc:Unit", NS)}
     fed: dict[tuple[str, str], Connection] = {}
     for c in sys_el.findall("ssd:Connections/ssd:Connection", NS):
         conn = Connection(c.get("startElement", ""), c.get("startConnector"), c.get("endElement", ""),
@@ -373,9 +381,7 @@ def _read_ssd(ssd: Path, origin: Path, roots: _Roots) -> SystemDescription:
         if a.type != b.type:
             raise SSPError(f"{label}: connection {conn} (line {c.sourceline}) joins mismatched types "
                            f"{a.type} and {b.type}")
-        if a.unit and b.unit and a.unit != b.unit:
-            raise SSPError(f"{label}: connection {conn} (line {c.sourceline}) joins mismatched units "
-                           f"{a.unit} and {b.unit}")
+        conn = replace(conn, **_transform(c, a, b, units, f"{label}: connection {conn} (line {c.sourceline})"))
         end = (conn.end_element, conn.end_connector)
         if end in fed:
             raise SSPError(f"{label}: connection {conn} (line {c.sourceline}) feeds input "
@@ -392,6 +398,34 @@ def _read_ssd(ssd: Path, origin: Path, roots: _Roots) -> SystemDescription:
     step = _step_annotation(sys_el, label) or step
     return SystemDescription(root.get("name") or sys_el.get("name"), ssd, components, connections,
                              _bindings(sys_el, roots, label), start, stop, step)
+
+
+def _transform(c: etree._Element, a: Connector, b: Connector, units: dict[str, UnitDef | None],
+               where: str) -> dict[str, float]:
+    """factor and offset of a connection (SSP 1.0, 5.3.3): the unit conversion between its
+    connectors' units (unless ``suppressUnitConversion``), then its ``ssc:LinearTransformation``.
+    Units of different dimensions, or one not defined, are refused."""
+    factor, offset = 1.0, 0.0
+    suppress = c.get("suppressUnitConversion") in ("true", "1")
+    if a.unit and b.unit and a.unit != b.unit and not suppress:
+        from .units import conversion, define
+
+        ua, ub = define(a.unit, units), define(b.unit, units)
+        if ua is None or ub is None:
+            raise SSPError(f"{where} joins units {a.unit} and {b.unit}; {b.unit if ub is None else a.unit!r} "
+                           "is defined neither in the SSD's Units nor as SI base units")
+        if ua[0] != ub[0]:
+            raise SSPError(f"{where} joins units {a.unit} and {b.unit} of different dimensions")
+        factor, offset = conversion(ua, ub)
+    lt = c.find("ssc:LinearTransformation", NS)
+    if lt is not None:
+        if a.type != "Real":
+            raise SSPError(f"{where}: a LinearTransformation needs Real connectors, not {a.type}")
+        f, o = _number(lt, "factor", where, 1.0), _number(lt, "offset", where, 0.0)
+        factor, offset = f * factor, f * offset + o
+    elif any(etree.QName(t).localname.endswith("MappingTransformation") for t in _elements(c)):
+        raise SSPError(f"{where}: only ssc:LinearTransformation is supported on a connection")
+    return {"factor": factor, "offset": offset}
 
 
 def _bindings(el: etree._Element, roots: _Roots, label: str) -> list[Path]:

@@ -55,9 +55,12 @@ def var_unit(v: Any) -> str | None:
     return v.unit or (v.declaredType.unit if v.declaredType is not None else None) or None
 
 
-def _define(unit: str, *tables: dict[str, UnitDef]) -> UnitDef | None:
+def define(unit: str, *tables: dict[str, UnitDef | None]) -> UnitDef | None:
+    """``unit`` as (base-unit exponents, factor, offset): from the first table that defines it
+    (an FMU's UnitDefinitions, an SSD's or .ssv's Units), the known units above, or SI base
+    units with factor 1; None when nothing defines it."""
     for t in tables:
-        if unit in t:
+        if t.get(unit) is not None:
             return t[unit]
     if unit in KNOWN:
         return KNOWN[unit]
@@ -94,15 +97,15 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
         raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {vtype}")
     expected = var_unit(v) if vtype == "Real" else None
     if p.unit in (None, "", expected) or (p.unit == "1" and expected is None):
-        same = _define(expected, fmu_defs) if expected else None
+        same = define(expected, fmu_defs) if expected else None
         if p.unit and p.unit_def and same and p.unit_def != same:
             raise SSPError(f"{src}: the .ssv defines unit {p.unit!r} differently from the FMU "
                            f"({p.unit_def} vs {same} as base-unit exponents, factor, offset)")
         return float(p.value) if vtype == "Real" else p.value
     if vtype != "Real":
         raise SSPError(f"{src} has unit {p.unit!r}, but the FMU's {vtype} variable has none")
-    ours = p.unit_def or _define(p.unit)
-    theirs = _define(expected, fmu_defs) if expected else KNOWN["1"]
+    ours = p.unit_def or define(p.unit)
+    theirs = define(expected, fmu_defs) if expected else KNOWN["1"]
     if ours is None:
         raise SSPError(f"{src} has unit {p.unit!r}, which is not defined (neither in the .ssv's Units "
                        f"nor a known unit); the FMU expects {expected or 'no unit'}")
@@ -111,3 +114,13 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
                        f"{expected or 'dimensionless'} variable")
     si = float(p.value) * ours[1] + ours[2]
     return (si - theirs[2]) / theirs[1]
+
+
+def conversion(src: UnitDef, dst: UnitDef) -> tuple[float, float]:
+    """(factor, offset) taking a value in ``src`` to ``dst`` of the same dimension: through SI,
+    x_SI = factor_src * x + offset_src (FMI 2.0, 2.2.2; SSP 1.0 ssc:BaseUnit)."""
+    if src[0] != dst[0]:
+        raise ValueError(f"units of different dimensions ({src[0]} and {dst[0]} as base-unit exponents)")
+    if src[1:] == dst[1:]:
+        return 1.0, 0.0
+    return src[1] / dst[1], (src[2] - dst[2]) / dst[1]
