@@ -27,7 +27,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
               "mwip-fmi build --out dist --force        # rebuild everything into dist/"),
     "run": ("mwip-fmi run build/ssp/plant_lqr.ssp --plot            # the LQR loop, 20 s; exits 0",
             "mwip-fmi run build/ssp/plant_smc2.ssp                  # the body falls at 3.9 s; exits 3",
-            "mwip-fmi run build/ssp/plant_smc1.ssp --set plant.m_b=200 --ssv plant=resources/slope_p5.ssv"),
+            "mwip-fmi run build/ssp/plant_smc1.ssp --set plant.m_b=200 --ssv plant=resources/slope_p5.ssv",
+            "mwip-fmi run build/ssp/plant_lqr.ssp --swap controller=their.fmu --map-file map.toml --write-ssp theirs.ssp"),
     "info": ("mwip-fmi info build/ssp/plant_smc2.ssp             # components, connections, parameters",
              "mwip-fmi info build/fmus/MwipPlant.fmu             # one FMU: variables, units, FMI version",
              "mwip-fmi info ssp/plant_lqr.ssd --fmu-dir build/fmus"),
@@ -212,7 +213,8 @@ def _run(args: argparse.Namespace) -> int:
             system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
             result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
                          set=args.set, swap=args.swap, ssv=args.ssv, progress=False if args.no_progress else None,
-                         record_every=args.record_every, set_at=args.set_at)
+                         record_every=args.record_every, set_at=args.set_at, map=args.map, map_file=args.map_file,
+                         write_ssp=args.write_ssp)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
     earlier = set(Path(args.out).glob(f"{Path(args.ssp).stem}.*"))
@@ -227,6 +229,10 @@ def _run(args: argparse.Namespace) -> int:
               f"{', '.join(dropped)}")
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
+    from .cosim.mapping import notes
+
+    for line in notes(ref):
+        print(f"  {line}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
     if earlier & {Path(p) for p in paths.values()}:
         print(f"  note: these replace the files of an earlier run of {Path(args.ssp).stem} in {args.out}/ "
@@ -289,6 +295,13 @@ def parser() -> argparse.ArgumentParser:
                         "e.g. 5:controller.mu1=2: from t = 5 s on (repeatable)")
     r.add_argument("--swap", action="append", metavar="COMP=PATH.fmu",
                    help="replace a component's FMU, e.g. controller=build/fmus/MwipLQR.fmu (repeatable)")
+    r.add_argument("--map", action="append", metavar="[COMP.]OURS=THEIRS[UNIT]",
+                   help="a swapped FMU's name for one of the SSD's connectors, e.g. th_b=theta_deg; [UNIT] gives "
+                        "its unit when the FMU declares none, e.g. th_b=theta_deg[deg] (repeatable)")
+    r.add_argument("--map-file", action="append", metavar="FILE.toml|json",
+                   help="such names from a file: th_b = \"theta_deg\", or per component [controller] (repeatable)")
+    r.add_argument("--write-ssp", metavar="OUT.ssp",
+                   help="also write the system as run (swaps, mapping as connections, parameters) as an SSP archive")
     r.add_argument("--ssv", action="append", metavar="COMP=FILE.ssv",
                    help="bind another parameter set, e.g. plant=resources/slope_p5.ssv")
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")

@@ -263,3 +263,14 @@ def _convert(src: str | None, dst: str | None, src_defs: tuple[dict[str, Any], .
         raise CosimError(f"{where}: {side} joins {src!r} and {dst!r}, units of different dimensions") from None
     return factor, offset, {src: a, dst: b}
 
+
+
+def notes(settings: dict[str, Any]) -> list[str]:
+    """What ``mwip-fmi run`` says about a mapping: the conversions, the connections left out, the archive."""
+    out = [f"converted: {c['connection']}: {c['from']} -> {c['to']} (x {c['factor']:.10g}"
+           + (f" {c['offset']:+.10g})" if c["offset"] else ")") for c in settings.get("conversions", [])]
+    out += [f"note: not connected (the swapped FMU has no input for it): {c}"
+            for c in settings.get("dropped_connections", [])]
+    if settings.get("wrote_ssp"):
+        out.append(f"wrote the system as run: {settings['wrote_ssp']}")
+    return out

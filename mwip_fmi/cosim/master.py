@@ -97,7 +97,8 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         ssv: list[str] | None = None, initial_exchange: bool = True,
         progress: bool | None = None, record_every: int = 1, pool: ComponentPool | None = None,
         set_at: list[str] | list[tuple[float, str, Any]] | None = None,
-        map: list[str] | dict[str, Any] | None = None, map_file: list[str | Path] | None = None) -> SimResult:
+        map: list[str] | dict[str, Any] | None = None, map_file: list[str | Path] | None = None,
+        write_ssp: str | Path | None = None) -> SimResult:
     """Run an SSP system and return every output and input at every communication point.
 
     The Python side of ``mwip-fmi run``.  Precedence of the parameter values: the component's
@@ -141,6 +142,9 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         Names (and units) of a swapped FMU that differ from the SSD's connectors, ``["th_b=theta_deg"]``
         (``[COMPONENT.]OURS=THEIRS[UNIT]``) and TOML/JSON files of them; see
         [`mapping`][mwip_fmi.cosim.mapping].
+    write_ssp
+        Also write the system as run (swaps, mapping, parameters, experiment) as this ``.ssp``
+        archive before the run ([`export`][mwip_fmi.cosim.export]).
 
     Returns
     -------
@@ -162,7 +166,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
     desc = system if isinstance(system, SystemDescription) else read_system(system)
     try:
         return _run(desc, start, stop, step, algorithm, set, swap, ssv, initial_exchange, progress, record_every,
-                    pool, set_at, (map, map_file))
+                    pool, set_at, (map, map_file), write_ssp)
     finally:  # an archive extracted here is removed however the run ends
         if desc.workdir is not None and not isinstance(system, SystemDescription):
             desc.workdir.cleanup()
@@ -171,7 +175,7 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
 def _run(desc: SystemDescription, start: float | None, stop: float | None, step: float | None, algorithm: str,
          set: Any, swap: Any, ssv: Any, initial_exchange: bool, progress: bool | None,
          record_every: int, pool: ComponentPool | None = None, set_at: Any = None,
-         maps: tuple[Any, Any] = (None, None)) -> SimResult:
+         maps: tuple[Any, Any] = (None, None), write_ssp: Any = None) -> SimResult:
     sets = parse_assignments(set, "--set")
     timed = parse_set_at(set_at)
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
@@ -220,6 +224,10 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
         desc = mapped.system
         settings.update(maps={c: {k: str(v) for k, v in t.items()} for c, t in mapped.maps.items()},
                         conversions=mapped.conversions, dropped_connections=mapped.dropped)
+    if write_ssp:
+        from .export import write_system
+
+        settings["wrote_ssp"] = str(write_system(desc, write_ssp, sets, t0, t1, h))
     timed_points = _set_at_points(timed, desc, t0, t1, h, n_steps)
     stop_request = InterruptFlag()
     try:

@@ -13,7 +13,7 @@ from typing import Any
 from lxml import etree
 
 from .si import base_units
-from .ssp import NS
+from .ssp import BASE, NS
 
 
 @dataclass(frozen=True)
@@ -63,13 +63,21 @@ def _literal(kind: str, value: Any) -> str:
     return repr(float(value))
 
 
-def _units(parent: etree._Element, prefix: str, units: list[str]) -> None:
+def _units(parent: etree._Element, prefix: str, units: list[str], defs: dict[str, Any] | None = None) -> None:
+    """The Units of ``units``: from ``defs`` (unit -> (exponents, factor, offset)) where given, else
+    as products of SI base units (factor 1)."""
     if not units:
         return
     el = etree.SubElement(parent, _q(prefix, "Units"))
     for u in units:
         unit = etree.SubElement(el, _q("ssc", "Unit"), name=u)
-        etree.SubElement(unit, _q("ssc", "BaseUnit"), {k: str(v) for k, v in base_units(u).items()})
+        d = (defs or {}).get(u)
+        if d is None:
+            attrs = {k: str(v) for k, v in base_units(u).items()}
+        else:
+            attrs = {k: str(e) for k, e in zip(BASE, d[0]) if e}
+            attrs.update({k: repr(v) for k, v, none in (("factor", d[1], 1.0), ("offset", d[2], 0.0)) if v != none})
+        etree.SubElement(unit, _q("ssc", "BaseUnit"), attrs)
 
 
 def _add_unit(units: list[str], kind: str, unit: str | None) -> str | None:
@@ -102,16 +110,19 @@ def _component(parent: etree._Element, el: Element, units: list[str]) -> None:
     for c in el.connectors:
         node = etree.SubElement(conns, _q("ssd", "Connector"), name=c.name, kind=c.causality)
         _typed(node, "ssc", c.kind, unit=_add_unit(units, c.kind, c.unit))
-    pb = etree.SubElement(comp, _q("ssd", "ParameterBindings"))
+    pb = etree.SubElement(comp, _q("ssd", "ParameterBindings")) if el.bindings else None
     for b in el.bindings:
         etree.SubElement(pb, _q("ssd", "ParameterBinding"), source=b)
 
 
 def ssd_document(name: str, description: str, comment: str, elements: list[Element],
-                 connections: list[tuple[str, str, str, str]], step: float, stop: float) -> etree._ElementTree:
+                 connections: list[tuple], step: float, stop: float, start: float = 0.0,
+                 unit_defs: dict[str, Any] | None = None) -> etree._ElementTree:
     """A flat system of ``elements`` wired by ``connections`` (start element, connector, end
-    element, connector), with a DefaultExperiment and the fixed step as OMSimulator and OSP
-    (libcosim) annotations."""
+    element, connector; optionally a factor and offset, written as an ``ssc:LinearTransformation``
+    that replaces any unit conversion), with a DefaultExperiment and the fixed step as OMSimulator
+    and OSP (libcosim) annotations.  ``unit_defs``: definitions of units that are no plain
+    products of SI base units (deg, rpm)."""
     root = etree.Element(_q("ssd", "SystemStructureDescription"),
                          nsmap={k: NS[k] for k in ("ssd", "ssc", "oms", "osp")}, version="1.0", name=name)
     root.append(etree.Comment(f" {comment} "))
@@ -121,16 +132,19 @@ def ssd_document(name: str, description: str, comment: str, elements: list[Eleme
     for el in elements:
         _component(parent, el, units)
     conns = etree.SubElement(sys_el, _q("ssd", "Connections"))
-    for a, ca, b, cb in connections:
-        etree.SubElement(conns, _q("ssd", "Connection"), startElement=a, startConnector=ca, endElement=b,
-                         endConnector=cb)
+    for a, ca, b, cb, *linear in connections:
+        c = etree.SubElement(conns, _q("ssd", "Connection"), startElement=a, startConnector=ca, endElement=b,
+                             endConnector=cb)
+        if linear and tuple(linear) != (1.0, 0.0):
+            c.set("suppressUnitConversion", "true")
+            etree.SubElement(c, _q("ssc", "LinearTransformation"), factor=repr(linear[0]), offset=repr(linear[1]))
     ann = etree.SubElement(etree.SubElement(sys_el, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                            type="org.openmodelica")
     info = etree.SubElement(etree.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
     etree.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=repr(step),
                      absoluteTolerance="0.0001", relativeTolerance="0.0001")
-    _units(root, "ssd", units)
-    de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0", stopTime=repr(stop))
+    _units(root, "ssd", units, unit_defs)
+    de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(start)), stopTime=repr(stop))
     ann = etree.SubElement(etree.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                            type="com.opensimulationplatform")
     etree.SubElement(etree.SubElement(ann, _q("osp", "Algorithm")), _q("osp", "FixedStepAlgorithm"),
