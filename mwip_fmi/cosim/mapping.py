@@ -188,8 +188,9 @@ def apply(desc: SystemDescription, swaps: dict[str, Path], maps: Mapping, sets: 
                                     "factor": factor, "offset": offset, "unit_from_mapping": unit != var_unit(v)})
             new_conns.append(new)
         fed = {x.end_connector for x in new_conns if x.end_element == comp}
-        loose = [v.name for v in md.modelVariables
-                 if v.causality == "input" and v.name not in fed and f"{comp}.{v.name}" not in sets]
+        loose = [v.name for v in md.modelVariables  # a measurement forgotten: continuous Real inputs
+                 if v.causality == "input" and ssp_type(v) == "Real" and v.variability == "continuous"
+                 and v.name not in fed and f"{comp}.{v.name}" not in sets]
         if loose:
             hint = ", ".join(f"--map OURS={n}" for n in loose[:2])
             raise CosimError(f"{where}: input{'s' if len(loose) > 1 else ''} {', '.join(loose)} of {fmu.name} "

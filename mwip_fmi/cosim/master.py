@@ -382,7 +382,8 @@ def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swa
         if cname not in fmu_vars:
             if swapped and cname not in used:
                 continue
-            raise err(f"{where}: connector {cname!r} does not exist in {fmu.name}")
+            hint = f"; if it has another name there, map it: --map {name}.{cname}=THEIR_NAME" if swapped else ""
+            raise err(f"{where}: connector {cname!r} does not exist in {fmu.name}{hint}")
         v = fmu_vars[cname]
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
