@@ -55,6 +55,7 @@ nav:
       - The FMUs: fmus.md
       - Standalone FMUs: standalone.md
       - SSP systems: ssp.md
+      - Your own controller: swap.md
       - Outside Python: outside-python.md
       - Modelica: modelica.md
   - Reference:

@@ -249,3 +249,12 @@ def test_written_ssp_in_omsimulator_gives_the_same_numbers(written, tmp_path):
         # OMSimulator's CSV keeps 12 significant digits
         np.testing.assert_allclose(theirs[name], res[name], rtol=0, atol=1e-10 * np.abs(res[name]).max(),
                                    err_msg=name)
+
+    # the FMI 2.0 archive: OMSimulator ignores ssc:LinearTransformation (docs/swap.md says so)
+    path2, _ = written["2.0"]
+    r = subprocess.run([str(exe), str(path2), "--stopTime=0.01", "--stepSize=0.001", "--intervals=10",
+                        f"--resultFile={tmp_path / 'out2.csv'}", "--directionalDerivatives=false"],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    theirs2 = _oms_rows(tmp_path / "out2.csv")
+    np.testing.assert_array_equal(theirs2["controller.theta_deg"], theirs2["plant.th_b_meas"])  # radians, as they are
