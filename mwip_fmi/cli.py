@@ -10,6 +10,7 @@
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
   mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
+  mwip-fmi compat OUT                 the FMUs described as vendors do (FMI Cross-Check layout)
 """
 from __future__ import annotations
 
@@ -47,6 +48,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "doctor": ("mwip-fmi doctor                                # which Python the FMUs run in a C host",
                "mwip-fmi doctor --shell                        # the export lines for such a host",
                "mwip-fmi doctor --fmu build/fmus/MwipSMC2.fmu  # what this FMU needs"),
+    "compat": ("mwip-fmi compat out/compat                      # every FMU: _ref.csv, _in.csv, _ref.opt, ReadMe",
+               "mwip-fmi compat out/compat --only MwipPlant --no-hosts   # one model, fmpy's reference run only"),
     "linearize": ("mwip-fmi linearize --at dth_w=7                  # A, B, C, D at the 7 rad/s equilibrium",
                   "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body"),
 }
@@ -324,10 +327,10 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--out", help="folder (default: the repository's ssp/; needed for an installed wheel)")
     g.set_defaults(func=_generate)
     from . import doctor, linearize, modelica
-    from .report import reproduce
+    from .report import compat, reproduce
     from .studies import stability, sweep
 
-    for mod in (reproduce, sweep, stability, modelica, doctor, linearize):
+    for mod in (reproduce, sweep, stability, modelica, doctor, linearize, compat):
         mod.register_cli(sub)
     finish_help(p, None)
     for name, sp in sub.choices.items():
