@@ -56,6 +56,7 @@ nav:
       - Standalone FMUs: standalone.md
       - SSP systems: ssp.md
       - Your own controller: swap.md
+      - Compatibility information: compat.md
       - Outside Python: outside-python.md
       - Modelica: modelica.md
   - Reference:

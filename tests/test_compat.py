@@ -134,3 +134,27 @@ def test_fmusim_and_fmucheck_pass_every_fmu_of_the_subset(tmp_path):
     assert problems == [] and n_results == 10 + 5  # fmusim: every FMU of the subset, fmuCheck: the FMI 2.0 ones
     assert "| fmusim 0.0" in (tmp_path / "compatibility.md").read_text()
     shutil.rmtree(tmp_path / "fmus")
+
+
+def test_every_fmu_carries_the_fmi_ls_ref_manifest_and_stays_valid():
+    """All 28 FMUs: the manifest parses, names the layered standard as the Reference-FMUs do, and
+    each Related source is a file of the FMU; fmpy still validates the model description."""
+    import zipfile
+    from posixpath import normpath
+
+    from fmpy import read_model_description
+    from lxml import etree
+
+    from mwip_fmi.fmu import ls_ref
+
+    ensure_built()
+    ns = "{http://fmi-standard.org/fmi-ls-manifest}"
+    for f in compat.shipped(DEFAULT_OUT):
+        with zipfile.ZipFile(f.path) as z:
+            root = etree.fromstring(z.read(ls_ref.MANIFEST))
+            names = set(z.namelist())
+        assert root.tag == "fmiReferences" and root.get(ns + "fmi-ls-name") == "org.fmi-standard.fmi-ls-ref"
+        sources = [normpath("extra/org.fmi-standard.fmi-ls-ref/" + r.get("source")) for r in root.iter("Related")]
+        assert len(sources) == 1 and set(sources) <= names, (f.path, sources)
+        assert sources[0] == ("sources/model.c" if f.family != "pythonfmu" else sources[0])
+        read_model_description(str(f.path), validate=True)

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from ..core.controllers import Registry
 
 from .. import fmu_src
-from . import runtime
+from . import ls_ref, runtime
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = Path(__file__).resolve().parents[1]
@@ -173,7 +173,7 @@ def _stamp(registry: "Registry | None" = None, record_python: bool = False) -> s
     import pythonfmu3
 
     h = hashlib.sha256(core_id(registry).encode())
-    for f in sorted(FMU_SRC.glob("*.py")) + [Path(__file__)]:
+    for f in sorted(FMU_SRC.glob("*.py")) + [Path(__file__), Path(ls_ref.__file__)]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     for kind in slaves(registry):
@@ -299,6 +299,7 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
                     with zipfile.ZipFile(built) as z:
                         requires = archive_imports(z, module_level=True)
                     runtime.install(built, natives[fmi], model, runtime.record(model, requires, record_python), fmi)
+                ls_ref.add(built)  # the fmi-ls-ref manifest, as the Reference-FMUs carry one
                 # replace atomically: a process using the old FMU never reads a half-written zip;
                 # the temporary name is unique, so concurrent builds do not clobber each other
                 with atomic_file(fmu_path(kind, out, registry, fmi)) as part:

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Callable
 
 from ..runtime import (CROSS_PLATFORMS, HERE as RUNTIME_DIR, NO_COMPILER, PLATFORM_DIRS, PLATFORMS, SUFFIX,
                        ZIG_TARGETS, check, compiler, compiler_version, describe_binary, fmi3_stubs, fmi_include)
+from .. import ls_ref
 from .generate import ModelSource, Untraceable, controller_source, fmu_variables, plant_source
 
 if TYPE_CHECKING:
@@ -201,6 +202,7 @@ def write_fmu(dest: Path, model_name: str, fmi: str, md: bytes, files: dict[str,
         if fmi == "3.0":
             listed = "\n".join(f'      <SourceFile name="{n}"/>' for n in c_files(files))
             z.writestr("sources/buildDescription.xml", BUILD_DESCRIPTION.format(model=model_name, files=listed))
+    ls_ref.add(tmp)  # the fmi-ls-ref manifest, as the Reference-FMUs carry one
     tmp.replace(dest)
 
 
@@ -282,7 +284,7 @@ def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], Model
 
 def _key(md: bytes, files: dict[str, bytes]) -> str:
     """What a standalone FMU is built from: its description, its sources, the compilers and flags."""
-    h = hashlib.sha256(md)
+    h = hashlib.sha256(md + ls_ref.manifest(sorted(f"sources/{n}" for n in files)))
     for name, data in sorted(files.items()):
         h.update(name.encode() + b"\0" + data)
     h.update(GLIBC_FLOOR.read_bytes())
