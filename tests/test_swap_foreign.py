@@ -258,3 +258,29 @@ def test_written_ssp_in_omsimulator_gives_the_same_numbers(written, tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     theirs2 = _oms_rows(tmp_path / "out2.csv")
     np.testing.assert_array_equal(theirs2["controller.theta_deg"], theirs2["plant.th_b_meas"])  # radians, as they are
+
+
+def test_a_linear_transformation_with_an_offset_is_applied_by_the_reader_and_the_loop(written, tmp_path):
+    src = written["2.0"][0]
+    shifted = tmp_path / "shifted.ssp"
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(shifted, "w") as w:
+        for item in z.infolist():
+            data = z.read(item)
+            if item.filename == "SystemStructure.ssd":
+                data = data.replace(b'factor="57.29577951308232" offset="0.0"', b'factor="2.0" offset="1.5"')
+            w.writestr(item, data)
+    res = run(shifted, stop=0.01, progress=False)
+    assert np.array_equal(res["controller.theta_deg"], 2.0 * res["plant.th_b_meas"] + 1.5)
+
+
+def test_unit_conversion_goes_through_si_with_factor_and_offset():
+    from mwip_fmi.cosim.units import conversion
+
+    kelvin, celsius = ((0, 0, 0, 0, 1, 0, 0, 0), 1.0, 0.0), ((0, 0, 0, 0, 1, 0, 0, 0), 1.0, 273.15)
+    fahrenheit = ((0, 0, 0, 0, 1, 0, 0, 0), 5 / 9, 273.15 - 32 * 5 / 9)
+    f, o = conversion(celsius, kelvin)
+    assert f * 20 + o == 293.15
+    f, o = conversion(fahrenheit, celsius)
+    assert math.isclose(f * 212 + o, 100.0, rel_tol=1e-14)
+    with pytest.raises(ValueError, match="different dimensions"):
+        conversion(kelvin, ((0, 1, 0, 0, 0, 0, 0, 0), 1.0, 0.0))
