@@ -132,6 +132,8 @@ def test_without_the_mapping_the_foreign_fmu_is_refused_naming_the_connector(for
     (["th_b=theta_deg", "th_b=omega_w"], r"controller\.th_b is mapped twice \(theta_deg and omega_w\)"),
     (["th_b"], r"--map 'th_b': expected \[COMPONENT\.\]OURS=THEIRS"),
     (["plant.th_b=theta_deg"], r"component 'plant' is not swapped; .*add --swap plant=THEIR\.fmu"),
+    (["th_w=theta_deg", "th_b=theta_deg", "dth_w=omega_w", "dth_b=omega_b", "tau=u"],
+     r"input theta_deg of ForeignLQR3\.fmu would be fed twice, by plant\.th_w_meas and plant\.th_b_meas"),
 ])
 def test_a_bad_mapping_is_refused_naming_both_sides(foreign, maps, message):
     with pytest.raises(CosimError, match=message):
@@ -212,16 +214,21 @@ def test_written_ssp_carries_the_mapping_as_its_own_connections(written):
     assert float(alpha.get("value")) == 0.05  # --set travels in the archive
 
 
-def test_reader_refuses_a_connection_between_units_of_different_dimensions(written, tmp_path):
-    src = written["3.0"][0]
-    bad = tmp_path / "bad.ssp"
-    with zipfile.ZipFile(src) as z, zipfile.ZipFile(bad, "w") as w:
+def edited(src: Path, dest: Path, old: bytes, new: bytes) -> Path:
+    """``src`` with ``old`` replaced by ``new`` in its SystemStructure.ssd."""
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(dest, "w") as w:
         for item in z.infolist():
             data = z.read(item)
             if item.filename == "SystemStructure.ssd":
-                data = data.replace(b'<ssc:BaseUnit s="-1" rad="1" factor="0.10471975511965977"/>',
-                                    b'<ssc:BaseUnit m="1" factor="0.10471975511965977"/>')
+                assert old in data
+                data = data.replace(old, new)
             w.writestr(item, data)
+    return dest
+
+
+def test_reader_refuses_a_connection_between_units_of_different_dimensions(written, tmp_path):
+    bad = edited(written["3.0"][0], tmp_path / "bad.ssp", b'<ssc:BaseUnit s="-1" rad="1" factor="0.10471975511965977"/>',
+                 b'<ssc:BaseUnit m="1" factor="0.10471975511965977"/>')
     with pytest.raises(SSPError, match=r"connection plant\.dth_w_meas -> controller\.omega_w \(line \d+\) joins "
                                        r"units rad/s and rpm of different dimensions"):
         read_system(bad)
@@ -261,14 +268,8 @@ def test_written_ssp_in_omsimulator_gives_the_same_numbers(written, tmp_path):
 
 
 def test_a_linear_transformation_with_an_offset_is_applied_by_the_reader_and_the_loop(written, tmp_path):
-    src = written["2.0"][0]
-    shifted = tmp_path / "shifted.ssp"
-    with zipfile.ZipFile(src) as z, zipfile.ZipFile(shifted, "w") as w:
-        for item in z.infolist():
-            data = z.read(item)
-            if item.filename == "SystemStructure.ssd":
-                data = data.replace(b'factor="57.29577951308232" offset="0.0"', b'factor="2.0" offset="1.5"')
-            w.writestr(item, data)
+    shifted = edited(written["2.0"][0], tmp_path / "shifted.ssp", b'factor="57.29577951308232" offset="0.0"',
+                     b'factor="2.0" offset="1.5"')
     res = run(shifted, stop=0.01, progress=False)
     assert np.array_equal(res["controller.theta_deg"], 2.0 * res["plant.th_b_meas"] + 1.5)
 

@@ -162,6 +162,8 @@ def apply(desc: SystemDescription, swaps: dict[str, Path], maps: Mapping, sets: 
             mine_is_end = x.end_element == comp
             cname = x.end_connector if mine_is_end else x.start_connector
             t = table.get(cname) or (Target(cname) if cname in theirs else None)
+            if t is not None and cname not in table:  # the same name on both sides: checked as a mapping
+                _check_pair(desc, comp, fmu, ours, theirs, cname, t)
             if t is None:
                 if mine_is_end:  # a measurement their FMU has no input for: not fed
                     dropped.append(str(x))
@@ -174,9 +176,9 @@ def apply(desc: SystemDescription, swaps: dict[str, Path], maps: Mapping, sets: 
             unit = _their_unit(v, t, where, cname)
             renamed[t.name] = Connector(t.name, v.causality, ssp_type(v), var_unit(v))  # as the FMU declares
             peer = x.start_element if mine_is_end else x.end_element
-            other = desc.components[peer].connectors[x.start_connector if mine_is_end else x.end_connector]
-            if peer not in peer_defs:
-                peer_defs[peer] = fmu_units(model_description(desc.components[peer].source, f"component {peer!r}"))
+            other = components[peer].connectors[x.start_connector if mine_is_end else x.end_connector]
+            if peer not in peer_defs:  # (a peer swapped and mapped before is seen with its new names)
+                peer_defs[peer] = fmu_units(model_description(components[peer].source, f"component {peer!r}"))
             ends = [(other.unit, (peer_defs[peer], ssd_units)), (unit, (defs, ssd_units))]
             (src_unit, src_defs), (dst_unit, dst_defs) = ends if mine_is_end else ends[::-1]
             factor, offset, defined = _convert(src_unit, dst_unit, src_defs, dst_defs, x, comp, t.name, where)
@@ -187,7 +189,16 @@ def apply(desc: SystemDescription, swaps: dict[str, Path], maps: Mapping, sets: 
                 conversions.append({"connection": str(new), "from": src_unit, "to": dst_unit,
                                     "factor": factor, "offset": offset, "unit_from_mapping": unit != var_unit(v)})
             new_conns.append(new)
-        fed = {x.end_connector for x in new_conns if x.end_element == comp}
+        feeds: dict[str, list[str]] = {}
+        for x in new_conns:
+            if x.end_element == comp:
+                feeds.setdefault(x.end_connector, []).append(f"{x.start_element}.{x.start_connector}")
+        twice = {k: v for k, v in feeds.items() if len(v) > 1}
+        if twice:
+            k, v = next(iter(twice.items()))
+            raise CosimError(f"{where}: input {k} of {fmu.name} would be fed twice, by {' and '.join(v)}: map "
+                             "one of our connectors to it, not two")
+        fed = set(feeds)
         loose = [v.name for v in md.modelVariables  # a measurement forgotten: continuous Real inputs
                  if v.causality == "input" and ssp_type(v) == "Real" and v.variability == "continuous"
                  and v.name not in fed and f"{comp}.{v.name}" not in sets]
