@@ -20,8 +20,7 @@ from typing import Any
 
 from .archive import model_description
 from .errors import CosimError
-from .master import _a
-from .names import did_you_mean
+from .names import did_you_mean, with_article as _a
 from .ssp import Component, Connection, Connector, SystemDescription, UnitDef
 from .units import conversion, define, fmu_units, ssp_type, var_unit
 

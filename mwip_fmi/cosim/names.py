@@ -31,3 +31,8 @@ def did_you_mean(name: str, known: Iterable[str], descriptions: dict[str, str] |
     if not hits:
         return ""
     return " (did you mean " + " or ".join(repr(h) for h in hits) + "?)"
+
+
+def with_article(word: str) -> str:
+    """``word`` with its article: "an output", "a local"."""
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"

@@ -22,6 +22,7 @@ from lxml import etree
 from .archive import MAX_TOTAL_BYTES, extract, open_zip, parse_xml, read_member
 from .binaries import KIND_FILE, KINDS_FILE, binary_kind, binary_kinds
 from .errors import SSPError
+from .si import BASE, UnitDef, conversion, define
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -78,9 +79,6 @@ class Parameter:
     line: int | None = None
 
 
-UnitDef = tuple[tuple[int, ...], float, float]
-"""A unit as SI base-unit exponents (kg, m, s, A, K, mol, cd, rad), factor and offset."""
-BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 def _elements(el: etree._Element) -> list[etree._Element]:
@@ -408,8 +406,6 @@ def _transform(c: etree._Element, a: Connector, b: Connector, units: dict[str, U
     factor, offset = 1.0, 0.0
     suppress = c.get("suppressUnitConversion") in ("true", "1")
     if a.unit and b.unit and a.unit != b.unit and not suppress:
-        from .units import conversion, define
-
         ua, ub = define(a.unit, units), define(b.unit, units)
         if ua is None or ub is None:
             raise SSPError(f"{where} joins units {a.unit} and {b.unit}; {b.unit if ub is None else a.unit!r} "

@@ -7,26 +7,11 @@ Values are converted when both units are known and have the same dimension
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from .errors import SSPError
-from .si import base_units
+from .si import KNOWN, conversion, define  # noqa: F401 (also for mapping and export)
 from .ssp import BASE, Parameter, UnitDef
-
-_DEG = math.pi / 180.0
-KNOWN: dict[str, UnitDef] = {
-    "1": ((0, 0, 0, 0, 0, 0, 0, 0), 1.0, 0.0),
-    "deg": ((0, 0, 0, 0, 0, 0, 0, 1), _DEG, 0.0),
-    "deg/s": ((0, 0, -1, 0, 0, 0, 0, 1), _DEG, 0.0),
-    "rpm": ((0, 0, -1, 0, 0, 0, 0, 1), 2 * math.pi / 60.0, 0.0),
-    "g": ((1, 0, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "mm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "cm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-2, 0.0),
-    "ms": ((0, 0, 1, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "N": ((1, 1, -2, 0, 0, 0, 0, 0), 1.0, 0.0),
-}
-
 
 SSP_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
@@ -53,22 +38,6 @@ def fmu_units(md: Any) -> dict[str, UnitDef]:
 def var_unit(v: Any) -> str | None:
     """The unit of an fmpy ScalarVariable (its own or its declared type's)."""
     return v.unit or (v.declaredType.unit if v.declaredType is not None else None) or None
-
-
-def define(unit: str, *tables: dict[str, UnitDef | None]) -> UnitDef | None:
-    """``unit`` as (base-unit exponents, factor, offset): from the first table that defines it
-    (an FMU's UnitDefinitions, an SSD's or .ssv's Units), the known units above, or SI base
-    units with factor 1; None when nothing defines it."""
-    for t in tables:
-        if t.get(unit) is not None:
-            return t[unit]
-    if unit in KNOWN:
-        return KNOWN[unit]
-    try:  # any product of SI base units (N.m.s/rad, kg.m2): factor 1
-        exps = base_units(unit)
-    except ValueError:
-        return None
-    return tuple(exps.get(k, 0) for k in BASE), 1.0, 0.0
 
 
 def check_unit(given: str | None, expected: str | None, where: str, fmu_defs: dict[str, UnitDef]) -> None:
@@ -115,12 +84,3 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
     si = float(p.value) * ours[1] + ours[2]
     return (si - theirs[2]) / theirs[1]
 
-
-def conversion(src: UnitDef, dst: UnitDef) -> tuple[float, float]:
-    """(factor, offset) taking a value in ``src`` to ``dst`` of the same dimension: through SI,
-    x_SI = factor_src * x + offset_src (FMI 2.0, 2.2.2; SSP 1.0 ssc:BaseUnit)."""
-    if src[0] != dst[0]:
-        raise ValueError(f"units of different dimensions ({src[0]} and {dst[0]} as base-unit exponents)")
-    if src[1:] == dst[1:]:
-        return 1.0, 0.0
-    return src[1] / dst[1], (src[2] - dst[2]) / dst[1]

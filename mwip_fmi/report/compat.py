@@ -29,13 +29,14 @@ import shutil
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
+from importlib.metadata import version
 from typing import Any
 
 import numpy as np
 
-from .. import __version__
 
 TOOL = "mwip-fmi"
+__version__ = version(TOOL)  # the installed distribution's (not mwip_fmi.__version__: a layer above)
 START, STOP, STEP = 0.0, 1.0, 1e-3
 REL_TOL = 1e-4  # fixed step: only for the rules' required field (and fmpy's tolerance argument)
 MAX_SIGNALS = 10  # "limit the file to at most 10 of the important variables" (rules 9.1.4)
