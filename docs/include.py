@@ -469,6 +469,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),
     "bound.energy": lambda: sci(asserted_constant("test_core.py", "ENERGY_REL_TOL")),
     "bound.care_scipy": lambda: sci(asserted_constant("test_care.py", "SCIPY_REL_TOL")),
+    "bound.swap_foreign": lambda: sci(asserted_constant("test_swap_foreign.py", "TRAJECTORY_REL_TOL")),
 }
 
 

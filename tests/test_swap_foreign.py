@@ -37,6 +37,8 @@ MAP2 = ["th_b=theta_deg[deg]", "dth_w=omega_w[deg/s]", "dth_b=omega_b[deg/s]", "
 MAP3 = {"controller": {"th_b": "theta_deg", "dth_w": "omega_w", "dth_b": "omega_b", "tau": "u"}}
 """The FMI 3.0 one declares them: names only (as a TOML or JSON --map-file)."""
 SIGNALS = ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b", "plant.tau")
+TRAJECTORY_REL_TOL = 1e-10
+"""Swapped run vs MwipLQR's, and OMSimulator vs the master: of each signal's range (see the docstring)."""
 
 
 def build_foreign(fmi: str, out: Path) -> Path:
@@ -78,7 +80,7 @@ def swapped(fmu: Path, **kw):
     return run(ssp_path("plant_lqr"), stop=STOP, progress=False, swap=[f"controller={fmu}"], **kw)
 
 
-def assert_same_trajectory(theirs, ours, rel: float = 1e-10) -> None:
+def assert_same_trajectory(theirs, ours, rel: float = TRAJECTORY_REL_TOL) -> None:
     assert theirs.status == ours.status == "completed"
     np.testing.assert_array_equal(theirs["time"], ours["time"])
     for name in SIGNALS:
@@ -254,7 +256,7 @@ def test_written_ssp_in_omsimulator_gives_the_same_numbers(written, tmp_path):
     np.testing.assert_allclose(theirs["time"], res["time"], rtol=0, atol=1e-12)
     for name in (*SIGNALS, "controller.u", "controller.theta_deg", "controller.omega_w"):
         # OMSimulator's CSV keeps 12 significant digits
-        np.testing.assert_allclose(theirs[name], res[name], rtol=0, atol=1e-10 * np.abs(res[name]).max(),
+        np.testing.assert_allclose(theirs[name], res[name], rtol=0, atol=TRAJECTORY_REL_TOL * np.abs(res[name]).max(),
                                    err_msg=name)
 
     # the FMI 2.0 archive: OMSimulator ignores ssc:LinearTransformation (docs/swap.md says so)
