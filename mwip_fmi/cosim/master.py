@@ -140,11 +140,11 @@ def run(system: str | Path | SystemDescription, *, start: float | None = None, s
         outputs of t = 5 s and the step from it use the new value.
     map, map_file
         Names (and units) of a swapped FMU that differ from the SSD's connectors, ``["th_b=theta_deg"]``
-        (``[COMPONENT.]OURS=THEIRS[UNIT]``) and TOML/JSON files of them; see
-        [`mapping`][mwip_fmi.cosim.mapping].
+        (``[COMPONENT.]OURS=THEIRS[UNIT]``) and TOML/JSON files of them (``mwip_fmi.cosim.mapping``;
+        the guide: docs/swap.md).
     write_ssp
         Also write the system as run (swaps, mapping, parameters, experiment) as this ``.ssp``
-        archive before the run ([`export`][mwip_fmi.cosim.export]).
+        archive before the run (``mwip_fmi.cosim.export``).
 
     Returns
     -------
