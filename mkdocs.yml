@@ -56,6 +56,8 @@ nav:
       - Standalone FMUs: standalone.md
       - SSP systems: ssp.md
       - Other people's FMUs: third-party.md
+      - Your own controller: swap.md
+      - Compatibility information: compat.md
       - Outside Python: outside-python.md
       - Modelica: modelica.md
   - Reference:

@@ -10,6 +10,7 @@
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
   mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
+  mwip-fmi compat OUT                 the FMUs described as vendors do (FMI Cross-Check layout)
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "run": ("mwip-fmi run build/ssp/plant_lqr.ssp --plot            # the LQR loop, 20 s; exits 0",
             "mwip-fmi run build/ssp/plant_smc2.ssp                  # the body falls at 3.9 s; exits 3",
             "mwip-fmi run build/ssp/plant_smc1.ssp --set plant.m_b=200 --ssv plant=resources/slope_p5.ssv",
-            "mwip-fmi run build/fmus/standalone/MwipPlant.fmu --stop 2 --set tau=1   # one FMU alone"),
+            "mwip-fmi run build/fmus/standalone/MwipPlant.fmu --stop 2 --set tau=1   # one FMU alone",
+            "mwip-fmi run build/ssp/plant_lqr.ssp --swap controller=their.fmu --map-file map.toml --write-ssp theirs.ssp"),
     "info": ("mwip-fmi info build/ssp/plant_smc2.ssp             # components, connections, parameters",
              "mwip-fmi info build/fmus/MwipPlant.fmu             # one FMU: variables, units, FMI version",
              "mwip-fmi info ssp/plant_lqr.ssd --fmu-dir build/fmus"),
@@ -47,6 +49,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "doctor": ("mwip-fmi doctor                                # which Python the FMUs run in a C host",
                "mwip-fmi doctor --shell                        # the export lines for such a host",
                "mwip-fmi doctor --fmu build/fmus/MwipSMC2.fmu  # what this FMU needs"),
+    "compat": ("mwip-fmi compat out/compat                      # every FMU: _ref.csv, _in.csv, _ref.opt, ReadMe",
+               "mwip-fmi compat out/compat --only MwipPlant --no-hosts   # one model, fmpy's reference run only"),
     "linearize": ("mwip-fmi linearize --at dth_w=7                  # A, B, C, D at the 7 rad/s equilibrium",
                   "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body"),
 }
@@ -173,7 +177,7 @@ def missing_file_hint(path: str) -> str:
 
 ALONE_ONLY = ("input",)
 """Options of `run` for one FMU alone only."""
-SYSTEM_ONLY = ("swap", "ssv", "fmu_dir", "set_at")
+SYSTEM_ONLY = ("swap", "ssv", "fmu_dir", "set_at", "map", "map_file", "write_ssp")
 """Options of `run` for an SSP system only (an FMU alone has no components to swap or bind)."""
 
 
@@ -230,7 +234,8 @@ def _run(args: argparse.Namespace) -> int:
                 result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
                              set=args.set, swap=args.swap, ssv=args.ssv,
                              progress=False if args.no_progress else None,
-                             record_every=args.record_every, set_at=args.set_at)
+                             record_every=args.record_every, set_at=args.set_at, map=args.map,
+                             map_file=args.map_file, write_ssp=args.write_ssp)
     except UnknownVariable as e:
         raise UnknownVariable(f"{e}{owner_hint(e.variable, e.component)}", e.component, e.variable) from None
     earlier = set(Path(args.out).glob(f"{Path(args.ssp).stem}.*"))
@@ -245,6 +250,10 @@ def _run(args: argparse.Namespace) -> int:
               f"{', '.join(dropped)}")
     for name, loose in ref.get("unconnected_inputs", {}).items():
         print(f"  note: inputs of the swapped {name!r} left at their start values: {', '.join(loose)}")
+    from .cosim.mapping import notes
+
+    for line in notes(ref):
+        print(f"  {line}")
     print("  wrote " + ", ".join(str(p) for p in paths.values()))
     if earlier & {Path(p) for p in paths.values()}:
         print(f"  note: these replace the files of an earlier run of {Path(args.ssp).stem} in {args.out}/ "
@@ -312,6 +321,13 @@ def parser() -> argparse.ArgumentParser:
                         "e.g. 5:controller.mu1=2: from t = 5 s on (repeatable)")
     r.add_argument("--swap", action="append", metavar="COMP=PATH.fmu",
                    help="replace a component's FMU, e.g. controller=build/fmus/MwipLQR.fmu (repeatable)")
+    r.add_argument("--map", action="append", metavar="[COMP.]OURS=THEIRS[UNIT]",
+                   help="a swapped FMU's name for one of the SSD's connectors, e.g. th_b=theta_deg; [UNIT] gives "
+                        "its unit when the FMU declares none, e.g. th_b=theta_deg[deg] (repeatable)")
+    r.add_argument("--map-file", action="append", metavar="FILE.toml|json",
+                   help="such names from a file: th_b = \"theta_deg\", or per component [controller] (repeatable)")
+    r.add_argument("--write-ssp", metavar="OUT.ssp",
+                   help="also write the system as run (swaps, mapping as connections, parameters) as an SSP archive")
     r.add_argument("--ssv", action="append", metavar="COMP=FILE.ssv",
                    help="bind another parameter set, e.g. plant=resources/slope_p5.ssv")
     r.add_argument("--out", default="out", help="folder for CSV, JSON and PNG (default: out)")
@@ -335,10 +351,10 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--out", help="folder (default: the repository's ssp/; needed for an installed wheel)")
     g.set_defaults(func=_generate)
     from . import doctor, linearize, modelica
-    from .report import reproduce
+    from .report import compat, reproduce
     from .studies import stability, sweep
 
-    for mod in (reproduce, sweep, stability, modelica, doctor, linearize):
+    for mod in (reproduce, sweep, stability, modelica, doctor, linearize, compat):
         mod.register_cli(sub)
     finish_help(p, None)
     for name, sp in sub.choices.items():

@@ -7,26 +7,11 @@ Values are converted when both units are known and have the same dimension
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from .errors import SSPError
-from .si import base_units
+from .si import KNOWN, conversion, define  # noqa: F401 (also for mapping and export)
 from .ssp import BASE, Parameter, UnitDef
-
-_DEG = math.pi / 180.0
-KNOWN: dict[str, UnitDef] = {
-    "1": ((0, 0, 0, 0, 0, 0, 0, 0), 1.0, 0.0),
-    "deg": ((0, 0, 0, 0, 0, 0, 0, 1), _DEG, 0.0),
-    "deg/s": ((0, 0, -1, 0, 0, 0, 0, 1), _DEG, 0.0),
-    "rpm": ((0, 0, -1, 0, 0, 0, 0, 1), 2 * math.pi / 60.0, 0.0),
-    "g": ((1, 0, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "mm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "cm": ((0, 1, 0, 0, 0, 0, 0, 0), 1e-2, 0.0),
-    "ms": ((0, 0, 1, 0, 0, 0, 0, 0), 1e-3, 0.0),
-    "N": ((1, 1, -2, 0, 0, 0, 0, 0), 1.0, 0.0),
-}
-
 
 SSP_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
@@ -55,19 +40,6 @@ def var_unit(v: Any) -> str | None:
     return v.unit or (v.declaredType.unit if v.declaredType is not None else None) or None
 
 
-def _define(unit: str, *tables: dict[str, UnitDef]) -> UnitDef | None:
-    for t in tables:
-        if unit in t:
-            return t[unit]
-    if unit in KNOWN:
-        return KNOWN[unit]
-    try:  # any product of SI base units (N.m.s/rad, kg.m2): factor 1
-        exps = base_units(unit)
-    except ValueError:
-        return None
-    return tuple(exps.get(k, 0) for k in BASE), 1.0, 0.0
-
-
 def check_unit(given: str | None, expected: str | None, where: str, fmu_defs: dict[str, UnitDef]) -> None:
     """A connector's declared unit must be the FMU variable's (no conversion on a connection);
     a connector without a unit leaves it unspecified."""
@@ -94,15 +66,15 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
         raise SSPError(f"{src} is given as {p.type}, but the FMU's variable is {vtype}")
     expected = var_unit(v) if vtype == "Real" else None
     if p.unit in (None, "", expected) or (p.unit == "1" and expected is None):
-        same = _define(expected, fmu_defs) if expected else None
+        same = define(expected, fmu_defs) if expected else None
         if p.unit and p.unit_def and same and p.unit_def != same:
             raise SSPError(f"{src}: the .ssv defines unit {p.unit!r} differently from the FMU "
                            f"({p.unit_def} vs {same} as base-unit exponents, factor, offset)")
         return float(p.value) if vtype == "Real" else p.value
     if vtype != "Real":
         raise SSPError(f"{src} has unit {p.unit!r}, but the FMU's {vtype} variable has none")
-    ours = p.unit_def or _define(p.unit)
-    theirs = _define(expected, fmu_defs) if expected else KNOWN["1"]
+    ours = p.unit_def or define(p.unit)
+    theirs = define(expected, fmu_defs) if expected else KNOWN["1"]
     if ours is None:
         raise SSPError(f"{src} has unit {p.unit!r}, which is not defined (neither in the .ssv's Units "
                        f"nor a known unit); the FMU expects {expected or 'no unit'}")
@@ -111,3 +83,4 @@ def parameter_value(p: Parameter, v: Any, fmu_defs: dict[str, UnitDef], where: s
                        f"{expected or 'dimensionless'} variable")
     si = float(p.value) * ours[1] + ours[2]
     return (si - theirs[2]) / theirs[1]
+
