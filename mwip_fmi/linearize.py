@@ -1,8 +1,10 @@
 """``mwip-fmi linearize``: the plant's A, B, C, D at an operating point, exact (forward mode over
-the traced core, :mod:`mwip_fmi.core.linearization`), printed with their units.
+the traced core, :mod:`mwip_fmi.core.linearization`), printed with their units; or those of a
+Model Exchange FMU, from its own directional derivatives (:mod:`mwip_fmi.linearize_fmu`).
 
     mwip-fmi linearize --at dth_w=7            # the equilibrium x*(7 rad/s) (eq. 4) and its holding torque
     mwip-fmi linearize --at th_b=0.1 --at tau=0 --set m_b=200
+    mwip-fmi linearize build/fmus/standalone/MwipPlant.fmu --at dth_w=7
 
 States q = (th_w, th_b, dth_w, dth_b), inputs u = (tau, tau1), outputs the measured states
 (th_w_meas, ...: the state plus noise, so C = I and D = 0 at zero noise, from the traced
@@ -68,8 +70,12 @@ SIMPLE = {("rad/s", "rad"): "1/s", ("rad/s2", "rad"): "1/s2", ("rad/s2", "rad/s"
 
 
 def _per(a: str, b: str) -> str:
-    """The unit of d a / d b."""
-    return "1" if a == b else SIMPLE.get((a, b), f"{a}/({b})")
+    """The unit of d a / d b ("" is 1)."""
+    if a == b:
+        return "1"
+    if not b:
+        return a
+    return SIMPLE.get((a, b), f"{a or '1'}/({b})" if "." in b or "/" in b else f"{a or '1'}/{b}")
 
 
 def report(lin: Linearization, C: np.ndarray, D: np.ndarray) -> str:
@@ -84,13 +90,15 @@ def report(lin: Linearization, C: np.ndarray, D: np.ndarray) -> str:
     return "\n".join(lines)
 
 
-def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
-    out = {}
+def _pairs(items: Sequence[str] | None, what: str, booleans: bool = False) -> dict[str, Any]:
+    """NAME=NUMBER pairs (``booleans``: NAME=true / false too)."""
+    out: dict[str, Any] = {}
     for item in items or ():
         for part in item.split(","):
             name, eq, value = part.partition("=")
+            word = value.strip().lower()
             try:
-                out[name.strip()] = float(value)
+                out[name.strip()] = (word == "true") if booleans and word in ("true", "false") else float(value)
             except ValueError:
                 raise ParameterError(f"{what} {part!r}: expected NAME=NUMBER") from None
             if not eq:
@@ -99,6 +107,12 @@ def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.fmu:
+        from .linearize_fmu import linearize_fmu, report as fmu_report
+
+        lin = linearize_fmu(args.fmu, _pairs(args.at, "--at"), _pairs(args.set, "--set", booleans=True), args.method)
+        print(fmu_report(lin), end="")
+        return 0
     p = PlantParams().replace(**_pairs(args.set, "--set")) if args.set else PlantParams()
     q, tau, tau1 = operating_point(p, _pairs(args.at, "--at"))
     print(report(linearize(p, q, tau, tau1), *output_matrices()))
@@ -107,12 +121,20 @@ def _run(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``linearize`` subcommand to ``mwip-fmi``'s subparsers."""
-    p = subparsers.add_parser("linearize", help="the plant's A, B, C, D at an operating point (exact, with units)",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser("linearize", help="A, B, C, D at an operating point: of the plant model (exact), or of "
+                              "a Model Exchange FMU", description=__doc__.split("\n\n")[0])
+    p.add_argument("fmu", nargs="?", metavar="FMU",
+                   help="a Model Exchange FMU (FMI 2.0 or 3.0) to linearize through its own directional derivatives "
+                        "(finite differences if it has none); without it, the plant model of the core")
     p.add_argument("--at", action="append", metavar="NAME=VALUE",
                    help="operating point: dth_w=7 is the equilibrium at 7 rad/s with its holding torque; "
-                        "th_w, th_b, dth_b, tau, tau1 override (repeatable, or comma-separated)")
+                        "th_w, th_b, dth_b, tau, tau1 override (repeatable, or comma-separated); "
+                        "with an FMU, any of its states and Real inputs (the others at their start values)")
     p.add_argument("--set", action="append", metavar="PARAM=VALUE",
-                   help="a plant parameter other than its default, e.g. m_b=200 (repeatable)")
+                   help="a plant parameter other than its default, e.g. m_b=200 (repeatable); with an FMU, any of "
+                        "its parameters (true / false for a Boolean)")
+    p.add_argument("--method", choices=("auto", "directional", "fd"), default="auto",
+                   help="with an FMU: its directional derivatives where it provides them, else central finite "
+                        "differences (auto); or insist on one")
     p.set_defaults(func=_run)
     return p

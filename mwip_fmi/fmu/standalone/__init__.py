@@ -33,8 +33,8 @@ if TYPE_CHECKING:
     from ...core.controllers import Registry
 
 C_DIR = Path(__file__).resolve().parent / "c"
-COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mwip_rng.h", "mwip_rng.c",
-          "mwip_rng_tables.h", "mw_care.h", "mw_care.c")
+COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mw_directional.h", "mwip_rng.h",
+          "mwip_rng.c", "mwip_rng_tables.h", "mw_care.h", "mw_care.c")
 LAYER = {"2.0": "fmi2.c", "3.0": "fmi3.c"}
 ADAPTER = {True: "mw_plant.h", False: "mw_controller.h"}
 LOOP_ADAPTERS = ("mw_plant.h", "mw_controller.h", "mw_loop.h")
@@ -145,11 +145,12 @@ def token(pythonfmu_xml: bytes, model: ModelSource) -> str:
 
 
 def model_description(xml: bytes, fmi: str, tok: str, constants: tuple[str, ...] = (),
-                      source_files: tuple[str, ...] = ()) -> bytes:
+                      source_files: tuple[str, ...] = (), directional: bool = False) -> bytes:
     """The pythonfmu FMU's modelDescription.xml with only what must differ changed: no execution
-    tool, the token, the generation tool, (fixed design) the parameters made constants, and (FMI
+    tool, the token, the generation tool, (fixed design) the parameters made constants, (FMI
     2.0) the C files of ``sources/`` as ``<SourceFiles>``, which importers compile (FMI 3.0 lists
-    them in ``sources/buildDescription.xml``)."""
+    them in ``sources/buildDescription.xml``), and (``directional``: the plant) the directional
+    derivatives provided by each interface (``mw_directional.h``)."""
     text = xml.decode("utf-8")
     if source_files:
         listed = "".join(f'\n\t\t\t<File name="{n}"/>' for n in source_files)
@@ -172,7 +173,16 @@ def model_description(xml: bytes, fmi: str, tok: str, constants: tuple[str, ...]
                         ("canBeInstantiatedOnlyOncePerProcess", "false")):
         if not re.search(rf'\s{attr}\w*="{value}"', text):
             raise ValueError(f"modelDescription: {attr}* is not {value} in the pythonfmu FMU's description")
+    if directional:
+        attr = DIRECTIONAL_ATTR[fmi]
+        text, n = re.subn(r"<(CoSimulation|ModelExchange)(?=[\s/>])", rf'<\1 {attr}="true"', text)
+        if n == 0:
+            raise ValueError(f"modelDescription: no <CoSimulation> or <ModelExchange> element to declare {attr} in")
     return text.encode("utf-8")
+
+
+DIRECTIONAL_ATTR = {"2.0": "providesDirectionalDerivative", "3.0": "providesDirectionalDerivatives"}
+"""The capability flag of fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative."""
 
 
 BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
@@ -245,7 +255,8 @@ def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], Model
     tok = token(xml, blank)
     model = source(tok)
     files = sources(model, fmi, adapters)
-    md = model_description(xml, fmi, tok, model.constants, tuple(c_files(files)) if fmi == "2.0" else ())
+    md = model_description(xml, fmi, tok, model.constants, tuple(c_files(files)) if fmi == "2.0" else (),
+                           directional=model.directional)
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.fmu"
     stamp = dest_dir / f".{name}.stamp"

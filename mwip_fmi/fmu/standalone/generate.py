@@ -28,6 +28,7 @@ from ...core.params import SPECS, ParamSet, PlantParams, Spec
 from ...core.plant import measure, upright
 from ...core.trace import Sym, Tape, TraceError, symbolic, trace_advance, trace_output, trace_substep
 from ..interface import PLANT, Var, variables
+from .jvp import plant_jvp
 
 PLANT_NAMES = ("m11", "m12", "m22", "G_b", "Mt", "D_w", "D_b", "alpha")
 """The plant parameters :func:`rk4_step` reads (derived from the raw ones at initialization)."""
@@ -46,6 +47,7 @@ class ModelSource:
     mode: str  # PARAMETRIC or FIXED (the plant: PARAMETRIC)
     note: str  # for the build table
     constants: tuple[str, ...] = ()  # parameters made constants (fixed design)
+    directional: bool = False  # provides directional derivatives (the plant: plant_jvp, mw_directional)
 
 
 def c_double(x: float) -> str:
@@ -92,9 +94,13 @@ def _consts(tape: Tape, name: str) -> str:
 
 def _function(signature: str, tape: Tape, body_end: list[str], rename: Any, consts: str,
               results: Sequence[str]) -> list[str]:
+    return _wrap(signature, tape, tape.c_lines(rename, results), body_end, consts)
+
+
+def _wrap(signature: str, tape: Tape, lines: list[str], body_end: list[str], consts: str) -> list[str]:
+    """A C function of the statements ``lines`` over the record's constants (``consts``)."""
     return [_consts(tape, consts), signature + " {", "    int err = 0;", f"    const double *{tape.prefix} = {consts};",
-            f"    (void){tape.prefix};", *("    " + line for line in tape.c_lines(rename, results)),
-            *("    " + line for line in body_end),
+            f"    (void){tape.prefix};", *("    " + line for line in lines), *("    " + line for line in body_end),
             "}", ""]
 
 
@@ -129,7 +135,8 @@ def plant_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     vars_ = fmu_variables(PLANT, fmi)
     index = {v.name: i for i, v in enumerate(vars_)}
     out = _header(PLANT, model, token, vars_, var_table(vars_, SPECS)) + plant_body(index)
-    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure")
+    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure, forward mode of the "
+                       "right-hand side and outputs", directional=True)
 
 
 def plant_body(index: dict[str, int]) -> list[str]:
@@ -168,6 +175,8 @@ def plant_body(index: dict[str, int]) -> list[str]:
     out += _function("static void plant_measure(const double *q, const double *n, double *y)", tape,
                      [f"y[{i}] = {nnames.get(v, v)};" for i, v in enumerate(y)] + ["(void)err;"],
                      lambda n: nnames.get(n, n), "CM", y)
+    # dq/dt and the outputs, and their derivatives along one direction (forward mode)
+    out += plant_jvp(PLANT_NAMES, _wrap)
     return out + ['#include "mw_plant.h"', ""]
 
 

@@ -3,6 +3,7 @@
 #include <math.h>
 #include "fmi2Functions.h"
 #include "mw_instance.h"
+#include "mw_directional.h"
 
 #define IN ((mw_instance *)c)
 
@@ -183,11 +184,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_
     return (fmi2Status)mw_deserialize(IN, (const unsigned char *)data, size, state, "fmi2DeSerializeFMUstate");
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]) {
-    (void)u, (void)nu, (void)z, (void)nz, (void)du, (void)dz;
-    if (!mw_live(c)) return fmi2Error;
-    return (fmi2Status)mw_say(IN, MW_ERROR, "fmi2GetDirectionalDerivative: not provided by this FMU");
+/* dz = d unknowns / d knowns * dv (mw_directional.h checks every reference and size) */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknown[], size_t nu,
+                                        const fmi2ValueReference known[], size_t nk, const fmi2Real dv[],
+                                        fmi2Real dz[]) {
+    return (fmi2Status)mw_get_directional(IN, unknown, nu, known, nk, dv, dz, "fmi2GetDirectionalDerivative");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,

@@ -4,6 +4,7 @@
 #include <math.h>
 #include "fmi3Functions.h"
 #include "mw_instance.h"
+#include "mw_directional.h"
 
 #define IN ((mw_instance *)c)
 
@@ -230,4 +231,17 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
      * a step after the fall stays fmi3Discard */
     if (st == MW_DISCARD && !finished && *terminate) st = MW_OK;
     return (fmi3Status)st;
+}
+
+/* sensitivity = d unknowns / d knowns * seed, scalars only (mw_directional.h checks every
+ * reference and size) */
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nu,
+                                        const fmi3ValueReference knowns[], size_t nk, const fmi3Float64 seed[],
+                                        size_t n_seed, fmi3Float64 sensitivity[], size_t n_sensitivity) {
+    if (!mw_live(c)) return fmi3Error;
+    if (n_seed != nk || n_sensitivity != nu)
+        return (fmi3Status)mw_say(IN, MW_ERROR, "fmi3GetDirectionalDerivative: %zu knowns but %zu seeds, %zu unknowns "
+                                  "but %zu sensitivities (scalars only: one each)", nk, n_seed, nu, n_sensitivity);
+    return (fmi3Status)mw_get_directional(IN, unknowns, nu, knowns, nk, seed, sensitivity,
+                                          "fmi3GetDirectionalDerivative");
 }

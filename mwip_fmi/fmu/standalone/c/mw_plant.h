@@ -234,3 +234,35 @@ int mw_tune(mw_state *s, int vr, double x, char *msg) {
     snprintf(msg, MW_MSG, "%s is not tunable", MW_VARS[vr].name);
     return MW_ERROR;
 }
+
+/* ---- directional derivatives (fmi2GetDirectionalDerivative, fmi3GetDirectionalDerivative) ----
+ * Co-simulation: the knowns are the inputs tau and tau_ext and the unknowns the Real outputs, at
+ * a communication point.  No output depends on an input there (the state moves only in a step;
+ * the ModelStructure lists no such dependency), so every one of these derivatives is 0 by
+ * structure: checked, not computed. */
+static int plant_not_known(char *msg, unsigned vr, const char *knowns) {
+    snprintf(msg, MW_MSG, "value reference %u (%s) is not a known of the directional derivatives (%s)", vr,
+             MW_VARS[vr].name, knowns);
+    return MW_ERROR;
+}
+
+static int plant_not_unknown(char *msg, unsigned vr, const char *unknowns) {
+    snprintf(msg, MW_MSG, "value reference %u (%s) is not an unknown of the directional derivatives (%s)", vr,
+             MW_VARS[vr].name, unknowns);
+    return MW_ERROR;
+}
+
+int mw_directional(const mw_state *s, const unsigned *unknown, size_t nu, const unsigned *known, size_t nk,
+                   const double *seed, double *out, char *msg) {
+    (void)s, (void)seed;
+    char knowns[128];
+    snprintf(knowns, sizeof knowns, "co-simulation: the inputs tau (%d) and tau_ext (%d)", IX_tau, IX_tau_ext);
+    for (size_t j = 0; j < nk; j++)
+        if (known[j] != IX_tau && known[j] != IX_tau_ext) return plant_not_known(msg, known[j], knowns);
+    for (size_t i = 0; i < nu; i++) {
+        if (MW_VARS[unknown[i]].causality != MW_OUTPUT)
+            return plant_not_unknown(msg, unknown[i], "co-simulation: the Real outputs");
+        out[i] = 0.0;
+    }
+    return MW_OK;
+}

@@ -1,0 +1,199 @@
+"""Exact directional derivatives: the forward mode generated in C from the trace, and the plant
+FMUs' fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative.
+
+* the generated ``plant_jvp`` (the very lines of the plant's model file, compiled into a small
+  harness) equals :meth:`Tape.jvp` bit for bit and the complex-step derivatives of
+  core.dynamics.derivative over a grid of states and torques;
+* each operation's C tangent rule equals the Python one (:data:`mwip_fmi.core.trace.TANGENTS`),
+  on both sides of every branch;
+* the co-simulation plant FMUs (standalone, FMI 2.0 and 3.0) declare the capability, answer 0
+  for the outputs with respect to the inputs (no output depends on an input at a communication
+  point) and refuse bad value references and sizes with a message that names them.
+"""
+from __future__ import annotations
+
+import ctypes
+import itertools
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers import ensure_built
+
+from mwip_fmi.core.dynamics import derivative
+from mwip_fmi.core.linearization import PLANT_NAMES
+from mwip_fmi.core.params import NOMINAL, PlantParams
+from mwip_fmi.core.trace import EVAL, OPS, TANGENTS, Tape
+from mwip_fmi.fmu.runtime import compiler
+from mwip_fmi.fmu.standalone import C_DIR, CFLAGS, standalone_dir
+from mwip_fmi.fmu.standalone.generate import _wrap, plant_source
+from mwip_fmi.fmu.standalone.jvp import OUTPUTS, c_jvp_lines, plant_jvp, trace_plant_outputs
+
+H = 1e-30  # complex step
+GRID = list(itertools.product((-1.2, -0.1, 0.0, 0.4, 1.4), (-9.0, 0.0, 7.0), (-3.0, 0.0, 2.5), (-40.0, 25.0)))
+"""(th_b, dth_w, dth_b, tau) points, with th_w = 0.7 and tau1 = 1.5."""
+SLOPE = PlantParams(alpha=0.05, D_w=0.3, D_b=0.2)
+
+HARNESS = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "mw_math.h"
+%s
+/* stdin: per line pp[8] q[4] tau tau1 n[3] r th_w0 dq[4] dtau dtau1; stdout: err f[4] df[4] dy[10] */
+int main(void) {
+    double a[25];
+    char word[64];
+    for (;;) {
+        for (int i = 0; i < 25; i++) {
+            if (scanf("%%63s", word) != 1) return 0;
+            a[i] = strtod(word, NULL);
+        }
+        double f[4], df[4], dy[10];
+        int err = plant_jvp(a, a + 8, a[12], a[13], a + 14, a[17], a[18], a + 19, a[23], a[24], f, df, dy);
+        printf("%%d", err);
+        for (int i = 0; i < 4; i++) printf(" %%a", f[i]);
+        for (int i = 0; i < 4; i++) printf(" %%a", df[i]);
+        for (int i = 0; i < 10; i++) printf(" %%a", dy[i]);
+        printf("\n");
+    }
+}
+"""
+
+
+def _cc() -> str:
+    cc = compiler("linux64")
+    if cc is None:
+        pytest.skip("no C compiler for linux64 (gcc): apt-get install gcc")
+    return cc
+
+
+def _compile(tmp: Path, name: str, code: str) -> Path:
+    src, exe = tmp / f"{name}.c", tmp / name
+    src.write_text(code)
+    subprocess.run([_cc(), *CFLAGS, f"-I{C_DIR}", str(src), "-o", str(exe), "-lm"], check=True,
+                   capture_output=True, text=True)
+    return exe
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory) -> Path:
+    """The generated plant_jvp, compiled with a main that reads points and directions."""
+    code = "\n".join(plant_jvp(PLANT_NAMES, _wrap))
+    assert code in plant_source("MwipPlant", "token").c  # the lines the plant FMUs are built from
+    return _compile(tmp_path_factory.mktemp("jvp"), "jvp", HARNESS % code)
+
+
+def _values(p: PlantParams, q, tau: float, tau1: float, n=(0.01, -0.02, 0.03)) -> dict[str, float]:
+    return {**{f"p_{k}": float(getattr(p, k)) for k in PLANT_NAMES}, **{f"q{i}": v for i, v in enumerate(q)},
+            "tau": tau, "tau1": tau1, **{f"n{i}": v for i, v in enumerate(n)}, "r": p.r, "th_w0": -0.3}
+
+
+DIRECTIONS = np.eye(6)  # dq (4), dtau, dtau1
+
+
+def _run(harness: Path, rows: list[list[float]]) -> list[list[float]]:
+    text = "\n".join(" ".join(float(x).hex() for x in row) for row in rows) + "\n"
+    out = subprocess.run([str(harness)], input=text, capture_output=True, text=True, check=True).stdout
+    return [[float(w) if i == 0 else float.fromhex(w) for i, w in enumerate(line.split())] for line in out.splitlines()]
+
+
+@pytest.fixture(scope="module", params=[NOMINAL, SLOPE], ids=["nominal", "slope"])
+def grid(request, harness):
+    """The C results over GRID x DIRECTIONS, and the points."""
+    p = request.param
+    rows, points = [], []
+    for th_b, dth_w, dth_b, tau in GRID:
+        v = _values(p, (0.7, th_b, dth_w, dth_b), tau, 1.5)
+        head = [*(v[f"p_{k}"] for k in PLANT_NAMES), *(v[f"q{i}"] for i in range(4)), tau, 1.5,
+                v["n0"], v["n1"], v["n2"], v["r"], v["th_w0"]]
+        points.append(v)
+        rows += [[*head, *d] for d in DIRECTIONS]
+    return p, points, np.array(_run(harness, rows)).reshape(len(GRID), len(DIRECTIONS), 19)
+
+
+def test_generated_c_equals_the_python_forward_mode_bit_for_bit(grid):
+    p, points, out = grid
+    tape = Tape("cj")
+    f, y = trace_plant_outputs(PLANT_NAMES, tape)
+    seeds = {name: DIRECTIONS[:, i] for i, name in enumerate(("q0", "q1", "q2", "q3", "tau", "tau1"))}
+    for k, v in enumerate(points):
+        vals, J = tape.jvp(v, seeds, [*f, *y])
+        assert not out[k, :, 0].any()  # err
+        assert np.array_equal(out[k, 0, 1:5], vals[:4])  # dq/dt, as core.dynamics.derivative computes it
+        assert np.array_equal(out[k, :, 5:].T, J), (k, np.abs(out[k, :, 5:].T - J).max())
+
+
+def _complex_step(p: PlantParams, q, tau: float, tau1: float) -> np.ndarray:
+    """d(dq/dt)/d(q, tau, tau1), (4, 6), by complex step (no subtractive cancellation)."""
+    J = np.empty((4, 6))
+    for j in range(6):
+        x = [complex(v) for v in (*q, tau, tau1)]
+        x[j] += 1j * H
+        J[:, j] = [complex(v).imag / H for v in derivative(p, tuple(x[:4]), x[4], x[5])]
+    return J
+
+
+def test_generated_c_equals_complex_step_of_the_core_rhs_over_a_grid(grid):
+    p, points, out = grid
+    worst = 0.0
+    for k, v in enumerate(points):
+        J = _complex_step(p, [v[f"q{i}"] for i in range(4)], v["tau"], v["tau1"])
+        assert np.array_equal(out[k, 0, 1:5], derivative(p, tuple(v[f"q{i}"] for i in range(4)), v["tau"], 1.5))
+        worst = max(worst, np.abs(out[k, :, 5:9].T - J).max() / np.abs(J).max())
+    assert worst <= 1e-14, worst
+
+
+def test_generated_output_derivatives_are_those_of_the_outputs(grid):
+    """dy: the state's own rows, the measurement's (noise held), distance r dth_w, tau1's."""
+    p, _, out = grid
+    dy = out[0, :, 9:].T  # (10 outputs, 6 directions)
+    expect = np.zeros((10, 6))
+    expect[0:4, 0:4] = expect[4:8, 0:4] = np.eye(4)
+    expect[8, 0] = p.r
+    expect[9, 5] = 1.0
+    assert OUTPUTS[8:] == ("distance", "tau1")
+    assert np.array_equal(dy, expect)
+
+
+POINTS = {1: [(0.3,), (-0.4,), (0.0,)], 2: [(0.3, 0.7), (0.7, 0.3), (0.0, 0.5), (-0.5, 0.0), (0.4, 0.4)],
+          3: [(0.5, 0.1, 0.9), (-0.2, 0.1, 0.9), (1.5, 0.1, 0.9)]}
+UNARY = {"neg", "abs", "not", "sin", "cos", "tan", "exp", "sqrt", "tanh", "atan", "asin", "isfinite"}
+
+
+def test_each_operations_c_tangent_equals_the_python_rule(tmp_path):
+    """Every operation the tracer records, at points on each side of its branches, along each
+    operand and along all of them: the C rule (TANGENT_C) and TANGENTS give the same bits."""
+    cases, funcs = [], []
+    for key in sorted(OPS):
+        arity = 3 if key == "clip" else 1 if key in UNARY else 2
+        tape = Tape("c")
+        names = ("a", "b", "c")[:arity]
+        r = tape.emit(key, list(names)).name
+        for seeded in [*({i} for i in range(arity)), set(range(arity))]:
+            fn = f"t{len(funcs)}"
+            lines, d = c_jvp_lines(tape, lambda n: n, lambda n, s=seeded: f"d{n}" if names.index(n) in s else None,
+                                   [r])
+            args = ", ".join(f"double {n}, double d{n}" for n in names)
+            funcs.append(f"static double {fn}({args}) {{\n int err = 0; (void)err;\n "
+                         + "\n ".join(lines) + f"\n return {d[r]};\n}}")
+            for point in POINTS[arity]:
+                tangents = [(x, np.array([1.0 if i in seeded else 0.0])) for i, x in enumerate(point)]
+                try:
+                    with np.errstate(divide="ignore", invalid="ignore"):  # sqrt at 0: inf, in C too
+                        expect = float(TANGENTS[key](EVAL[key](*point), *tangents)[0])
+                except (ValueError, ZeroDivisionError):  # outside the operation's domain (Python raises)
+                    continue
+                call = ", ".join(f"{x.hex()}, {1.0 if i in seeded else 0.0}" for i, x in enumerate(point))
+                cases.append((key, point, sorted(seeded), expect, f'printf("%a\\n", {fn}({call}));'))
+    code = ('#include <stdio.h>\n#include "mw_math.h"\n' + "\n".join(funcs)
+            + "\nint main(void) {\n" + "\n".join(c for *_, c in cases) + "\nreturn 0;\n}\n")
+    exe = _compile(tmp_path, "ops", code)
+    got = [float.fromhex(w) for w in subprocess.run([str(exe)], capture_output=True, text=True,
+                                                    check=True).stdout.split()]
+    assert len(got) == len(cases)
+    wrong = [(k, pt, s, g, e) for (k, pt, s, e, _), g in zip(cases, got) if not (g == e or (g != g and e != e))]
+    assert not wrong, wrong[:5]
+    assert {k for k, *_ in cases} == set(OPS)
