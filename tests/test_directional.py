@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import itertools
+import math
 import subprocess
 import zipfile
 from pathlib import Path
@@ -197,3 +198,125 @@ def test_each_operations_c_tangent_equals_the_python_rule(tmp_path):
     wrong = [(k, pt, s, g, e) for (k, pt, s, e, _), g in zip(cases, got) if not (g == e or (g != g and e != e))]
     assert not wrong, wrong[:5]
     assert {k for k, *_ in cases} == set(OPS)
+
+
+# ---- the co-simulation plant FMUs (standalone C, FMI 2.0 and 3.0) ----
+
+class _Cs:
+    """The standalone plant as a co-simulation instance (fmpy's low-level API), initialized; its
+    log kept."""
+
+    def __init__(self, fmi: str) -> None:
+        from fmpy import extract, read_model_description
+
+        ensure_built()
+        path = standalone_dir(Path("build"), fmi) / "MwipPlant.fmu"
+        self.path, self.fmi3 = path, fmi == "3.0"
+        self.md = read_model_description(str(path), validate=False)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log: list[str] = []
+        args = dict(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="dd")
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave
+
+            self.fmu = FMU3Slave(**args)
+            self.fmu.instantiate(logMessage=lambda env, status, cat, msg: self.log.append(msg.decode()))
+            self.fmu.enterInitializationMode()
+        else:
+            from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+            self.cb = fmi2CallbackFunctions()
+            self.cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: self.log.append(msg.decode()))
+            self.fmu = FMU2Slave(**args)
+            self.fmu.instantiate(callbacks=self.cb)
+            self.fmu.setupExperiment()
+            self.fmu.enterInitializationMode()
+
+    def raw(self, unknown, known, seed, n_seed=None, n_out=None) -> tuple[int, list[float]]:
+        """fmiXGetDirectionalDerivative itself (fmpy raises on an error status; sizes as given)."""
+        u = (ctypes.c_uint32 * max(1, len(unknown)))(*unknown)
+        k = (ctypes.c_uint32 * max(1, len(known)))(*known)
+        s = (ctypes.c_double * max(1, len(seed)))(*seed)
+        out = (ctypes.c_double * max(1, len(unknown)))(*([7.0] * len(unknown)))
+        if self.fmi3:
+            fn = self.fmu.dll.fmi3GetDirectionalDerivative
+            st = fn(self.fmu.component, u, len(unknown), k, len(known), s, len(seed) if n_seed is None else n_seed,
+                    out, len(unknown) if n_out is None else n_out)
+        else:
+            fn = self.fmu.dll.fmi2GetDirectionalDerivative
+            st = fn(self.fmu.component, u, len(unknown), k, len(known), s, out)
+        return st, list(out[:len(unknown)])
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@pytest.fixture(scope="module", params=["2.0", "3.0"])
+def cs(request):
+    inst = _Cs(request.param)
+    inst.fmu.exitInitializationMode()
+    yield inst
+    inst.close()
+
+
+def _real_outputs(inst: _Cs) -> list[str]:
+    return [o.variable.name for o in inst.md.outputs if o.variable.type in ("Real", "Float64")]
+
+
+def test_the_cs_plant_declares_directional_derivatives_and_no_output_on_an_input(cs):
+    """providesDirectionalDerivative(s) in its CoSimulation element; the ModelStructure it keeps
+    says no output depends on an input, which is what makes the answer 0."""
+    with zipfile.ZipFile(cs.path) as z:
+        md = z.read("modelDescription.xml").decode()
+    attr = "providesDirectionalDerivatives" if cs.fmi3 else "providesDirectionalDerivative"
+    assert f'<CoSimulation {attr}="true"' in md
+    assert all(not o.dependencies for o in cs.md.outputs), [(o.variable.name, o.dependencies) for o in cs.md.outputs]
+
+
+def test_the_cs_plant_outputs_do_not_move_with_the_inputs_at_a_communication_point(cs):
+    """0 by structure, and true: setting tau and tau_ext changes no output before the next step."""
+    outs, ins = _real_outputs(cs), ["tau", "tau_ext"]
+    assert len(outs) == 10
+    st, d = cs.raw([cs.vr[n] for n in outs], [cs.vr[n] for n in ins], [1.0, -2.0])
+    assert st == 0 and d == [0.0] * len(outs), (st, d, cs.log[-1:])
+    get = cs.fmu.getFloat64 if cs.fmi3 else cs.fmu.getReal
+    set_ = cs.fmu.setFloat64 if cs.fmi3 else cs.fmu.setReal
+    before = get([cs.vr[n] for n in outs])
+    set_([cs.vr["tau"], cs.vr["tau_ext"]], [50.0, -5.0])
+    assert get([cs.vr[n] for n in outs]) == before
+    set_([cs.vr["tau"], cs.vr["tau_ext"]], [0.0, 0.0])
+    assert cs.raw([], [], []) == (0, [])  # nothing asked: nothing to do
+
+
+@pytest.mark.parametrize("case,message", [
+    ("unknown vr", "unknown 0: unknown value reference 999 (this FMU has 0 .. "),
+    ("known vr", "known 0: unknown value reference 4096"),
+    ("boolean", "(fallen) is not a Real/Float64 variable"),
+    ("parameter known", "(m_b) is not a known of the directional derivatives (co-simulation: the inputs tau"),
+    ("input unknown", "(tau) is not an unknown of the directional derivatives (co-simulation: the Real outputs)"),
+    ("seed", "seed 0 (of tau) = nan is not finite"),
+    ("sizes", "1 knowns but 2 seeds, 1 unknowns but 1 sensitivities"),
+])
+def test_bad_value_references_and_sizes_are_refused_by_name(cs, case, message):
+    th, tau = cs.vr["th_b"], cs.vr["tau"]
+    args = {"unknown vr": ([999], [tau], [1.0]), "known vr": ([th], [4096], [1.0]),
+            "boolean": ([cs.vr["fallen"]], [tau], [1.0]), "parameter known": ([th], [cs.vr["m_b"]], [1.0]),
+            "input unknown": ([tau], [tau], [1.0]), "seed": ([th], [tau], [math.nan]),
+            "sizes": ([th], [tau], [1.0, 1.0])}[case]
+    if case == "sizes" and not cs.fmi3:
+        pytest.skip("FMI 2.0 passes no array sizes beyond the counts")
+    st, out = cs.raw(*args, n_seed=2 if case == "sizes" else None)
+    assert st == 3 and message in cs.log[-1], (st, cs.log[-1:])
+    assert out == [7.0] * len(args[0])  # nothing written
+
+
+def test_directional_derivatives_only_after_initialization():
+    inst = _Cs("2.0")
+    try:
+        st, _ = inst.raw([inst.vr["th_b"]], [inst.vr["tau"]], [1.0])
+        assert st == 3 and "only between the end of initialization and termination (not initialized yet)" in inst.log[-1]
+    finally:
+        inst.fmu.exitInitializationMode()
+        inst.close()
