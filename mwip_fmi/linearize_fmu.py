@@ -323,8 +323,10 @@ def report(lin: FmuLinearization) -> str:
     def count(n: int, what: str) -> str:
         return f"{n} {what}{'' if n == 1 else 's'}"
     lines = [f"{lin.name} (FMI {lin.fmi_version}, Model Exchange): {count(len(lin.states), 'state')}, "
-             f"{count(len(lin.inputs), 'input')}, {count(len(lin.outputs), 'Real output')}", f"point: {point}",
-             f"dx/dt there: {', '.join(f'{v:.6g}' for v in lin.dx0)}", f"method: {lin.method}", *lin.notes, ""]
+             f"{count(len(lin.inputs), 'input')}, {count(len(lin.outputs), 'Real output')}",
+             *(n for n in lin.notes if not n.startswith("warning")), f"point: {point}",
+             f"dx/dt there: {', '.join(f'{v:.6g}' for v in lin.dx0)}", f"method: {lin.method}",
+             *(n for n in lin.notes if n.startswith("warning")), ""]
     per = lambda r, c: _per(u.get(r, ""), u.get(c, ""))  # noqa: E731
     for name, M, rows, cols in (("A", lin.A, lin.derivatives, lin.states), ("B", lin.B, lin.derivatives, lin.inputs),
                                 ("C", lin.C, lin.outputs, lin.states), ("D", lin.D, lin.outputs, lin.inputs)):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import itertools
 import math
+import os
 import subprocess
 import zipfile
 from pathlib import Path
@@ -30,8 +31,9 @@ from mwip_fmi.core.params import NOMINAL, PlantParams
 from mwip_fmi.core.trace import EVAL, OPS, TANGENTS, Tape
 from mwip_fmi.fmu.runtime import compiler
 from mwip_fmi.fmu.standalone import C_DIR, CFLAGS, standalone_dir
-from mwip_fmi.fmu.standalone.generate import _wrap, plant_source
+from mwip_fmi.fmu.standalone.generate import _wrap
 from mwip_fmi.fmu.standalone.jvp import OUTPUTS, c_jvp_lines, plant_jvp, trace_plant_outputs
+from mwip_fmi.fmu.standalone.me import plant_me_source
 
 H = 1e-30  # complex step
 GRID = list(itertools.product((-1.2, -0.1, 0.0, 0.4, 1.4), (-9.0, 0.0, 7.0), (-3.0, 0.0, 2.5), (-40.0, 25.0)))
@@ -83,7 +85,7 @@ def _compile(tmp: Path, name: str, code: str) -> Path:
 def harness(tmp_path_factory) -> Path:
     """The generated plant_jvp, compiled with a main that reads points and directions."""
     code = "\n".join(plant_jvp(PLANT_NAMES, _wrap))
-    assert code in plant_source("MwipPlant", "token").c  # the lines the plant FMUs are built from
+    assert code in plant_me_source("MwipPlantME", "token").c  # the lines the plant FMU is built from
     return _compile(tmp_path_factory.mktemp("jvp"), "jvp", HARNESS % code)
 
 
@@ -320,3 +322,217 @@ def test_directional_derivatives_only_after_initialization():
     finally:
         inst.fmu.exitInitializationMode()
         inst.close()
+
+
+# ---- the Model Exchange plant (MwipPlantME.fmu, FMI 2.0 and 3.0) and linearizing an FMU ----
+
+def _me_path(fmi: str) -> Path:
+    ensure_built()
+    return standalone_dir(Path("build"), fmi) / "MwipPlantME.fmu"
+
+
+class _Me:
+    """The Model Exchange plant in Continuous-Time Mode (linearize_fmu's instance), mean damping."""
+
+    def __init__(self, fmi: str, params: dict | None = None) -> None:
+        from fmpy import read_model_description
+
+        from mwip_fmi.linearize_fmu import _Instance
+
+        path = _me_path(fmi)
+        self.md = read_model_description(str(path), validate=False)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log: list[str] = []
+        self.inst = _Instance(path, self.md, {"damping_random": False, **(params or {})}, self.log)
+        self.fmi3 = self.inst.fmi3
+
+    raw = _Cs.raw
+
+    @property
+    def fmu(self):
+        return self.inst.fmu
+
+
+@pytest.fixture(scope="module", params=["2.0", "3.0"])
+def me(request):
+    m = _Me(request.param)
+    yield m
+    m.inst.close()
+
+
+KNOWNS = ("th_w", "th_b", "dth_w", "dth_b", "tau", "tau_ext")
+DERS = tuple(f"der({s})" for s in KNOWNS[:4])
+
+
+def test_the_me_plant_directional_derivatives_equal_complex_step_over_a_grid(me):
+    """d der(q) / d(q, tau, tau_ext) of the FMU over GRID against the complex-step derivatives of
+    core.dynamics.derivative with the FMU's (mean-damping) parameters; the outputs' rows too."""
+    p = PlantParams()
+    outs = _real_outputs(me)
+    worst = 0.0
+    for th_b, dth_w, dth_b, tau in GRID:
+        q = (0.7, th_b, dth_w, dth_b)
+        me.inst.set_states(np.array(q))
+        me.inst.set("tau", tau)
+        me.inst.set("tau_ext", 1.5)
+        J = np.array([me.raw([me.vr[n] for n in (*DERS, *outs)], [me.vr[k]], [1.0])[1] for k in KNOWNS]).T
+        assert np.array_equal(me.inst.derivatives(), derivative(p, q, tau, 1.5))
+        cs_ = _complex_step(p, q, tau, 1.5)
+        worst = max(worst, np.abs(J[:4] - cs_).max() / np.abs(cs_).max())
+        expect = np.zeros((len(outs), 6))
+        for i, n in enumerate(outs):
+            name = n.removesuffix("_meas")
+            if name in KNOWNS[:4]:
+                expect[i, KNOWNS.index(name)] = 1.0
+        expect[outs.index("distance"), 0] = p.r
+        expect[outs.index("tau1"), 5] = 1.0
+        assert np.array_equal(J[4:], expect)
+    assert worst <= 1e-14, worst
+
+
+def test_the_me_plant_takes_a_combined_seed_and_refuses_what_is_no_known_or_unknown(me):
+    """A seed over several knowns is the sum of the columns; a parameter as a known, the event
+    indicator as an unknown, and a non-finite input are refused by name; nothing is written."""
+    me.inst.set_states(np.array([0.0, 0.2, 3.0, -0.5]))
+    me.inst.set("tau", 10.0)
+    d = [me.vr[n] for n in DERS]
+    cols = [np.array(me.raw(d, [me.vr[k]], [1.0])[1]) for k in KNOWNS]
+    st, both = me.raw(d, [me.vr["th_b"], me.vr["tau"], me.vr["th_b"]], [2.0, -1.0, 0.5])
+    assert st == 0 and np.allclose(both, 2.5 * cols[1] - cols[4], rtol=1e-15, atol=1e-12)
+    for unknown, known, message in [
+            (d, [me.vr["m_b"]], "(m_b) is not a known of the directional derivatives (model exchange: the states"),
+            ([me.vr["fall_margin"]], [me.vr["tau"]], "(fall_margin) is not an unknown of the directional derivatives"),
+            (d, [9999], "unknown value reference 9999")]:
+        st, out = me.raw(unknown, known, [1.0])
+        assert st == 3 and message in me.log[-1] and out == [7.0] * len(unknown), (st, me.log[-1:])
+    me.inst.set("tau", math.inf)
+    st, _ = me.raw(d, [me.vr["tau"]], [1.0])
+    assert st == 3 and "input tau = inf is not finite" in me.log[-1]
+    me.inst.set("tau", 0.0)
+
+
+@pytest.fixture(scope="module", params=["2.0", "3.0"])
+def at_lqr_point(request):
+    """The ME plant linearized at x*(7 rad/s) with the nominal body (the LQR's design model)."""
+    from mwip_fmi.linearize_fmu import linearize_fmu
+
+    nominal = {n: getattr(NOMINAL, n) for n in NOMINAL.names()}
+    return linearize_fmu(_me_path(request.param), {"dth_w": 7.0}, nominal)
+
+
+def test_a_and_b_at_the_equilibrium_equal_the_cores_linearization(at_lqr_point):
+    from mwip_fmi.core.equilibria import holding_torque, x_star
+    from mwip_fmi.core.linearization import linearize
+
+    lin = at_lqr_point
+    assert lin.method.startswith("exact: the FMU's directional derivatives")
+    assert not [n for n in lin.notes if n.startswith("warning")], lin.notes  # finite differences agree
+    core = linearize(NOMINAL, (0.0, *x_star(NOMINAL, 7.0)), holding_torque(NOMINAL, 7.0))
+    A = lin.block(lin.states, lin.states)
+    B = lin.block(lin.states, ["tau", "tau_ext"])
+    assert lin.states == list(KNOWNS[:4]) and np.allclose(lin.x0, core.q0, rtol=0, atol=0)
+    assert np.linalg.norm(A - core.A) <= 1e-9 * np.linalg.norm(core.A)
+    assert np.linalg.norm(B - core.B) <= 1e-9 * np.linalg.norm(core.B)
+    assert np.abs(lin.dx0[1:]).max() <= 1e-12 * np.abs(A).max()  # an equilibrium: dq/dt = (7, 0, 0, 0)
+
+
+def test_the_lqr_designed_from_the_fmus_matrices_equals_the_built_in_design(at_lqr_point):
+    from mwip_fmi.core.controllers.lqr import LQR, lqr
+
+    lin = at_lqr_point
+    x = ["th_b", "dth_w", "dth_b"]
+    A, B = lin.block(x, x), lin.block(x, ["tau"])
+    c = LQR()
+    c.design(7.0)
+    w = c.weights
+    K, _ = lqr(A, B, np.diag([w.q_th_b, w.q_dth_w, w.q_dth_b]), np.array([[w.r_tau]]))
+    # the built-in design linearizes by central differences (about 1e-9 relative): K to 1e-7
+    assert np.allclose(K, c.K, rtol=1e-7, atol=0), (K, c.K)
+
+
+def test_the_linearize_command_on_the_me_plant_prints_a_b_c_d_with_units_and_its_method(capsys):
+    from mwip_fmi.cli import main
+    from mwip_fmi.core.equilibria import holding_torque, x_star
+    from mwip_fmi.core.linearization import linearize
+
+    from test_linearization import _printed
+
+    path = _me_path("2.0")
+    assert main(["linearize", str(path), "--at", "dth_w=7"]) == 0
+    out = capsys.readouterr().out
+    p = PlantParams()
+    core = linearize(p, (0.0, *x_star(p, 7.0)), holding_torque(p, 7.0))
+    assert np.allclose(_printed(out, "A"), core.A, rtol=1e-5, atol=0)
+    assert np.allclose(_printed(out, "B"), core.B, rtol=1e-5, atol=0)
+    assert "method: exact: the FMU's directional derivatives (fmi2GetDirectionalDerivative, 6 calls)" in out
+    assert "damping_random = false" in out and "dth_w = 7 rad/s" in out
+    assert "der(dth_w) " in out and "[1/s2, 1/s2, 1/s, 1/s]" in out and "rad/(s2.N.m)" in out
+    C = _printed(out, "C")
+    assert C.shape == (10, 4) and np.array_equal(C[:8], np.vstack([np.eye(4)] * 2))
+    assert main(["linearize", str(path), "--at", "dth_w=7", "--method", "fd"]) == 0
+    fd = capsys.readouterr().out
+    assert "method: central finite differences (asked for;" in fd
+    assert np.allclose(_printed(fd, "A"), core.A, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--at", "foo=1"], "--at foo: not a state or Real input of MwipPlantME.fmu (its states: th_w, th_b"),
+    (["--set", "nope=1"], "--set nope: not a parameter of MwipPlantME.fmu"),
+    (["--set", "m_b=-1"], "m_b"),
+])
+def test_the_linearize_command_refuses_bad_fmu_input_by_name(args, message, capsys):
+    from mwip_fmi.cli import main
+
+    assert main(["linearize", str(_me_path("3.0")), *args]) == 1
+    assert message in capsys.readouterr().err
+
+
+def test_a_cs_only_fmu_is_refused_with_the_reason(capsys):
+    from mwip_fmi.cli import main
+
+    ensure_built()
+    assert main(["linearize", str(standalone_dir(Path("build"), "2.0") / "MwipPlant.fmu")]) == 1
+    assert "MwipPlant.fmu (FMI 2.0) has no Model Exchange interface" in capsys.readouterr().err
+
+
+REFERENCE_FMUS = Path(os.environ.get("MWIP_FMI_REFERENCE_FMUS", Path.home() / ".cache" / "reference-fmus"))
+"""Reference-FMUs 0.0.39 built from ../shared/tools/fmi-hosts/reference-fmus-0.0.39.tar.gz:
+``fmi2/VanDerPol.fmu``, ``fmi3/VanDerPol.fmu``, ``fmi2/Dahlquist.fmu`` (not in the repository:
+third-party binaries)."""
+
+
+def _reference(fmi: str, name: str) -> Path:
+    path = REFERENCE_FMUS / f"fmi{fmi[0]}" / f"{name}.fmu"
+    if not path.is_file():
+        pytest.skip(f"{path} is not built: tar -xzf ../shared/tools/fmi-hosts/reference-fmus-0.0.39.tar.gz && "
+                    f"cmake -S reference-fmus-0.0.39 -B fmus{fmi[0]} -DFMI_VERSION={fmi[0]} && cmake --build "
+                    f"fmus{fmi[0]} && cp fmus{fmi[0]}/fmus/*.fmu {path.parent}/ (or set MWIP_FMI_REFERENCE_FMUS)")
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_a_foreign_me_fmu_linearizes_through_its_own_directional_derivatives(fmi):
+    """The Reference-FMUs' VanDerPol: A from its directional derivatives is the Van der Pol
+    Jacobian [[0, 1], [-2 mu x0 x1 - 1, mu (1 - x0^2)]]; its outputs x0, x1 it answers 0 for
+    (its getPartialDerivative covers the derivatives only), which the cross-check says."""
+    from mwip_fmi.linearize_fmu import linearize_fmu
+
+    lin = linearize_fmu(_reference(fmi, "VanDerPol"), {"x0": 0.5, "x1": 0.3}, {"mu": 2.0})
+    assert lin.method.startswith("exact") and lin.states == ["x0", "x1"] and lin.inputs == []
+    assert np.allclose(lin.A, [[0.0, 1.0], [-2 * 2.0 * 0.5 * 0.3 - 1.0, 2.0 * (1 - 0.25)]], rtol=1e-15, atol=0)
+    assert [n for n in lin.notes if n.startswith("warning: C ")], lin.notes
+    fd = linearize_fmu(_reference(fmi, "VanDerPol"), {"x0": 0.5, "x1": 0.3}, {"mu": 2.0}, method="fd")
+    assert np.allclose(fd.A, lin.A, rtol=0, atol=1e-8) and np.allclose(fd.C, np.eye(2), atol=1e-8)
+
+
+@pytest.mark.slow
+def test_a_foreign_me_fmu_without_directional_derivatives_falls_back_to_finite_differences_and_says_so(capsys):
+    from mwip_fmi.cli import main
+
+    assert main(["linearize", str(_reference("2.0", "Dahlquist")), "--set", "k=3", "--at", "x=2"]) == 0
+    out = capsys.readouterr().out
+    assert "method: central finite differences (the FMU does not provide directional derivatives" in out
+    assert abs(float(out.split("\nder(x)")[1].split()[0]) + 3.0) <= 1e-8  # dx/dt = -k x
+    assert main(["linearize", str(_reference("2.0", "Dahlquist")), "--method", "directional"]) == 1
+    assert "Dahlquist.fmu does not provide directional derivatives" in capsys.readouterr().err

@@ -36,9 +36,9 @@ static int mw_get_directional(mw_instance *in, const unsigned *unknown, size_t n
         if (!isfinite(seed[j]))
             return mw_say(in, MW_ERROR, "%s: seed %zu (of %s) = %g is not finite", fn, j, MW_VARS[known[j]].name,
                           seed[j]);
-    if (in->s.phase != MW_STEP_MODE || !in->s.valid)
+    if (!MW_RUNNING(in->s.phase) || !in->s.valid) /* Step Mode; Model Exchange: Event and Continuous-Time Mode */
         return mw_say(in, MW_ERROR, "%s: only between the end of initialization and termination (%s)", fn,
-                      in->s.phase == MW_STEP_MODE || in->s.phase == MW_TERMINATED ? in->s.invalid
+                      MW_RUNNING(in->s.phase) || in->s.phase == MW_TERMINATED ? in->s.invalid
                       : "not initialized yet");
     if (mw_directional(&in->s, unknown, nu, known, nk, seed, out, in->msg) != MW_OK)
         return mw_say(in, MW_ERROR, "%s: %s", fn, in->msg);
