@@ -54,6 +54,7 @@ nav:
       - Studies: studies.md
       - The FMUs: fmus.md
       - Standalone FMUs: standalone.md
+      - Linearizing: linearize.md
       - SSP systems: ssp.md
       - Outside Python: outside-python.md
       - Modelica: modelica.md

@@ -47,7 +47,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
                "mwip-fmi doctor --shell                        # the export lines for such a host",
                "mwip-fmi doctor --fmu build/fmus/MwipSMC2.fmu  # what this FMU needs"),
     "linearize": ("mwip-fmi linearize --at dth_w=7                  # A, B, C, D at the 7 rad/s equilibrium",
-                  "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body"),
+                  "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body",
+                  "mwip-fmi linearize build/fmus/standalone/MwipPlantME.fmu --at dth_w=7  # the ME FMU's own derivatives"),
 }
 """Two or three examples per command, printed at the end of its --help (tests/test_cli.py parses them)."""
 TOUR = ("mwip-fmi build                                     # every FMU and SSP archive into build/",

@@ -4,7 +4,7 @@ Model Exchange FMU, from its own directional derivatives (:mod:`mwip_fmi.lineari
 
     mwip-fmi linearize --at dth_w=7            # the equilibrium x*(7 rad/s) (eq. 4) and its holding torque
     mwip-fmi linearize --at th_b=0.1 --at tau=0 --set m_b=200
-    mwip-fmi linearize build/fmus/standalone/MwipPlant.fmu --at dth_w=7
+    mwip-fmi linearize build/fmus/standalone/MwipPlantME.fmu --at dth_w=7
 
 States q = (th_w, th_b, dth_w, dth_b), inputs u = (tau, tau1), outputs the measured states
 (th_w_meas, ...: the state plus noise, so C = I and D = 0 at zero noise, from the traced
@@ -19,29 +19,15 @@ from typing import Any, Sequence
 import numpy as np
 
 from .core import signals as sig
-from .core.equilibria import NoEquilibrium, holding_torque, x_star
 from .core.linearization import INPUTS, STATES, Linearization, linearize
 from .core.params import ParameterError, PlantParams
 from .core.plant import measure
 from .core.trace import Tape
+from .linearize_fmu import matrix_lines, unit_per, linearize_fmu, operating_point, report as fmu_report
 
 UNITS = {s.name: s.unit for s in sig.STATES} | {"tau": "N.m", "tau1": "N.m"}
 DER_UNITS = {"th_w": "rad/s", "th_b": "rad/s", "dth_w": "rad/s2", "dth_b": "rad/s2"}
 OUTPUTS = sig.MEASURED_NAMES
-
-
-def operating_point(p: PlantParams, at: dict[str, float]) -> tuple[tuple[float, ...], float, float]:
-    """(q, tau, tau1) from ``at``: the equilibrium of eq. (4) at ``dth_w`` (0 if not given) with its
-    holding torque, and any other given name (th_w, th_b, dth_b, tau, tau1) set as given."""
-    unknown = sorted(set(at) - {*STATES, *INPUTS})
-    if unknown:
-        raise ParameterError(f"--at {unknown[0]}: not a state or input (one of {', '.join((*STATES, *INPUTS))})")
-    try:
-        x1, x2, x3 = x_star(p, at.get("dth_w", 0.0))
-    except NoEquilibrium as e:
-        raise ParameterError(f"--at dth_w={at.get('dth_w', 0.0):g}: {e}") from None
-    q = (at.get("th_w", 0.0), at.get("th_b", x1), x2, at.get("dth_b", x3))
-    return q, at.get("tau", holding_torque(p, x2)), at.get("tau1", 0.0)
 
 
 def output_matrices() -> tuple[np.ndarray, np.ndarray]:
@@ -54,39 +40,15 @@ def output_matrices() -> tuple[np.ndarray, np.ndarray]:
     return C, np.zeros((len(y), len(INPUTS)))
 
 
-def _matrix(name: str, M: np.ndarray, rows: Sequence[str], cols: Sequence[str], unit: Any) -> list[str]:
-    width = max(len(f"{v:.6g}") for v in M.ravel()) + 2
-    head = f"{name:<14}" + "".join(f"{c:>{max(width, len(c) + 2)}}" for c in cols)
-    lines = [head]
-    for i, r in enumerate(rows):
-        cells = "".join(f"{M[i, j]:>{max(width, len(c) + 2)}.6g}" for j, c in enumerate(cols))
-        units = ", ".join(f"{unit(r, c)}" for c in cols)
-        lines.append(f"{r:<14}{cells}   [{units}]")
-    return lines
-
-
-SIMPLE = {("rad/s", "rad"): "1/s", ("rad/s2", "rad"): "1/s2", ("rad/s2", "rad/s"): "1/s", ("rad", "rad/s"): "s",
-          ("rad/s", "N.m"): "rad/(s.N.m)", ("rad/s2", "N.m"): "rad/(s2.N.m)", ("rad", "N.m"): "rad/(N.m)"}
-
-
-def _per(a: str, b: str) -> str:
-    """The unit of d a / d b ("" is 1)."""
-    if a == b:
-        return "1"
-    if not b:
-        return a
-    return SIMPLE.get((a, b), f"{a or '1'}/({b})" if "." in b or "/" in b else f"{a or '1'}/{b}")
-
-
 def report(lin: Linearization, C: np.ndarray, D: np.ndarray) -> str:
     point = ", ".join(f"{n} = {v:.6g} {UNITS[n]}" for n, v in zip((*STATES, *INPUTS), (*lin.q0, *lin.u0)))
     der = [f"der({s})" for s in STATES]
     lines = [f"operating point: {point}",
              f"dq/dt there: {', '.join(f'{v:.6g}' for v in lin.f0)}", ""]
-    lines += _matrix("A", lin.A, der, STATES, lambda r, c: _per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
-    lines += _matrix("B", lin.B, der, INPUTS, lambda r, c: _per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
-    lines += _matrix("C", C, OUTPUTS, STATES, lambda r, c: _per(UNITS[r.removesuffix("_meas")], UNITS[c])) + [""]
-    lines += _matrix("D", D, OUTPUTS, INPUTS, lambda r, c: _per(UNITS[r.removesuffix("_meas")], UNITS[c]))
+    lines += matrix_lines("A", lin.A, der, STATES, lambda r, c: unit_per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
+    lines += matrix_lines("B", lin.B, der, INPUTS, lambda r, c: unit_per(DER_UNITS[r[4:-1]], UNITS[c])) + [""]
+    lines += matrix_lines("C", C, OUTPUTS, STATES, lambda r, c: unit_per(UNITS[r.removesuffix("_meas")], UNITS[c])) + [""]
+    lines += matrix_lines("D", D, OUTPUTS, INPUTS, lambda r, c: unit_per(UNITS[r.removesuffix("_meas")], UNITS[c]))
     return "\n".join(lines)
 
 
@@ -108,8 +70,6 @@ def _pairs(items: Sequence[str] | None, what: str, booleans: bool = False) -> di
 
 def _run(args: argparse.Namespace) -> int:
     if args.fmu:
-        from .linearize_fmu import linearize_fmu, report as fmu_report
-
         lin = linearize_fmu(args.fmu, _pairs(args.at, "--at"), _pairs(args.set, "--set", booleans=True), args.method)
         print(fmu_report(lin), end="")
         return 0

@@ -1,6 +1,6 @@
 """The linearization of a Model Exchange FMU at an operating point: A, B, C, D from the FMU itself.
 
-    mwip-fmi linearize build/fmus/standalone/MwipPlant.fmu --at dth_w=7
+    mwip-fmi linearize build/fmus/standalone/MwipPlantME.fmu --at dth_w=7
     mwip-fmi linearize VanDerPol.fmu --at x0=1 --set mu=2
 
 Any FMI 2.0 or 3.0 FMU with a Model Exchange interface: its continuous states x (ModelStructure
@@ -10,7 +10,7 @@ dy ~ C dx + D du.  The columns come from the FMU's directional derivatives
 input) where it declares them, else from central finite differences of its derivatives and
 outputs (a foreign FMU without them; the result says which).  The operating point: the FMU's
 start values, each ``--at`` state or input set as given; for the MWIP plant, ``--at dth_w=W``
-is the equilibrium of eq. (4) at W with its holding torque (:func:`mwip_fmi.linearize.operating_point`)
+is the equilibrium of eq. (4) at W with its holding torque (:func:`operating_point`)
 for the FMU's parameters, with the random damping off (``damping_random = false`` unless
 ``--set`` says otherwise: the linearization of the plant's mean model, as ``mwip-fmi linearize``).
 """
@@ -24,7 +24,10 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from .core.equilibria import NoEquilibrium, holding_torque, x_star
+from .core.linearization import INPUTS, STATES
 from .core.params import ParameterError, PlantParams
+from .fmu.interface import PLANT_MODEL
 
 FD_STEP = 1e-6
 """Central differences' relative step (absolute below 1): their error ~ step^2 and rounding ~ eps/step."""
@@ -171,11 +174,23 @@ class _Instance:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def _plant_point(md: Any, params: dict[str, Any], at: dict[str, float]) -> tuple[dict[str, float], list[str]]:
-    """The MWIP plant FMU's operating point: :func:`mwip_fmi.linearize.operating_point` for its
-    parameters (start values, then ``params``), as {state or input: value}, and a note."""
-    from .linearize import operating_point
+def operating_point(p: PlantParams, at: dict[str, float]) -> tuple[tuple[float, ...], float, float]:
+    """(q, tau, tau1) from ``at``: the equilibrium of eq. (4) at ``dth_w`` (0 if not given) with its
+    holding torque, and any other given name (th_w, th_b, dth_b, tau, tau1) set as given."""
+    unknown = sorted(set(at) - {*STATES, *INPUTS})
+    if unknown:
+        raise ParameterError(f"--at {unknown[0]}: not a state or input (one of {', '.join((*STATES, *INPUTS))})")
+    try:
+        x1, x2, x3 = x_star(p, at.get("dth_w", 0.0))
+    except NoEquilibrium as e:
+        raise ParameterError(f"--at dth_w={at.get('dth_w', 0.0):g}: {e}") from None
+    q = (at.get("th_w", 0.0), at.get("th_b", x1), x2, at.get("dth_b", x3))
+    return q, at.get("tau", holding_torque(p, x2)), at.get("tau1", 0.0)
 
+
+def _plant_point(md: Any, params: dict[str, Any], at: dict[str, float]) -> tuple[dict[str, float], list[str]]:
+    """The MWIP plant FMU's operating point: :func:`operating_point` for its parameters (start
+    values, then ``params``), as {state or input: value}, and a note."""
     starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
     raw = {n: float(params.get(n, starts[n])) for n in PlantParams.names()}
     core = {"tau_ext": "tau1"}
@@ -220,7 +235,7 @@ def linearize_fmu(path: str | Path, at: dict[str, float] | None = None, params: 
             raise LinearizeError(f"--set {name}: not a parameter of {path.name}")
     notes = []
     point = dict(at)
-    if md.modelName == "MwipPlant":
+    if md.modelName == PLANT_MODEL:
         for k, v in PLANT_DETERMINISTIC.items():
             if k in vars_ and k not in params:
                 params[k] = v
@@ -313,10 +328,32 @@ def _check(J: np.ndarray, fd: np.ndarray, nx: int) -> list[str]:
     return out
 
 
+def matrix_lines(name: str, M: np.ndarray, rows: Sequence[str], cols: Sequence[str], unit: Any) -> list[str]:
+    width = max(len(f"{v:.6g}") for v in M.ravel()) + 2
+    head = f"{name:<14}" + "".join(f"{c:>{max(width, len(c) + 2)}}" for c in cols)
+    lines = [head]
+    for i, r in enumerate(rows):
+        cells = "".join(f"{M[i, j]:>{max(width, len(c) + 2)}.6g}" for j, c in enumerate(cols))
+        units = ", ".join(f"{unit(r, c)}" for c in cols)
+        lines.append(f"{r:<14}{cells}   [{units}]")
+    return lines
+
+
+SIMPLE = {("rad/s", "rad"): "1/s", ("rad/s2", "rad"): "1/s2", ("rad/s2", "rad/s"): "1/s", ("rad", "rad/s"): "s",
+          ("rad/s", "N.m"): "rad/(s.N.m)", ("rad/s2", "N.m"): "rad/(s2.N.m)", ("rad", "N.m"): "rad/(N.m)"}
+
+
+def unit_per(a: str, b: str) -> str:
+    """The unit of d a / d b ("" is 1)."""
+    if a == b:
+        return "1"
+    if not b:
+        return a
+    return SIMPLE.get((a, b), f"{a or '1'}/({b})" if "." in b or "/" in b else f"{a or '1'}/{b}")
+
+
 def report(lin: FmuLinearization) -> str:
     """What ``mwip-fmi linearize FMU`` prints: the point, the method, A, B, C, D with units."""
-    from .linearize import _matrix, _per
-
     u = lin.units
     point = ", ".join(f"{n} = {v:.6g}{' ' + u[n] if u.get(n) else ''}"
                       for n, v in zip((*lin.states, *lin.inputs), (*lin.x0, *lin.u0)))
@@ -327,11 +364,11 @@ def report(lin: FmuLinearization) -> str:
              *(n for n in lin.notes if not n.startswith("warning")), f"point: {point}",
              f"dx/dt there: {', '.join(f'{v:.6g}' for v in lin.dx0)}", f"method: {lin.method}",
              *(n for n in lin.notes if n.startswith("warning")), ""]
-    per = lambda r, c: _per(u.get(r, ""), u.get(c, ""))  # noqa: E731
+    per = lambda r, c: unit_per(u.get(r, ""), u.get(c, ""))  # noqa: E731
     for name, M, rows, cols in (("A", lin.A, lin.derivatives, lin.states), ("B", lin.B, lin.derivatives, lin.inputs),
                                 ("C", lin.C, lin.outputs, lin.states), ("D", lin.D, lin.outputs, lin.inputs)):
         if M.size:
-            lines += _matrix(name, M, rows, cols, per) + [""]
+            lines += matrix_lines(name, M, rows, cols, per) + [""]
         else:
             lines += [f"{name}: empty ({len(rows)} x {len(cols)})", ""]
     return "\n".join(lines).rstrip() + "\n"
