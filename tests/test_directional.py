@@ -19,6 +19,7 @@ import os
 import subprocess
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -314,14 +315,29 @@ def test_bad_value_references_and_sizes_are_refused_by_name(cs, case, message):
     assert out == [7.0] * len(args[0])  # nothing written
 
 
-def test_directional_derivatives_only_after_initialization():
+def test_directional_derivatives_in_initialization_mode_and_not_before():
+    """In Initialization Mode (as hosts solving the initial exchange ask) the CS plant answers 0
+    too; before it, the call is refused and says why."""
     inst = _Cs("2.0")
     try:
-        st, _ = inst.raw([inst.vr["th_b"]], [inst.vr["tau"]], [1.0])
-        assert st == 3 and "only between the end of initialization and termination (not initialized yet)" in inst.log[-1]
+        st, d = inst.raw([inst.vr["th_b"], inst.vr["th_b_meas"]], [inst.vr["tau"]], [1.0])
+        assert st == 0 and d == [0.0, 0.0], (st, inst.log[-1:])
     finally:
         inst.fmu.exitInitializationMode()
         inst.close()
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu = FMU2Slave(guid=inst.md.guid, unzipDirectory=extract(str(inst.path)),
+                    modelIdentifier=inst.md.coSimulation.modelIdentifier, instanceName="early")
+    inst.fmu = fmu
+    fmu.instantiate(callbacks=inst.cb)
+    try:
+        st, _ = inst.raw([inst.vr["th_b"]], [inst.vr["tau"]], [1.0])
+        assert st == 3 and "only in Initialization Mode and until termination (not in Initialization Mode yet)" \
+            in inst.log[-1], inst.log[-1:]
+    finally:
+        fmu.freeInstance()
 
 
 # ---- the Model Exchange plant (MwipPlantME.fmu, FMI 2.0 and 3.0) and linearizing an FMU ----
@@ -409,6 +425,52 @@ def test_the_me_plant_takes_a_combined_seed_and_refuses_what_is_no_known_or_unkn
     st, _ = me.raw(d, [me.vr["tau"]], [1.0])
     assert st == 3 and "input tau = inf is not finite" in me.log[-1]
     me.inst.set("tau", 0.0)
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_the_me_plant_in_initialization_mode_answers_for_the_inputs_at_the_initial_state(fmi):
+    """Before exitInitializationMode: the derivatives at the state initialization will make (the
+    initial state, mean damping), with respect to the inputs; a state is no known there."""
+    from fmpy import extract, read_model_description
+
+    from mwip_fmi.core.linearization import linearize
+    from mwip_fmi.core.params import InitialState
+
+    path = _me_path(fmi)
+    md = read_model_description(str(path), validate=False)
+    inst = SimpleNamespace(fmi3=fmi == "3.0", log=[], vr={v.name: v.valueReference for v in md.modelVariables})
+    args = dict(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.modelExchange.modelIdentifier,
+                instanceName="init")
+    if inst.fmi3:
+        from fmpy.fmi3 import FMU3Model
+
+        inst.fmu = FMU3Model(**args)
+        inst.fmu.instantiate(logMessage=lambda env, status, cat, msg: inst.log.append(msg.decode()))
+        inst.fmu.setBoolean([inst.vr["damping_random"]], [False])
+        inst.fmu.enterInitializationMode()
+    else:
+        from fmpy.fmi2 import FMU2Model, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: inst.log.append(msg.decode()))
+        inst.fmu = FMU2Model(**args)
+        inst.fmu.instantiate(callbacks=cb)
+        inst.fmu.setBoolean([inst.vr["damping_random"]], [False])
+        inst.fmu.setupExperiment()
+        inst.fmu.enterInitializationMode()
+    try:
+        d = [inst.vr[n] for n in DERS]
+        cols = [_Cs.raw(inst, d, [inst.vr[k]], [1.0]) for k in ("tau", "tau_ext")]
+        assert all(st == 0 for st, _ in cols), inst.log[-1:]
+        core = linearize(PlantParams(), InitialState().vector(), 0.0, 0.0)
+        assert np.array_equal(np.array([c for _, c in cols]).T, core.B)
+        st, _ = _Cs.raw(inst, d, [inst.vr["th_b"]], [1.0])
+        assert st == 3 and "(th_b) is not a known in Initialization Mode (a state: its start comes from the " \
+            "parameter th_b0" in inst.log[-1], inst.log[-1:]
+    finally:
+        inst.fmu.exitInitializationMode()
+        inst.fmu.terminate()
+        inst.fmu.freeInstance()
 
 
 @pytest.fixture(scope="module", params=["2.0", "3.0"])

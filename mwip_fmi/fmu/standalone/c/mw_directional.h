@@ -36,11 +36,20 @@ static int mw_get_directional(mw_instance *in, const unsigned *unknown, size_t n
         if (!isfinite(seed[j]))
             return mw_say(in, MW_ERROR, "%s: seed %zu (of %s) = %g is not finite", fn, j, MW_VARS[known[j]].name,
                           seed[j]);
-    if (!MW_RUNNING(in->s.phase) || !in->s.valid) /* Step Mode; Model Exchange: Event and Continuous-Time Mode */
-        return mw_say(in, MW_ERROR, "%s: only between the end of initialization and termination (%s)", fn,
+    int init = in->s.phase == MW_INIT_MODE;
+    if (!init && (!MW_RUNNING(in->s.phase) || !in->s.valid)) /* Step Mode; ME: Event and Continuous-Time Mode */
+        return mw_say(in, MW_ERROR, "%s: only in Initialization Mode and until termination (%s)", fn,
                       MW_RUNNING(in->s.phase) || in->s.phase == MW_TERMINATED ? in->s.invalid
-                      : "not initialized yet");
-    if (mw_directional(&in->s, unknown, nu, known, nk, seed, out, in->msg) != MW_OK)
+                      : "not in Initialization Mode yet");
+    const mw_state *s = &in->s;
+    mw_state trial; /* Initialization Mode: the state as fmiXExitInitializationMode will make it (mw_preview) */
+    if (init) {
+        memcpy(&trial, &in->s, sizeof trial);
+        if (mw_initialize(&trial, in->msg) != MW_OK)
+            return mw_say(in, MW_ERROR, "%s: the values set so far do not initialize (%s)", fn, in->msg);
+        s = &trial;
+    }
+    if (mw_directional(s, init, unknown, nu, known, nk, seed, out, in->msg) != MW_OK)
         return mw_say(in, MW_ERROR, "%s: %s", fn, in->msg);
     for (size_t i = 0; i < nu; i++)
         if (!isfinite(out[i]))

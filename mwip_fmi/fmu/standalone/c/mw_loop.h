@@ -64,9 +64,9 @@ int mw_tune(mw_state *s, int vr, double x, char *msg) {
 }
 
 /* directional derivatives: not provided by the loop FMUs (providesDirectionalDerivative is false) */
-int mw_directional(const mw_state *s, const unsigned *unknown, size_t nu, const unsigned *known, size_t nk,
-                   const double *seed, double *out, char *msg) {
-    (void)s, (void)unknown, (void)nu, (void)known, (void)nk, (void)seed, (void)out;
+int mw_directional(const mw_state *s, int init, const unsigned *unknown, size_t nu, const unsigned *known,
+                   size_t nk, const double *seed, double *out, char *msg) {
+    (void)s, (void)init, (void)unknown, (void)nu, (void)known, (void)nk, (void)seed, (void)out;
     snprintf(msg, MW_MSG, "not provided by this FMU (providesDirectionalDerivative is false)");
     return MW_ERROR;
 }

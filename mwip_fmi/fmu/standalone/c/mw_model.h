@@ -84,9 +84,10 @@ int mw_finished(const mw_state *s);                          /* no further step 
 int mw_state_reachable(const mw_state *s, char *msg);        /* MW_OK, or MW_ERROR: no run reaches it (why) */
 int mw_tune(mw_state *s, int vr, double x, char *msg);       /* a tunable parameter: MW_OK or MW_ERROR */
 /* fmiXGetDirectionalDerivative: out[i] = sum_j d unknown[i] / d known[j] * seed[j] (every reference a
- * Real of this FMU, checked by mw_directional.h): MW_OK, or MW_ERROR (msg names the reference) */
-int mw_directional(const mw_state *s, const unsigned *unknown, size_t nu, const unsigned *known, size_t nk,
-                   const double *seed, double *out, char *msg);
+ * Real of this FMU, checked by mw_directional.h; ``init``: in Initialization Mode, on an initialized
+ * copy of the state): MW_OK, or MW_ERROR (msg names the reference) */
+int mw_directional(const mw_state *s, int init, const unsigned *unknown, size_t nu, const unsigned *known,
+                   size_t nk, const double *seed, double *out, char *msg);
 
 uint64_t mw_hash(const void *data, size_t n, uint64_t h);    /* FNV-1a 64 */
 

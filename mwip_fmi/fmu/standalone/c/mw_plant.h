@@ -265,7 +265,8 @@ int mw_tune(mw_state *s, int vr, double x, char *msg) {
  * Co-simulation: the knowns are the inputs tau and tau_ext and the unknowns the Real outputs, at
  * a communication point.  No output depends on an input there (the state moves only in a step;
  * the ModelStructure lists no such dependency), so every one of these derivatives is 0 by
- * structure: checked, not computed. */
+ * structure: checked, not computed.  The same in Initialization Mode (no initial unknown depends
+ * on an input either). */
 static int plant_not_known(char *msg, unsigned vr, const char *knowns) {
     snprintf(msg, MW_MSG, "value reference %u (%s) is not a known of the directional derivatives (%s)", vr,
              MW_VARS[vr].name, knowns);
@@ -278,9 +279,9 @@ static int plant_not_unknown(char *msg, unsigned vr, const char *unknowns) {
     return MW_ERROR;
 }
 
-int mw_directional(const mw_state *s, const unsigned *unknown, size_t nu, const unsigned *known, size_t nk,
-                   const double *seed, double *out, char *msg) {
-    (void)s, (void)seed;
+int mw_directional(const mw_state *s, int init, const unsigned *unknown, size_t nu, const unsigned *known,
+                   size_t nk, const double *seed, double *out, char *msg) {
+    (void)s, (void)init, (void)seed;
     char knowns[128];
     snprintf(knowns, sizeof knowns, "co-simulation: the inputs tau (%d) and tau_ext (%d)", IX_tau, IX_tau_ext);
     for (size_t j = 0; j < nk; j++)

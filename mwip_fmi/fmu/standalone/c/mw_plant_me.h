@@ -168,20 +168,27 @@ int mw_me_update(mw_state *s, mw_event *e, char *msg) {
  * der(th_w) ... der(dth_b) and the Real outputs.  One call of the generated plant_jvp (forward
  * mode of the traced right-hand side and outputs) along the seeded direction, at the instance's
  * state and inputs, with what me_rhs and me_publish use: the body torque me_body_torque (tau_ext
- * acts through it until the fall), the derivatives 0 while the body lies still. */
+ * acts through it until the fall), the derivatives 0 while the body lies still.  In
+ * Initialization Mode (on the state as initialization will make it) the knowns are the inputs. */
 static int me_find(unsigned vr, const int *ix, int n) {
     for (int i = 0; i < n; i++)
         if ((unsigned)ix[i] == vr) return i;
     return -1;
 }
 
-int mw_directional(const mw_state *s, const unsigned *unknown, size_t nu, const unsigned *known, size_t nk,
-                   const double *seed, double *out, char *msg) {
+int mw_directional(const mw_state *s, int init, const unsigned *unknown, size_t nu, const unsigned *known,
+                   size_t nk, const double *seed, double *out, char *msg) {
     static const int outputs[10] = {IX_th_w, IX_th_b, IX_dth_w, IX_dth_b, IX_th_w_meas, IX_th_b_meas,
                                     IX_dth_w_meas, IX_dth_b_meas, IX_distance, IX_tau1};
     double dq[4] = {0.0, 0.0, 0.0, 0.0}, dtau = 0.0, dtau_ext = 0.0, f[4], df[4], dy[10], n[3] = {0.0, 0.0, 0.0};
     for (size_t j = 0; j < nk; j++) {
         int i = me_find(known[j], ME_STATE, 4);
+        if (i >= 0 && init) {
+            snprintf(msg, MW_MSG, "value reference %u (%s) is not a known in Initialization Mode (a state: its "
+                     "start comes from the parameter %s0; the inputs tau, tau_ext are knowns there)", known[j],
+                     MW_VARS[known[j]].name, MW_VARS[known[j]].name);
+            return MW_ERROR;
+        }
         if (i >= 0) dq[i] += seed[j];
         else if (known[j] == IX_tau) dtau += seed[j];
         else if (known[j] == IX_tau_ext) dtau_ext += seed[j];
