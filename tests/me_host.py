@@ -10,7 +10,6 @@ from the FMI standard's Model Exchange pseudo-code; it is a test host, not a mas
 from __future__ import annotations
 
 import ctypes
-import math
 from pathlib import Path
 
 from fmpy import extract
@@ -197,4 +196,6 @@ class MeComponent(FmuComponent):
         self._mode(False)
 
     def reset(self, start_time: float = 0.0) -> None:
-        raise NotImplementedError("the test ME host makes a new instance instead")
+        """fmiXReset: as just instantiated (the host forgets its events too)."""
+        super().reset(start_time)
+        self.terminated, self.next_event, self.events = False, None, []

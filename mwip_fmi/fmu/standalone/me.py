@@ -20,12 +20,11 @@ default): the co-simulation plant stays the very FMU it was, every existing resu
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from pathlib import Path
 from typing import Sequence
 
 from ...core import signals as sig
 from ...core.dynamics import derivative
-from ...core.params import DisturbanceParams, InitialState, PlantParams
+from ...core.params import InitialState, PlantParams
 from ...core.plant import fall_margin, measure
 from ...core.trace import Tape, symbolic, trace_derivative
 from ..interface import PLANT, Var
@@ -127,7 +126,7 @@ def dependencies() -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
     mtape = Tape("cm")
     y = measure(tuple(mtape.inputs("q0", "q1", "q2", "q3")), mtape.inputs("n0", "n1", "n2"))
     base = {v.name: v for v in fmu_variables(PLANT, "2.0")}
-    for s, m in zip(states, sig.MEASURED_NAMES):
+    for s in states:
         deps[s] = ((s,), base[s].initial_depends_on)
     for m, v in zip(sig.MEASURED_NAMES, y):
         deps[m] = (known(_reads(mtape, mtape.operand(v)) - {"n0", "n1", "n2"}, False), base[m].initial_depends_on)
@@ -198,6 +197,11 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
     root.set("description", root.get("description", "") + "; Model Exchange (the host's solver integrates it)")
     if fmi == "2.0":
         root.set("numberOfEventIndicators", "1")
+    # the co-simulation plant's note to its master (`fallen` changes only in a refused step) is about
+    # steps: a Model Exchange plant takes none
+    for tag in ("VendorAnnotations", "Annotations"):
+        if root.find(tag) is not None:
+            root.remove(root.find(tag))
     units = root.find("UnitDefinitions")
     have = {u.get("name") for u in units}
     for u, base in (("rad/s", {"s": "-1", "rad": "1"}), ("rad/s2", {"s": "-2", "rad": "1"})):
@@ -210,7 +214,7 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
     for el in mv:
         if el.get("name") in ME_DESCRIPTIONS:
             el.set("description", ME_DESCRIPTIONS[el.get("name")])
-    for v in vars_[len(vars_) - 5:]:
+    for v in vars_[len(fmu_variables(PLANT, fmi)):]:  # the derivatives and the indicator
         attrs = {"name": v.name, "valueReference": str(vr[v.name]), "description": v.description,
                  "causality": "local", "variability": "continuous", "initial": "calculated"}
         state = v.name[4:-1] if v.name.startswith("der(") else None
@@ -237,17 +241,3 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
                 ET.SubElement(ms, tag, {"valueReference": str(ref[n]), **_deps_attrs(deps[n][which], ref)})
     ET.indent(root, "\t")
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
-
-
-def build_me(pythonfmu: Path, dest_dir: Path, fmi: str):
-    """``MwipPlantME.fmu`` beside the standalone co-simulation plant (its description from the
-    pythonfmu plant's, as the co-simulation plant's)."""
-    import zipfile
-
-    from . import build_model
-
-    with zipfile.ZipFile(pythonfmu) as z:
-        xml = z.read("modelDescription.xml")
-    return build_model(ME_KIND, ME_MODEL, xml, lambda tok: plant_me_source(ME_MODEL, tok, fmi),
-                       plant_me_source(ME_MODEL, "", fmi), dest_dir, fmi, ("mw_plant.h", *ME_FILES),
-                       layer=ME_LAYER[fmi], describe=me_description)
