@@ -1,14 +1,18 @@
-"""Exact directional derivatives: the forward mode generated in C from the trace, and the plant
-FMUs' fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative.
+"""Exact directional derivatives: the forward mode generated in C from the trace, the plant FMUs'
+fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative, and linearizing an FMU.
 
 * the generated ``plant_jvp`` (the very lines of the plant's model file, compiled into a small
   harness) equals :meth:`Tape.jvp` bit for bit and the complex-step derivatives of
   core.dynamics.derivative over a grid of states and torques;
 * each operation's C tangent rule equals the Python one (:data:`mwip_fmi.core.trace.TANGENTS`),
   on both sides of every branch;
-* the co-simulation plant FMUs (standalone, FMI 2.0 and 3.0) declare the capability, answer 0
-  for the outputs with respect to the inputs (no output depends on an input at a communication
-  point) and refuse bad value references and sizes with a message that names them.
+* the co-simulation plant FMUs (FMI 2.0, 3.0) declare the capability and answer 0 for the
+  outputs with respect to the inputs (no output depends on an input at a communication point);
+* the Model Exchange plant's derivatives equal complex step over the grid, in Initialization
+  Mode too; A and B at the LQR's equilibrium equal the core's linearization, and the LQR designed
+  from them the built-in one; bad value references and sizes are refused by name;
+* ``mwip-fmi linearize FMU`` on the ME plant, and (slow tier, when built) on the Reference-FMUs'
+  VanDerPol and Dahlquist.
 """
 from __future__ import annotations
 
