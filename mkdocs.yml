@@ -54,6 +54,7 @@ nav:
       - Studies: studies.md
       - The FMUs: fmus.md
       - Standalone FMUs: standalone.md
+      - Linearizing: linearize.md
       - SSP systems: ssp.md
       - Other people's FMUs: third-party.md
       - Your own controller: swap.md

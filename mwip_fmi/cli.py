@@ -52,7 +52,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "compat": ("mwip-fmi compat out/compat                      # every FMU: _ref.csv, _in.csv, _ref.opt, ReadMe",
                "mwip-fmi compat out/compat --only MwipPlant --no-hosts   # one model, fmpy's reference run only"),
     "linearize": ("mwip-fmi linearize --at dth_w=7                  # A, B, C, D at the 7 rad/s equilibrium",
-                  "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body"),
+                  "mwip-fmi linearize --at th_b=0.1,tau=0 --set m_b=200  # another point and body",
+                  "mwip-fmi linearize build/fmus/standalone/MwipPlantME.fmu --at dth_w=7  # the ME FMU's own derivatives"),
 }
 """Two or three examples per command, printed at the end of its --help (tests/test_cli.py parses them)."""
 TOUR = ("mwip-fmi build                                     # every FMU and SSP archive into build/",

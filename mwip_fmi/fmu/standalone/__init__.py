@@ -35,8 +35,8 @@ if TYPE_CHECKING:
     from ...core.controllers import Registry
 
 C_DIR = Path(__file__).resolve().parent / "c"
-COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mwip_rng.h", "mwip_rng.c",
-          "mwip_rng_tables.h", "mw_care.h", "mw_care.c")
+COMMON = ("mw_model.h", "mw_math.h", "mw_params.h", "mw_instance.h", "mw_directional.h", "mwip_rng.h",
+          "mwip_rng.c", "mwip_rng_tables.h", "mw_care.h", "mw_care.c")
 LAYER = {"2.0": "fmi2.c", "3.0": "fmi3.c"}
 ADAPTER = {True: "mw_plant.h", False: "mw_controller.h"}
 LOOP_ADAPTERS = ("mw_plant.h", "mw_controller.h", "mw_loop.h")
@@ -185,6 +185,20 @@ def model_description(xml: bytes, fmi: str, tok: str, constants: tuple[str, ...]
     return text.encode("utf-8")
 
 
+DIRECTIONAL_ATTR = {"2.0": "providesDirectionalDerivative", "3.0": "providesDirectionalDerivatives"}
+"""The capability flag of fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative."""
+
+
+def declare_directional(md: bytes, fmi: str) -> bytes:
+    """``md`` with the directional derivatives declared in its CoSimulation or ModelExchange
+    element (the plant: ``mw_directional`` in ``mw_plant.h`` / ``mw_plant_me.h``)."""
+    attr = DIRECTIONAL_ATTR[fmi]
+    text, n = re.subn(r"<(CoSimulation|ModelExchange)(?=[\s/>])", rf'<\1 {attr}="true"', md.decode("utf-8"))
+    if n == 0:
+        raise ValueError(f"modelDescription: no <CoSimulation> or <ModelExchange> element to declare {attr} in")
+    return text.encode("utf-8")
+
+
 BUILD_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiBuildDescription fmiVersion="3.0">
   <BuildConfiguration modelIdentifier="{model}"
@@ -264,6 +278,8 @@ def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], Model
         md = model_description(xml, fmi, tok, model.constants, listed)
     else:
         md = describe(model_description(xml, fmi, tok, model.constants), fmi, listed)
+    if model.directional:
+        md = declare_directional(md, fmi)
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.fmu"
     stamp = dest_dir / f".{name}.stamp"

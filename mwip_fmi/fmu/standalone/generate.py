@@ -46,6 +46,7 @@ class ModelSource:
     mode: str  # PARAMETRIC or FIXED (the plant: PARAMETRIC)
     note: str  # for the build table
     constants: tuple[str, ...] = ()  # parameters made constants (fixed design)
+    directional: bool = False  # provides directional derivatives (the plant: plant_jvp, mw_directional)
 
 
 def c_double(x: float) -> str:
@@ -97,9 +98,13 @@ def _consts(tape: Tape, name: str) -> str:
 
 def _function(signature: str, tape: Tape, body_end: list[str], rename: Any, consts: str,
               results: Sequence[str]) -> list[str]:
+    return _wrap(signature, tape, tape.c_lines(rename, results), body_end, consts)
+
+
+def _wrap(signature: str, tape: Tape, lines: list[str], body_end: list[str], consts: str) -> list[str]:
+    """A C function of the statements ``lines`` over the record's constants (``consts``)."""
     return [_consts(tape, consts), signature + " {", "    int err = 0;", f"    const double *{tape.prefix} = {consts};",
-            f"    (void){tape.prefix};", *("    " + line for line in tape.c_lines(rename, results)),
-            *("    " + line for line in body_end),
+            f"    (void){tape.prefix};", *("    " + line for line in lines), *("    " + line for line in body_end),
             "}", ""]
 
 
@@ -134,7 +139,8 @@ def plant_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     vars_ = fmu_variables(PLANT, fmi)
     index = {v.name: i for i, v in enumerate(vars_)}
     out = _header(PLANT, model, token, vars_, var_table(vars_, SPECS)) + plant_body(index)
-    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure")
+    return ModelSource(PLANT, "\n".join(out), PARAMETRIC, "traced: rk4_step, upright, measure",
+                       directional=True)
 
 
 def plant_body(index: dict[str, int], renamed: Sequence[str] = ()) -> list[str]:

@@ -28,8 +28,9 @@ from ...core.params import InitialState, PlantParams
 from ...core.plant import fall_margin, measure
 from ...core.trace import Tape, symbolic, trace_derivative
 from ..interface import PLANT, Var
-from .generate import (PARAMETRIC, PLANT_NAMES, SPECS, ModelSource, _function, _header, fmu_variables,
+from .generate import (PARAMETRIC, PLANT_NAMES, SPECS, ModelSource, _function, _header, _wrap, fmu_variables,
                        plant_body, var_table)
+from .jvp import plant_jvp
 
 ME_KIND = "plant_me"
 """The kind of the Model Exchange plant in the build table."""
@@ -141,10 +142,11 @@ def plant_me_source(model: str, token: str, fmi: str = "2.0") -> ModelSource:
     vars_ = me_variables(fmi)
     index = {v.name: i for i, v in enumerate(vars_)}
     out = _header(PLANT, model, token, vars_, var_table(vars_, SPECS))
-    out += plant_body(index, renamed=("mw_initialize", "mw_refresh"))
+    out += plant_body(index, renamed=("mw_initialize", "mw_refresh", "mw_directional"))
     out += me_body()
     return ModelSource(PLANT, "\n".join(out), PARAMETRIC,
-                       "traced: derivative (the RHS, for the host's solver), fall_margin, upright, measure")
+                       "traced: derivative (the RHS, for the host's solver), fall_margin, upright, measure, forward "
+                       "mode of the RHS and outputs", directional=True)
 
 
 def me_body() -> list[str]:
@@ -160,6 +162,7 @@ def me_body() -> list[str]:
                     + [f"dq[{i}] = d{i};" for i in range(4)] + ["return err;"], ren, "CX", dq)
     out += _function("static double plant_fall_margin(const double *q)", ind, ["(void)err;", f"return {ren(z)};"],
                      ren, "CZ", [z])
+    out += plant_jvp(PLANT_NAMES, _wrap)  # the directional derivatives (forward mode of the same trace)
     return out + ['#include "mw_plant_me.h"', ""]
 
 

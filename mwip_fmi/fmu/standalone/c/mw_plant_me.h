@@ -162,3 +162,58 @@ int mw_me_update(mw_state *s, mw_event *e, char *msg) {
     me_publish(s);
     return status;
 }
+
+/* ---- directional derivatives (fmi2GetDirectionalDerivative, fmi3GetDirectionalDerivative) ----
+ * The knowns: the states th_w, th_b, dth_w, dth_b and the inputs tau, tau_ext; the unknowns:
+ * der(th_w) ... der(dth_b) and the Real outputs.  One call of the generated plant_jvp (forward
+ * mode of the traced right-hand side and outputs) along the seeded direction, at the instance's
+ * state and inputs, with what me_rhs and me_publish use: the body torque me_body_torque (tau_ext
+ * acts through it until the fall), the derivatives 0 while the body lies still.  In
+ * Initialization Mode (on the state as initialization will make it) the knowns are the inputs. */
+static int me_find(unsigned vr, const int *ix, int n) {
+    for (int i = 0; i < n; i++)
+        if ((unsigned)ix[i] == vr) return i;
+    return -1;
+}
+
+int mw_directional(const mw_state *s, int init, const unsigned *unknown, size_t nu, const unsigned *known,
+                   size_t nk, const double *seed, double *out, char *msg) {
+    static const int outputs[10] = {IX_th_w, IX_th_b, IX_dth_w, IX_dth_b, IX_th_w_meas, IX_th_b_meas,
+                                    IX_dth_w_meas, IX_dth_b_meas, IX_distance, IX_tau1};
+    double dq[4] = {0.0, 0.0, 0.0, 0.0}, dtau = 0.0, dtau_ext = 0.0, f[4], df[4], dy[10], n[3] = {0.0, 0.0, 0.0};
+    for (size_t j = 0; j < nk; j++) {
+        int i = me_find(known[j], ME_STATE, 4);
+        if (i >= 0 && init) {
+            snprintf(msg, MW_MSG, "value reference %u (%s) is not a known in Initialization Mode (a state: its "
+                     "start comes from the parameter %s0; the inputs tau, tau_ext are knowns there)", known[j],
+                     MW_VARS[known[j]].name, MW_VARS[known[j]].name);
+            return MW_ERROR;
+        }
+        if (i >= 0) dq[i] += seed[j];
+        else if (known[j] == IX_tau) dtau += seed[j];
+        else if (known[j] == IX_tau_ext) dtau_ext += seed[j];
+        else return plant_not_known(msg, known[j], "model exchange: the states th_w, th_b, dth_w, dth_b and the "
+                                    "inputs tau, tau_ext");
+    }
+    for (size_t i = 0; i < nu; i++)
+        if (me_find(unknown[i], ME_DER, 4) < 0 && me_find(unknown[i], outputs, 10) < 0)
+            return plant_not_unknown(msg, unknown[i], "model exchange: der(th_w) .. der(dth_b) and the Real outputs");
+    double tau = s->v[IX_tau];
+    if (!isfinite(tau) || !isfinite(s->v[IX_tau_ext])) {
+        snprintf(msg, MW_MSG, "input %s = %g is not finite", isfinite(tau) ? "tau_ext" : "tau",
+                 isfinite(tau) ? s->v[IX_tau_ext] : tau);
+        return MW_ERROR;
+    }
+    if (s->v[IX_noise_on] != 0.0) memcpy(n, s->noise, sizeof n);
+    if (plant_jvp(s->pp, s->q, tau, me_body_torque(s), n, s->v[IX_r], s->th_w0, dq, dtau,
+                  s->fallen ? 0.0 : dtau_ext, f, df, dy)) {
+        snprintf(msg, MW_MSG, "the right-hand side overflowed at this state (th_b = %g rad, tau = %g N m)", s->q[1],
+                 tau);
+        return MW_ERROR;
+    }
+    for (size_t i = 0; i < nu; i++) {
+        int d = me_find(unknown[i], ME_DER, 4);
+        out[i] = d >= 0 ? (me_lies_still(s) ? 0.0 : df[d]) : dy[me_find(unknown[i], outputs, 10)];
+    }
+    return MW_OK;
+}
