@@ -7,6 +7,7 @@
   mwip-fmi reproduce                  the paper's Section V through the FMUs -> REPORT.md
   mwip-fmi sweep [options]            robustness study: seeds x parameter grid, in parallel
   mwip-fmi map [options]              stability maps over two parameters, controllers side by side
+  mwip-fmi feasibility [options]      search the paper's open quantities: do all Section V claims hold?
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
   mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
@@ -39,6 +40,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
               "mwip-fmi sweep --controller pid --engine batch --alpha-deg 0,5,-5 --out out/sweep_pid"),
     "map": ("mwip-fmi map                                   # alpha_deg x m_b, every controller",
             "mwip-fmi map --controllers smc1,smc2 --x alpha_deg=-30:30:13 --out out/map_smc"),
+    "feasibility": ("mwip-fmi feasibility                           # 256 + 64 points x 3 seeds, a few minutes",
+                    "mwip-fmi feasibility --points 131072 --out report/feasibility --report report/REPORT.md"),
     "compare-modelica": ("mwip-fmi compare-modelica --out build/modelica",
                          "mwip-fmi compare-modelica --scenario smc2_flat --stop 5"),
     "generate-modelica": ("mwip-fmi generate-modelica     # rewrite modelica/MWIP's defaults from the specs",
@@ -311,10 +314,10 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--out", help="folder (default: the repository's ssp/; needed for an installed wheel)")
     g.set_defaults(func=_generate)
     from . import doctor, linearize, modelica
-    from .report import reproduce
+    from .report import feasibility, reproduce
     from .studies import stability, sweep
 
-    for mod in (reproduce, sweep, stability, modelica, doctor, linearize):
+    for mod in (reproduce, sweep, stability, feasibility, modelica, doctor, linearize):
         mod.register_cli(sub)
     finish_help(p, None)
     for name, sp in sub.choices.items():

@@ -199,7 +199,7 @@ def test_slope_searches_on_the_batch_engine_equal_the_reference_engine():
     scs = [se[k](k[1] * math.radians(d)) for k, d in pts]
     a, b = study.run_batch(scs, jobs=1), study.run_many(scs, jobs=1)
     for x, y in zip(a, b):
-        for f in ("status", "stop_time", "final_dth_w", "steady_error", "settled", "peak_th_b", "ptp_last5"):
+        for f in ("status", "stop_time", "final_dth_w", "steady_error", "settled", "peak_th_b", "overshoot", "ptp_last5"):
             u, v = getattr(x, f), getattr(y, f)
             assert u == v or (math.isnan(u) and math.isnan(v)), (f, u, v)
     held = [study.slope_holds(m.status, m.ptp_last5, m.final_dth_w) for m in b]

@@ -31,8 +31,9 @@ class Reading:
     plant: dict[str, float] = field(default_factory=dict)  # actual plant (m_b, I_b, D_w)
     nominal: dict[str, float] = field(default_factory=dict)  # the controllers' model
     dist: dict[str, Any] = field(default_factory=dict)  # Table III, "paper" runs only
-    gains: dict[str, float] = field(default_factory=dict)  # SMC1 and SMC2 (not the LQR)
+    gains: dict[str, float] = field(default_factory=dict)  # each controller takes those it has (phi: the SMCs)
     alpha_sign: float = 1.0  # -1: the paper's alpha > 0 is a descent in our convention
+    slope_deg: float | None = None  # Figs. 4-5's +-5 deg read as +-slope_deg (None: as printed)
 
 
 def _body(m_b: float) -> Reading:
@@ -86,12 +87,18 @@ def get(name: str) -> Reading:
 
 def apply(reading: Reading | str, sc: Scenario) -> Scenario:
     """``sc`` under ``reading``: its overrides first, the scenario's own on top (a scenario that
-    sets the body, like the LQR on the nominal plant, keeps it); alpha's sign last."""
+    sets the body, like the LQR on the nominal plant, keeps it); the slope of Figs. 4-5 and
+    alpha's sign last.  Each controller takes the reading's gains it has (phi: SMC1 and SMC2)."""
+    from .controllers import REGISTRY
+
     rd = get(reading) if isinstance(reading, str) else reading
     plant = {**rd.plant, **sc.plant}
+    if rd.slope_deg is not None and sc.figure in ("fig4", "fig5") and plant.get("alpha", 0.0) != 0.0:
+        plant["alpha"] = math.copysign(math.radians(rd.slope_deg), plant["alpha"])
     if "alpha" in plant:
         plant["alpha"] = rd.alpha_sign * plant["alpha"]
-    gains = {**(rd.gains if sc.controller in ("smc1", "smc2") else {}), **sc.gains}
+    own = set(REGISTRY[sc.controller].params.names())
+    gains = {**{k: v for k, v in rd.gains.items() if k in own}, **sc.gains}
     dist = {**(rd.dist if sc.disturbances != "off" else {}), **sc.dist_overrides}
     return dataclasses.replace(sc, plant=plant, nominal={**rd.nominal, **sc.nominal}, gains=gains,
                                dist_overrides=dist)
@@ -123,6 +130,8 @@ def check(reading: Reading) -> None:
         SPECS[name].check(value)
     if not math.isfinite(reading.alpha_sign) or abs(reading.alpha_sign) != 1.0:
         raise ParameterError(f"reading {reading.name}: alpha_sign must be +1 or -1")
+    if reading.slope_deg is not None and not 0.0 < reading.slope_deg < 90.0:
+        raise ParameterError(f"reading {reading.name}: slope_deg = {reading.slope_deg!r} must lie in (0, 90) deg")
 
 
 for _rd in READINGS.values():

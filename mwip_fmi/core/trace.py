@@ -29,18 +29,20 @@ class Tape:
     operands), from which :attr:`lines` writes Python (the batch engine's numba step) and
     :meth:`c_lines` writes C (the standalone FMUs): the same operations in the same order."""
 
-    def __init__(self, consts: str) -> None:
+    def __init__(self, consts: str, row: str | None = None) -> None:
         self.ops: list[tuple[str, str, tuple[str, ...]]] = []
         self.lines: list[str] = []
         self.consts: list[float] = []
         self.prefix = consts  # the name of the constant vector in the generated code
+        self.row = row  # with a row index: one column of constants per run (``cc[i, r]``)
 
     def const(self, v: Any) -> str:
         if isinstance(v, (bool, np.bool_)):
             return "True" if v else "False"
         if isinstance(v, (int, float, np.integer, np.floating)):
             self.consts.append(float(v))
-            return f"{self.prefix}[{len(self.consts) - 1}]"
+            i = len(self.consts) - 1
+            return f"{self.prefix}[{i}]" if self.row is None else f"{self.prefix}[{i}, {self.row}]"
         raise TraceError(f"cannot trace an operation on {type(v).__name__} {v!r}")
 
     def operand(self, v: Any) -> str:

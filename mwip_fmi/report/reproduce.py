@@ -43,7 +43,7 @@ def run_all(scenarios: list[Scenario], engine: str = "fmu", log: Callable[[str],
 
 
 STAGE_SECONDS = {"scenario": 0.1, "scenario_fast": 0.005, "causal": 15.0, "slopes": 20.0, "lqr": 25.0,
-                 "readings": 420.0, "maps": 40.0, "figures": 10.0, "gifs": 12.0}
+                 "readings": 420.0, "maps": 40.0, "figures": 10.0, "gifs": 12.0, "feasibility": 300.0}
 """What each part of `reproduce` takes on 2 cores (s; "scenario": per simulated second of a run through
 the pythonfmu FMUs or in process, "scenario_fast": through the standalone FMUs),
 the weights of its overall progress: the time left is an estimate from them and the time so far."""
@@ -273,11 +273,14 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
               gain_overrides: dict | None = None, reading: str = rdg.DEFAULT, readings: bool = False,
               lqr_sweep: bool = True, seeds: int = 10, jobs: int | None = None,
               log: Callable[[str], None] = print, maps: bool = False,
-              progress: bool | None = False, fmus: str = "standalone") -> tuple[list[Claim], Path]:
+              progress: bool | None = False, fmus: str = "standalone", feasibility: bool = False
+              ) -> tuple[list[Claim], Path]:
     """Run the study, write figures, GIFs and REPORT.md into ``out``; return the claims.
 
     ``fmus``: the FMU family of the ``"fmu"`` engine: ``standalone`` (the C FMUs, stepped by the
     master's C loop; the default) or ``pythonfmu`` (the same numbers bit for bit, slower).
+    ``feasibility``: also the default feasibility search (:mod:`mwip_fmi.studies.feasibility`), its
+    section at the end of REPORT.md.
     ``progress``: None = an overall bar with the time left on a terminal, else a line every few
     seconds (the CLI's choice); False = none."""
     t0 = time.perf_counter()
@@ -295,12 +298,12 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
     per_second = w["scenario_fast"] if engine == "fmu" and fmus == "standalone" else w["scenario"]
     expected = (sum(sc.t_stop for sc in scenarios) * per_second + w["causal"] + slopes * w["slopes"]
                 + lqr_sweep * w["lqr"] * (1 + readings) + readings * w["readings"] + maps * w["maps"]
-                + w["figures"] + gifs * w["gifs"])
+                + w["figures"] + gifs * w["gifs"] + feasibility * w["feasibility"])
     bar = Progress(100, "%", "reproduce", enabled=progress)
     try:
         return _reproduce(out, engine, gifs, reading, readings, slopes, lqr_sweep, seeds, jobs,
                           bar.write if log is print else log, maps, scenarios, t0,
-                          lambda seconds: bar.update(100.0 * seconds / expected), fmus, per_second)
+                          lambda seconds: bar.update(100.0 * seconds / expected), fmus, per_second, feasibility)
     finally:
         bar.close()
 
@@ -308,7 +311,8 @@ def reproduce(out: str | Path = "out/reproduce", engine: str = "fmu", slopes: bo
 def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool, slopes: bool, lqr_sweep: bool,
                seeds: int, jobs: int | None, log: Callable[[str], None], maps: bool, scenarios: list[Scenario],
                t0: float, advance: Callable[[float], None], fmus: str = "standalone",
-               per_second: float = STAGE_SECONDS["scenario_fast"]) -> tuple[list[Claim], Path]:
+               per_second: float = STAGE_SECONDS["scenario_fast"], feasibility: bool = False
+               ) -> tuple[list[Claim], Path]:
     from .markdown import report_markdown, write_figures
 
     w = STAGE_SECONDS
@@ -354,6 +358,16 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
         text = text.rstrip("\n") + "\n" + "\n".join(report_section(out / "maps", out, log=log, jobs=jobs)) + "\n"
         advance(w["maps"])
     (out / "REPORT.md").write_text(text)
+    if feasibility:  # issue 35: the default search over the open quantities, its own section
+        from ..studies import feasibility as feas
+        from . import feasibility as feas_report
+
+        log("feasibility search (batch engine, a sample checked through the FMUs):")
+        res = feas.run(out / "feasibility", jobs=jobs, progress=False, log=log)
+        if res.interrupted:
+            raise KeyboardInterrupt
+        feas_report.write(res, out / "REPORT.md")
+        advance(w["feasibility"])
     return cl, out / "REPORT.md"
 
 
@@ -389,7 +403,7 @@ def _cli(args) -> int:
     cl, path = reproduce(args.out, engine=args.engine, fmus=args.fmus, slopes=not args.no_slopes, gifs=not args.no_gifs,
                          reading=args.reading, readings=args.readings, lqr_sweep=not args.no_lqr_sweep,
                          seeds=args.seeds, jobs=args.jobs, maps=not args.no_maps,
-                         progress=False if args.no_progress else None)
+                         progress=False if args.no_progress else None, feasibility=args.feasibility)
     print()
     print(summary_table(cl))
     print(f"\nreport: {path}")
@@ -422,4 +436,7 @@ def register_cli(sub) -> None:
                    help="no overall progress (default: a bar with the time left on a terminal, else a line every 5 s)")
     p.add_argument("--no-maps", action="store_true",
                    help="skip the stability maps (alpha x m_b per controller, ~250 runs of 20 s each, batch engine)")
+    p.add_argument("--feasibility", action="store_true",
+                   help="also the default feasibility search over the paper's open quantities (`mwip-fmi "
+                        "feasibility`, a few minutes), its section at the end of REPORT.md")
     p.set_defaults(func=_cli)

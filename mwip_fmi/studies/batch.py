@@ -75,23 +75,38 @@ def measure(q: Sequence[Any], nz: Sequence[Any]) -> Measured:
     return Measured(q[0], q[1] + nz[0], q[2] + nz[1], q[3] + nz[2])
 
 
-def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists: Sequence[DisturbanceParams],
-                   h: float = H, t_stop: float = T_STOP, dth_w_ref: float = REF,
-                   init: InitialState = InitialState(), substeps: int = 1,
-                   kernel: str | None = None) -> list[dict[str, Any]]:
+def simulate_batch(controller: Controller | Sequence[Controller], plants: Sequence[PlantParams],
+                   dists: Sequence[DisturbanceParams], h: float = H, t_stop: float = T_STOP,
+                   dth_w_ref: float = REF, init: InitialState = InitialState(), substeps: int = 1,
+                   kernel: str | None = None, overshoot: bool = False) -> list[dict[str, Any]]:
     """Run ``len(plants)`` closed loops of ``controller`` together; one :func:`outcome` row per run.
 
     ``dists`` must share ``noise_period`` (group runs by it).  The controller must keep no
     per-run memory that depends on the measurement (SMC1, SMC2, LQR, PID keep none).
+    ``controller`` may be a list, one controller per run (gains and nominal models differ; the
+    class and the memory are shared): the compiled step then reads each run's own constants
+    (:func:`mwip_fmi.studies.kernel.generate` with ``per_run``), and the numpy stepper runs
+    each controller's run on its own (the same rows).
     ``kernel``: "numba" (the compiled step of :mod:`mwip_fmi.studies.kernel`), "numpy" (the core's
     functions on arrays) or "auto"/None ($MWIP_FMI_BATCH_KERNEL, else numba when installed and
-    the controller can be traced); both give the same rows.
+    the controller can be traced); both give the same rows.  ``overshoot``: each row also has
+    ``max_dth_w``, the largest true dth_w of the run (for :class:`~mwip_fmi.studies.monitor.Metrics`'
+    overshoot).
     """
     n = len(plants)
     if n == 0:
         return []
     if len(dists) != n:
         raise ValueError(f"{n} plants but {len(dists)} disturbance sets")
+    if not isinstance(controller, Controller):
+        ctrls = list(controller)
+        if len(ctrls) != n:
+            raise ValueError(f"{n} plants but {len(ctrls)} controllers")
+        if len({type(c) for c in ctrls}) > 1 or len({tuple(c.memory().items()) for c in ctrls}) > 1:
+            raise ValueError("the controllers of one batch must be of one class with the same memory")
+        if K_choice(kernel) != "numba":  # the numpy stepper shares one controller: each run on its own
+            return [simulate_batch(c, [p], [d], h, t_stop, dth_w_ref, init, substeps, kernel, overshoot)[0]
+                    for c, p, d in zip(ctrls, plants, dists)]
     periods = {d.noise_period for d in dists}
     if len(periods) > 1:
         raise ValueError(f"runs of one batch must share noise_period; got {sorted(periods)}")
@@ -116,7 +131,9 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
               noise=np.zeros((0, 3, n)), ncol=np.arange(n), **{f"P_{k}": _column([getattr(p, k) for p in real]) for k in _PLANT})
     if not np.all(upright(tuple(R.Q))):
         raise ValueError("the initial state has already fallen")
+    wmax = np.full(n, -np.inf)  # the largest dth_w of each run (with ``overshoot``)
     step = _stepper(controller, dth_w_ref, kernel, R, n)
+    controller = controller if isinstance(controller, Controller) else controller[0]  # memory: shared
     j_lo = 0  # noise sample index of R.noise[0]
     j_max = sample_index(t_stop + h, 0.0, period)
     tp = 0.0  # the plant's own clock, accumulated like Plant.t
@@ -133,10 +150,14 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
         if who is None and len(R.idx) == n:  # nobody has left yet: plain slices, no gather/scatter
             tail[row % rows] = q2
             peak.add(row, q1, slice(None), live=True)
+            if overshoot:
+                np.maximum(wmax, q2, out=wmax)
         else:
             idx = R.idx if who is None else R.idx[who]
             tail[row % rows, idx] = q2
             peak.add(row, q1, idx, live=who is None)
+            if overshoot:
+                wmax[idx] = np.maximum(wmax[idx], q2)
 
     def refuse(bad: np.ndarray, tau: np.ndarray, k: int) -> None:
         """Runs whose controller gave a non-finite torque end as errors (the plant refuses it)."""
@@ -165,8 +186,19 @@ def simulate_batch(controller: Controller, plants: Sequence[PlantParams], dists:
             step(t, tp, R.noise_at(j - j_lo), dt, substeps, k, refuse, fall)
             controller.advance(h, dth_w_ref)
             tp += h
-    return [_row(i, ends[i], int(last_row[i]), tail, rows, peak.value(i, int(last_row[i])), h, dth_w_ref)
-            for i in range(n)]
+    out = [_row(i, ends[i], int(last_row[i]), tail, rows, peak.value(i, int(last_row[i])), h, dth_w_ref)
+           for i in range(n)]
+    if overshoot:
+        for i, row in enumerate(out):
+            row["max_dth_w"] = float(wmax[i]) if row["status"] != "error" else math.nan
+    return out
+
+
+def K_choice(kernel: str | None) -> str:
+    """The stepper the batch engine will use for ``kernel`` (:func:`mwip_fmi.studies.kernel.choice`)."""
+    from . import kernel as K
+
+    return K.choice(K.requested(kernel))
 
 
 class _TransientPeak:
@@ -216,30 +248,63 @@ def _tau1(R: _Runs, tp: float) -> np.ndarray:
     return np.where(R.tau1_on & in_window(tp, R.t_on, R.t_off), R.amp, 0.0) + 0.0
 
 
-def _stepper(controller: Controller, ref: float, kernel: str | None, R: _Runs, n: int) -> Callable[..., None]:
-    """One communication step of the runs still going: the compiled step, or the core on arrays."""
+def _stepper(controller: Controller | list[Controller], ref: float, kernel: str | None, R: _Runs,
+             n: int) -> Callable[..., None]:
+    """One communication step of the runs still going: the compiled step, or the core on arrays.
+
+    With one controller per run the step is compiled with per-run constants (required: the
+    caller has checked that numba is the stepper)."""
     from . import kernel as K
 
     asked = K.requested(kernel)
+    per_run = not isinstance(controller, Controller)
+    if per_run:
+        asked = "numba"
     if K.choice(asked) == "numba":
         try:
-            src, cc, cs = K.generate(controller, measure, ref, rk4_step, upright, _PLANT)
+            if per_run:
+                src, cc, cs = _per_run_source(controller, ref)
+            else:
+                src, cc, cs = K.generate(controller, measure, ref, rk4_step, upright, _PLANT)
         except TraceError as e:
             if asked == "numba":
-                raise K.KernelUnavailable(f"controller {controller.name!r} cannot be compiled: {e}") from e
+                first = controller if not per_run else controller[0]
+                raise K.KernelUnavailable(f"controller {first.name!r} cannot be compiled: {e}") from e
         else:
             try:
-                return _compiled(K.compile_step(src), cc, cs, controller, R, n)
+                first = controller[0] if per_run else controller
+                return _compiled(K.compile_step(src, per_run), cc, cs, first, R, n)
             except K.KernelUnavailable as e:
                 if asked == "numba":
                     raise
                 warnings.warn(f"{e}; stepping the runs with numpy instead", RuntimeWarning, stacklevel=3)
+    assert not per_run
     return _numpy(controller, ref, R)
+
+
+def _per_run_source(ctrls: list[Controller], ref: float) -> tuple[str, np.ndarray, np.ndarray]:
+    """One source for controllers that differ only in their numbers; their constants as columns."""
+    from . import kernel as K
+
+    src, cc, cs, cols = None, None, None, []
+    for c in ctrls:
+        s, cc_i, cs_i = K.generate(c, measure, ref, rk4_step, upright, _PLANT, per_run=True)
+        if src is None:
+            src, cs = s, cs_i
+        elif s != src:  # a gain that changes the traced operations (a branch on a gain)
+            raise TraceError(f"controller {c.name!r}: its gains change the traced operations; batch such runs "
+                             "separately")
+        cols.append(cc_i)
+    assert src is not None and cs is not None
+    return src, np.ascontiguousarray(np.array(cols, dtype=np.float64).T), cs
 
 
 def _compiled(step: Callable[..., None], cc: np.ndarray, cs: np.ndarray, controller: Controller, R: _Runs,
               n: int) -> Callable[..., None]:
     R.cols["PP"] = np.array([np.broadcast_to(R.cols[f"P_{k}"], (n,)) for k in _PLANT], dtype=np.float64)
+    per_run = cc.ndim == 2
+    if per_run:
+        R.cols["CC"] = cc  # constants x runs, compacted with the runs
     status, sub, tau = np.zeros(n, np.int8), np.zeros(n, np.int32), np.zeros(n)
 
     def run(t: float, tp: float, nz: np.ndarray, dt: float, substeps: int, k: int, refuse: Any, fall: Any) -> None:
@@ -247,7 +312,7 @@ def _compiled(step: Callable[..., None], cc: np.ndarray, cs: np.ndarray, control
         st, sb, tu = status[:m], sub[:m], tau[:m]
         st[:] = 0
         mem = np.array([float(v) for v in controller.memory().values()], dtype=np.float64)
-        step(R.Q, nz, _tau1(R, tp), R.PP, t, mem, cc, cs, dt, substeps, st, sb, tu)
+        step(R.Q, nz, _tau1(R, tp), R.PP, t, mem, R.CC if per_run else cc, cs, dt, substeps, st, sb, tu)
         if st.any():  # rare: runs leave, in the reference's order (a refused torque before any step)
             bad = st == 2
             if bad.any():

@@ -52,10 +52,15 @@ def _indent(lines: list[str], n: int) -> str:
 
 
 def generate(controller: Any, measure: Callable[..., Any], ref: float, rk4: Callable[..., Any],
-             upright: Callable[[Any], Any], plant_names: Sequence[str], cache: bool = True
-             ) -> tuple[str, np.ndarray, np.ndarray]:
-    """Source of the step for ``controller``, and its two constant vectors (control, substep)."""
-    ctl, sst = Tape("cc"), Tape("cs")
+             upright: Callable[[Any], Any], plant_names: Sequence[str], cache: bool = True,
+             per_run: bool = False) -> tuple[str, np.ndarray, np.ndarray]:
+    """Source of the step for ``controller``, and its two constant vectors (control, substep).
+
+    ``per_run``: the control constants are read per run (``cc[i, r]``, an array of constants x
+    runs), so runs of controllers of one structure but different gains or nominal models (one
+    source for all) go in one batch (:func:`mwip_fmi.studies.batch.simulate_batch` with a list of
+    controllers)."""
+    ctl, sst = Tape("cc", row="r" if per_run else None), Tape("cs")
     tau = trace_control(controller, measure, ref, ctl)
     new, ok = trace_substep(rk4, upright, plant_names, sst)
     params = [f"p_{k} = PP[{i}, r]" for i, k in enumerate(plant_names)]
@@ -73,8 +78,9 @@ def cache_dir() -> Path:
 _COMPILED: dict[str, Callable[..., Any]] = {}
 
 
-def compile_step(src: str) -> Callable[..., Any]:
-    """The compiled ``step`` of ``src`` (once per process; on disk across processes)."""
+def compile_step(src: str, per_run: bool = False) -> Callable[..., Any]:
+    """The compiled ``step`` of ``src`` (once per process; on disk across processes); ``per_run``:
+    ``src`` was generated with per-run control constants (a 2-D ``cc``)."""
     key = hashlib.sha256(src.encode()).hexdigest()[:16]
     if key in _COMPILED:
         return _COMPILED[key]
@@ -103,7 +109,7 @@ def compile_step(src: str) -> Callable[..., Any]:
     spec.loader.exec_module(module)
     try:  # compile now, on no runs, with the argument types of mwip_fmi.studies.batch (one compiled version)
         f, i = np.empty((0, 0)), np.empty(0)
-        module.step(f, f, i, f, 0.0, i, i, i, 1e-3, 1, np.empty(0, np.int8), np.empty(0, np.int32), i)
+        module.step(f, f, i, f, 0.0, i, f if per_run else i, i, 1e-3, 1, np.empty(0, np.int8), np.empty(0, np.int32), i)
     except Exception as e:  # noqa: BLE001 - a numba error is a generator bug: say so, let the caller fall back
         raise KernelUnavailable(f"numba could not compile the generated step {path.name}: "
                                 f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e

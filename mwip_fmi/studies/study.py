@@ -70,36 +70,47 @@ def run_many(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]:
 
 
 def _batch_group(scs: list[Scenario]) -> list[Metrics]:
-    """The runs of one controller (gains, nominal model, horizon, step, noise period) stepped together."""
+    """Runs of one controller kind (horizon, step, noise period) stepped together, each with its
+    own controller (gains, nominal model) when the compiled step is at hand, else of one controller."""
     from ..core.params import ACTUAL
     from .batch import simulate_batch
     from .engine import controller, dist
 
-    first = scs[0]  # a fresh controller per group: its memory (SMC2's th_w_ref) starts at 0
-    rows = simulate_batch(controller(first), [ACTUAL.replace(**sc.plant) for sc in scs], [dist(sc) for sc in scs],
-                          h=first.h, t_stop=first.t_stop, dth_w_ref=REF)
-    out = []
-    for row in rows:
-        final = row["final_dth_w"] if row["status"] == "completed" else math.nan
-        out.append(Metrics(row["status"], row["stop_time"], final, final - REF, row["settled"], math.nan,
-                           row["peak_th_b"], math.nan, math.nan, row["ptp_dth_w_5s"]))
-    return out
+    # fresh controllers: their memory (SMC2's th_w_ref) starts at 0
+    ctrl = [controller(sc) for sc in scs] if len(scs) > 1 else controller(scs[0])
+    rows = simulate_batch(ctrl, [ACTUAL.replace(**sc.plant) for sc in scs], [dist(sc) for sc in scs],
+                          h=scs[0].h, t_stop=scs[0].t_stop, dth_w_ref=REF, overshoot=True)
+    return [batch_metrics(row) for row in rows]
+
+
+def batch_metrics(row: dict) -> Metrics:
+    """:class:`Metrics` of a batch row (``overshoot=True``); the fields that need the whole
+    trajectory (settling time, distance) are NaN."""
+    up = row["status"] == "completed"
+    final = row["final_dth_w"] if up else math.nan
+    return Metrics(row["status"], row["stop_time"], final, final - REF, row["settled"], math.nan,
+                   row["peak_th_b"], max(0.0, row["max_dth_w"] - final) if up else math.nan, math.nan,
+                   row["ptp_dth_w_5s"])
 
 
 def run_batch(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]:
-    """What the slope rule reads of each scenario's run (status, stop time, final and last-5-s ptp
-    of dth_w, settled, transient peak), on the batch engine: the runs of one controller stepped
-    together, the groups in ``jobs`` processes, each distinct run done once.
+    """What the claims read of each scenario's run (status, stop time, final and last-5-s ptp of
+    dth_w, settled, transient peak, overshoot), on the batch engine: the runs of one controller
+    kind stepped together (with the compiled step each with its own gains and nominal model, else
+    one batch per gain set), the groups in ``jobs`` processes, each distinct run done once.
 
     The batch engine's runs equal the reference engine's (:mod:`mwip_fmi.studies.batch`), so these
     fields equal :func:`run_many`'s bit for bit (tests/test_reproduce.py); the fields that need the
-    whole trajectory (settling time, overshoot, distance) are NaN."""
+    whole trajectory (settling time, distance) are NaN."""
+    from .batch import K_choice
     from .engine import dist
 
     keys = [scenario_key(sc) for sc in scs]
     groups: dict[tuple, dict[tuple, Scenario]] = {}
+    shared = K_choice(None) != "numba"  # the numpy stepper: one controller per batch
     for k, sc in zip(keys, scs):
-        groups.setdefault((sc.controller, k[1], k[3], sc.t_stop, sc.h, dist(sc).noise_period), {}).setdefault(k, sc)
+        gk = (sc.controller, k[1] if shared else (), k[3] if shared else (), sc.t_stop, sc.h, dist(sc).noise_period)
+        groups.setdefault(gk, {}).setdefault(k, sc)
     todo = [list(g.values()) for g in groups.values()]
     jobs = min(jobs or min(2, os.cpu_count() or 1), len(todo))
     if jobs <= 1:
@@ -249,6 +260,28 @@ class ReadingResult:
     slopes: list[SlopeResult]
 
 
+def case_runs(rd: rdg.Reading, case: Scenario, seeds: Sequence[int] | None) -> list[Scenario]:
+    """``case`` under ``rd``: without disturbances (``seeds`` None), or with the paper's over ``seeds``."""
+    if seeds is None:
+        return [rdg.apply(rd, case)]
+    return [rdg.apply(rd, dataclasses.replace(case, disturbances="paper", dist_overrides={"seed": s})) for s in seeds]
+
+
+def add_cells(cells: dict[str, Cell], case: str, off: Metrics | None, paper: Sequence[Metrics]) -> None:
+    """Record a case's runs (the run without disturbances first, then those with them)."""
+    if off is not None:
+        cells[case] = Cell(off, [])
+    cells[case].paper.extend(paper)
+
+
+def slope_search(rd: rdg.Reading) -> Callable[[float], Scenario]:
+    """SMC2 with the reading's controller model as the plant, no disturbances: a scenario of alpha (rad)
+    (the paper's "physical parameters ... very close to those of the nominal system")."""
+    body = {k: v for k, v in nominal_model(rdg.apply(rd, study_cases()[0])).as_dict().items() if k in ("m_b", "I_b")}
+    base = slope_scenario("smc2", {**rd.plant, **body}, None, rd.nominal)
+    return lambda a: rdg.apply(rd, base(a))
+
+
 def readings_study(names: Sequence[str] | None = None, seeds: Sequence[int] = range(10), jobs: int | None = None,
                    slopes: bool = True, log: Log = print) -> list[ReadingResult]:
     """Every case of :func:`study_cases` under each reading, off and over ``seeds`` with the
@@ -258,29 +291,18 @@ def readings_study(names: Sequence[str] | None = None, seeds: Sequence[int] = ra
     cases = study_cases()
     scs, index = [], []
     for name in names:
+        rd = rdg.get(name)
         for sc in cases:
-            scs.append(rdg.apply(name, sc))
-            index.append((name, case_name(sc), None))
-            for seed in seeds:
-                p = dataclasses.replace(sc, disturbances="paper", dist_overrides={"seed": seed})
-                scs.append(rdg.apply(name, p))
-                index.append((name, case_name(sc), seed))
+            scs += case_runs(rd, sc, None) + case_runs(rd, sc, seeds)
+            index += [(name, case_name(sc), seed) for seed in [None, *seeds]]
     log(f"  readings: {len(scs)} runs ({len({scenario_key(s) for s in scs})} distinct) of {cases[0].t_stop:g} s")
     ms = run_many(scs, jobs)
     cells: dict[str, dict[str, Cell]] = {n: {} for n in names}
     for (name, case, seed), m in zip(index, ms):
-        cell = cells[name].setdefault(case, Cell(m, []))
-        if seed is not None:
-            cell.paper.append(m)
+        add_cells(cells[name], case, m if seed is None else None, [] if seed is None else [m])
     slope_res: dict[str, list[SlopeResult]] = {n: [] for n in names}
     if slopes:
-        searches = {}
-        for name in names:
-            rd = rdg.get(name)
-            body = {k: v for k, v in nominal_model(rdg.apply(rd, cases[0])).as_dict().items() if k in ("m_b", "I_b")}
-            for d in (+1, -1):
-                base = slope_scenario("smc2", {**rd.plant, **body}, rd.gains, rd.nominal)
-                searches[(name, d)] = (lambda a, b=base, r=rd: rdg.apply(r, b(a)))
+        searches = {(name, d): slope_search(rdg.get(name)) for name in names for d in (+1, -1)}
         for r in slope_limits(searches, jobs):
             slope_res[r.name].append(r)
         log(f"  readings: SMC2 maximum slope for {len(names)} readings")
@@ -292,47 +314,86 @@ class Verdict:
     claim: str
     holds: bool
     measured: str
+    key: str = ""  # the claim's short name (CLAIM_WORDS)
+    margin: float = math.nan  # signed distance to the threshold in the claim's unit (< 0: missed; -inf: a run fell)
 
 
 ERR_SMALL = 0.01 * REF  # "very small" steady error: 1 % of dth_w*
 ERR_LARGE = 0.05  # rad/s: a steady error that is there
+SLOPE_ABOUT = (45.0, 5.0)  # deg: "about 45" = the tracking limit within 5 deg of 45
+
+CLAIM_WORDS = {
+    "up": ("Section V-A/B: 'The system is asymptotically stable, even when there are parameter uncertainties and "
+           "external disturbances'; 'In all cases, the system was stabilized'; 'In all the three cases, the MWIP "
+           "system is asymptotical stable'", "no fall within 20 s, every SMC case of Figs. 3-5, without "
+           "disturbances and on every seed with them"),
+    "fig3": ("Section V-A: 'steady tracking errors are inevitable in both cases. Note that the steady tracking "
+             "error can be remarkably reduced by selecting smaller coefficient lam1'",
+             f"|e| > {ERR_LARGE:g} rad/s for lam1 = 5 and 15, same sign, |e(5)| < |e(15)| (no disturbances)"),
+    "fig4": ("Section V-A: 'there are unavoidable steady tracking errors in all the three cases'",
+             f"SMC1 (lam1 = 5) up with |e| > {ERR_LARGE:g} rad/s on 0, +5 and -5 deg (no disturbances)"),
+    "fig5": ("Section V-B: 'asymptotical stable with very small steady tracking error'",
+             f"SMC2 up with |e| < {ERR_SMALL:g} rad/s (1 % of dth_w*) on 0, +5 and -5 deg, without disturbances "
+             "and on every seed"),
+    "overshoot": ("Section V-B: 'overshoot occurred in all the three cases shown by Fig. 5' (SMC1's Fig. 3-4 "
+                  "curves approach from below)", "max dth_w - final, SMC2 > SMC1 (lam1 = 5), flat, no disturbances"),
+    "slope": ("Section V-B: 'If the physical parameters of an MWIP system are very close to those of the nominal "
+              "system, then the maximum slope that we achieved in the simulation is about 45 deg'",
+              f"SMC2's tracking limit (both directions, the lower) within {SLOPE_ABOUT[1]:g} deg of "
+              f"{SLOPE_ABOUT[0]:g} deg, the controllers' model as the plant, no disturbances, "
+              f"{SLOPE_T_STOP:g} s runs"),
+    "lqr": ("Section V: 'A linear-quadratic regulator controller designed by linearizing nominal system was found "
+            "that cannot stabilize the actual system'", "the LQR on the actual plant falls within 20 s, without "
+            "disturbances and on every seed"),
+}
+"""Each claim of Section V: the paper's words, and the threshold the predicate reads them as."""
 
 
 def verdicts(rr: ReadingResult) -> list[Verdict]:
-    """Section V's qualitative claims judged on one reading's runs (rules in the claim text);
-    a claim whose cases were not run is left out."""
+    """Section V's qualitative claims judged on one reading's runs (rules in the claim text and
+    :data:`CLAIM_WORDS`); a claim whose cases were not run is left out."""
     c = rr.cells
     out: list[Verdict] = []
-    for judge in (_v_up, _v_fig3, _v_fig4, _v_fig5, _v_overshoot, _v_slope, _v_lqr):
+    for key, judge in JUDGES.items():
         try:
             v = judge(c, rr.slopes)
         except KeyError:
             continue
         if v is not None:
+            v.key = key
             out.append(v)
     return out
+
+
+def _fell(ms: Sequence[Metrics]) -> bool:
+    return any(m.status != "completed" for m in ms)
 
 
 def _v_up(c: dict[str, Cell], _s) -> Verdict:
     smc = [k for k in c if k != "LQR"]
     n_all = sum(1 + len(c[k].paper) for k in smc)
     n_up = sum((c[k].off.status == "completed") + c[k].up for k in smc)
-    return Verdict("stays up (every SMC case of Figs. 3-5, off and every seed)", n_up == n_all, f"{n_up}/{n_all} up")
+    return Verdict("stays up (every SMC case of Figs. 3-5, off and every seed)", n_up == n_all, f"{n_up}/{n_all} up",
+                   margin=n_up / n_all - 1.0)
 
 
 def _v_fig3(c: dict[str, Cell], _s) -> Verdict:
     e5, e15 = c["SMC1 lam1=5 +0deg"].off, c["SMC1 lam1=15 +0deg"].off
     ok = all(m.status == "completed" and abs(m.steady_error) > ERR_LARGE for m in (e5, e15))
+    a, b = abs(e5.steady_error), abs(e15.steady_error)
+    margin = -math.inf if _fell((e5, e15)) else min(a - ERR_LARGE, b - ERR_LARGE, b - a,
+                                                    math.inf if e5.steady_error * e15.steady_error > 0 else -min(a, b))
     return Verdict("SMC1 steady error, same sign for lam1 = 5 and 15 and smaller for lam1 = 5 (Fig. 3, off)",
                    ok and e5.steady_error * e15.steady_error > 0 and abs(e5.steady_error) < abs(e15.steady_error),
-                   f"{_e(e5)} / {_e(e15)}")
+                   f"{_e(e5)} / {_e(e15)}", margin=margin)
 
 
 def _v_fig4(c: dict[str, Cell], _s) -> Verdict:
     s1 = [c[f"SMC1 lam1=5 {d:+g}deg"].off for d in (0.0, 5.0, -5.0)]
     return Verdict(f"SMC1 steady error > {ERR_LARGE:g} rad/s on 0, +5, -5 deg (Fig. 4, off)",
                    all(m.status == "completed" and abs(m.steady_error) > ERR_LARGE for m in s1),
-                   " / ".join(_e(m) for m in s1))
+                   " / ".join(_e(m) for m in s1),
+                   margin=-math.inf if _fell(s1) else min(abs(m.steady_error) for m in s1) - ERR_LARGE)
 
 
 def _v_fig5(c: dict[str, Cell], _s) -> Verdict:
@@ -340,29 +401,43 @@ def _v_fig5(c: dict[str, Cell], _s) -> Verdict:
     worst = max((abs(m.steady_error) for m in runs2 if m.status == "completed"), default=math.nan)
     return Verdict(f"SMC2 error < {ERR_SMALL:g} rad/s on all slopes (Fig. 5, off and every seed)",
                    all(m.status == "completed" and abs(m.steady_error) < ERR_SMALL for m in runs2),
-                   f"{sum(m.status == 'completed' for m in runs2)}/{len(runs2)} up, worst |e| {worst:.3f}")
+                   f"{sum(m.status == 'completed' for m in runs2)}/{len(runs2)} up, worst |e| {worst:.3f}",
+                   margin=-math.inf if _fell(runs2) else ERR_SMALL - worst)
 
 
 def _v_overshoot(c: dict[str, Cell], _s) -> Verdict:
     o1, o2 = c["SMC1 lam1=5 +0deg"].off, c["SMC2 +0deg"].off
     return Verdict("SMC2 overshoots more than SMC1 (flat, off)",
                    o1.status == o2.status == "completed" and o2.overshoot > o1.overshoot,
-                   f"{o2.overshoot:.2f} vs {o1.overshoot:.2f} rad/s")
+                   f"{o2.overshoot:.2f} vs {o1.overshoot:.2f} rad/s",
+                   margin=-math.inf if _fell((o1, o2)) else o2.overshoot - o1.overshoot)
+
+
+def slope_claim(limit_deg: float) -> tuple[bool, float]:
+    """The 45-deg claim on SMC2's tracking limit (the lower of the two directions): (holds, margin in deg)."""
+    centre, about = SLOPE_ABOUT
+    return abs(limit_deg - centre) <= about, about - abs(limit_deg - centre)
 
 
 def _v_slope(_c, slopes: list[SlopeResult]) -> Verdict | None:
     if not slopes:
         return None
-    lim = min(s.track_deg for s in slopes)
-    return Verdict("SMC2 reaches about 45 deg (within 5 deg) near the nominal body", abs(lim - 45.0) <= 5.0,
-                   " / ".join(f"{'up' if s.direction > 0 else 'down'} {s.track_deg:.1f}" for s in slopes))
+    holds, margin = slope_claim(min(s.track_deg for s in slopes))
+    return Verdict("SMC2 reaches about 45 deg (within 5 deg) near the nominal body", holds,
+                   " / ".join(f"{'up' if s.direction > 0 else 'down'} {s.track_deg:.1f}" for s in slopes),
+                   margin=margin)
 
 
 def _v_lqr(c: dict[str, Cell], _s) -> Verdict:
     lq = c["LQR"]
     n_fall = (lq.off.status != "completed") + len(lq.paper) - lq.up
     return Verdict("the LQR fails on the actual system (off and every seed fall)", n_fall == 1 + len(lq.paper),
-                   f"{n_fall}/{1 + len(lq.paper)} fall")
+                   f"{n_fall}/{1 + len(lq.paper)} fall", margin=n_fall / (1 + len(lq.paper)) - 1.0)
+
+
+JUDGES = {"up": _v_up, "fig3": _v_fig3, "fig4": _v_fig4, "fig5": _v_fig5, "overshoot": _v_overshoot,
+          "slope": _v_slope, "lqr": _v_lqr}
+"""The seven claims, in the report's order (keys of :data:`CLAIM_WORDS`)."""
 
 
 def _e(m: Metrics) -> str:
