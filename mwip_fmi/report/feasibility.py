@@ -18,8 +18,9 @@ from ..studies import feasibility as F
 from ..studies import study
 
 BEGIN, END = "<!-- feasibility: begin -->", "<!-- feasibility: end -->"
-STRONG = 0.5
-"""A pair of claims is named in the answer when it holds together at most this share of what chance gives."""
+STRONG = 0.01
+"""A pair of claims is named in the answer when independent claims would hold together so rarely
+with at most this chance (:func:`mwip_fmi.studies.feasibility.tension`'s p)."""
 TITLE = {"up": "stays up", "fig3": "Fig. 3 errors", "fig4": "Fig. 4 errors", "fig5": "SMC2 error < 1 %",
          "overshoot": "SMC2 overshoots more", "slope": "about 45 deg", "lqr": "LQR fails"}
 """Short names of the claims for tables and figure panels."""
@@ -87,40 +88,43 @@ def plot_claims(rows: Sequence[dict[str, Any]], s: F.Summary, path: Path, bins: 
     return path
 
 
-def plot_tension(rows: Sequence[dict[str, Any]], s: F.Summary, a: str, b: str, path: Path) -> Path:
-    """Pair plot of the quantities that trade claim ``a`` against ``b``: every point, coloured by
-    which of the two holds."""
+def plot_tension(rows: Sequence[dict[str, Any]], a: str, b: str, names: Sequence[str], path: Path) -> Path:
+    """Pair plot of two claims in tension and the quantities that trade them: the claims' margins
+    (in their units; below 0 the claim is missed) against each other and against each quantity,
+    over the points where both margins are finite, coloured by the claims held."""
     plt = _plt()
-    names = F.trade(s, a, b)
-    U = F.unit_matrix(rows)
-    ha = np.array([bool(r[a]) for r in rows])
-    hb = np.array([bool(r[b]) for r in rows])
-    groups = ((~ha & ~hb, "neither", "0.8"), (ha & ~hb, f"{TITLE[a]} only", "tab:blue"),
-              (~ha & hb, f"{TITLE[b]} only", "tab:orange"), (ha & hb, "both", "tab:green"))
-    k = len(names)
-    fig, axes = plt.subplots(k, k, figsize=(3.2 * k, 3.2 * k), layout="constrained", squeeze=False)
-    for i, yn in enumerate(names):
-        for j, xn in enumerate(names):
+    sel = [r for r in rows if math.isfinite(r[f"{a}_margin"]) and math.isfinite(r[f"{b}_margin"])]
+    cols = [(f"margin: {TITLE[a]}", np.array([r[f"{a}_margin"] for r in sel])),
+            (f"margin: {TITLE[b]}", np.array([r[f"{b}_margin"] for r in sel]))]
+    cols += [(n, np.array([r[f"u_{n}"] for r in sel])) for n in names]
+    held = np.array([r["held"] for r in sel])
+    k = len(cols)
+    fig, axes = plt.subplots(k, k, figsize=(2.9 * k, 2.9 * k), layout="constrained", squeeze=False)
+    sc = None
+    for i, (yn, yv) in enumerate(cols):
+        for j, (xn, xv) in enumerate(cols):
             ax = axes[i, j]
-            xi, yi = F.NAMES.index(xn), F.NAMES.index(yn)
             if i == j:
-                for mask, label, color in groups[1:3]:
-                    if mask.any():
-                        ax.hist(U[mask, xi], bins=10, range=(0, 1), alpha=0.6, color=color, label=label)
+                ax.hist(xv, bins=20, color="0.5")
             else:
-                for mask, label, color in groups:
-                    if mask.any():
-                        ax.scatter(U[mask, xi], U[mask, yi], s=4 if label == "neither" else 8, color=color,
-                                   label=label, alpha=0.7, linewidths=0)
-            _axis(ax, xn, "x")
-            if i != j:
+                sc = ax.scatter(xv, yv, c=held, s=6, cmap="viridis", vmin=0, vmax=len(F.KEYS), linewidths=0)
+                if i < 2:
+                    ax.axhline(0.0, color="red", lw=0.8)
+            if j < 2 and i != j:
+                ax.axvline(0.0, color="red", lw=0.8)
+            if j >= 2:
+                _axis(ax, xn, "x")
+            else:
+                ax.set_xlabel(xn, fontsize=8)
+            if i >= 2 and i != j:
                 _axis(ax, yn, "y")
-    handles, labels = axes[0, 1 if k > 1 else 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False, markerscale=3)
-    both = int((ha & hb).sum())
-    fig.suptitle(f"Claims in tension: '{TITLE[a]}' vs '{TITLE[b]}' ({int(ha.sum())} and {int(hb.sum())} of {len(rows)} "
-                 f"points, {both} both)")
-    fig.savefig(path, dpi=100)
+            elif i != j:
+                ax.set_ylabel(yn, fontsize=8)
+    if sc is not None:
+        fig.colorbar(sc, ax=axes, shrink=0.6).set_label("claims held at the point")
+    fig.suptitle(f"Claims in tension: '{TITLE[a]}' vs '{TITLE[b]}' ({len(sel)} points; red: the threshold)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
@@ -151,7 +155,7 @@ def answer(res: F.Result) -> str:
         return (f"Yes: {len(s.joint)} of the {s.n} points searched satisfy all seven claims of Section V at once "
                 "(the first is listed below).")
     best = s.best[0]["held"] if s.best else 0
-    ten = [t for t in F.tension(s) if t[2] == 0 or t[3] < STRONG]
+    ten = [t for t in F.tension(s) if t[4] < STRONG]
     pair = f"; the claims most at odds are '{TITLE[ten[0][0]]}' and '{TITLE[ten[0][1]]}'" if ten else ""
     never = [TITLE[k] for k in F.KEYS if s.share[k] == 0]
     nev = f"; '{', '.join(never)}' hold{'s' if len(never) == 1 else ''} nowhere" if never else ""
@@ -165,8 +169,10 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
     fig_dir = report_dir / "feasibility"
     figs = [plot_claims(rows, s, fig_dir / "claims.png")] if rows else []
     ten = F.tension(s)
-    if ten and rows:
-        figs.append(plot_tension(rows, s, ten[0][0], ten[0][1], fig_dir / "tension.png"))
+    mten = F.margin_tension(rows)
+    trade = F.margin_trade(rows, mten[0][0], mten[0][1]) if mten and mten[0][2] < 0 else []
+    if trade:
+        figs.append(plot_tension(rows, mten[0][0], mten[0][1], [n for n, _, _ in trade], fig_dir / "tension.png"))
     d, r = res.design, res.refine
     L = [BEGIN, "## Is there any reading under which all seven claims hold? (feasibility search)", "",
          f"**{answer(res)}**", ""]
@@ -194,15 +200,23 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
         words, rule = study.CLAIM_WORDS[k]
         L.append(f"| {TITLE[k]} | {_cell(words)} | {_cell(rule)} | {100 * s.share[k]:.1f} % ({round(s.share[k] * s.n)}) |")
     L += ["", "Claims held per point: " + ", ".join(f"{h}: {s.held[h]}" for h in range(len(F.KEYS) + 1)) + ".", ""]
+    if trade:
+        a, b, rho, n = mten[0]
+        L += [f"In tension: the margins of '{TITLE[a]}' and '{TITLE[b]}' move against each other (Spearman rho "
+              f"{rho:.2f} over the {n} points where both are finite); what trades one against the other: "
+              + "; ".join(f"`{q}` (rho {ra:+.2f} with the first, {rb:+.2f} with the second)" for q, ra, rb in trade)
+              + ". Next most opposed: " + "; ".join(f"{TITLE[x]} / {TITLE[y]} {r_:.2f}" for x, y, r_, _ in mten[1:4])
+              + ".", ""]
     if ten:
-        a, b, both, lift = ten[0]
+        a, b, both, lift, p = ten[0]
         together = "never hold together" if both == 0 else \
             f"hold together at {both} points, {lift:.2f} times what independent claims would give"
+        together += f" (p = {p:.2g} for independent claims)"
         L += [f"Most at odds: '{TITLE[a]}' ({100 * s.share[a]:.1f} %) and '{TITLE[b]}' ({100 * s.share[b]:.1f} %) "
               f"{together}; the quantities that trade one against the other: "
-              f"{', '.join(f'`{n}`' for n in F.trade(s, a, b))} (the pair plot below)."
-              + (" Other pairs below chance (points together, lift): " + "; ".join(
-                  f"{TITLE[x]} / {TITLE[y]} {both_:d} ({l_:.2f})" for x, y, both_, l_ in ten[1:6]) + "."
+              f"{', '.join(f'`{n}`' for n in F.trade(s, a, b))}."
+              + (" Other pairs below chance (points together, lift, p): " + "; ".join(
+                  f"{TITLE[x]} / {TITLE[y]} {both_:d} ({l_:.2f}, p = {p_:.2g})" for x, y, both_, l_, p_ in ten[1:6]) + "."
                  if len(ten) > 1 else ""), ""]
     title = "Points where all seven hold" if s.joint else "The closest points and what they miss"
     L += [f"### {title}", ""]

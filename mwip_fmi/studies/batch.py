@@ -273,7 +273,8 @@ def _stepper(controller: Controller | list[Controller], ref: float, kernel: str 
         else:
             try:
                 first = controller[0] if per_run else controller
-                return _compiled(K.compile_step(src, per_run), cc, cs, first, R, n)
+                step = K.compile_step(src, per_run=True) if per_run else K.compile_step(src)
+                return _compiled(step, cc, cs, first, R, n)
             except K.KernelUnavailable as e:
                 if asked == "numba":
                     raise

@@ -536,12 +536,18 @@ def summarize(rows: Sequence[dict[str, Any]], best: int = 5) -> Summary:
     return Summary(n, share, [r for r in rows if r["held"] == len(KEYS)], ranked[:best], held, pairs, effect)
 
 
-def tension(s: Summary) -> list[tuple[str, str, int, float]]:
+def tension(s: Summary) -> list[tuple[str, str, int, float, float]]:
     """Pairs of claims that each hold somewhere but together less often than chance, most opposed
-    first: (a, b, points where both hold, lift = P(a and b) / (P(a) P(b)))."""
-    out = [(a, b, both, lift) for (a, b), (both, lift) in s.pairs.items()
-           if s.share[a] > 0 and s.share[b] > 0 and math.isfinite(lift) and lift < 1.0]
-    return sorted(out, key=lambda t: t[3])
+    first: (a, b, points where both hold, lift = P(a and b) / (P(a) P(b)), p), where p is the chance
+    of so few points holding both if the two claims were independent (hypergeometric)."""
+    from scipy.stats import hypergeom
+
+    out = []
+    for (a, b), (both, lift) in s.pairs.items():
+        na, nb = round(s.share[a] * s.n), round(s.share[b] * s.n)
+        if na and nb and math.isfinite(lift) and lift < 1.0:
+            out.append((a, b, both, lift, float(hypergeom.cdf(both, s.n, na, nb))))
+    return sorted(out, key=lambda t: (t[4], t[3]))
 
 
 def trade(s: Summary, a: str, b: str, top: int = 3) -> list[str]:
@@ -699,3 +705,45 @@ def run(out: str | Path = "out/feasibility", points: int = DEFAULT_POINTS, seeds
         res.checks = recheck(check_rows, sd, log=log)
     res.seconds, res.cpu = time.perf_counter() - t0, _cpu() - c0
     return res
+
+
+def score(r: dict[str, Any], key: str) -> float:
+    """A row's standing on a claim, in its unit: the margin where it is finite, else minus the miss."""
+    m = r[f"{key}_margin"]
+    return float(m) if math.isfinite(m) else -miss(r, key) * MISS_SCALE[key]
+
+
+def margin_tension(rows: Sequence[dict[str, Any]], least: int = 20) -> list[tuple[str, str, float, int]]:
+    """Pairs of claims whose margins move against each other over the points where both are finite
+    (a claim that never holds still has a margin): (a, b, Spearman rho, points), most negative first."""
+    from scipy.stats import spearmanr
+
+    out = []
+    for i, a in enumerate(KEYS):
+        for b in KEYS[i + 1:]:
+            both = [(r[f"{a}_margin"], r[f"{b}_margin"]) for r in rows
+                    if math.isfinite(r[f"{a}_margin"]) and math.isfinite(r[f"{b}_margin"])]
+            if len(both) >= least:
+                x, y = zip(*both)
+                rho = float(spearmanr(x, y).statistic)
+                if math.isfinite(rho):
+                    out.append((a, b, rho, len(both)))
+    return sorted(out, key=lambda t: t[2])
+
+
+def margin_trade(rows: Sequence[dict[str, Any]], a: str, b: str, top: int = 2) -> list[tuple[str, float, float]]:
+    """The quantities that raise one claim's margin and lower the other's: (name, rho with a's margin,
+    rho with b's), over the points where both margins are finite, strongest trade first."""
+    from scipy.stats import spearmanr
+
+    sel = [r for r in rows if math.isfinite(r[f"{a}_margin"]) and math.isfinite(r[f"{b}_margin"])]
+    if len(sel) < 3:
+        return []
+    ma, mb = [r[f"{a}_margin"] for r in sel], [r[f"{b}_margin"] for r in sel]
+    res = []
+    for n in NAMES:
+        q = [r[f"u_{n}"] for r in sel]
+        ra, rb = float(spearmanr(q, ma).statistic), float(spearmanr(q, mb).statistic)
+        if math.isfinite(ra) and math.isfinite(rb) and ra * rb < 0:
+            res.append((n, ra, rb))
+    return sorted(res, key=lambda t: t[1] * t[2])[:top]
