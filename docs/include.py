@@ -421,6 +421,8 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_printed": lambda: cell(("`printed`",), "stays up").split(": ", 1)[-1],
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
+    "report.feasibility": lambda: report_match(r"\(feasibility search\)\n\n\*\*((?:Yes|No): [^*\n]*)\*\*"),
+    "report.feasibility_points": lambda: report_match(r"Covered: (\d+ of the \d+ points of the design)"),
     # parameter tables of docs/MODEL.md, from mwip_fmi.core.params.SPECS
     "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),
     "table.disturbances": lambda: _spec_table(_fields("DisturbanceParams")),

@@ -280,10 +280,16 @@ def cost_text(res: F.Result) -> str:
                          f"({c['cores']} cores, load {c['load']:.1f} at the end)")
     if not parts:
         return ""
+    costs = [F.stored_cost(res.out / st) for st in ("design", "refine")]
+    pts = sum(c.get("points", 0) for c in costs)
+    per = sum(c.get("cpu_s", 0.0) for c in costs) / pts
+    default = (F.DEFAULT_POINTS + F.DEFAULT_REFINE) * per
     return ("Cost: " + "; ".join(parts) + f"; the FMU recheck and this section: part of the {res.seconds / 60:.1f} "
-            "min of the last command. A point costs about the same on any design size (runs of many points are "
-            "stepped together); the full design of " f"{F.FULL_POINTS} points is that per-point CPU times "
-            f"{F.FULL_POINTS}.")
+            f"min of the last command. At {per:.2f} s of CPU per point (the runs of a chunk of points are stepped "
+            f"together, so a point costs about the same at any design size) the default's "
+            f"{F.DEFAULT_POINTS + F.DEFAULT_REFINE} points take {default / 60:.1f} min of CPU ({default / 120:.1f} min "
+            f"on 2 free cores), the full design of {F.FULL_POINTS} points {F.FULL_POINTS * per / 3600:.0f} h of CPU "
+            f"({F.FULL_POINTS * per / 7200:.0f} h on 2 free cores).")
 
 
 def write(res: F.Result, report: Path) -> Path:

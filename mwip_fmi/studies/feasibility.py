@@ -675,6 +675,8 @@ def run(out: str | Path = "out/feasibility", points: int = DEFAULT_POINTS, seeds
 
     ``minutes``: stop submitting design chunks after that long (the design is then partial: the
     refinement and the summary use the points done, and a rerun continues the design)."""
+    if minutes is not None and not minutes >= 0:
+        raise ParameterError(f"--minutes {minutes}: must be a number of minutes >= 0")
     if points < 1 or seeds < 1 or refine < 0 or chunk < 1 or fmu_check < 0:
         raise ParameterError(f"--points {points}, --seeds {seeds}, --refine {refine}, --chunk {chunk}, "
                              f"--fmu-check {fmu_check}: points, seeds and chunk must be >= 1, the others >= 0")
