@@ -104,9 +104,16 @@ def simulate_batch(controller: Controller | Sequence[Controller], plants: Sequen
             raise ValueError(f"{n} plants but {len(ctrls)} controllers")
         if len({type(c) for c in ctrls}) > 1 or len({tuple(c.memory().items()) for c in ctrls}) > 1:
             raise ValueError("the controllers of one batch must be of one class with the same memory")
-        if K_choice(kernel) != "numba":  # the numpy stepper shares one controller: each run on its own
+        traced = None
+        if stepper_choice(kernel) == "numba":
+            try:
+                traced = _per_run_source(ctrls, dth_w_ref)
+            except TraceError:  # gains that change the traced operations: each run on its own
+                pass
+        if traced is None:  # (the numpy stepper shares one controller)
             return [simulate_batch(c, [p], [d], h, t_stop, dth_w_ref, init, substeps, kernel, overshoot)[0]
                     for c, p, d in zip(ctrls, plants, dists)]
+        controller = _Traced(ctrls, traced)
     periods = {d.noise_period for d in dists}
     if len(periods) > 1:
         raise ValueError(f"runs of one batch must share noise_period; got {sorted(periods)}")
@@ -194,7 +201,7 @@ def simulate_batch(controller: Controller | Sequence[Controller], plants: Sequen
     return out
 
 
-def K_choice(kernel: str | None) -> str:
+def stepper_choice(kernel: str | None) -> str:
     """The stepper the batch engine will use for ``kernel`` (:func:`mwip_fmi.studies.kernel.choice`)."""
     from . import kernel as K
 
@@ -248,7 +255,7 @@ def _tau1(R: _Runs, tp: float) -> np.ndarray:
     return np.where(R.tau1_on & in_window(tp, R.t_on, R.t_off), R.amp, 0.0) + 0.0
 
 
-def _stepper(controller: Controller | list[Controller], ref: float, kernel: str | None, R: _Runs,
+def _stepper(controller: Controller | _Traced, ref: float, kernel: str | None, R: _Runs,
              n: int) -> Callable[..., None]:
     """One communication step of the runs still going: the compiled step, or the core on arrays.
 
@@ -257,19 +264,18 @@ def _stepper(controller: Controller | list[Controller], ref: float, kernel: str 
     from . import kernel as K
 
     asked = K.requested(kernel)
-    per_run = not isinstance(controller, Controller)
+    per_run = isinstance(controller, _Traced)
     if per_run:
         asked = "numba"
     if K.choice(asked) == "numba":
         try:
             if per_run:
-                src, cc, cs = _per_run_source(controller, ref)
+                src, cc, cs = controller.source
             else:
                 src, cc, cs = K.generate(controller, measure, ref, rk4_step, upright, _PLANT)
         except TraceError as e:
             if asked == "numba":
-                first = controller if not per_run else controller[0]
-                raise K.KernelUnavailable(f"controller {first.name!r} cannot be compiled: {e}") from e
+                raise K.KernelUnavailable(f"controller {controller.name!r} cannot be compiled: {e}") from e
         else:
             try:
                 first = controller[0] if per_run else controller
@@ -281,6 +287,14 @@ def _stepper(controller: Controller | list[Controller], ref: float, kernel: str 
                 warnings.warn(f"{e}; stepping the runs with numpy instead", RuntimeWarning, stacklevel=3)
     assert not per_run
     return _numpy(controller, ref, R)
+
+
+class _Traced(list):
+    """One controller per run and the step source traced from them (constants x runs)."""
+
+    def __init__(self, ctrls: list[Controller], source: tuple[str, np.ndarray, np.ndarray]) -> None:
+        super().__init__(ctrls)
+        self.source = source
 
 
 def _per_run_source(ctrls: list[Controller], ref: float) -> tuple[str, np.ndarray, np.ndarray]:

@@ -102,12 +102,12 @@ def run_batch(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]
     The batch engine's runs equal the reference engine's (:mod:`mwip_fmi.studies.batch`), so these
     fields equal :func:`run_many`'s bit for bit (tests/test_reproduce.py); the fields that need the
     whole trajectory (settling time, distance) are NaN."""
-    from .batch import K_choice
+    from .batch import stepper_choice
     from .engine import dist
 
     keys = [scenario_key(sc) for sc in scs]
     groups: dict[tuple, dict[tuple, Scenario]] = {}
-    shared = K_choice(None) != "numba"  # the numpy stepper: one controller per batch
+    shared = stepper_choice(None) != "numba"  # the numpy stepper: one controller per batch
     for k, sc in zip(keys, scs):
         gk = (sc.controller, k[1] if shared else (), k[3] if shared else (), sc.t_stop, sc.h, dist(sc).noise_period)
         groups.setdefault(gk, {}).setdefault(k, sc)
