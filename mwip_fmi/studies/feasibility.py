@@ -484,22 +484,26 @@ def unit_matrix(rows: Sequence[dict[str, Any]]) -> np.ndarray:
 
 def refine_points(rows: Sequence[dict[str, Any]], n: int, best: int = 8, per_claim: int = 3, radius: float = 0.04,
                   seed: int = DESIGN_SEED) -> tuple[tuple[float, ...], ...]:
-    """``n`` new points around the ``best`` closest rows and, for each claim, around the ``per_claim``
-    rows on each side nearest its threshold (finite margins): Gaussian steps of ``radius`` in the unit box."""
+    """``n`` new points: half around the ``best`` closest rows (Gaussian steps of ``radius`` / 2 and
+    ``radius`` in the unit box, alternately), half around, for each claim, the ``per_claim`` rows
+    on each side nearest its threshold (finite margins; steps of ``radius``)."""
     if not rows or n <= 0:
         return ()
     order = sorted(range(len(rows)), key=lambda i: closeness(rows[i]))
-    centres = order[:best]
+    top = order[:best]
+    edge = []
     for k in KEYS:
         fin = [i for i, r in enumerate(rows) if math.isfinite(r[f"{k}_margin"])]
         for side in (True, False):
             near = sorted((i for i in fin if bool(rows[i][k]) == side), key=lambda i: abs(rows[i][f"{k}_margin"]))
-            centres += near[:per_claim]
-    centres = list(dict.fromkeys(centres))
-    U = unit_matrix([rows[i] for i in centres])
+            edge += near[:per_claim]
+    edge = [i for i in dict.fromkeys(edge) if i not in top] or top
     rng = np.random.default_rng(seed)
-    pick = np.arange(n) % len(centres)
-    new = np.clip(U[pick] + rng.normal(0.0, radius, (n, len(NAMES))), 0.0, np.nextafter(1.0, 0.0))
+    n_top = (n + 1) // 2
+    centres = [top[j % len(top)] for j in range(n_top)] + [edge[j % len(edge)] for j in range(n - n_top)]
+    scale = np.array([radius / 2 if j < n_top and j // len(top) % 2 == 0 else radius for j in range(n)])
+    U = unit_matrix([rows[i] for i in centres])
+    new = np.clip(U + rng.normal(0.0, 1.0, (n, len(NAMES))) * scale[:, None], 0.0, np.nextafter(1.0, 0.0))
     return tuple(tuple(float(v) for v in p) for p in new)
 
 
