@@ -449,7 +449,8 @@ def _map(pool: ProcessPoolExecutor | None, stage: Stage, chunks: list[list[int]]
             pending.add(pool.submit(_chunk, stage, c))
         if not pending:
             return
-        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+        # a timeout, so that the main thread wakes to run a signal handler (SIGTERM may reach another thread)
+        finished, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
         for f in finished:
             yield f.result()
 
