@@ -151,16 +151,25 @@ def _miss_text(r: dict[str, Any], key: str) -> str:
 def answer(res: F.Result) -> str:
     """The answer in one sentence."""
     s = res.summary
+    d, r = res.design, res.refine
+    searched = (f"{s.n} points searched ({len(d.rows)} of a Sobol design over the {len(F.SPACE)} open quantities"
+                + (f", {len(r.rows)} refined around the closest" if r else "") + ")")
     if s.joint:
-        return (f"Yes: {len(s.joint)} of the {s.n} points searched satisfy all seven claims of Section V at once "
-                "(the first is listed below).")
-    best = s.best[0]["held"] if s.best else 0
+        return f"Yes: {len(s.joint)} of the {searched} satisfy all seven claims of Section V at once."
+    top = max(int(x["held"]) for x in res.rows) if res.rows else 0
+    best = [x for x in res.rows if x["held"] == top]
+    missed = set.intersection(*({k for k in F.KEYS if not x[k]} for x in best)) if best else set()
+    why = ""
+    if len(missed) == 1:
+        (k,) = missed
+        near = min(best, key=lambda x: F.miss(x, k))
+        where = f", which holds at {round(s.share[k] * s.n)} point{'s' if round(s.share[k] * s.n) != 1 else ''} " \
+                f"({100 * s.share[k]:.1f} %), none of them with the other six"
+        why = f", and all of these miss '{TITLE[k]}' ({_miss_text(near, k)} at the closest){where}"
     ten = [t for t in F.tension(s) if t[4] < STRONG]
     pair = f"; the claims most at odds are '{TITLE[ten[0][0]]}' and '{TITLE[ten[0][1]]}'" if ten else ""
-    never = [TITLE[k] for k in F.KEYS if s.share[k] == 0]
-    nev = f"; '{', '.join(never)}' hold{'s' if len(never) == 1 else ''} nowhere" if never else ""
-    return (f"No: none of the {s.n} points searched over the {len(F.SPACE)} open quantities satisfies all seven "
-            f"claims of Section V; the best satisfy {best}{nev}{pair}.")
+    return (f"No: none of the {searched} satisfies all seven claims of Section V; {len(best)} satisfy {top}"
+            f"{why}{pair}.")
 
 
 def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None = None) -> list[str]:
@@ -168,7 +177,7 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
     s, rows = res.summary, res.rows
     fig_dir = report_dir / "feasibility"
     figs = [plot_claims(rows, s, fig_dir / "claims.png")] if rows else []
-    ten = F.tension(s)
+    ten = [t for t in F.tension(s) if t[4] < STRONG]
     mten = F.margin_tension(rows)
     trade = F.margin_trade(rows, mten[0][0], mten[0][1]) if mten and mten[0][2] < 0 else []
     if trade:
@@ -215,7 +224,7 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
         L += [f"Most at odds: '{TITLE[a]}' ({100 * s.share[a]:.1f} %) and '{TITLE[b]}' ({100 * s.share[b]:.1f} %) "
               f"{together}; the quantities that trade one against the other: "
               f"{', '.join(f'`{n}`' for n in F.trade(s, a, b))}."
-              + (" Other pairs below chance (points together, lift, p): " + "; ".join(
+              + (" Other such pairs (points together, lift, p): " + "; ".join(
                   f"{TITLE[x]} / {TITLE[y]} {both_:d} ({l_:.2f}, p = {p_:.2g})" for x, y, both_, l_, p_ in ten[1:6]) + "."
                  if len(ten) > 1 else ""), ""]
     title = "Points where all seven hold" if s.joint else "The closest points and what they miss"

@@ -732,6 +732,8 @@ def margin_tension(rows: Sequence[dict[str, Any]], least: int = 20) -> list[tupl
                     if math.isfinite(r[f"{a}_margin"]) and math.isfinite(r[f"{b}_margin"])]
             if len(both) >= least:
                 x, y = zip(*both)
+                if len(set(x)) < 2 or len(set(y)) < 2:  # a constant margin has no rank correlation
+                    continue
                 rho = float(spearmanr(x, y).statistic)
                 if math.isfinite(rho):
                     out.append((a, b, rho, len(both)))
@@ -750,6 +752,8 @@ def margin_trade(rows: Sequence[dict[str, Any]], a: str, b: str, top: int = 2) -
     res = []
     for n in NAMES:
         q = [r[f"u_{n}"] for r in sel]
+        if len(set(q)) < 2 or len(set(ma)) < 2 or len(set(mb)) < 2:
+            continue
         ra, rb = float(spearmanr(q, ma).statistic), float(spearmanr(q, mb).statistic)
         if math.isfinite(ra) and math.isfinite(rb) and ra * rb < 0:
             res.append((n, ra, rb))
