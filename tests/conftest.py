@@ -1,5 +1,8 @@
 import os
+import shutil
 import sys
+import tempfile
+import uuid
 from pathlib import Path
 
 import pytest
@@ -14,12 +17,17 @@ sys.path.insert(0, str(Path(__file__).parent))  # tests/helpers.py
 import pythonfmu  # noqa: E402,F401
 import pythonfmu3  # noqa: E402,F401
 
+import helpers  # noqa: E402
+
 # The suite's FMUs (build/) record this machine's Python, as `mwip-fmi build --record-python` does:
 # the C-host tests check that the runtime finds it by itself.  tests/test_binaries.py builds the
 # default, distributable FMUs (no record) apart and checks that no file of them names this machine.
 os.environ.setdefault("MWIP_FMI_RECORD_PYTHON", "1")
 
 _STATUS = {"code": 0}
+_RUN: dict = {}
+"""What the process that starts the run (pytest, or xdist's controller) made for it: the session
+build's process ("build") and the compile cache's folder ("cache")."""
 
 # The slow tier (`pytest -m "not slow"` leaves it out; CI and the README's command run it): a test
 # that drives a foreign host or builds something large.  Marked here, so that a new test named
@@ -42,16 +50,93 @@ SLOW_WORDS = ("wine", "valgrind", "omsimulator", "sanitiz", "asan", "fmucheck", 
 SLOW_FIXTURES = {"wine", "win_host"}
 
 
+# -- the schedule (the README's command: two workers, `--dist loadfile --no-loadscope-reorder`) --
+# The session build (python build_fmu.py, ~95 s of compiling) runs in a process of its own from
+# the start (helpers.start_session_build); meanwhile the workers run the modules that never read
+# build/.  Every other test waits for the build before its fixtures are made (pytest_runtest_setup
+# below), so no module depends on an earlier one having built.  Within each group the modules go
+# heaviest first, so that the last ones to finish are short (xdist hands whole modules out in the
+# order of the collection).
+BUILD_FREE = {"test_batch.py", "test_care.py", "test_core.py", "test_figure_objects.py", "test_figures_read.py",
+              "test_folder_lock.py", "test_kernel.py", "test_layers.py", "test_linearization.py", "test_pid.py",
+              "test_plots.py", "test_progress.py", "test_readme.py", "test_registry.py", "test_rng.py",
+              "test_wheel.py"}
+"""Modules none of whose tests read build/ (they build what they need under their tmp_path, or
+nothing).  test_wheel.py builds the wheel meanwhile, and waits for the session build only before
+the installed wheel builds every FMU: that build then copies the binaries the session build
+compiled from the same sources (the run's compile cache, $MWIP_FMI_COMPILE_CACHE).  So does
+tests/test_binaries.py's default build."""
+WEIGHT = {
+    "test_sweep.py": 120, "test_binaries.py": 110, "test_conformance.py": 100, "test_docs.py": 90, "test_chost.py": 90,
+    "test_hostile_standalone.py": 90, "test_fmus.py": 80, "test_hostile_loop.py": 70, "test_modelica.py": 70,
+    "test_site.py": 60, "test_reproduce.py": 60, "test_judges.py": 60, "test_standalone_hosts.py": 50,
+    "test_runtime.py": 45, "test_fmi3.py": 45, "test_platforms.py": 40, "test_loop_fmu.py": 35, "test_batch.py": 30,
+    "test_runtime_sanitized.py": 30, "test_tunable.py": 25, "test_cosim.py": 25, "test_one_validation.py": 25,
+    "test_registry.py": 20, "test_fast_path.py": 15, "test_runtime_env.py": 15, "test_hostile_studies.py": 12,
+    "test_standalone.py": 10, "test_rng.py": 5, "test_core.py": 4, "test_wheel.py": 0,
+}
+"""About how many seconds a module's tests take on 2 cores (``--durations=0``, 2026-12-22; the
+suite's build excluded) for the heavier ones; any other counts 1.  test_wheel.py counts 0: it is
+the last of the build-free ones, so that its wait for the session build is short."""
+
+
+def pytest_configure(config):
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller has made the run's things
+        return
+    os.environ[helpers.RUN_ENV] = uuid.uuid4().hex  # the workers and the session build inherit it
+    from mwip_fmi.fmu.runtime import COMPILE_CACHE_ENV
+
+    if not os.environ.get(COMPILE_CACHE_ENV):  # the run's builds (session, wheel, default build) share binaries
+        _RUN["cache"] = tempfile.mkdtemp(prefix="mwip_compile_cache_")
+        os.environ[COMPILE_CACHE_ENV] = _RUN["cache"]
+
+
+def _module(nodeid: str) -> str:
+    return nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
+
+
+def _start_build(config, nodeids) -> None:
+    """Start the session build once, if a collected test may need build/."""
+    if "build" in _RUN or config.option.collectonly:
+        return
+    if any(_module(n) not in BUILD_FREE for n in nodeids):
+        _RUN["build"] = helpers.start_session_build()
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_node_collection_finished(node, ids):
+    _start_build(node.config, ids)
+
+
+def pytest_collection_finish(session):
+    if not hasattr(session.config, "workerinput"):  # -n 0: this process collects and runs the tests
+        _start_build(session.config, [i.nodeid for i in session.items])
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    if item.path.name not in BUILD_FREE:
+        helpers.ensure_built()
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         name = item.name.lower()
         if (item.path.name in SLOW_MODULES or SLOW_FIXTURES & set(getattr(item, "fixturenames", ()))
                 or any(w in name for w in SLOW_WORDS)):
             item.add_marker(pytest.mark.slow)
+    # stable: a module's tests keep their order
+    items.sort(key=lambda i: (i.path.name not in BUILD_FREE, -WEIGHT.get(i.path.name, 1.0)))
 
 
 def pytest_sessionfinish(session, exitstatus):
     _STATUS["code"] = int(exitstatus)
+    build = _RUN.pop("build", None)
+    if build is not None and build.poll() is None:  # no test waited for it (deselected, interrupted)
+        build.terminate()
+        build.wait()
+    if "cache" in _RUN:
+        shutil.rmtree(_RUN.pop("cache"), ignore_errors=True)
 
 
 @pytest.hookimpl(trylast=True)

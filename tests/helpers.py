@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -18,6 +19,59 @@ QUIET = quiet()
 """Table III switched off (deterministic, noise-free)."""
 
 _BUILT = False
+RUN_ENV = "MWIP_TEST_RUN"
+"""The test run's id: set by the process that starts the run (pytest, or xdist's controller), so
+that its workers and the session build (:func:`start_session_build`) know one another."""
+STATUS = ".session-build"
+"""build/.session-build: ``<run id> pending|running|<exit status>`` of the run's session build."""
+BUILD_LOG = ".session-build.log"
+
+
+def start_session_build() -> "subprocess.Popen | None":
+    """Start ``mwip-fmi build`` (what ``python build_fmu.py`` does) in a process of its own, so that
+    the tests that need no build/ run meanwhile on every core; :func:`ensure_built` waits for it.
+    Its output goes to build/.session-build.log.  A thread of the calling process records how
+    it ended (also when it died before it could say so itself)."""
+    import threading
+
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+
+    run_id = os.environ[RUN_ENV]
+    DEFAULT_OUT.mkdir(parents=True, exist_ok=True)
+    status = DEFAULT_OUT / STATUS
+    status.write_text(f"{run_id} pending")
+    import mwip_fmi
+
+    # the same package as here (a script's sys.path starts with tests/, not with the checkout)
+    path = os.pathsep.join([str(Path(mwip_fmi.__file__).resolve().parents[1]), *filter(None, [os.environ.get("PYTHONPATH")])])
+    with open(DEFAULT_OUT / BUILD_LOG, "w") as log:
+        proc = subprocess.Popen([sys.executable, __file__, "--session-build", run_id], stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, cwd=DEFAULT_OUT.parent,
+                                env={**os.environ, "PYTHONPATH": path})
+
+    def settle() -> None:
+        code = proc.wait()
+        if status.read_text().split()[1:] in (["pending"], ["running"]):  # it died before it said how it ended
+            status.write_text(f"{run_id} {code or 'died'}")
+
+    threading.Thread(target=settle, daemon=True).start()
+    return proc
+
+
+def _session_build(run_id: str) -> int:
+    """The session build's process: build under build/'s lock and say how it ended."""
+    from mwip_fmi.cli import main
+    from mwip_fmi.cosim.files import folder_lock
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+
+    with folder_lock(DEFAULT_OUT):
+        status = DEFAULT_OUT / STATUS
+        status.write_text(f"{run_id} running")
+        code = main(["build"])
+        if code == 0:
+            (DEFAULT_OUT / ".built-by").write_text(run_id)
+        status.write_text(f"{run_id} {code}")
+    return code
 
 
 def ensure_built() -> None:
@@ -25,8 +79,10 @@ def ensure_built() -> None:
     FMUs, the standalone FMUs, the SSP archives and the loop FMUs, so that every test (and every
     path the docs name) sees the user's build/.
 
-    Under pytest-xdist (``-n 2``) the workers take turns (``mwip-fmi build`` locks build/) and the
-    first one builds: it leaves the run's id in build/.built-by, so the others only wait for it."""
+    The run's session build (started in the background by tests/conftest.py when a collected test
+    may need build/, :func:`start_session_build`) is waited for; without one, the first worker
+    builds (``mwip-fmi build`` locks build/) and leaves the run's id in build/.built-by, so the
+    others only wait for it."""
     global _BUILT
     if _BUILT:
         return
@@ -34,14 +90,24 @@ def ensure_built() -> None:
     from mwip_fmi.cosim.files import folder_lock
     from mwip_fmi.fmu.build import DEFAULT_OUT
 
-    run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # the same in every worker of one run
-    mark = DEFAULT_OUT / ".built-by"
-    with folder_lock(DEFAULT_OUT):
-        if not (run_id and mark.exists() and mark.read_text() == run_id):
-            mark.unlink(missing_ok=True)
-            assert main(["build"]) == 0, "python build_fmu.py failed (its tables above say which part)"
-            if run_id:
-                mark.write_text(run_id)
+    run_id = os.environ.get(RUN_ENV) or os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    mark, status = DEFAULT_OUT / ".built-by", DEFAULT_OUT / STATUS
+    while True:
+        with folder_lock(DEFAULT_OUT):  # held by the session build while it runs
+            said = (status.read_text().split() if status.exists() else [])
+            if not (run_id and said[:1] == [run_id]):  # no session build in this run: build here, once
+                if not (run_id and mark.exists() and mark.read_text() == run_id):
+                    mark.unlink(missing_ok=True)
+                    assert main(["build"]) == 0, "python build_fmu.py failed (its tables above say which part)"
+                    if run_id:
+                        mark.write_text(run_id)
+                break
+            if said[1] not in ("pending", "running"):
+                log = DEFAULT_OUT / BUILD_LOG
+                assert said[1] == "0", (f"the session build (python build_fmu.py) failed, exit {said[1]}:\n"
+                                        + (log.read_text()[-4000:] if log.exists() else ""))
+                break
+        time.sleep(0.2)  # not started yet, or it ended and its starter is saying how
     _BUILT = True
 
 
@@ -89,3 +155,7 @@ def initialized_plant(fmu: Path, **sets):
         c.set(k, v)
     c.initialize()
     return c
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--session-build"]:  # start_session_build's process
+    sys.exit(_session_build(sys.argv[2]))

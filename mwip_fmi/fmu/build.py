@@ -310,20 +310,23 @@ def build_fmus(out: Path = DEFAULT_OUT, force: bool = False, registry: "Registry
 def _build_natives(tmp: Path) -> dict[str, dict[str, Path]]:
     """The runtime for each FMI version and each platform this machine has a compiler for
     ({fmi: {platform: library}}); says on stderr which platforms keep pythonfmu's binary."""
+    from concurrent.futures import ThreadPoolExecutor
+
     natives: dict[str, dict[str, Path]] = {fmi: {} for fmi in FMI_VERSIONS}
-    for platform in runtime.PLATFORMS:
-        for fmi in FMI_VERSIONS:
-            native = runtime.build(tmp / f"runtime{fmi[0]}-{platform}", fmi, platform)
-            if native.path is not None:
-                natives[fmi][platform] = native.path
-                continue
-            upstream = "pythonfmu" if fmi == "2.0" else "pythonfmu3"
-            consequence = ("which C hosts can load only with libpython preloaded (see `mwip-fmi doctor`)"
-                           if platform == "linux64" else "which finalises Python at unload and turns every "
-                           "exception into Fatal: install mingw-w64 and rebuild")
-            print(f"mwip-fmi build: warning: the native FMI {fmi} runtime for {platform} was not built "
-                  f"({native.note}); the FMI {fmi} FMUs carry {upstream}'s {platform} binary, {consequence}",
-                  file=sys.stderr)
+    jobs = [(platform, fmi) for platform in runtime.PLATFORMS for fmi in FMI_VERSIONS]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:  # one compiler process each
+        built = list(pool.map(lambda job: runtime.build(tmp / f"runtime{job[1][0]}-{job[0]}", job[1], job[0]), jobs))
+    for (platform, fmi), native in zip(jobs, built):
+        if native.path is not None:
+            natives[fmi][platform] = native.path
+            continue
+        upstream = "pythonfmu" if fmi == "2.0" else "pythonfmu3"
+        consequence = ("which C hosts can load only with libpython preloaded (see `mwip-fmi doctor`)"
+                       if platform == "linux64" else "which finalises Python at unload and turns every "
+                       "exception into Fatal: install mingw-w64 and rebuild")
+        print(f"mwip-fmi build: warning: the native FMI {fmi} runtime for {platform} was not built "
+              f"({native.note}); the FMI {fmi} FMUs carry {upstream}'s {platform} binary, {consequence}",
+              file=sys.stderr)
     return natives
 
 

@@ -30,6 +30,7 @@ import re
 import shutil
 import subprocess
 import zipfile
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -155,6 +156,40 @@ def fmi3_stubs(impl: Path = HERE / "fmi3.c", unsupported: str = "mwip_fmi3_unsup
     return "\n\n".join(out) + "\n"
 
 
+COMPILE_CACHE_ENV = "MWIP_FMI_COMPILE_CACHE"
+"""A folder where builds keep each binary they compile, by what it is compiled from, and copy it from
+there when the same binary is asked for again (the test suite sets it for its run: its builds into
+several folders compile each binary once).  Unset: every build compiles."""
+
+
+def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], temporary: Iterable[Path] = ()
+                   ) -> subprocess.CompletedProcess:
+    """Run the compile command ``cmd``, which writes ``out``; with ``$MWIP_FMI_COMPILE_CACHE`` set,
+    copy ``out`` from there instead when the same command (the ``temporary`` folders in it left
+    out), the same compiler executable and the same bytes of ``inputs`` made it before."""
+    cache = os.environ.get(COMPILE_CACHE_ENV)
+    if not cache:
+        return subprocess.run(cmd, capture_output=True, text=True)
+    line = "\0".join(cmd)
+    for folder in temporary:
+        line = line.replace(str(folder), "<tmp>")
+    cc = Path(cmd[0]).resolve().stat()
+    h = hashlib.sha256(f"{line}\0{cc.st_size} {cc.st_mtime_ns}".encode())
+    for path in sorted({Path(p) for p in inputs}):
+        h.update(f"\0{path.name}\0".encode() + path.read_bytes())
+    kept = Path(cache) / h.hexdigest()
+    if kept.is_file():
+        shutil.copyfile(kept, out)
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode == 0 and out.is_file():
+        kept.parent.mkdir(parents=True, exist_ok=True)
+        part = kept.with_name(f"{kept.name}.{os.getpid()}.{id(r)}.part")
+        shutil.copyfile(out, part)
+        os.replace(part, kept)  # concurrent builds: each writes whole files
+    return r
+
+
 def _command(cc: str, dest: Path, sources: list[str], out: Path, platform: str) -> list[str]:
     """The compile-and-link command for one platform."""
     # -ffile-prefix-map: no build-machine path (assert's __FILE__, debug info) in the binary
@@ -229,7 +264,8 @@ def build(dest: Path, fmi: str = "2.0", platform: str = "linux64") -> Binary:
     if fmi == "3.0":
         (dest / "fmi3_stubs.c").write_text(fmi3_stubs())
         sources.append(str(dest / "fmi3_stubs.c"))
-    r = subprocess.run(_command(cc, dest, sources, out, platform), capture_output=True, text=True)
+    inputs = [HERE / n for n in SOURCES] + [*dest.iterdir()] + [*fmi_include().glob("*.h")]
+    r = compile_cached(_command(cc, dest, sources, out, platform), out, (p for p in inputs if p.is_file()), [dest])
     if r.returncode != 0:
         return Binary(None, f"{Path(cc).name} failed: {r.stderr.strip()[-2000:]}")
     problem = check(out, platform, fmi)

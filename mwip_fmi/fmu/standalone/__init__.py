@@ -16,17 +16,19 @@ each checked as the native runtime's are.
 from __future__ import annotations
 
 import hashlib
+import os
 import re
-import subprocess
 import tempfile
 import uuid
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 from ..runtime import (CROSS_PLATFORMS, HERE as RUNTIME_DIR, NO_COMPILER, PLATFORM_DIRS, PLATFORMS, SUFFIX,
-                       ZIG_TARGETS, check, compiler, compiler_version, describe_binary, fmi3_stubs, fmi_include)
+                       ZIG_TARGETS, check, compile_cached, compiler, compiler_version, describe_binary, fmi3_stubs,
+                       fmi_include)
 from .generate import ModelSource, Untraceable, controller_source, fmu_variables, plant_source
 
 if TYPE_CHECKING:
@@ -129,7 +131,7 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
     else:
         cc_cmd = [cc]
     cmd = [*cc_cmd, "-shared", *CFLAGS, *cflags, f"-I{src}", *(str(src / f) for f in files), "-o", str(out), *ldflags]
-    r = subprocess.run(cmd, capture_output=True, text=True)
+    r = compile_cached(cmd, out, [*(p for p in src.iterdir() if p.is_file()), GLIBC_FLOOR], [src])
     if r.returncode != 0:
         raise RuntimeError(f"{Path(cc).name} failed for {target}: {r.stderr.strip()[-2000:]}")
     problem = check(out, target, "3.0" if LAYER["3.0"] in files else "2.0")
@@ -260,17 +262,26 @@ def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], Model
         for n, data in files.items():
             (src / n).write_bytes(data)
         built = {}
-        for platform in STANDALONE_PLATFORMS:
+
+        def compile_for(platform: str) -> tuple[Path, str | Exception]:
             binary = src / platform / f"{name}{SUFFIX[platform]}"  # linux64 and aarch64-linux: both .so
             binary.parent.mkdir()
             try:
-                notes[platform] = compile_binary(src, c_files(files), binary, platform)
+                return binary, compile_binary(src, c_files(files), binary, platform)
+            except RuntimeError as e:  # NoCompiler too
+                return binary, e
+
+        # the platforms' compilers run side by side (each is one process; the rest of the build is serial)
+        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            results = list(pool.map(compile_for, STANDALONE_PLATFORMS))
+        for platform, (binary, result) in zip(STANDALONE_PLATFORMS, results):
+            if not isinstance(result, Exception):
+                notes[platform] = result
                 built[platform] = binary
-            except NoCompiler as e:  # the FMU goes without this platform's binary, and says so
-                notes[platform] = f"none: {e}"
-            except RuntimeError as e:
-                notes[platform] = f"none: {e}"
-                problems.append(str(e))
+            else:  # the FMU goes without this platform's binary, and says so (NoCompiler); else a problem
+                notes[platform] = f"none: {result}"
+                if not isinstance(result, NoCompiler):
+                    problems.append(str(result))
         if "linux64" not in built:
             return StandaloneInfo(kind, fmi, None, model.mode, f"not built: {notes['linux64']}",
                                   problems or [notes["linux64"]], binaries=notes)
