@@ -162,17 +162,19 @@ there when the same binary is asked for again (the test suite sets it for its ru
 several folders compile each binary once).  Unset: every build compiles."""
 
 
-def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], temporary: Iterable[Path] = ()
+def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], folders: Iterable[Path] = ()
                    ) -> subprocess.CompletedProcess:
     """Run the compile command ``cmd``, which writes ``out``; with ``$MWIP_FMI_COMPILE_CACHE`` set,
-    copy ``out`` from there instead when the same command (the ``temporary`` folders in it left
-    out), the same compiler executable and the same bytes of ``inputs`` made it before."""
+    copy ``out`` from there instead when the same command, the same compiler executable and the
+    same bytes of ``inputs`` made it before.  ``folders``: where the command's files are, which
+    the binary does not name (a temporary folder, the package's own sources): left out of the
+    command, so that a build from an installed wheel finds what the checkout's build compiled."""
     cache = os.environ.get(COMPILE_CACHE_ENV)
     if not cache:
         return subprocess.run(cmd, capture_output=True, text=True)
     line = "\0".join(cmd)
-    for folder in temporary:
-        line = line.replace(str(folder), "<tmp>")
+    for folder in folders:
+        line = line.replace(str(folder), "<folder>")
     cc = Path(cmd[0]).resolve().stat()
     h = hashlib.sha256(f"{line}\0{cc.st_size} {cc.st_mtime_ns}".encode())
     for path in sorted({Path(p) for p in inputs}):
@@ -265,7 +267,8 @@ def build(dest: Path, fmi: str = "2.0", platform: str = "linux64") -> Binary:
         (dest / "fmi3_stubs.c").write_text(fmi3_stubs())
         sources.append(str(dest / "fmi3_stubs.c"))
     inputs = [HERE / n for n in SOURCES] + [*dest.iterdir()] + [*fmi_include().glob("*.h")]
-    r = compile_cached(_command(cc, dest, sources, out, platform), out, (p for p in inputs if p.is_file()), [dest])
+    r = compile_cached(_command(cc, dest, sources, out, platform), out, (p for p in inputs if p.is_file()),
+                       [dest, HERE])  # -ffile-prefix-map: neither in the binary
     if r.returncode != 0:
         return Binary(None, f"{Path(cc).name} failed: {r.stderr.strip()[-2000:]}")
     problem = check(out, platform, fmi)

@@ -131,7 +131,8 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
     else:
         cc_cmd = [cc]
     cmd = [*cc_cmd, "-shared", *CFLAGS, *cflags, f"-I{src}", *(str(src / f) for f in files), "-o", str(out), *ldflags]
-    r = compile_cached(cmd, out, [*(p for p in src.iterdir() if p.is_file()), GLIBC_FLOOR], [src])
+    # no -g: no folder's name gets into the binary but its own path (a macOS install name, under src)
+    r = compile_cached(cmd, out, [*(p for p in src.iterdir() if p.is_file()), GLIBC_FLOOR], [src, RUNTIME_DIR])
     if r.returncode != 0:
         raise RuntimeError(f"{Path(cc).name} failed for {target}: {r.stderr.strip()[-2000:]}")
     problem = check(out, target, "3.0" if LAYER["3.0"] in files else "2.0")
