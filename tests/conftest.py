@@ -62,10 +62,8 @@ BUILD_FREE = {"test_batch.py", "test_care.py", "test_core.py", "test_figure_obje
               "test_plots.py", "test_progress.py", "test_readme.py", "test_registry.py", "test_rng.py",
               "test_wheel.py"}
 """Modules none of whose tests read build/ (they build what they need under their tmp_path, or
-nothing).  test_wheel.py builds the wheel meanwhile, and waits for the session build only before
-the installed wheel builds every FMU: that build then copies the binaries the session build
-compiled from the same sources (the run's compile cache, $MWIP_FMI_COMPILE_CACHE).  So does
-tests/test_binaries.py's default build."""
+nothing): test_wheel.py's wheel and its build in an empty folder, test_registry.py's FMUs of
+throw-away controllers, the RNG's drivers."""
 WEIGHT = {
     "test_sweep.py": 120, "test_binaries.py": 110, "test_conformance.py": 100, "test_docs.py": 90, "test_chost.py": 90,
     "test_hostile_standalone.py": 90, "test_fmus.py": 80, "test_hostile_loop.py": 70, "test_modelica.py": 70,
@@ -73,11 +71,10 @@ WEIGHT = {
     "test_runtime.py": 45, "test_fmi3.py": 45, "test_platforms.py": 40, "test_loop_fmu.py": 35, "test_batch.py": 30,
     "test_runtime_sanitized.py": 30, "test_tunable.py": 25, "test_cosim.py": 25, "test_one_validation.py": 25,
     "test_registry.py": 20, "test_fast_path.py": 15, "test_runtime_env.py": 15, "test_hostile_studies.py": 12,
-    "test_standalone.py": 10, "test_rng.py": 5, "test_core.py": 4, "test_wheel.py": 0,
+    "test_standalone.py": 10, "test_rng.py": 5, "test_core.py": 4, "test_wheel.py": 100,
 }
 """About how many seconds a module's tests take on 2 cores (``--durations=0``, 2026-12-22; the
-suite's build excluded) for the heavier ones; any other counts 1.  test_wheel.py counts 0: it is
-the last of the build-free ones, so that its wait for the session build is short."""
+suite's build excluded) for the heavier ones; any other counts 1."""
 
 
 def pytest_configure(config):

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from helpers import ensure_built
 from mwip_fmi import __version__
 from mwip_fmi.cosim import exits
 
@@ -70,9 +69,6 @@ def test_installed_wheel_builds_and_runs_in_an_empty_folder(wheel, tmp_path):
     where = subprocess.check_output([str(py), "-c", "import mwip_fmi; print(mwip_fmi.__file__)"], cwd=work, text=True)
     assert Path(where.strip()).is_relative_to(site), where  # the wheel, not the repository
     before = sorted(p.relative_to(site) for p in site.rglob("*") if "__pycache__" not in p.parts)
-    # after the run's session build: what it compiled from the same sources with the same command
-    # is in the run's compile cache (tests/conftest.py), so this build copies those binaries
-    ensure_built()
     r = subprocess.run(cli + ["build"], cwd=work, capture_output=True, text=True, timeout=900)
     assert r.returncode == exits.OK, r.stdout[-3000:] + r.stderr[-3000:]
     assert (work / "build" / "fmus" / "MwipPlant.fmu").is_file() and (work / "build" / "ssp" / "plant_lqr.ssp").is_file()

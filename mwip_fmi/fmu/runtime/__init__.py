@@ -158,8 +158,10 @@ def fmi3_stubs(impl: Path = HERE / "fmi3.c", unsupported: str = "mwip_fmi3_unsup
 
 COMPILE_CACHE_ENV = "MWIP_FMI_COMPILE_CACHE"
 """A folder where builds keep each binary they compile, by what it is compiled from, and copy it from
-there when the same binary is asked for again (the test suite sets it for its run: its builds into
-several folders compile each binary once).  Unset: every build compiles."""
+there when the same binary is asked for again (the test suite sets it for its run, so that its
+builds into several folders compile the runtime once; a standalone FMU's model file carries the
+token of the pythonfmu FMU it is made beside, new in each build, so it compiles in each build).
+Unset: every build compiles."""
 
 
 def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], folders: Iterable[Path] = ()
