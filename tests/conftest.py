@@ -83,7 +83,7 @@ def pytest_configure(config):
     os.environ[helpers.RUN_ENV] = uuid.uuid4().hex  # the workers and the session build inherit it
     from mwip_fmi.fmu.runtime import COMPILE_CACHE_ENV
 
-    if not os.environ.get(COMPILE_CACHE_ENV):  # the run's builds (session, wheel, default build) share binaries
+    if not os.environ.get(COMPILE_CACHE_ENV):  # the run's builds share the runtime's binaries
         _RUN["cache"] = tempfile.mkdtemp(prefix="mwip_compile_cache_")
         os.environ[COMPILE_CACHE_ENV] = _RUN["cache"]
 

@@ -34,14 +34,13 @@ def start_session_build() -> "subprocess.Popen | None":
     it ended (also when it died before it could say so itself)."""
     import threading
 
+    import mwip_fmi
     from mwip_fmi.fmu.build import DEFAULT_OUT
 
     run_id = os.environ[RUN_ENV]
     DEFAULT_OUT.mkdir(parents=True, exist_ok=True)
     status = DEFAULT_OUT / STATUS
     status.write_text(f"{run_id} pending")
-    import mwip_fmi
-
     # the same package as here (a script's sys.path starts with tests/, not with the checkout)
     path = os.pathsep.join([str(Path(mwip_fmi.__file__).resolve().parents[1]), *filter(None, [os.environ.get("PYTHONPATH")])])
     with open(DEFAULT_OUT / BUILD_LOG, "w") as log:
