@@ -11,6 +11,7 @@
   mwip-fmi compare-modelica           compile modelica/MWIP with rumoca and compare it with the FMUs
   mwip-fmi generate-modelica          rewrite the Modelica package's parameter defaults from the specs
   mwip-fmi doctor [--shell]           what a C/C++/Simulink/OpenModelica host needs for these FMUs
+  mwip-fmi linearize [FMU] --at X=V   A, B, C, D at an operating point (the core's or an FMU's)
   mwip-fmi compat OUT                 the FMUs described as vendors do (FMI Cross-Check layout)
 """
 from __future__ import annotations

@@ -19,7 +19,6 @@ from __future__ import annotations
 import ctypes
 import itertools
 import math
-import os
 import subprocess
 import zipfile
 from pathlib import Path
@@ -561,18 +560,17 @@ def test_a_cs_only_fmu_is_refused_with_the_reason(capsys):
     assert "MwipPlant.fmu (FMI 2.0) has no Model Exchange interface" in capsys.readouterr().err
 
 
-REFERENCE_FMUS = Path(os.environ.get("MWIP_FMI_REFERENCE_FMUS", Path.home() / ".cache" / "reference-fmus"))
-"""Reference-FMUs 0.0.39 built from ../shared/tools/fmi-hosts/reference-fmus-0.0.39.tar.gz:
-``fmi2/VanDerPol.fmu``, ``fmi3/VanDerPol.fmu``, ``fmi2/Dahlquist.fmu`` (not in the repository:
-third-party binaries)."""
-
-
 def _reference(fmi: str, name: str) -> Path:
-    path = REFERENCE_FMUS / f"fmi{fmi[0]}" / f"{name}.fmu"
-    if not path.is_file():
-        pytest.skip(f"{path} is not built: tar -xzf ../shared/tools/fmi-hosts/reference-fmus-0.0.39.tar.gz && "
-                    f"cmake -S reference-fmus-0.0.39 -B fmus{fmi[0]} -DFMI_VERSION={fmi[0]} && cmake --build "
-                    f"fmus{fmi[0]} && cp fmus{fmi[0]}/fmus/*.fmu {path.parent}/ (or set MWIP_FMI_REFERENCE_FMUS)")
+    """A Reference-FMU 0.0.39 (tests/third_party.py builds them into the cache, as .ci/run does)."""
+    import third_party
+
+    try:
+        built = third_party.reference_fmus()[fmi]
+    except FileNotFoundError as e:
+        pytest.skip(f"the Reference-FMUs cannot be built: {e}")
+    path = next((p for p in built if p.stem == name), None)
+    if path is None:
+        pytest.skip(f"{name}.fmu (FMI {fmi}) is not among the built Reference-FMUs in {third_party.RF_DIR}")
     return path
 
 
