@@ -179,7 +179,7 @@ def missing_file_hint(path: str) -> str:
     return did_you_mean(p.name, [q.name for q in p.parent.iterdir() if q.suffix.lower() in (".ssp", ".ssd", ".fmu")])
 
 
-ALONE_ONLY = ("input",)
+ALONE_ONLY = ("input", "tolerance")
 """Options of `run` for one FMU alone only."""
 SYSTEM_ONLY = ("swap", "ssv", "fmu_dir", "set_at", "map", "map_file", "write_ssp")
 """Options of `run` for an SSP system only (an FMU alone has no components to swap or bind)."""
@@ -232,7 +232,7 @@ def _run(args: argparse.Namespace) -> int:
 
                 result = run_fmu(args.ssp, start=args.start, stop=args.stop, step=args.step, set=args.set,
                                  input=args.input, progress=False if args.no_progress else None,
-                                 record_every=args.record_every)
+                                 record_every=args.record_every, tolerance=args.tolerance)
             else:
                 system = args.ssp if not args.fmu_dir else read_system(args.ssp, fmu_dir=args.fmu_dir)
                 result = run(system, start=args.start, stop=args.stop, step=args.step, algorithm=args.algorithm,
@@ -249,6 +249,12 @@ def _run(args: argparse.Namespace) -> int:
     if "plant.dth_w" in result.names:
         print(f"  final dth_w = {result['plant.dth_w'][-1]:.6g} rad/s, max |th_b| = "
               f"{abs(result['plant.th_b']).max():.4g} rad  ({ref['algorithm']}, h = {ref['step']:g} s)")
+    if ref.get("interface") == "Model Exchange":
+        print(f"  Model Exchange: integrated by {ref['solver']}, relative tolerance {ref['tolerance']:g} "
+              f"(from {ref['tolerance_from']}), a row every {ref['step']:g} s")
+    for name, skipped in ref.get("not_exchanged", {}).items():
+        print(f"  note: variables of {name!r} the master does not exchange stay at their start values and are not "
+              f"recorded: {', '.join(skipped[:6])}{f' and {len(skipped) - 6} more' if len(skipped) > 6 else ''}")
     for name, dropped in ref.get("dropped_parameters", {}).items():
         print(f"  note: parameters bound to {name!r} that the swapped FMU lacks were not applied: "
               f"{', '.join(dropped)}")
@@ -306,7 +312,8 @@ def parser() -> argparse.ArgumentParser:
                         "machine; by default no file of an FMU names a path of the building machine")
     b.set_defaults(func=_build)
     r = sub.add_parser("run", help="co-simulate an SSP system, or run one FMU alone (fmpy master)")
-    r.add_argument("ssp", metavar="ssp", help=".ssp archive or .ssd file, or one co-simulation .fmu (ours or anyone's)")
+    r.add_argument("ssp", metavar="ssp", help=".ssp archive or .ssd file, or one .fmu (ours or anyone's; a Model Exchange one is integrated "
+                   "by fmpy's CVODE)")
     r.add_argument("--start", type=float, help="start time (s); default from the SSD (an FMU: its DefaultExperiment)")
     r.add_argument("--stop", type=float, help="stop time (s); default from the SSD (an FMU: its DefaultExperiment)")
     r.add_argument("--step", type=float, help="communication step (s); default from the SSD annotation (an FMU: its "
@@ -320,6 +327,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--input", metavar="FILE.csv",
                    help="an FMU alone: its inputs over time, a CSV in fmpy's format (time, then one column per "
                         "input; interpolated as fmpy does)")
+    r.add_argument("--tolerance", type=float, metavar="RTOL",
+                   help="a Model Exchange FMU alone: CVODE's relative tolerance (default: its DefaultExperiment's "
+                        "tolerance, else fmpy's 1e-5)")
     r.add_argument("--set-at", action="append", metavar="TIME:COMP.NAME=VALUE",
                    help="change a tunable parameter (a controller gain) or an unconnected input during the run, "
                         "e.g. 5:controller.mu1=2: from t = 5 s on (repeatable)")

@@ -287,3 +287,97 @@ def test_unit_conversion_goes_through_si_with_factor_and_offset():
     assert math.isclose(f * 212 + o, 100.0, rel_tol=1e-14)
     with pytest.raises(ValueError, match="different dimensions"):
         conversion(kelvin, ((0, 1, 0, 0, 0, 0, 0, 0), 1.0, 0.0))
+
+
+# --- a Reference-FMU wired into the loop as a gain (issue 34.3) ----------------------------------------------
+GAIN_IN, GAIN_OUT = "Float64_continuous_input", "Float64_continuous_output"
+"""Feedthrough's real continuous input and the output it passes it to (plus its two Real parameters, 0 here)."""
+
+
+def with_gain(base: Path, gain: Path, dest: Path, into: tuple[str, str] = (GAIN_IN, "Real")) -> Path:
+    """``base`` with the FMU ``gain`` between the controller's torque and the plant's, written as ``dest``
+    (an SSP any tool runs): controller.tau -> gain.Float64_continuous_input (``into``: its name and SSP type),
+    gain.Float64_continuous_output -> plant.tau, the rest of ``base`` unchanged."""
+    from mwip_fmi.cosim.export import write_system
+    from mwip_fmi.cosim.ssp import Component, Connection, Connector
+
+    desc = read_system(base)
+    try:
+        desc.components["gain"] = Component("gain", gain, {into[0]: Connector(into[0], "input", into[1]),
+                                                          GAIN_OUT: Connector(GAIN_OUT, "output", "Real")})
+        desc.connections = [c for c in desc.connections if (c.end_element, c.end_connector) != ("plant", "tau")] + [
+            Connection("controller", "tau", "gain", into[0]), Connection("gain", GAIN_OUT, "plant", "tau")]
+        return write_system(desc, dest, {}, desc.start_time, desc.stop_time, desc.step_size)
+    finally:
+        desc.workdir.cleanup()
+
+
+@pytest.fixture(scope="module")
+def feedthrough():
+    import third_party
+
+    try:
+        fmus = third_party.reference_fmus()
+    except FileNotFoundError as e:
+        pytest.skip(f"the Reference-FMUs cannot be built: {e}")
+    return {v: next(f for f in fs if f.stem == "Feedthrough") for v, fs in fmus.items()}
+
+
+@pytest.fixture(scope="module")
+def gains(feedthrough, tmp_path_factory):
+    """plant_lqr_standalone.ssp with the Reference-FMUs' Feedthrough (FMI 2.0, 3.0) as the gain."""
+    ensure_built()
+    d = tmp_path_factory.mktemp("gain")
+    return {v: with_gain(ssp_path("plant_lqr_standalone"), f, d / f"gain_{v}.ssp") for v, f in feedthrough.items()}
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_a_reference_fmu_wired_as_a_gain_leaves_the_loop_bit_for_bit(gains, fmi):
+    """Feedthrough passes the torque on at the same communication point (its output depends directly on its
+    input, so Gauss-Seidel reads it after setting it): no step of delay, and x + 0 + 0 is x."""
+    theirs = run(gains[fmi], stop=2.0, progress=False)
+    ours = run(ssp_path("plant_lqr_standalone"), stop=2.0, progress=False)
+    assert theirs.status == ours.status == "completed" and theirs.settings["loop"] == "C"
+    for name in ours.names:
+        assert np.array_equal(theirs[name], ours[name]), name
+    assert np.array_equal(theirs[f"gain.{GAIN_IN}"], theirs["controller.tau"])
+    assert np.array_equal(theirs[f"gain.{GAIN_OUT}"], theirs["plant.tau"])
+    assert np.ptp(theirs["plant.tau"]) > 1  # a torque that moves, not a constant passed on
+    skipped = theirs.settings["not_exchanged"]["gain"]
+    assert "String_input (String)" in skipped and not any(n.startswith("String") for n in theirs.names)
+
+
+def test_the_foreign_controller_swaps_into_the_loop_with_the_gain(gains, foreign, tmp_path):
+    """The swap of issue 34.3 with a Reference-FMU in the loop: their controller (FMI 3.0, degrees and rpm),
+    mapped by names only, drives the plant through Feedthrough; the same bits as without it, and the archive
+    --write-ssp writes reruns them."""
+    names = [f"{k}={v}" for k, v in MAP3["controller"].items()]
+    swap = [f"controller={foreign['3.0']}"]
+    theirs = run(gains["3.0"], stop=1.0, progress=False, swap=swap, map=names, write_ssp=tmp_path / "t.ssp")
+    direct = run(ssp_path("plant_lqr_standalone"), stop=1.0, progress=False, swap=swap, map=names)
+    assert theirs.status == direct.status == "completed"
+    for name in direct.names:
+        assert np.array_equal(theirs[name], direct[name]), name
+    assert np.array_equal(theirs[f"gain.{GAIN_IN}"], theirs["controller.u"])
+    again = run(tmp_path / "t.ssp", progress=False)
+    assert all(np.array_equal(again[n], theirs[n]) for n in theirs.names)
+
+
+def test_a_gain_variable_the_master_does_not_exchange_is_refused_only_when_used(gains, feedthrough, tmp_path):
+    from mwip_fmi.cosim.info import describe
+
+    with pytest.raises(CosimError, match=r"--set gain\.String_input: String_input is a String variable, which the "
+                                         r"master does not exchange \(it exchanges scalar Real, Integer"):
+        run(gains["2.0"], stop=0.01, progress=False, set=["gain.String_input=hello"])
+    with pytest.raises(CosimError, match=r"--set-at 0\.005:gain\.Float32_continuous_input: Float32_continuous_input "
+                                         r"is a Float32 variable, which the master does not exchange"):
+        run(gains["3.0"], stop=0.01, progress=False, set_at=["0.005:gain.Float32_continuous_input=1"])
+    bad = with_gain(ssp_path("plant_lqr_standalone"), feedthrough["3.0"], tmp_path / "bad.ssp",
+                    ("Float32_continuous_input", "Real"))
+    with pytest.raises(SSPError, match=r"component 'gain': connector 'Float32_continuous_input' of Feedthrough\.fmu is "
+                                       r"connected: Float32_continuous_input is a Float32 variable, which the master does "
+                                       r"not exchange \(it exchanges scalar Float64, Int32, Boolean \(FMI 3\.0\)\)"):
+        run(bad, stop=0.01, progress=False)
+    text = describe(gains["3.0"])
+    assert "not exchanged by the master (they stay at their start values, not recorded" in text
+    assert "Float32_continuous_input (Float32)" in text and "and 18 more" in text  # 24 of Feedthrough's 35

@@ -53,6 +53,18 @@ DOC = ROOT / "docs" / "third-party.md"
 TABLE = re.compile(r"(<!-- third-party table: python tests/third_party.py table -->\n)(.*?)(<!-- /third-party table -->)",
                    re.S)
 
+ME_TOL = 1e-8
+"""CVODE's relative tolerance for the Model Exchange runs (ours, fmpy's and fmusim's)."""
+ME_FMUSIM_TOL = 1e-5
+"""Our Model Exchange run (fmpy's CVODE) against fmusim's (its own CVODE driver, other step control, both at
+:data:`ME_TOL`) at the communication points: each solver's error is about its tolerance times the growth
+of the model's errors, so the two differ by more than the last bits but far less than a wrong event or a
+one-step shift (1e-2 of the range and more)."""
+ME_VENDOR_FACTOR = 100
+"""A vendor's Model Exchange CSV is a variable-step solution at some relative tolerance r (its _ref.opt's
+RelTol, or the --tolerance of its ReadMe's command): its own error is about r times the growth of the
+model's errors, ours (at :data:`ME_TOL`) far smaller; the limit is 100 r (1e-3 for MapleSim's 1e-5).  A CSV
+of no stated tolerance is held to :data:`VENDOR_TOL`."""
 FMPY_TOL = 1e-12
 """Our master against fmpy's simulate_fmu (and fmusim) on the same FMU: the same FMI calls with the same
 arguments, so the same numbers up to the last bits (relative to the signal's largest magnitude)."""
@@ -70,6 +82,14 @@ DEVIATIONS = {
     "MapleSim-2024-2.0-CS-CoupledClutches": (
         "fmpy", "this FMU's result depends on the order of calls at the input step: our master reads the outputs "
         "after setting the inputs (its exchange), fmpy before; ours is the vendor's CSV to 1e-15"),
+    "MapleSim-2025-3.0-CS-CoupledClutches3": (
+        "fmpy", "as the 2024 release's FMI 2.0 CoupledClutches: the result depends on the order of calls at the input "
+        "step of t = 0.9 s, where our master sets the input before it reads the outputs, fmpy and fmusim after (and "
+        "agree with each other); this release ships no CSV to say which the vendor meant"),
+    "MapleSim-2024-2.0-ME-CoupledClutches": (
+        "vendor", "the CSV is the run of its ReadMe's command, fmusim with its default solver (forward Euler at the "
+        "output interval: reproduced here bit for bit), not a converged solution; ours is CVODE at rtol 1e-8, "
+        "fmpy's numbers"),
 }
 """Cases measured beyond a limit, with the reference they miss and why (tests/test_third_party.py checks
 that each still misses it and meets every other one, so the list stays true)."""
@@ -186,6 +206,7 @@ class Case:
     inputs: Path | None = None  # *_in.csv
     opt: dict[str, float] = field(default_factory=dict)  # *_ref.opt: StartTime, StopTime, StepSize, RelTol
     kind: str = ""  # "CS" / "ME": the folder the vendor put it in
+    ref_tol: float | None = None  # the relative tolerance the vendor's CSV was computed with (ME: _ref.opt, ReadMe)
 
     @property
     def id(self) -> str:
@@ -193,8 +214,40 @@ class Case:
 
 
 def reference_cases() -> list[Case]:
-    return [Case(f"Reference-FMUs {RF_VERSION}", f.stem, v, f, kind="CS")
-            for v, fmus in reference_fmus().items() for f in fmus]
+    """Each Reference-FMU as co-simulation, and (those that offer it) as Model Exchange: a copy that
+    offers only Model Exchange, as an ME-only exporter ships it (the master then integrates it with
+    fmpy's CVODE)."""
+    fmus = reference_fmus()
+    cs = [Case(f"Reference-FMUs {RF_VERSION}", f.stem, v, f, kind="CS") for v, fs in fmus.items() for f in fs]
+    me = [Case(f"Reference-FMUs {RF_VERSION}", f.stem, v, g, kind="ME")
+          for v, fs in fmus.items() for f in fs if (g := model_exchange_only(f, v)) is not None]
+    return cs + me
+
+
+_ME_DIR: list[Path] = []
+
+
+def model_exchange_only(fmu: Path, fmi: str) -> Path | None:
+    """A copy of ``fmu`` whose modelDescription.xml has no CoSimulation element (None when it offers no
+    Model Exchange), in a folder of this process (removed at exit): the same binary, used as Model Exchange."""
+    import atexit
+    import zipfile
+
+    with zipfile.ZipFile(fmu) as src:
+        md = src.read("modelDescription.xml")
+        if b"<ModelExchange" not in md:
+            return None
+        if not _ME_DIR:
+            _ME_DIR.append(Path(tempfile.mkdtemp(prefix="reference-fmus-me-")))
+            atexit.register(shutil.rmtree, _ME_DIR[0], True)
+        dest = _ME_DIR[0] / f"fmi{fmi[0]}" / fmu.name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        without = re.sub(rb"<CoSimulation\b[^>]*/>|<CoSimulation\b[^>]*[^/]>.*?</CoSimulation>", b"", md, count=1,
+                         flags=re.S)
+        with zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
+            for item in src.infolist():
+                out.writestr(item, without if item.filename == "modelDescription.xml" else src.read(item))
+    return dest
 
 
 def maplesim_cases(base: Path) -> list[Case]:
@@ -215,7 +268,10 @@ def maplesim_cases(base: Path) -> list[Case]:
                 if value.strip():
                     opt[key.strip()] = float(value)
         inputs = next(iter(sorted(d.glob("*_in.csv"))), None)
-        cases.append(Case(f"MapleSim {release}", stem, fmi, fmu, ref, inputs, opt, kind))
+        readme = next(iter(sorted(d.glob("Readme*"))), None)
+        said = re.search(r"--tolerance\s+(\S+)", readme.read_text(errors="replace")) if readme else None
+        ref_tol = opt.get("RelTol") or (float(said.group(1)) if said else None)
+        cases.append(Case(f"MapleSim {release}", stem, fmi, fmu, ref, inputs, opt, kind, ref_tol))
     return cases
 
 
@@ -234,13 +290,16 @@ class Outcome:
 
     def beyond(self) -> list[str]:
         """The references this case misses (its error above the limit)."""
-        limits = {"fmpy": FMPY_TOL, "fmusim": FMPY_TOL, "vendor": VENDOR_TOL}
+        me = self.case.kind == "ME"
+        vendor = max(VENDOR_TOL, ME_VENDOR_FACTOR * self.case.ref_tol) if me and self.case.ref_tol else VENDOR_TOL
+        limits = {"fmpy": FMPY_TOL, "fmusim": ME_FMUSIM_TOL if me else FMPY_TOL, "vendor": vendor}
         return [k for k, e in self.errors.items() if not e <= limits[k]]
 
 
 def experiment(case: Case) -> tuple[float | None, float | None, float | None]:
     """Start, stop and step: the vendor's _ref.opt where it has one, else the FMU's DefaultExperiment."""
-    return case.opt.get("StartTime"), case.opt.get("StopTime"), case.opt.get("StepSize")
+    step = case.opt.get("StepSize") or None  # 0 in an ME _ref.opt: the solver's own steps (we take the FMU's)
+    return case.opt.get("StartTime"), case.opt.get("StopTime"), step
 
 
 def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
@@ -249,8 +308,10 @@ def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
     from mwip_fmi.cosim.single import run_fmu
 
     start, stop, step = experiment(case)
+    me = case.kind == "ME"
     try:
-        ours = run_fmu(case.fmu, start=start, stop=stop, step=step, input=case.inputs, progress=False)
+        ours = run_fmu(case.fmu, start=start, stop=stop, step=step, input=case.inputs, progress=False,
+                       tolerance=ME_TOL if me else None)
     except CosimError as e:
         return Outcome(case, refused=str(e))
     out = Outcome(case, status=ours.status, stop_time=ours.stop_time)
@@ -259,11 +320,11 @@ def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
     outputs = [n.partition(".")[2] for n in s["outputs"]]
     t = ours["time"]
     mine = {n: ours[f"{comp}.{n}"] for n in outputs}
-    other = fmpy_run(case, s["start"], s["stop"], s["step"], outputs)
-    out.errors["fmpy"] = max_error(t, mine, other["time"], other)
+    other = fmpy_run(case, s["start"], s["stop"], s["step"], outputs, s.get("tolerance"))
+    out.errors["fmpy"] = max_error(t, mine, other["time"], other, on_grid=me)
     if fmusim is not None and case.source.startswith("Reference-FMUs"):
-        ref = fmusim_run(fmusim, case, s["start"], s["stop"], s["step"])
-        out.errors["fmusim"] = max_error(t, mine, ref["time"], ref)
+        ref = fmusim_run(fmusim, case, s["start"], s["stop"], s["step"], s.get("tolerance"), outputs)
+        out.errors["fmusim"] = max_error(t, mine, ref["time"], ref, on_grid=me)
     if case.ref is not None:
         from fmpy.util import read_csv
 
@@ -272,38 +333,58 @@ def run_case(case: Case, fmusim: Path | None = None) -> Outcome:
         out.outside_band = outside_band(t, mine, ref)
     if ours.status != "completed":
         out.notes.append(f"stops at t = {ours.stop_time:g} s as the FMU asks (fmpy too)")
+    if me:
+        out.notes.append(f"Model Exchange: fmpy's CVODE, rtol {ours.settings['tolerance']:g}")
     return out
 
 
-def fmpy_run(case: Case, start: float, stop: float, step: float, outputs: list[str]) -> np.ndarray:
-    """fmpy's own simulate_fmu of the case, with our start, stop, step and input."""
+def fmpy_run(case: Case, start: float, stop: float, step: float, outputs: list[str],
+             tolerance: float | None = None) -> np.ndarray:
+    """fmpy's own simulate_fmu of the case, with our start, stop, step, input (and for Model Exchange, the
+    tolerance; the rows on the communication points only, as ours)."""
     from fmpy import simulate_fmu
     from fmpy.util import read_csv
 
-    return simulate_fmu(str(case.fmu), start_time=start, stop_time=stop, output_interval=step, fmi_type="CoSimulation",
-                        input=read_csv(str(case.inputs)) if case.inputs else None, output=outputs)
+    me = case.kind == "ME"
+    return simulate_fmu(str(case.fmu), start_time=start, stop_time=stop, output_interval=step,
+                        fmi_type="ModelExchange" if me else "CoSimulation", relative_tolerance=tolerance if me else None,
+                        record_events=not me, input=read_csv(str(case.inputs)) if case.inputs else None, output=outputs)
 
 
-def fmusim_run(fmusim: Path, case: Case, start: float, stop: float, step: float) -> np.ndarray:
-    """fmusim (Reference-FMUs 0.0.39) on the case, co-simulation, with our start, stop and step."""
+def fmusim_run(fmusim: Path, case: Case, start: float, stop: float, step: float,
+               tolerance: float | None = None, outputs: list[str] = ()) -> np.ndarray:
+    """fmusim (Reference-FMUs 0.0.39) on the case with our start, stop and step: co-simulation, or for a
+    Model Exchange case ``--interface-type me`` with its CVODE at ``tolerance``."""
     from fmpy.util import read_csv
 
+    me = ["--interface-type", "me", "--solver", "cvode", "--tolerance", repr(tolerance)] if case.kind == "ME" else \
+        ["--interface-type", "cs"]
     with tempfile.TemporaryDirectory() as d:
         csv = Path(d) / "out.csv"
-        subprocess.run([str(fmusim), "--interface-type", "cs", "--start-time", repr(start), "--stop-time", repr(stop),
-                        "--output-interval", repr(step), "--output-file", str(csv), str(case.fmu)],
+        record = [x for n in outputs for x in ("--output-variable", n)]  # ours only (no String column to parse)
+        subprocess.run([str(fmusim), *me, "--start-time", repr(start), "--stop-time", repr(stop),
+                        "--output-interval", repr(step), *record, "--output-file", str(csv), str(case.fmu)],
                        check=True, capture_output=True, timeout=120)
         return read_csv(str(csv))
 
 
-def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref: np.ndarray) -> float:
+def max_error(t: np.ndarray, mine: dict[str, np.ndarray], t_ref: np.ndarray, ref: np.ndarray,
+              on_grid: bool = False) -> float:
     """The largest difference of any output over the reference's times (inside our run), relative to
-    that output's largest magnitude in the reference; an output the reference lacks is skipped."""
+    that output's largest magnitude in the reference; an output the reference lacks is skipped.
+
+    ``on_grid``: only at the reference's times that are our communication points, the last row of a
+    time given twice (the values after an event there): a variable-step solver's rows at events in
+    between are not interpolated across the jump."""
     import numpy as np
 
     worst = 0.0
     t_ref = np.asarray(t_ref, dtype=np.float64)
     inside = (t_ref >= t[0] - 1e-12) & (t_ref <= t[-1] + 1e-12)
+    if on_grid:
+        k = np.searchsorted(t, t_ref).clip(0, len(t) - 1)
+        inside &= np.isclose(t[k], t_ref, rtol=1e-9, atol=1e-12)
+        inside &= np.append(t_ref[1:] != t_ref[:-1], True)
     for name, y in mine.items():
         if name not in ref.dtype.names:
             continue

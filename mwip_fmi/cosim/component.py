@@ -71,35 +71,71 @@ FMI = {
 _SUPPORTED = {"2.0": ("Real", "Integer", "Enumeration", "Boolean"), "3.0": ("Float64", "Int32", "Boolean")}
 
 
-def unsupported(md: Any, label: str) -> str:
+def unsupported(md: Any, label: str, model_exchange: bool = False) -> str:
     """Why the master cannot run the FMU of model description ``md`` ("" if it can): another FMI
-    version, no co-simulation interface (Model Exchange or Scheduled Execution only), clocks,
-    array variables, or inputs/outputs of a type the master does not exchange."""
+    version, no co-simulation interface (Model Exchange or Scheduled Execution only; with
+    ``model_exchange``, an FMU run alone, Model Exchange is fine: fmpy integrates it), or clocks.
+
+    Variables of a type the master does not exchange (String, Binary, arrays, FMI 3.0's other
+    number types: :func:`not_exchanged`) are no reason: they stay at their start values, and only
+    connecting, setting or recording one is refused (:func:`refuse_not_exchanged`)."""
     interfaces = [k for k, a in (("Model Exchange", "modelExchange"), ("Scheduled Execution", "scheduledExecution"))
                   if getattr(md, a, None) is not None]
     if md.fmiVersion not in FMI:
         return f"{label} is an FMI {md.fmiVersion} FMU; the master runs FMI 2.0 and 3.0 co-simulation FMUs"
-    if md.coSimulation is None and "Model Exchange" in interfaces:
+    if md.coSimulation is None and "Model Exchange" in interfaces and not model_exchange:
         return (f"{label} has no co-simulation interface (Model Exchange only): the master steps co-simulation "
-                f"FMUs and has no ODE solver of its own (fmpy integrates it: `fmpy simulate {label}`)")
-    if md.coSimulation is None:
+                f"FMUs and has no ODE solver of its own (run it alone: `mwip-fmi run {label}` integrates it with "
+                "fmpy's CVODE)")
+    if md.coSimulation is None and "Model Exchange" not in interfaces:
         return (f"{label} has no co-simulation interface ({' and '.join(interfaces) or 'no interface'} only): the "
                 "master steps co-simulation FMUs and does not run Scheduled Execution (FMI 3.0 clocks)")
     clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
     if clocks:
         return (f"{label} has clocks ({_names(clocks)}): the master does not support FMI 3.0 clocks "
                 "(no Event Mode, no clock activation)")
-    arrays = [v.name for v in md.modelVariables if getattr(v, "dimensions", None)]
-    if arrays:
-        return (f"{label} has array variables ({_names(arrays)}): the master exchanges scalar variables "
-                "only")
-    ok = _SUPPORTED[md.fmiVersion]
-    bad = [f"{v.name} ({v.type})" for v in md.modelVariables
-           if v.causality in ("input", "output") and v.type not in ok]
-    if bad:
-        return (f"{label} has inputs or outputs of types the master does not exchange ({_names(bad)}); "
-                f"it exchanges {', '.join(ok)} (FMI {md.fmiVersion})")
     return ""
+
+
+def not_exchanged(md: Any) -> dict[str, Any]:
+    """The variables of ``md`` the master does not exchange, by name: arrays (FMI 3.0 ``Dimension``)
+    and types other than Real, Integer, Enumeration, Boolean (FMI 2.0) or Float64, Int32, Boolean
+    (FMI 3.0).  They keep their start values; none is connected, set or recorded."""
+    ok = _SUPPORTED.get(md.fmiVersion, ())
+    return {v.name: v for v in md.modelVariables
+            if (getattr(v, "dimensions", None) or v.type not in ok) and v.type != "Clock"}
+
+
+def kind_of(v: Any) -> str:
+    """``String``, ``Float32``, ``Float64 array``: what a variable is, in a message."""
+    return f"{v.type} array" if getattr(v, "dimensions", None) else v.type
+
+
+def exchanged_types(md: Any) -> str:
+    """``"scalar Float64, Int32, Boolean (FMI 3.0)"``: what the master exchanges, in a message."""
+    return f"scalar {', '.join(_SUPPORTED.get(md.fmiVersion, ()))} (FMI {md.fmiVersion})"
+
+
+def refuse_not_exchanged(md: Any, name: str, what: str) -> CosimError:
+    """The error for ``what`` (``"--set x"``, ``"connection a.y -> b.x"``) on the variable ``name``
+    that the master does not exchange."""
+    v = not_exchanged(md)[name]
+    return CosimError(f"{what}: {name} is {_a(kind_of(v))} variable, which the master does not exchange (it "
+                      f"exchanges {exchanged_types(md)}); such a variable stays at its start value and cannot be "
+                      "connected, set or recorded")
+
+
+def not_exchanged_note(md: Any) -> str:
+    """One line for ``info`` and a run's notes: which variables stay at their start values ("" if none)."""
+    skipped = not_exchanged(md)
+    if not skipped:
+        return ""
+    return (f"not exchanged by the master (they stay at their start values, not recorded; connecting or setting "
+            f"one is refused): {_names([f'{n} ({kind_of(v)})' for n, v in skipped.items()], 6)}")
+
+
+def _a(word: str) -> str:
+    return f"{'an' if word[:1].lower() in 'aeiou' else 'a'} {word}"
 
 
 def _names(items: list[str], n: int = 4) -> str:
@@ -205,8 +241,9 @@ class FmuComponent:
         self.start_time = start_time
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
+        self.skipped = not_exchanged(self.md)  # at their start values: never connected, set or recorded
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.name not in self.skipped]
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input" and v.name not in self.skipped]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
         self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step
@@ -283,8 +320,11 @@ class FmuComponent:
         """Inputs each output depends on directly (all inputs if the FMU does not say)."""
         out = {}
         for u in self.md.outputs:
+            if u.variable.name in self.skipped:
+                continue
             deps = u.dependencies
-            out[u.variable.name] = [d.name for d in deps] if deps is not None else list(self.inputs)
+            out[u.variable.name] = ([d.name for d in deps if d.name not in self.skipped] if deps is not None
+                                    else list(self.inputs))
         return out
 
     # values by name ---------------------------------------------------------------------
@@ -298,12 +338,10 @@ class FmuComponent:
         v = self.var(name)
         vr = [v.valueReference]
         where = f"component {self.name!r}: {name}"
-        if v.type not in _SUPPORTED[self.api.version]:
-            raise CosimError(f"component {self.name!r}: variable {name} of type {v.type} is not supported")
+        if name in self.skipped:
+            raise refuse_not_exchanged(self.md, name, f"component {self.name!r} ({self.path.name}): setting {name}")
         kind = "Integer" if self.types[name] == "Enumeration" else self.types[name]
-        value = {"Real": _as_real, "Integer": _as_int}.get(kind, lambda x, w: _as_bool(x, f"{self.name}.{name}"))(
-            value, where)
-        getattr(self.fmu, self.api.py_set[kind])(vr, [value])
+        getattr(self.fmu, self.api.py_set[kind])(vr, [typed_value(v, value, where, f"{self.name}.{name}")])
 
     def getter(self, names: list[str]):
         """A fast function returning the values of ``names`` (floats; booleans as 0/1)."""
@@ -512,6 +550,17 @@ class FmuComponent:
                 pass  # a discarded or failed FMU may refuse terminate; free it anyway
             self.fmu.freeInstance()
             shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+def typed_value(v: Any, value: Any, where: str, name: str) -> float | int | bool:
+    """``value`` (a number or the text of ``--set``) as the Python value of variable ``v``'s type,
+    or a clear error naming ``where``."""
+    kind = ssp_type(v)
+    if kind == "Real":
+        return _as_real(value, where)
+    if kind in ("Integer", "Enumeration"):
+        return _as_int(value, where)
+    return _as_bool(value, name)
 
 
 def _as_bool(value: Any, name: str) -> bool:

@@ -178,7 +178,10 @@ def apply(desc: SystemDescription, swaps: dict[str, Path], maps: Mapping, sets: 
             other = components[peer].connectors[x.start_connector if mine_is_end else x.end_connector]
             if peer not in peer_defs:  # (a peer swapped and mapped before is seen with its new names)
                 peer_defs[peer] = fmu_units(model_description(components[peer].source, f"component {peer!r}"))
-            ends = [(other.unit, (peer_defs[peer], ssd_units)), (unit, (defs, ssd_units))]
+            # a peer connector without a unit (a unitless gain) was joined to our connector unconverted: it
+            # takes values in our connector's unit, so their variable is converted to that
+            other_unit = other.unit or (ours[cname].unit if cname in ours else None)
+            ends = [(other_unit, (peer_defs[peer], ssd_units)), (unit, (defs, ssd_units))]
             (src_unit, src_defs), (dst_unit, dst_defs) = ends if mine_is_end else ends[::-1]
             factor, offset, defined = _convert(src_unit, dst_unit, src_defs, dst_defs, x, comp, t.name, where)
             used_units.update(defined)

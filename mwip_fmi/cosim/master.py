@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .archive import model_description
-from .component import ComponentPool, FmuComponent
+from .component import ComponentPool, FmuComponent, kind_of, not_exchanged, refuse_not_exchanged
 from .errors import CosimError, SSPError, UnknownVariable
 from .names import did_you_mean
 from .loop import InterruptFlag, Node, dependency_order, step_loop
@@ -179,28 +179,7 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
     sets = parse_assignments(set, "--set")
     timed = parse_set_at(set_at)
     swaps = {k: Path(v) for k, v in parse_assignments(swap, "--swap").items()}
-    t0 = desc.start_time if start is None else _time(start, "start time")
-    t1 = desc.stop_time if stop is None else _time(stop, "stop time")
-    h = desc.step_size if step is None else _time(step, "communication step")
-    if t1 is None:
-        raise CosimError(f"{desc.label}: no stop time in the DefaultExperiment; pass stop=")
-    if h is None:
-        raise CosimError(f"{desc.label}: no step size annotation; pass step=")
-    if not (math.isfinite(h) and h > 0):
-        raise CosimError(f"communication step {h!r} must be finite and > 0")
-    if not t1 > t0:
-        raise CosimError(f"stop time {t1!r} must be greater than start time {t0!r}")
-    steps = (t1 - t0) / h
-    if not steps <= MAX_STEPS:
-        raise CosimError(f"(stop - start) / step = {steps:.4g} communication steps, more than the limit of "
-                         f"{MAX_STEPS:.0e}; shorten the run or use a larger step")
-    n_steps = int(round(steps))
-    if n_steps < 1:
-        raise CosimError(f"communication step {h!r} s is longer than the run (stop - start = {t1 - t0!r} s)")
-    if t0 + n_steps * h == t0 + (n_steps - 1) * h:
-        raise CosimError(f"communication step {h!r} s is too small to advance time from {t0!r} s")
-    if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
-        raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
+    t0, t1, h, n_steps = check_times(desc, start, stop, step)
     desc.extra_bindings = {}  # a description reused for another run starts clean
     bound = _bind_extra(desc, parse_assignments(ssv, "--ssv", repeat=True))
     for name in swaps:
@@ -236,6 +215,9 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
             comps[name] = (pool.take(name, source, start_time=t0) if pool is not None
                            else FmuComponent(name, source, start_time=t0))
             check_connectors(desc, name, comps[name].md, comps[name].path, swapped=name in swaps)
+            if comps[name].skipped:  # at their start values (refused below if connected or set)
+                settings.setdefault("not_exchanged", {})[name] = [f"{n} ({kind_of(v)})"
+                                                                  for n, v in comps[name].skipped.items()]
             _apply_parameters(desc, name, comps[name], sets, settings, swapped=name in swaps)
         for c in comps.values():
             c.initialize()
@@ -257,6 +239,34 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
             else:
                 c.free()
         stop_request.restore()  # only now: freeing runs FMU code too
+
+
+def check_times(desc: SystemDescription, start: Any, stop: Any, step: Any) -> tuple[float, float, float, int]:
+    """Start, stop and step of a run (given, else the system's) and its number of steps, checked:
+    finite, stop after start, a whole number of steps, not more than :data:`MAX_STEPS`."""
+    t0 = desc.start_time if start is None else _time(start, "start time")
+    t1 = desc.stop_time if stop is None else _time(stop, "stop time")
+    h = desc.step_size if step is None else _time(step, "communication step")
+    if t1 is None:
+        raise CosimError(f"{desc.label}: no stop time in the DefaultExperiment; pass stop=")
+    if h is None:
+        raise CosimError(f"{desc.label}: no step size annotation; pass step=")
+    if not (math.isfinite(h) and h > 0):
+        raise CosimError(f"communication step {h!r} must be finite and > 0")
+    if not t1 > t0:
+        raise CosimError(f"stop time {t1!r} must be greater than start time {t0!r}")
+    steps = (t1 - t0) / h
+    if not steps <= MAX_STEPS:
+        raise CosimError(f"(stop - start) / step = {steps:.4g} communication steps, more than the limit of "
+                         f"{MAX_STEPS:.0e}; shorten the run or use a larger step")
+    n_steps = int(round(steps))
+    if n_steps < 1:
+        raise CosimError(f"communication step {h!r} s is longer than the run (stop - start = {t1 - t0!r} s)")
+    if t0 + n_steps * h == t0 + (n_steps - 1) * h:
+        raise CosimError(f"communication step {h!r} s is too small to advance time from {t0!r} s")
+    if abs(n_steps * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
+        raise CosimError(f"(stop - start) = {t1 - t0!r} s is not a whole number of steps of {h!r} s")
+    return t0, t1, h, n_steps
 
 
 def _set_at_points(timed: list[tuple[float, str, Any]], desc: SystemDescription, t0: float, t1: float, h: float,
@@ -292,6 +302,8 @@ def _set_at_calls(timed: list[tuple[float, str, Any]], points: list[int], comps:
             raise UnknownVariable(f"--set-at {t:g}:{key}: component {name!r} ({comp.path.name}) has no variable "
                                   f"{var!r}{did_you_mean(var, settable, settable)}", component=name, variable=var)
         v = comp.vars[var]
+        if var in comp.skipped:
+            raise refuse_not_exchanged(comp.md, var, f"--set-at {t:g}:{key}")
         if v.causality == "parameter" and v.variability != "tunable":
             raise CosimError(f"--set-at {t:g}:{key}: {var} is a {v.variability} parameter of {comp.path.name}: it "
                              "cannot change during a run (set it for the whole run with --set)")
@@ -385,6 +397,8 @@ def check_connectors(desc: SystemDescription, name: str, md: Any, fmu: Path, swa
             hint = f"; if it has another name there, map it: --map {name}.{cname}=THEIR_NAME" if swapped else ""
             raise err(f"{where}: connector {cname!r} does not exist in {fmu.name}{hint}")
         v = fmu_vars[cname]
+        if cname in used and cname in not_exchanged(md):
+            raise err(str(refuse_not_exchanged(md, cname, f"{where}: connector {cname!r} of {fmu.name} is connected")))
         if conn.kind in ("input", "output") and v.causality != conn.kind:
             raise err(f"{where}: connector {cname!r} is declared {conn.kind} but is {v.causality} in {fmu.name}")
         if conn.type != ssp_type(v):
@@ -427,6 +441,8 @@ def _apply_parameters(desc: SystemDescription, name: str, comp: FmuComponent, se
         if comp.vars[var].causality not in ("parameter", "input"):
             raise CosimError(f"--set {key}: {var!r} is {_a(comp.vars[var].causality)} variable, "
                              "not a parameter or input")
+        if var in comp.skipped:
+            raise refuse_not_exchanged(comp.md, var, f"--set {key}")
         comp.set(var, value)
 
 
@@ -438,6 +454,9 @@ def _wire(desc: SystemDescription, comps: dict[str, FmuComponent]) -> dict[str, 
     for name, node in nodes.items():
         for x in (x for x in desc.connections if x.end_element == name):
             src = nodes[x.start_element]
+            for comp, var in ((src.comp, x.start_connector), (node.comp, x.end_connector)):
+                if var in comp.skipped:
+                    raise refuse_not_exchanged(comp.md, var, f"{desc.label}: connection {x}")
             if x.start_connector not in src.out_names:
                 raise SSPError(f"{desc.label}: connection {x}: {x.start_connector!r} is not an output "
                                f"of {src.comp.path.name}")

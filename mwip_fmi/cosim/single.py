@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 
 from .archive import model_description
-from .component import unsupported
+from .component import _names, exchanged_types, kind_of, not_exchanged, refuse_not_exchanged, typed_value, unsupported
 from .errors import CosimError, SSPError, UnknownVariable
 from .names import did_you_mean
 from .results import SimResult
 from .ssp import Component, SystemDescription
+from .units import ssp_type
 
 
 def fmu_system(fmu: str | Path) -> tuple[SystemDescription, Any]:
@@ -80,7 +81,10 @@ def read_inputs(path: str | Path, md: Any) -> np.ndarray:
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
         raise CosimError(f"--input {path}: the time column must be finite and non-decreasing")
     settable = {v.name: v for v in md.modelVariables if v.causality == "input" or v.variability == "tunable"}
+    skipped = not_exchanged(md)
     for n in names[1:]:
+        if n in skipped:
+            raise refuse_not_exchanged(md, n, f"--input {path}: column {n!r}")
         if n not in settable:
             inputs = [v for v, x in settable.items() if x.causality == "input"]
             raise UnknownVariable(f"--input {path}: column {n!r} is no input of the FMU"
@@ -113,13 +117,17 @@ def input_values(signals: np.ndarray, md: Any, times: np.ndarray, after_event: b
 
 def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None = None, step: float | None = None,
             set: list[str] | dict[str, Any] | None = None, input: str | Path | None = None,
-            progress: bool | None = None, record_every: int = 1) -> SimResult:
-    """Run one co-simulation FMU alone: the Python side of ``mwip-fmi run MODEL.fmu``.
+            progress: bool | None = None, record_every: int = 1, tolerance: float | None = None) -> SimResult:
+    """Run one FMU alone: the Python side of ``mwip-fmi run MODEL.fmu``.
+
+    A co-simulation FMU is stepped by the master; an FMU that offers only Model Exchange is
+    integrated by fmpy's ``simulate_fmu`` with CVODE (``mwip_fmi.cosim.integrate``), with the same
+    rows, columns and endings; ``settings["solver"]`` says which.
 
     Parameters
     ----------
     fmu
-        An FMI 2.0 or 3.0 co-simulation FMU (ours or anyone's).
+        An FMI 2.0 or 3.0 co-simulation or Model Exchange FMU (ours or anyone's).
     start, stop, step
         Start time, stop time and communication step (s); by default the FMU's DefaultExperiment
         (a missing stepSize: fmpy's rule, 10^(round(log10(stop - start)) - 3) s).
@@ -130,6 +138,9 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
         communication point as fmpy's ``simulate_fmu`` applies it.
     progress, record_every
         As for [`run`][mwip_fmi.cosim.master.run].
+    tolerance
+        A Model Exchange FMU only: CVODE's relative tolerance (default: the DefaultExperiment's
+        tolerance, else fmpy's 1e-5).
 
     Returns
     -------
@@ -147,9 +158,19 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
 
     desc, md = fmu_system(fmu)
     name = next(iter(desc.components))
-    problem = unsupported(md, desc.label)
+    me = md.coSimulation is None
+    problem = unsupported(md, desc.label, model_exchange=True)
     if problem:
         raise CosimError(f"component {name!r}: {problem}")
+    if tolerance is not None and not me:
+        raise CosimError(f"--tolerance applies to a Model Exchange FMU (CVODE's relative tolerance); {desc.label} "
+                         "is a co-simulation FMU, which integrates itself over each communication step")
+    skipped = not_exchanged(md)
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    if outputs and all(v.name in skipped for v in outputs):
+        raise CosimError(f"component {name!r}: {desc.label}: none of its outputs can be recorded "
+                         f"({_names([f'{v.name}: {kind_of(v)}' for v in outputs])}): the master does not exchange "
+                         f"their types (it exchanges {exchanged_types(md)})")
     t0 = desc.start_time if start is None else start
     t1 = desc.stop_time if stop is None else stop
     if t1 is None:
@@ -171,6 +192,14 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
                 raise CosimError(f"--set {var}=... and --input both give input {var!r}: keep one")
             sets[key] = first[var][0]  # in Initialization Mode, as fmpy: the value before an event at t0
             timed += [(float(t), key, float(x)) for t, x in zip(times, values)]  # before each step
+    if me:
+        result = _run_me(desc, md, name, t0, t1, h, sets, signals, tolerance, progress, record_every)
+        result.settings.update(system=desc.label, fmu=str(Path(fmu)), input=None if input is None else str(input),
+                               sets={k.partition(".")[2]: v for k, v in parse_assignments(set, "--set").items()},
+                               outputs=[f"{name}.{v.name}" for v in outputs if v.name not in skipped])
+        if skipped:
+            result.settings["not_exchanged"] = {name: [f"{n} ({kind_of(v)})" for n, v in skipped.items()]}
+        return result
     try:
         result = run(desc, start=t0, stop=t1, step=h, set=sets, set_at=timed, progress=progress,
                      record_every=record_every)
@@ -181,10 +210,51 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
         raise type(e)(text) from None
     result.settings.update(system=desc.label, fmu=str(Path(fmu)), set_at=[],
                            input=None if input is None else str(input),
-                           outputs=[f"{name}.{v.name}" for v in md.modelVariables if v.causality == "output"])
+                           outputs=[f"{name}.{v.name}" for v in outputs if v.name not in skipped])
     result.settings["sets"] = {k.partition(".")[2]: v for k, v in result.settings["sets"].items()
                                if signals is None or k.partition(".")[2] not in signals.dtype.names}
     return result
+
+
+def _run_me(desc: SystemDescription, md: Any, name: str, t0: Any, t1: Any, h: Any, sets: dict[str, Any],
+            signals: np.ndarray | None, tolerance: float | None, progress: bool | None,
+            record_every: int) -> SimResult:
+    """A Model Exchange FMU: the times and start values checked as the master checks them, then
+    fmpy's CVODE (``mwip_fmi.cosim.integrate``)."""
+    from .integrate import run_model_exchange
+    from .master import check_times
+
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise CosimError(f"record_every (--record-every) = {record_every!r} must be an integer >= 1")
+    t0, t1, h, _ = check_times(desc, t0, t1, h)
+    variables = {v.name: v for v in md.modelVariables}
+    skipped = not_exchanged(md)
+    starts = {}
+    for key, value in sets.items():
+        var = key.partition(".")[2]
+        if var not in variables:
+            settable = {n: v.description for n, v in variables.items() if v.causality in ("parameter", "input")}
+            raise UnknownVariable(f"--set {var}: component {name!r} ({desc.label}) has no variable {var!r}"
+                                  f"{did_you_mean(var, settable, settable)}", component=name, variable=var)
+        v = variables[var]
+        if v.causality not in ("parameter", "input"):
+            raise CosimError(f"--set {var}: {var!r} is {_a(v.causality)} variable, not a parameter or input")
+        if var in skipped:
+            raise refuse_not_exchanged(md, var, f"--set {var}")
+        starts[var] = typed_value(v, value, f"--set {var}", var)
+    for var in (signals.dtype.names[1:] if signals is not None else ()):
+        starts.pop(var, None)  # fmpy applies the input table itself (the value before an event at t0 first)
+    columns = ([v.name for v in md.modelVariables if v.causality == "output" and v.name not in skipped
+                and ssp_type(v) == "Real"]
+               + [v.name for v in md.modelVariables if v.causality == "output" and v.name not in skipped
+                  and ssp_type(v) != "Real"]
+               + [v.name for v in md.modelVariables if v.causality == "input" and v.name not in skipped])
+    return run_model_exchange(desc.components[name].source, md, name, t0, t1, h, starts, signals, columns,
+                              tolerance, progress, record_every)
+
+
+def _a(word: str) -> str:
+    return f"{'an' if word[:1] in 'aeiou' else 'a'} {word}"
 
 
 def _finite(x: Any) -> bool:
