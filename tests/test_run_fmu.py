@@ -1,6 +1,7 @@
 """`mwip-fmi run MODEL.fmu` (issue 34): one FMU alone, ours of every family and FMI version and a
 foreign one, with --set, --input (fmpy's format and interpolation), the DefaultExperiment, the
-outputs, exit codes and plots of a system run; bad input named."""
+outputs, exit codes and plots of a system run; a Model Exchange FMU integrated by fmpy's CVODE;
+variables the master does not exchange left at their start values; bad input named."""
 from __future__ import annotations
 
 import json
@@ -120,11 +121,6 @@ def _edited(tmp_path: Path, name: str, edit) -> Path:
     return bad
 
 
-def _model_exchange_only(tmp_path: Path) -> Path:
-    return _edited(tmp_path, "MeOnly.fmu", lambda md: md.replace(b"<CoSimulation", b"<ModelExchange").replace(
-        b"</CoSimulation>", b"</ModelExchange>"))
-
-
 def _no_stop_time(tmp_path: Path) -> Path:
     return _edited(tmp_path, "NoStop.fmu", lambda md: re.sub(rb'stopTime="[^"]*"', b"", md))
 
@@ -141,8 +137,20 @@ BAD = {
                                           str(_text(d / "in.csv", "th_b\n0\n"))], "expected a header 'time,<input>,...'"),
     "missing input CSV": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--input", str(d / "no.csv")],
                           "no.csv: no such file"),
-    "Model Exchange only": (lambda d: ["run", str(_model_exchange_only(d))],
-                            "MeOnly.fmu has no co-simulation interface (Model Exchange only)"),
+    "Model Exchange FMU in a system": (lambda d: ["run", _ssp(), "--swap", f"plant={fmu('standalone 2.0', 'MwipPlantME')}"],
+                                       "MwipPlantME.fmu has no co-simulation interface (Model Exchange only): the "
+                                       "master steps co-simulation FMUs and has no ODE solver of its own (run it "
+                                       "alone: `mwip-fmi run MwipPlantME.fmu` integrates it with fmpy's CVODE)"),
+    "--tolerance on a co-simulation FMU": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--tolerance", "1e-6"],
+                                           "--tolerance applies to a Model Exchange FMU (CVODE's relative tolerance)"),
+    "--tolerance out of range": (lambda d: ["run", fmu("standalone 2.0", "MwipPlantME"), "--tolerance", "0"],
+                                 "relative tolerance 0.0 (--tolerance) must be a number in (0, 1)"),
+    "unknown --set name, Model Exchange": (lambda d: ["run", fmu("standalone 3.0", "MwipPlantME"), "--set", "th_b00=1"],
+                                           "--set th_b00: component 'MwipPlantME' (MwipPlantME.fmu) has no variable "
+                                           "'th_b00' (did you mean 'th_b0'"),
+    "--set an output, Model Exchange": (lambda d: ["run", fmu("standalone 2.0", "MwipPlantME"), "--set", "th_b=1"],
+                                        "--set th_b: 'th_b' is an output variable, not a parameter or input"),
+    "--tolerance on a system": (lambda d: ["run", _ssp(), "--tolerance", "1e-6"], "--tolerance applies to one FMU run alone"),
     "no stop time": (lambda d: ["run", str(_no_stop_time(d))], "NoStop.fmu: its DefaultExperiment has no stopTime; "
                                                                  "give one with --stop"),
     "--swap on an FMU": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--swap", "controller=x.fmu"],
@@ -173,10 +181,104 @@ def test_bad_input_is_named_and_exits_1(tmp_path, capsys, case):
 
 
 def test_a_foreign_refusal_names_the_feature(reference_fmus, tmp_path, capsys):
-    for key, words in (("3.0/Clocks", "(Scheduled Execution only)"), ("3.0/StateSpace", "has array variables"),
-                       ("2.0/Feedthrough", "String_input (String)")):
+    for key, words in (("3.0/Clocks", "(Scheduled Execution only)"),
+                       ("3.0/StateSpace", "has no output the master can record (y: Float64 array)")):
         assert main(["run", str(reference_fmus[key]), "--out", str(tmp_path)]) == exits.BAD_INPUT
         assert words in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_variables_the_master_does_not_exchange_stay_at_their_start_values(reference_fmus, tmp_path, capsys, fmi):
+    """Feedthrough (String inputs and outputs; in FMI 3.0 also Float32, Int8 ... UInt64, Binary): it runs, those
+    are named and left out of the results; setting one, or giving it in the input CSV, is refused."""
+    ft = str(reference_fmus[f"{fmi}/Feedthrough"])
+    assert main(["run", ft, "--stop", "0.1", "--set", "Float64_continuous_input=2.5", "--out", str(tmp_path),
+                 "--no-progress"]) == exits.OK
+    out = capsys.readouterr().out
+    assert "note: variables of 'Feedthrough' the master does not exchange stay at their start values and are not " \
+           "recorded:" in out and ("String_input (String)" if fmi == "2.0" else "and 18 more") in out
+    csv = read_csv(str(tmp_path / "Feedthrough.csv"))
+    assert np.all(csv["Feedthrough.Float64_continuous_output"] == 2.5)  # input passed on, no String column read
+    assert not any("String" in n for n in csv.dtype.names)
+    meta = json.loads((tmp_path / "Feedthrough.json").read_text())
+    assert "String_output (String)" in meta["settings"]["not_exchanged"]["Feedthrough"]
+    assert main(["run", ft, "--set", "String_input=x", "--out", str(tmp_path)]) == exits.BAD_INPUT
+    assert "--set String_input: String_input is a String variable, which the master does not exchange" in \
+        capsys.readouterr().err
+    bad = _text(tmp_path / "in.csv", "time,String_input\n0,1\n")
+    assert main(["run", ft, "--input", str(bad), "--out", str(tmp_path)]) == exits.BAD_INPUT
+    assert "column 'String_input': String_input is a String variable" in capsys.readouterr().err
+
+
+# --- a Model Exchange FMU alone: fmpy's CVODE -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def me_falls(tmp_path_factory):
+    """The Model Exchange plant alone for 2 s (no torque: it falls), FMI 2.0 and 3.0, through the command."""
+    import contextlib
+    import io
+
+    out = {}
+    for fmi in ("2.0", "3.0"):
+        d = tmp_path_factory.mktemp(f"me{fmi[0]}")
+        text = io.StringIO()
+        with contextlib.redirect_stdout(text):
+            code = main(["run", fmu(f"standalone {fmi}", "MwipPlantME"), "--stop", "2", "--tolerance", "1e-10",
+                         "--out", str(d), "--no-progress", "--plot"])
+        out[fmi] = (code, text.getvalue(), read_csv(str(d / "MwipPlantME.csv")),
+                    json.loads((d / "MwipPlantME.json").read_text()), d)
+    return out
+
+
+def test_the_model_exchange_plant_falls_as_the_co_simulation_plant_and_exits_3(me_falls):
+    """Its fall is a state event: fmpy's CVODE stops there (the FMU asks to terminate), the run ends as a fall
+    of the co-simulation plant does (exit 3, its message), with a last row at the event and fallen = 1; at
+    rtol 1e-10 the event lies inside the step in which the co-simulation plant (RK4, h = 1 ms) reports it
+    (0.886 s, 0.887 s], and the states on the communication points before it agree to 1e-6 rad (measured
+    5.5e-7: RK4's error on the falling body)."""
+    from mwip_fmi.cosim.single import run_fmu
+
+    cs = run_fmu(fmu("standalone 2.0", "MwipPlant"), stop=2.0, progress=False)
+    assert cs.status == "fallen" and cs.stop_time == pytest.approx(0.887)
+    for fmi, (code, text, csv, meta, d) in me_falls.items():
+        assert code == exits.STOPPED and meta["status"] == "fallen", text
+        assert "the body fell (|th_b| >= 90 deg)" in meta["message"] and "the run stopped there" in meta["message"]
+        s = meta["settings"]
+        assert s["interface"] == "Model Exchange" and s["solver"].startswith("CVODE (fmpy ")
+        assert s["tolerance"] == 1e-10 and s["tolerance_from"] == "--tolerance"
+        assert "Model Exchange: integrated by CVODE (fmpy" in text and "relative tolerance 1e-10" in text
+        t = csv["time"]
+        assert 0.886 < t[-1] <= 0.887 and csv["MwipPlantME.fallen"][-1] == 1 and np.all(csv["MwipPlantME.fallen"][:-1] == 0)
+        assert np.array_equal(t[:-1], np.arange(len(t) - 1) * 0.001)  # a row every communication point
+        assert abs(csv["MwipPlantME.th_b"][-1]) == pytest.approx(np.pi / 2, abs=1e-9)  # the event: |th_b| = 90 deg
+        n = len(t) - 1
+        assert np.max(np.abs(csv["MwipPlantME.th_b"][:n] - cs["MwipPlant.th_b"][:n])) < 1e-6
+        assert (d / "MwipPlantME.png").stat().st_size > 10_000
+    assert np.array_equal(me_falls["2.0"][2]["MwipPlantME.th_b"], me_falls["3.0"][2]["MwipPlantME.th_b"])
+    from mwip_fmi.cosim.info import describe_fmu
+
+    assert ("(FMI 3.0, Model Exchange only, model identifier MwipPlantME: `run` integrates it with fmpy's CVODE)"
+            in describe_fmu(fmu("standalone 3.0", "MwipPlantME")))
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_a_model_exchange_run_is_fmpys_simulate_fmu_with_input_and_start_values(tmp_path, fmi):
+    """--input (an event at 0.1 s), --set and --tolerance go to fmpy's simulate_fmu as given: its numbers on
+    every communication point, bit for bit (fmpy's own call, recording no event rows)."""
+    path = fmu(f"standalone {fmi}", "MwipPlantME")
+    csv = _text(tmp_path / "in.csv", "time,tau\n0,0\n0.1,5\n0.1,-20\n0.3,-20\n")
+    assert main(["run", path, "--stop", "0.3", "--input", str(csv), "--set", "th_b0=0.05", "--tolerance", "1e-8",
+                 "--record-every", "2", "--out", str(tmp_path), "--no-progress"]) == exits.OK
+    ours = read_csv(str(tmp_path / "MwipPlantME.csv"))
+    theirs = simulate_fmu(path, stop_time=0.3, output_interval=0.001, input=read_csv(str(csv)),
+                          start_values={"th_b0": 0.05}, relative_tolerance=1e-8, record_events=False,
+                          output=["th_b", "dth_w", "tau", "fallen"])
+    assert len(ours) == 151 and np.array_equal(ours["time"], theirs["time"][::2])
+    for name in ("th_b", "dth_w", "tau"):
+        assert np.array_equal(ours[f"MwipPlantME.{name}"], theirs[name][::2]), name
+    tau = ours["MwipPlantME.tau"]
+    assert tau[50] == -20 and tau[49] == pytest.approx(4.9)  # t = 0.1 s: the value after the event
+    meta = json.loads((tmp_path / "MwipPlantME.json").read_text())
+    assert meta["settings"]["sets"] == {"th_b0": "0.05"} and meta["settings"]["input"] == str(csv)
 
 
 def test_an_input_changed_by_set_at_is_recorded(tmp_path):

@@ -1,5 +1,6 @@
-"""Other people's FMUs in our master (issue 34): the Reference-FMUs built here and MapleSim's exported
-FMUs, each against fmpy's simulate_fmu, fmusim (slow tier) and the vendor's CSV; refusals named.
+"""Other people's FMUs in our master (issue 34): the Reference-FMUs built here (as co-simulation and, as
+copies offering Model Exchange only, integrated by fmpy's CVODE) and MapleSim's exported FMUs, each
+against fmpy's simulate_fmu, fmusim (slow tier) and the vendor's CSV; refusals named.
 
 The cases, limits and known deviations are in tests/third_party.py; docs/third-party.md's table is
 written from the same runs (`python tests/third_party.py table`) and checked here."""
@@ -12,15 +13,12 @@ import pytest
 import third_party as tp
 
 REFUSED = {
-    "Reference-FMUs-0.0.39-2.0-CS-Feedthrough": r"types the master does not exchange \(String_input \(String\)",
-    "Reference-FMUs-0.0.39-3.0-CS-Feedthrough": r"types the master does not exchange \(Float32_continuous_input",
     "Reference-FMUs-0.0.39-3.0-CS-Clocks": r"no co-simulation interface \(Scheduled Execution only\)",
-    "Reference-FMUs-0.0.39-3.0-CS-StateSpace": r"has array variables \(A, B, C, D",
-    **{f"MapleSim-{y}-2.0-ME-{m}": r"no co-simulation interface \(Model Exchange only\)"
-       for y in ("2023", "2024") for m in ("ControlledTemperature", "CoupledClutches", "Rectifier")},
-    "MapleSim-2024-3.0-CS-CoupledClutches": r"has array variables \(outputs\)",
-    "MapleSim-2024-3.0-CS-SlidingCrank": r"has array variables \(CrankRotation, Displacement\)",
-    "MapleSim-2025-3.0-CS-CoupledClutches3": r"has array variables \(clutch1.mu_pos",
+    **{f"Reference-FMUs-0.0.39-3.0-{k}-StateSpace": r"has no output the master can record \(y: Float64 array\)"
+       for k in ("CS", "ME")},
+    "MapleSim-2024-3.0-CS-CoupledClutches": r"has no output the master can record \(outputs: Float64 array\)",
+    "MapleSim-2024-3.0-CS-SlidingCrank": r"has no output the master can record \(CrankRotation: Float64 array, "
+                                         r"Displacement: Float64 array\)",
 }
 """Every case the master refuses, with the words of its message (a refusal not listed fails)."""
 LONG = {"Rectifier"}
@@ -42,19 +40,34 @@ def outcomes(cases):
 
 
 def test_every_reference_fmu_of_both_fmi_versions_is_in_the_set(cases):
-    names = {(c.fmi, c.name) for c in cases if c.source.startswith("Reference-FMUs")}
+    names = {(c.fmi, c.kind, c.name) for c in cases if c.source.startswith("Reference-FMUs")}
     for fmi in ("2.0", "3.0"):
-        assert {(fmi, m) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair", "VanDerPol")} <= names
-    assert {("3.0", "Clocks"), ("3.0", "StateSpace")} <= names
+        for kind in ("CS", "ME"):  # ME: a copy offering Model Exchange only
+            assert {(fmi, kind, m) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair",
+                                             "VanDerPol")} <= names
+    assert {("3.0", "CS", "Clocks"), ("3.0", "CS", "StateSpace"), ("3.0", "ME", "StateSpace")} <= names
+    assert ("3.0", "ME", "Clocks") not in names  # it offers no Model Exchange
+
+
+def test_model_exchange_copies_offer_model_exchange_only(cases):
+    from fmpy import read_model_description
+
+    me = [c for c in cases if c.source.startswith("Reference-FMUs") and c.kind == "ME"]
+    assert len(me) == 13
+    for c in me:
+        md = read_model_description(str(c.fmu))
+        assert md.coSimulation is None and md.modelExchange is not None, c.id
 
 
 def test_reference_fmus_give_fmpys_numbers(outcomes):
     ran = [o for o in outcomes.values() if o.case.source.startswith("Reference-FMUs") and not o.refused]
-    assert len(ran) == 10
+    assert len(ran) == 24  # 12 as co-simulation (Feedthrough's String and Float32 ... left out), 12 as ME
     for o in ran:
         assert o.errors["fmpy"] <= tp.FMPY_TOL, (o.case.id, o.errors)
+    me = [o for o in ran if o.case.kind == "ME"]
+    assert len(me) == 12 and all(o.errors["fmpy"] == 0 for o in me)  # fmpy's own CVODE run: the same bits
     stair = [o for o in ran if o.case.name == "Stair"]
-    assert [o.stop_time for o in stair] == [9.0, 9.0]  # it asks to stop there; fmpy stops there too
+    assert [o.stop_time for o in stair] == [9.0] * 4  # it asks to stop there; fmpy stops there too
 
 
 def test_refusals_are_the_masters_messages(outcomes):
@@ -74,8 +87,11 @@ def test_maplesim_fmus_give_the_vendors_and_fmpys_numbers(outcomes):
     for o in ran:
         assert o.beyond() == _known(o.case), (o.case.id, o.errors)
         assert "fmpy" in o.errors and ("vendor" in o.errors or o.case.ref is None)
-    with_csv = [o for o in ran if "vendor" in o.errors and o.case.id not in tp.DEVIATIONS]
+    with_csv = [o for o in ran if "vendor" in o.errors and o.case.id not in tp.DEVIATIONS and o.case.kind == "CS"]
     assert len(with_csv) >= 3 and max(o.errors["vendor"] for o in with_csv) <= tp.VENDOR_TOL
+    me = [o for o in ran if o.case.kind == "ME" and o.case.id not in tp.DEVIATIONS]  # CSVs at rtol 1e-5
+    assert len(me) >= 5 and all(o.case.ref_tol == 1e-5 and o.errors["vendor"] <= 1e-3 and o.outside_band == 0
+                                for o in me), [(o.case.id, o.errors) for o in me]
 
 
 @pytest.mark.slow
@@ -101,7 +117,8 @@ def test_reference_fmus_give_fmusims_numbers(cases):
     for c in cases:
         if c.source.startswith("Reference-FMUs") and c.id not in REFUSED:
             o = tp.run_case(c, fmusim)
-            assert o.errors["fmusim"] <= tp.FMPY_TOL, (c.id, o.errors)
+            limit = tp.ME_FMUSIM_TOL if c.kind == "ME" else tp.FMPY_TOL  # ME: fmusim's own CVODE driver
+            assert o.errors["fmusim"] <= limit and "fmusim" not in o.beyond(), (c.id, o.errors)
 
 
 def test_the_docs_table_is_this_runs(outcomes):

@@ -168,9 +168,9 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
     skipped = not_exchanged(md)
     outputs = [v for v in md.modelVariables if v.causality == "output"]
     if outputs and all(v.name in skipped for v in outputs):
-        raise CosimError(f"component {name!r}: {desc.label}: none of its outputs can be recorded "
-                         f"({_names([f'{v.name}: {kind_of(v)}' for v in outputs])}): the master does not exchange "
-                         f"their types (it exchanges {exchanged_types(md)})")
+        raise CosimError(f"component {name!r}: {desc.label} has no output the master can record "
+                         f"({_names([f'{v.name}: {kind_of(v)}' for v in outputs])}): it exchanges "
+                         f"{exchanged_types(md)}")
     t0 = desc.start_time if start is None else start
     t1 = desc.stop_time if stop is None else stop
     if t1 is None:
@@ -195,7 +195,7 @@ def run_fmu(fmu: str | Path, *, start: float | None = None, stop: float | None =
     if me:
         result = _run_me(desc, md, name, t0, t1, h, sets, signals, tolerance, progress, record_every)
         result.settings.update(system=desc.label, fmu=str(Path(fmu)), input=None if input is None else str(input),
-                               sets={k.partition(".")[2]: v for k, v in parse_assignments(set, "--set").items()},
+                               sets=parse_assignments(set, "--set"),
                                outputs=[f"{name}.{v.name}" for v in outputs if v.name not in skipped])
         if skipped:
             result.settings["not_exchanged"] = {name: [f"{n} ({kind_of(v)})" for n, v in skipped.items()]}
