@@ -312,8 +312,8 @@ def parser() -> argparse.ArgumentParser:
                         "machine; by default no file of an FMU names a path of the building machine")
     b.set_defaults(func=_build)
     r = sub.add_parser("run", help="co-simulate an SSP system, or run one FMU alone (fmpy master)")
-    r.add_argument("ssp", metavar="ssp", help=".ssp archive or .ssd file, or one .fmu (ours or anyone's; a Model Exchange one is integrated "
-                   "by fmpy's CVODE)")
+    r.add_argument("ssp", metavar="ssp", help=".ssp archive or .ssd file, or one .fmu (ours or anyone's; a Model "
+                   "Exchange one is integrated by fmpy's CVODE)")
     r.add_argument("--start", type=float, help="start time (s); default from the SSD (an FMU: its DefaultExperiment)")
     r.add_argument("--stop", type=float, help="stop time (s); default from the SSD (an FMU: its DefaultExperiment)")
     r.add_argument("--step", type=float, help="communication step (s); default from the SSD annotation (an FMU: its "

@@ -137,7 +137,8 @@ BAD = {
                                           str(_text(d / "in.csv", "th_b\n0\n"))], "expected a header 'time,<input>,...'"),
     "missing input CSV": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--input", str(d / "no.csv")],
                           "no.csv: no such file"),
-    "Model Exchange FMU in a system": (lambda d: ["run", _ssp(), "--swap", f"plant={fmu('standalone 2.0', 'MwipPlantME')}"],
+    "Model Exchange FMU in a system": (lambda d: ["run", _ssp(), "--swap",
+                                                  f"plant={fmu('standalone 2.0', 'MwipPlantME')}"],
                                        "MwipPlantME.fmu has no co-simulation interface (Model Exchange only): the "
                                        "master steps co-simulation FMUs and has no ODE solver of its own (run it "
                                        "alone: `mwip-fmi run MwipPlantME.fmu` integrates it with fmpy's CVODE)"),
@@ -150,7 +151,12 @@ BAD = {
                                            "'th_b00' (did you mean 'th_b0'"),
     "--set an output, Model Exchange": (lambda d: ["run", fmu("standalone 2.0", "MwipPlantME"), "--set", "th_b=1"],
                                         "--set th_b: 'th_b' is an output variable, not a parameter or input"),
-    "--tolerance on a system": (lambda d: ["run", _ssp(), "--tolerance", "1e-6"], "--tolerance applies to one FMU run alone"),
+    "invalid parameter, Model Exchange": (lambda d: ["run", fmu("standalone 2.0", "MwipPlantME"), "--set", "m_b=-1"],
+                                          "fmi2ExitInitializationMode failed with status 3 (error).; FMU says: "
+                                          "MwipPlantME: initialization failed: invalid parameter: parameter m_b = -1 "
+                                          "kg is out of range"),
+    "--tolerance on a system": (lambda d: ["run", _ssp(), "--tolerance", "1e-6"],
+                                "--tolerance applies to one FMU run alone"),
     "no stop time": (lambda d: ["run", str(_no_stop_time(d))], "NoStop.fmu: its DefaultExperiment has no stopTime; "
                                                                  "give one with --stop"),
     "--swap on an FMU": (lambda d: ["run", fmu("standalone 2.0", "MwipLQR"), "--swap", "controller=x.fmu"],
@@ -247,7 +253,8 @@ def test_the_model_exchange_plant_falls_as_the_co_simulation_plant_and_exits_3(m
         assert s["tolerance"] == 1e-10 and s["tolerance_from"] == "--tolerance"
         assert "Model Exchange: integrated by CVODE (fmpy" in text and "relative tolerance 1e-10" in text
         t = csv["time"]
-        assert 0.886 < t[-1] <= 0.887 and csv["MwipPlantME.fallen"][-1] == 1 and np.all(csv["MwipPlantME.fallen"][:-1] == 0)
+        fallen = csv["MwipPlantME.fallen"]
+        assert 0.886 < t[-1] <= 0.887 and fallen[-1] == 1 and np.all(fallen[:-1] == 0)
         assert np.array_equal(t[:-1], np.arange(len(t) - 1) * 0.001)  # a row every communication point
         assert abs(csv["MwipPlantME.th_b"][-1]) == pytest.approx(np.pi / 2, abs=1e-9)  # the event: |th_b| = 90 deg
         n = len(t) - 1

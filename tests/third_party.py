@@ -347,8 +347,9 @@ def fmpy_run(case: Case, start: float, stop: float, step: float, outputs: list[s
 
     me = case.kind == "ME"
     return simulate_fmu(str(case.fmu), start_time=start, stop_time=stop, output_interval=step,
-                        fmi_type="ModelExchange" if me else "CoSimulation", relative_tolerance=tolerance if me else None,
-                        record_events=not me, input=read_csv(str(case.inputs)) if case.inputs else None, output=outputs)
+                        fmi_type="ModelExchange" if me else "CoSimulation",
+                        relative_tolerance=tolerance if me else None, record_events=not me,
+                        input=read_csv(str(case.inputs)) if case.inputs else None, output=outputs)
 
 
 def fmusim_run(fmusim: Path, case: Case, start: float, stop: float, step: float,

@@ -242,8 +242,9 @@ class FmuComponent:
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
         self.skipped = not_exchanged(self.md)  # at their start values: never connected, set or recorded
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.name not in self.skipped]
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input" and v.name not in self.skipped]
+        scalars = [v for v in self.md.modelVariables if v.name not in self.skipped]
+        self.outputs = [v.name for v in scalars if v.causality == "output"]
+        self.inputs = [v.name for v in scalars if v.causality == "input"]
         self.feedthrough = self._feedthrough()
         self.log: list[tuple[str, str]] = []
         self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step

@@ -115,11 +115,12 @@ def run_model_exchange(path: Path, md: Any, name: str, t0: float, t1: float, h: 
                                     input=signals, output=columns, step_finished=step_finished)
         except Exception as e:  # a failed FMI call: fmpy raises; the rows recorded up to there are kept
             data = rows[0].result() if rows else None
+            what = f"{type(e).__name__}: {e}{_last(log)}"
+            if data is None or len(data) == 0:  # before the first step (initialization): nothing to keep
+                raise CosimError(f"component {name!r}: {what}") from None
             status = "error"
-            message = (f"{name}: {type(e).__name__}: {e}{_last(log)} (at t = {clock['t']:.9g} s; the run stopped "
-                       "there, the rows before it are complete)")
-            if data is None or len(data) == 0:
-                raise CosimError(f"component {name!r}: {message}") from None
+            message = (f"{name}: {what} (at t = {clock['t']:.9g} s; the run stopped there, the rows before it are "
+                       "complete)")
         for line in said.getvalue().splitlines():
             if "missing input for variable" not in line:  # an input the table lacks stays at its start value
                 print(f"fmpy: {line}", file=sys.stderr)
@@ -138,8 +139,8 @@ def run_model_exchange(path: Path, md: Any, name: str, t0: float, t1: float, h: 
             for i, c in enumerate(table.dtype.names):
                 table[c][-1] = last[i]
         if status == "completed" and not _close(t_end, t1):
-            msgs = [m for st, m in log[clock["log"]:] if st != "OK"] or [f"{name}: the FMU asked to terminate the simulation "
-                                                         f"at t = {t_end:.9g} s"]
+            msgs = [m for st, m in log[clock["log"]:] if st != "OK"] or [
+                f"{name}: the FMU asked to terminate the simulation at t = {t_end:.9g} s"]
             fallen = f"{name}.fallen" in table.dtype.names and table[f"{name}.fallen"][-1] == 1.0
             status = "fallen" if fallen else "error"
             message = f"{' | '.join(msgs)} (at an event at t = {t_end:.9g} s; the run stopped there)"
