@@ -11,6 +11,9 @@ Two sources, each cached outside the repository (no third-party binary is ever c
 Each case runs in our master (``mwip_fmi.cosim.single.run_fmu``), in fmpy's ``simulate_fmu`` (and
 fmusim, for the Reference-FMUs) with the same start, stop, step and input, and is compared with
 every reference it has.  A case the master cannot run is a refusal with the master's message.
+The Reference-FMUs offer both interfaces: each is also a Model Exchange case, a copy whose
+modelDescription offers only Model Exchange (:func:`model_exchange_only`), integrated by fmpy's CVODE
+at :data:`ME_TOL` in our run, fmpy's and fmusim's.
 
     python tests/third_party.py build              # the Reference-FMUs into the cache (skipped when there)
     python tests/third_party.py maplesim CLONE     # MapleSim's FMUs from a clone (or its bare git dir)
