@@ -41,7 +41,17 @@ class LinearizeError(ParameterError):
 
 @dataclass
 class FmuLinearization:
-    """dx/dt ~ dx0 + A (x - x0) + B (u - u0), y ~ y0 + C (x - x0) + D (u - u0)."""
+    """dx/dt ~ dx0 + A (x - x0) + B (u - u0), y ~ y0 + C (x - x0) + D (u - u0).
+
+    Examples
+    --------
+    >>> from mwip_fmi.linearize_fmu import linearize_fmu
+    >>> lin = linearize_fmu("build/fmus/standalone/MwipPlantME.fmu", at={"dth_w": 7.0})
+    >>> float(lin.block(["th_b"], ["dth_b"])[0, 0])  # d(th_b)/dt = dth_b
+    1.0
+    >>> lin.units["dth_b"], lin.units["tau"]
+    ('rad/s', 'N.m')
+    """
 
     name: str  # the FMU's file name
     fmi_version: str
@@ -195,7 +205,7 @@ def _plant_point(md: Any, params: dict[str, Any], at: dict[str, float]) -> tuple
     raw = {n: float(params.get(n, starts[n])) for n in PlantParams.names()}
     core = {"tau_ext": "tau1"}
     q, tau, tau1 = operating_point(PlantParams(**raw), {core.get(k, k): v for k, v in at.items()})
-    point = dict(zip(("th_w", "th_b", "dth_w", "dth_b"), q), tau=tau, tau_ext=tau1)
+    point = dict(zip(STATES, q), tau=tau, tau_ext=tau1)
     given = ", ".join(sorted(at)) or "nothing"
     return point, [f"operating point: the equilibrium of eq. (4) at dth_w = {q[2]:g} rad/s with its holding torque "
                    f"(mwip_fmi.core.equilibria; {given} as given)"]
@@ -203,10 +213,36 @@ def _plant_point(md: Any, params: dict[str, Any], at: dict[str, float]) -> tuple
 
 def linearize_fmu(path: str | Path, at: dict[str, float] | None = None, params: dict[str, Any] | None = None,
                   method: str = "auto") -> FmuLinearization:
-    """A, B, C, D of the Model Exchange FMU ``path`` at the states and inputs ``at`` (the others at
-    their start values; the MWIP plant: its equilibrium, see the module doc), with the parameters
-    ``params``.  ``method``: "auto" (directional derivatives where the FMU provides them, else
-    finite differences), "directional" or "fd"."""
+    """A, B, C, D of the Model Exchange FMU ``path`` at an operating point.
+
+    Parameters
+    ----------
+    path : str or Path
+        A Model Exchange FMU (FMI 2.0 or 3.0), ours or another tool's.
+    at : dict, optional
+        States and Real inputs by name; the others at their start values (the MWIP plant: its
+        equilibrium at the given ``dth_w``, see the module doc).
+    params : dict, optional
+        Parameters by name, set before initialization.
+    method : str, optional
+        "auto" (directional derivatives where the FMU provides them, else central finite
+        differences), "directional" or "fd".
+
+    Returns
+    -------
+    FmuLinearization
+        The matrices with the names and units of their rows and columns, the point, and the method
+        used (``method``, ``notes``).
+
+    Examples
+    --------
+    >>> from mwip_fmi.linearize_fmu import linearize_fmu
+    >>> lin = linearize_fmu("build/fmus/standalone/MwipPlantME.fmu", at={"dth_w": 7.0})
+    >>> lin.method
+    "exact: the FMU's directional derivatives (fmi2GetDirectionalDerivative, 6 calls)"
+    >>> lin.states, lin.inputs, lin.A.shape, lin.C.shape
+    (['th_w', 'th_b', 'dth_w', 'dth_b'], ['tau', 'tau_ext'], (4, 4), (10, 4))
+    """
     from fmpy import read_model_description
 
     path = Path(path)

@@ -44,7 +44,35 @@ def _tape() -> tuple[Tape, tuple[str, ...]]:
 
 
 def linearize(p: PlantParams, q: tuple[float, ...], tau: float, tau1: float = 0.0) -> Linearization:
-    """A and B of the plant ``p`` at the state ``q`` = (th_w, th_b, dth_w, dth_b) and inputs."""
+    """A and B of the plant ``p`` at the state ``q`` = (th_w, th_b, dth_w, dth_b) and inputs (eq. (1)).
+
+    Parameters
+    ----------
+    p : PlantParams
+        The plant (masses, inertias, friction, slope).
+    q : tuple of float
+        The operating state (th_w, th_b, dth_w, dth_b) in rad and rad/s.
+    tau : float
+        The wheel torque in N.m.
+    tau1 : float, optional
+        The external disturbance torque in N.m.
+
+    Returns
+    -------
+    Linearization
+        ``f0`` = dq/dt at the point, ``A`` (4x4) and ``B`` (4x2, columns tau and tau1), exact to
+        rounding (forward mode through the traced core).
+
+    Examples
+    --------
+    >>> from mwip_fmi.core.linearization import linearize
+    >>> from mwip_fmi.core.params import NOMINAL
+    >>> lin = linearize(NOMINAL, (0.0, 0.0, 0.0, 0.0), tau=0.0)
+    >>> lin.A.shape, lin.B.shape, float(abs(lin.f0).max())
+    ((4, 4), (4, 2), 0.0)
+    >>> bool(lin.A[3, 1] > 0)  # upright is unstable: the body falls away from th_b = 0
+    True
+    """
     tape, out = _tape()
     values = {f"p_{k}": float(getattr(p, k)) for k in PLANT_NAMES}
     values.update({f"q{i}": float(v) for i, v in enumerate(q)})
