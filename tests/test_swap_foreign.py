@@ -381,3 +381,12 @@ def test_a_gain_variable_the_master_does_not_exchange_is_refused_only_when_used(
     text = describe(gains["3.0"])
     assert "not exchanged by the master (they stay at their start values, not recorded" in text
     assert "Float32_continuous_input (Float32)" in text and "and 18 more" in text  # 24 of Feedthrough's 35
+
+
+def test_a_vanilla_pythonfmu_binary_is_labelled_by_its_exporter(foreign):
+    """``info`` and the build table name the exporter from the binary: pythonfmu's for FMI 2.0,
+    pythonfmu3's for FMI 3.0 (another tool's binary is 'unknown': tests/test_third_party.py)."""
+    from mwip_fmi.cosim.binaries import binary_kind
+
+    assert binary_kind(foreign["2.0"]) == "pythonfmu (libpythonfmu-export)"
+    assert binary_kind(foreign["3.0"]) == "pythonfmu3 (libpythonfmu-export)"

@@ -135,3 +135,12 @@ def test_the_docs_table_is_this_runs(outcomes):
         key = (c.source, c.name, c.fmi, c.kind)
         assert key in rows, f"no row for {c.id} in docs/third-party.md: run `python tests/third_party.py table`"
         assert rows[key] == tp.row_result(o), (c.id, rows[key], tp.row_result(o))
+
+
+def test_info_names_another_tools_binary_unknown_not_pythonfmu(cases):
+    """The binary label (``info``, the build table) reads the binary: the Reference-FMUs' FMI 3.0
+    binaries export fmi3InstantiateCoSimulation as pythonfmu3's do, but carry no pythonfmu code."""
+    from mwip_fmi.cosim.binaries import binary_kind
+
+    reference = [c for c in cases if c.source.startswith("Reference-FMUs") and c.kind == "CS"]
+    assert {binary_kind(c.fmu) for c in reference} == {"unknown"}, {c.id: binary_kind(c.fmu) for c in reference}

@@ -40,9 +40,11 @@ def _kind(data: bytes) -> str:
         i = data.find(marker)
         if i >= 0:
             return data[i:data.find(b"\0", i)].decode()
-    if b"fmi3InstantiateCoSimulation" in data:
-        return "pythonfmu3 (libpythonfmu-export)"
-    return "pythonfmu (libpythonfmu-export)" if b"pythonfmu" in data else "unknown"
+    if b"pythonfmu" not in data:  # another tool's binary (the Reference-FMUs', a vendor's)
+        return "unknown"
+    # pythonfmu3's exporter carries the FMI 3.0 entry points, pythonfmu's the FMI 2.0 ones
+    return "pythonfmu3 (libpythonfmu-export)" if b"fmi3InstantiateCoSimulation" in data else \
+        "pythonfmu (libpythonfmu-export)"
 
 
 def binary_kinds(fmu: Path | zipfile.ZipFile) -> dict[str, str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .archive import model_description
-from .binaries import binary_kind, is_native
+from .binaries import binary_kind, is_native, is_standalone
 from .errors import CosimError, SSPError
 from .units import ssp_type
 
@@ -32,8 +32,9 @@ def failed(status: int) -> bool:
     """Above Warning, or no FMI status at all."""
     return not 0 <= status <= 1
 TOOL = "mwip-fmi"  # the tool name of our vendor annotations in a model description
-# set once an FMU carrying pythonfmu's own linux64 binary was loaded: its library destructor
-# is unsafe at process exit (see mwip_fmi.cli.entry); the native runtime has none
+# set once an FMU whose linux64 binary is not ours was loaded (pythonfmu's own, whose library
+# destructor is unsafe at process exit, or another tool's we cannot vouch for; see
+# mwip_fmi.cli.entry); the native runtime and the standalone C have no such destructor
 pythonfmu_binary_loaded = False
 
 
@@ -249,7 +250,8 @@ class FmuComponent:
         self.log: list[tuple[str, str]] = []
         self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step
         global pythonfmu_binary_loaded
-        pythonfmu_binary_loaded |= not is_native(binary_kind(self.path))
+        kind = binary_kind(self.path)
+        pythonfmu_binary_loaded |= not (is_native(kind) or is_standalone(kind))
         self.unzipdir = extract(str(self.path))
         self.held_outputs = self._held_outputs()
         try:
