@@ -15,7 +15,7 @@ from pathlib import Path
 from fmpy import extract
 
 from mwip_fmi.cosim.archive import model_description
-from mwip_fmi.cosim.component import FMI, FmuComponent, failed
+from mwip_fmi.cosim.component import FMI, FmuComponent, failed, not_exchanged
 from mwip_fmi.cosim.units import ssp_type
 
 EVENT_TOL = 1e-12
@@ -32,6 +32,7 @@ class MeComponent(FmuComponent):
         self.api = FMI[self.md.fmiVersion]
         self.fmi_version = self.api.version
         self.vars = {v.name: v for v in self.md.modelVariables}
+        self.skipped = not_exchanged(self.md)  # as FmuComponent: types the master does not exchange
         self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
