@@ -5,16 +5,16 @@ For every FMU of a build, in the layout of the FMI Cross-Check rules (4.1, 9.1.4
 
 - ``fmus/<fmi>/cs/<platform>/mwip-fmi/<version>/<Model>/``: the FMU, ``<Model>_ref.csv`` (fmpy's run
   of the FMU itself), ``<Model>_in.csv`` (its inputs), ``<Model>_ref.opt`` and a ``ReadMe.md`` that
-  lists the importers it ran in;
+  lists the importers it ran in; once for its Linux binary (linux64 / x86_64-linux) and once for
+  its win64 one (win64 / x86_64-windows, the same reference);
 - ``results/<fmi>/cs/<platform>/<importer>/<version>/mwip-fmi/<version>/<Model>/``: each importer's
-  ``<Model>_out.csv`` and ``passed`` or ``failed`` (fmpy's epsilon-band check against the
-  reference);
-- ``compatibility.md``: the table of every FMU and importer.
+  ``<Model>_out.csv``, ``passed``, ``failed`` or ``rejected`` (not run, the ReadMe.md says why);
+- ``compatibility.md``: the table of every FMU and importer, and the importers not available here
+  with the reason.
 
-The importers are the hosts found on this machine (fmpy always; fmusim and fmuCheck from
-``FMI_HOSTS_DIR`` or ``~/.cache/fmi-hosts/bin``); each version is what the host prints, read
-from a run.  The pythonfmu and the standalone families share model names, so the standalone and
-loop FMUs are filed under the version ``<version>-standalone``.
+The importers are those of :mod:`.importers` found on this machine (fmpy, the reference, always);
+each version is read from the tool itself.  The pythonfmu and the standalone families share model
+names, so the standalone and loop FMUs are filed under the version ``<version>-standalone``.
 
 The experiment: 1 s at h = 1 ms from the FMU's start values; an input is fed from the closed LQR
 loop (``plant_lqr``: the torque the plant gets, the measurements the controller gets), or held at
@@ -23,10 +23,8 @@ trajectory for the second recorded, where it stays upright.
 """
 from __future__ import annotations
 
-import os
 import platform
 import shutil
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from importlib.metadata import version
@@ -34,11 +32,18 @@ from typing import Any
 
 import numpy as np
 
+from . import importers
+from .importers import START, STEP, STOP
 
 TOOL = "mwip-fmi"
 __version__ = version(TOOL)  # the installed distribution's (not mwip_fmi.__version__: a layer above)
-START, STOP, STEP = 0.0, 1.0, 1e-3
 REL_TOL = 1e-4  # fixed step: only for the rules' required field (and fmpy's tolerance argument)
+DIFF_TOL = 1e-8
+"""An importer's result passes when every signal is within this of the reference, relative to the
+signal's largest magnitude (at least 1), besides fmpy's band (which lets 10 % of the samples out).
+Every importer runs the same fixed-step loop as fmpy for one FMU, so what remains is rounding:
+OMSimulator's CSV has 12 significant digits; fmuCheck's and Ecos' times and inputs differ in the
+last bits (measured up to 2.3e-10 on the LQR's torque).  A step's shift of the inputs is 1e-3."""
 MAX_SIGNALS = 10  # "limit the file to at most 10 of the important variables" (rules 9.1.4)
 
 
@@ -69,13 +74,15 @@ class Outcome:
     passed: bool
     detail: str
     out_csv: Path | None = None
+    status: str = "passed"  # passed | failed | rejected (not run: the detail says why)
 
 
 @dataclass
 class Entry:
     fmu: Fmu
-    folder: Path
+    folder: Path  # the linux64 / x86_64-linux folder
     outcomes: list[Outcome] = field(default_factory=list)
+    folders: dict[str, Path] = field(default_factory=dict)  # {"linux": ..., "windows": ...}
 
 
 def shipped(build: Path) -> list[Fmu]:
@@ -89,7 +96,16 @@ def shipped(build: Path) -> list[Fmu]:
         for family, folder in (("pythonfmu", fmu_dir(build, fmi)), ("standalone", standalone_dir(build, fmi)),
                                ("loop", loop_dir(build, fmi))):
             out += [Fmu(p, family, fmi) for p in sorted(folder.glob("*.fmu"))]
-    return out
+    return [f for f in out if co_simulation(f.path)]
+
+
+def co_simulation(path: Path) -> bool:
+    """Whether an FMU has a co-simulation interface (the tree is the ``cs`` one: the Model Exchange
+    plant, MwipPlantME, is not in it)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return b"<CoSimulation" in z.read("modelDescription.xml")
 
 
 def closed_loop(build: Path) -> Any:
@@ -133,126 +149,213 @@ def reference(fmu: Fmu, inputs: np.ndarray | None, outputs: list[str]) -> np.nda
                         relative_tolerance=REL_TOL, fmi_type="CoSimulation", input=inputs, output=outputs)
 
 
-def hosts() -> dict[str, Path]:
-    """The C hosts of ../shared/tools/fmi-hosts that are built here."""
-    base = Path(os.environ.get("FMI_HOSTS_DIR") or Path.home() / ".cache" / "fmi-hosts") / "bin"
-    return {name: base / name for name in ("fmusim", "fmuCheck") if (base / name).is_file()}
-
-
-def host_version(name: str, exe: Path) -> str:
-    """What the host says its version is (``fmusim --version``: "fmusim 0.0.39 (x86_64-linux)";
-    ``fmuCheck -v``: "FMI compliance checker Test [FMILibrary: Test] ...", a build from source)."""
-    r = subprocess.run([str(exe), "--version" if name == "fmusim" else "-v"], capture_output=True, text=True,
-                       timeout=60)
-    words = (r.stdout + r.stderr).split()
-    if name == "fmusim" and len(words) > 1:
-        return words[1]
-    if "checker" in words and words.index("checker") + 1 < len(words):
-        return words[words.index("checker") + 1]
-    raise RuntimeError(f"{exe}: no version in its output {r.stdout + r.stderr!r}")
-
-
-def run_host(name: str, exe: Path, fmu: Fmu, in_csv: Path | None, out: Path) -> tuple[bool, str]:
-    """One run of ``fmu`` in a C host; (ran, its log's last lines)."""
-    if name == "fmusim":
-        cmd = [str(exe), "--interface-type", "cs", "--start-time", repr(START), "--stop-time", repr(STOP),
-               "--output-interval", repr(STEP), "--output-file", str(out)]
-        cmd += ["--input-file", str(in_csv)] if in_csv else []
-    else:
-        cmd = [str(exe), "-k", "cs", "-h", repr(STEP), "-s", repr(STOP), "-n", "0", "-l", "3", "-o", str(out),
-               "-e", str(out.with_suffix(".log"))] + (["-i", str(in_csv)] if in_csv else [])
-    r = subprocess.run(cmd + [str(fmu.path)], capture_output=True, text=True, timeout=600)
-    log = (r.stdout + r.stderr + (out.with_suffix(".log").read_text() if out.with_suffix(".log").exists() else ""))
-    return r.returncode == 0 and out.is_file(), " | ".join(log.strip().splitlines()[-2:])
-
-
 def judge(out_csv: Path, ref: np.ndarray) -> tuple[bool, str]:
-    """fmpy's cross-check test (fmpy.cross_check.validate_result) and the largest difference."""
+    """Passed: fmpy's cross-check test (``fmpy.cross_check.validate_result``, an epsilon band
+    around the reference) and every signal within :data:`DIFF_TOL` of its reference, relative to
+    the signal's largest magnitude (at least 1).  The detail names the largest difference."""
     from fmpy.cross_check import validate_result
     from fmpy.cross_check.validate_vendor_repo import read_csv
 
-    res = read_csv(str(out_csv))
+    try:
+        res = read_csv(str(out_csv))
+    except Exception as e:  # a file the importer wrote but fmpy cannot read
+        return False, f"its result file cannot be read: {e}"
     problem = validate_result(result=res, reference=ref, t_start=START, t_stop=STOP)
-    worst = 0.0
+    worst, where = 0.0, ""
     for n in ref.dtype.names[1:]:
         if n in res.dtype.names:
             y = np.interp(ref["time"], res["time"], res[n])
-            worst = max(worst, float(np.max(np.abs(y - ref[n]))))
-    return problem is None, problem or f"largest difference from the reference {worst:.3g}"
+            d = float(np.max(np.abs(y - ref[n])) / max(1.0, float(np.max(np.abs(ref[n])))))
+            if d > worst or not where:
+                worst, where = d, n
+    if problem is None and worst > DIFF_TOL:
+        problem = f'"{where}" differs from the reference by {worst:.3g} (relative), more than {DIFF_TOL:g}'
+    return problem is None, problem or f"largest relative difference from the reference {worst:.3g} ({where})"
 
 
-def write_tree(out: Path, build: Path, fmus: list[Fmu] | None = None, with_hosts: bool = True) -> list[Entry]:
-    """Write the compatibility tree of ``fmus`` (default: every FMU of ``build``) into ``out``."""
+def platforms(fmu: Fmu) -> dict[str, str]:
+    """The tree's platform folders for ``fmu``: {"linux": linux64 / x86_64-linux} and, if it
+    carries a win64 binary, {"windows": win64 / x86_64-windows}."""
+    from ..cosim.binaries import binary_kinds
+
+    out = {"linux": fmu.platform}
+    if binary_kinds(fmu.path)["win64"] != "none":
+        out["windows"] = importers.WINDOWS[fmu.fmi]
+    return out
+
+
+def refusal(imp: importers.Importer, fmu: Fmu) -> str | None:
+    """Why ``imp`` does not run ``fmu``: its own reason, or (under wine) a win64 binary that needs
+    a Windows Python."""
+    from ..cosim.binaries import binary_kinds, is_standalone
+
+    why = imp.refuses(fmu)
+    if why is None and imp.system == "windows":
+        kind = binary_kinds(fmu.path)["win64"]
+        if not is_standalone(kind):
+            why = (f"its win64 binary ({kind}) runs the FMU's Python slave in a Windows CPython 3 (py launcher, "
+                   "PATH or the registry; see docs/IMPORT_GUIDE.md); the wine prefix has none, so "
+                   "instantiation fails (tests/test_binaries.py checks that message)")
+    return why
+
+
+@dataclass
+class Available:
+    """The importers of a run: those found, with the version each printed, and those not, with why."""
+
+    found: list[tuple[importers.Importer, str]]
+    missing: list[tuple[importers.Importer, str]]
+
+
+def find_importers(chosen: list[importers.Importer] | None = None) -> Available:
+    found, missing = [], []
+    for imp in chosen if chosen is not None else importers.all_importers():
+        why = imp.missing()
+        if why is None:
+            try:
+                found.append((imp, imp.version()))
+            except importers.ImporterError as e:
+                missing.append((imp, f"it does not say its version: {e}"))
+        else:
+            missing.append((imp, why))
+    return Available(found, missing)
+
+
+def run_importer(imp: importers.Importer, version_: str, fmu: Fmu, platform_: str, out: Path,
+                 in_csv: Path | None, outputs: list[str], ref: np.ndarray) -> Outcome:
+    """One importer on one FMU, filed in ``results/``: ``<Model>_out.csv``, ``passed``, ``failed`` or
+    ``rejected``, and a ReadMe.md that says what was run and the outcome's reason."""
+    res_dir = (out / "results" / fmu.fmi / "cs" / platform_ / imp.name / version_ / TOOL / fmu.version
+               / fmu.model)
+    res_dir.mkdir(parents=True, exist_ok=True)
+    out_csv = res_dir / f"{fmu.model}_out.csv"
+    why = refusal(imp, fmu)
+    if why is not None:
+        outcome = Outcome(importers.label(imp), version_, False, why, status="rejected")
+    else:
+        with importers.scratch() as work:
+            try:
+                imp.simulate(fmu.path, in_csv, outputs, out_csv, Path(work))
+                ok, detail = judge(out_csv, ref)
+            except importers.ImporterError as e:
+                ok, detail = False, f"did not run: {e}"
+        outcome = Outcome(importers.label(imp), version_, ok, detail, out_csv if out_csv.exists() else None,
+                          status="passed" if ok else "failed")
+    for name in ("passed", "failed", "rejected"):
+        (res_dir / name).unlink(missing_ok=True)
+    (res_dir / outcome.status).write_text("")
+    how = {"linux": "", "windows": f" under {importers.wine_version()}"}[imp.system]
+    (res_dir / "ReadMe.md").write_text(
+        f"# {fmu.model}.fmu ({TOOL} {fmu.version}) in {imp.name} {version_}{how}\n\n"
+        f"{STOP:g} s from the FMU's start values at a communication step of {STEP:g} s, its inputs from "
+        f"`{fmu.model}_in.csv` at every communication point ({DIFF_TOL:g} relative to each signal's largest "
+        f"magnitude, and fmpy's epsilon band, against `{fmu.model}_ref.csv`).\n\n"
+        f"Result: **{outcome.status}**: {outcome.detail}\n")
+    return outcome
+
+
+def write_tree(out: Path, build: Path, fmus: list[Fmu] | None = None, with_hosts: bool = True,
+               chosen: list[importers.Importer] | None = None) -> list[Entry]:
+    """Write the compatibility tree of ``fmus`` (default: every FMU of ``build``) into ``out``, run
+    in every importer found here (``chosen``: these only; ``with_hosts=False``: fmpy alone)."""
     import fmpy
     from fmpy import read_model_description
 
     loop = closed_loop(build)
-    found = hosts() if with_hosts else {}
-    versions = {n: host_version(n, exe) for n, exe in found.items()}
+    avail = find_importers(chosen if with_hosts else [])
     entries = []
     for fmu in fmus if fmus is not None else shipped(build):
         md = read_model_description(str(fmu.path), validate=True)
-        folder = out / "fmus" / fmu.fmi / "cs" / fmu.platform / TOOL / fmu.version / fmu.model
-        folder.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(fmu.path, folder / f"{fmu.model}.fmu")
         inputs, fed = inputs_for(md, loop)
-        in_csv = None
-        if inputs is not None:
-            in_csv = folder / f"{fmu.model}_in.csv"
-            write_csv(in_csv, inputs)
         outputs = [v.name for v in md.modelVariables if v.causality == "output"
                    and v.type in ("Real", "Float64")][:MAX_SIGNALS]
         ref = reference(fmu, inputs, outputs)
-        write_csv(folder / f"{fmu.model}_ref.csv", ref)
-        (folder / f"{fmu.model}_ref.opt").write_text(
-            # no SolverType line: fmpy's reader (fmpy.util.read_ref_opt_file) takes every value for a number
-            f"StartTime, {START!r}\nStopTime, {STOP!r}\nStepSize, {STEP!r}\nRelTol, {REL_TOL!r}\n"
-            f"OutputIntervalLength, {STEP!r}\n")
-        entry = Entry(fmu, folder, [Outcome("fmpy", fmpy.__version__, True, "the reference run (simulate_fmu)")])
-        for name, exe in found.items():
-            if name == "fmuCheck" and fmu.fmi != "2.0":
-                continue  # FMI Library 2.0.3: FMI 1.0 and 2.0 only
-            res_dir = (out / "results" / fmu.fmi / "cs" / fmu.platform / name / versions[name] / TOOL / fmu.version
-                       / fmu.model)
-            res_dir.mkdir(parents=True, exist_ok=True)
-            out_csv = res_dir / f"{fmu.model}_out.csv"
-            ran, log = run_host(name, exe, fmu, in_csv, out_csv)
-            ok, detail = judge(out_csv, ref) if ran else (False, f"did not run: {log}")
-            out_csv.with_suffix(".log").unlink(missing_ok=True)
-            (res_dir / ("passed" if ok else "failed")).write_text("")
-            entry.outcomes.append(Outcome(name, versions[name], ok, detail, out_csv))
-        _readme(entry, md, fed)
+        folders = {}
+        for system, platform_ in platforms(fmu).items():
+            folder = out / "fmus" / fmu.fmi / "cs" / platform_ / TOOL / fmu.version / fmu.model
+            folder.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(fmu.path, folder / f"{fmu.model}.fmu")
+            if inputs is not None:
+                write_csv(folder / f"{fmu.model}_in.csv", inputs)
+            write_csv(folder / f"{fmu.model}_ref.csv", ref)
+            (folder / f"{fmu.model}_ref.opt").write_text(
+                # no SolverType line: fmpy's reader (fmpy.util.read_ref_opt_file) takes every value for a number
+                f"StartTime, {START!r}\nStopTime, {STOP!r}\nStepSize, {STEP!r}\nRelTol, {REL_TOL!r}\n"
+                f"OutputIntervalLength, {STEP!r}\n")
+            folders[system] = folder
+        entry = Entry(fmu, folders["linux"], [Outcome("fmpy", fmpy.__version__, True,
+                                                      "the reference run (simulate_fmu)")], folders)
+        for imp, version_ in avail.found:
+            if imp.system not in folders:
+                entry.outcomes.append(Outcome(importers.label(imp), version_, False,
+                                              f"the FMU carries no {imp.system} binary", status="rejected"))
+                continue
+            in_csv = folders[imp.system] / f"{fmu.model}_in.csv" if inputs is not None else None
+            entry.outcomes.append(run_importer(imp, version_, fmu, imp.platform(fmu.fmi), out, in_csv, outputs,
+                                               ref))
+        for system, folder in folders.items():
+            _readme(entry, folder, system, md, fed, avail)
         entries.append(entry)
-    (out / "compatibility.md").write_text(_table(entries))
+    (out / "compatibility.md").write_text(_table(entries, avail))
     return entries
 
 
-def _readme(e: Entry, md: Any, fed: list[str]) -> None:
+def _readme(e: Entry, folder: Path, system: str, md: Any, fed: list[str], avail: Available) -> None:
     lines = [f"# {e.fmu.model} ({TOOL} {__version__}, {e.fmu.family}, FMI {e.fmu.fmi} co-simulation)", "",
              md.description or "", "",
              f"Generated by `mwip-fmi compat` from runs of this FMU: {STOP:g} s from its start values, "
              f"communication step {STEP:g} s. `{e.fmu.model}_ref.csv` is fmpy's run of the FMU "
-             f"(`simulate_fmu`, co-simulation); the columns are its first {MAX_SIGNALS} Real outputs at most.", ""]
+             f"(`simulate_fmu`, co-simulation, its {e.fmu.platform} binary); the columns are its first "
+             f"{MAX_SIGNALS} Real outputs at most.", ""]
+    if system == "windows":
+        lines += ["This folder holds the same FMU for its win64 binary: the reference is the same Linux run "
+                  "(there is no Windows Python here for fmpy), and the importers below that ran under wine "
+                  "are compared with it.", ""]
     if fed:
         lines += [f"Inputs (`{e.fmu.model}_in.csv`, at every communication point):", ""] + [f"- {s}" for s in fed] + [""]
-    lines += ["## Importers it ran in", "", "| importer | version | result | detail |", "|---|---|---|---|"]
-    lines += [f"| {o.importer} | {o.version} | {'passed' if o.passed else 'failed'} | {o.detail} |"
-              for o in e.outcomes]
-    (e.folder / "ReadMe.md").write_text("\n".join(lines) + "\n")
+    lines += ["## Importers it ran in", "",
+              f"Passed: fmpy's epsilon band and every signal within {DIFF_TOL:g} of the reference, relative "
+              "to its largest magnitude (at least 1).", "",
+              "| importer | version | result | detail |", "|---|---|---|---|"]
+    lines += [f"| {o.importer} | {o.version} | {o.status} | {o.detail} |" for o in e.outcomes
+              if o.importer == "fmpy" or o.importer.endswith("(win64, wine)") == (system == "windows")]
+    if avail.missing:
+        lines += ["", "Not available on the machine that wrote this tree:", ""]
+        lines += [f"- {importers.label(i)}: {why}" for i, why in avail.missing]
+    (folder / "ReadMe.md").write_text("\n".join(lines) + "\n")
 
 
-def _table(entries: list[Entry]) -> str:
-    importers = sorted({(o.importer, o.version) for e in entries for o in e.outcomes})
-    head = "| FMU | family | FMI | " + " | ".join(f"{i} {v}" for i, v in importers) + " |"
-    rows = [head, "|" + "---|" * (3 + len(importers))]
+def _table(entries: list[Entry], avail: Available) -> str:
+    cols = sorted({(o.importer, o.version) for e in entries for o in e.outcomes})
+    head = "| FMU | family | FMI | " + " | ".join(f"{i} {v}" for i, v in cols) + " |"
+    rows = [head, "|" + "---|" * (3 + len(cols))]
+    reasons: dict[str, str] = {}
     for e in entries:
         got = {(o.importer, o.version): o for o in e.outcomes}
-        cells = [("passed" if got[k].passed else "failed") if k in got else "-" for k in importers]
+        cells = []
+        for k in cols:
+            o = got.get(k)
+            if o is None:
+                cells.append("-")
+                continue
+            if o.status == "rejected":
+                key = reasons.setdefault(o.detail, f"r{len(reasons) + 1}")
+                cells.append(f"rejected ({key})")
+            else:
+                cells.append(o.status)
         rows.append(f"| {e.fmu.model} | {e.fmu.family} | {e.fmu.fmi} | " + " | ".join(cells) + " |")
-    return (f"# Compatibility information: {TOOL} {__version__}\n\nEach FMU of the build, run by each importer "
-            f"found here ({STOP:g} s, h = {STEP:g} s), judged by fmpy's cross-check band against fmpy's "
-            "reference run. `-`: not run (fmuCheck runs FMI 1.0 and 2.0 only).\n\n" + "\n".join(rows) + "\n")
-
+    n = sum(1 for e in entries for o in e.outcomes if o.importer != "fmpy")
+    passed = sum(1 for e in entries for o in e.outcomes if o.importer != "fmpy" and o.status == "passed")
+    text = (f"# Compatibility information: {TOOL} {__version__}\n\nEach co-simulation FMU of the build (the Model "
+            "Exchange plant MwipPlantME is not in this `cs` tree), run by each importer "
+            f"found here ({STOP:g} s, h = {STEP:g} s, the inputs of its `_in.csv`). Passed: fmpy's cross-check "
+            f"band and every signal within {DIFF_TOL:g} of fmpy's reference run, relative to its largest "
+            f"magnitude (at least 1). {passed} of {n} runs passed.\n\n" + "\n".join(rows) + "\n")
+    if reasons:
+        text += "\nRejected (not run), and why:\n\n" + "".join(f"- {k}: {why}\n" for why, k in reasons.items())
+    if avail.missing:
+        text += "\nNot available here:\n\n" + "".join(f"- {importers.label(i)}: {why}\n" for i, why in avail.missing)
+    return text
 
 def register_cli(sub: Any) -> None:
     p = sub.add_parser("compat", help="write the compatibility tree of the FMUs (FMI Cross-Check layout)")
@@ -260,7 +363,7 @@ def register_cli(sub: Any) -> None:
     p.add_argument("--build", default=None, help="the build folder whose FMUs to describe (default: build)")
     p.add_argument("--only", action="append", metavar="MODEL",
                    help="only these FMUs (file name without .fmu, e.g. MwipPlant; repeatable)")
-    p.add_argument("--no-hosts", action="store_true", help="only fmpy's reference run, no C host")
+    p.add_argument("--no-hosts", action="store_true", help="only fmpy's reference run, no other importer")
     p.set_defaults(func=_cli)
 
 
@@ -282,4 +385,4 @@ def _cli(args: Any) -> int:
     entries = write_tree(Path(args.out), build, fmus, with_hosts=not args.no_hosts)
     print((Path(args.out) / "compatibility.md").read_text())
     print(f"wrote {len(entries)} FMUs into {args.out}/fmus and their importers' results into {args.out}/results")
-    return exits.OK if all(o.passed for e in entries for o in e.outcomes) else exits.BAD_INPUT
+    return exits.OK if all(o.status != "failed" for e in entries for o in e.outcomes) else exits.BAD_INPUT
