@@ -173,6 +173,10 @@ def _check_runs(out, entries, avail) -> int:
                 runs += 1
     n_fmus, n_results, problems = validate_repo(str(out))
     assert problems == [], problems[:5]
+    worst: dict[str, float] = {}
+    for o in (o for e in entries for o in e.outcomes if o.difference is not None):
+        worst[o.importer] = max(worst.get(o.importer, 0.0), o.difference)
+    print("largest relative difference per importer:", {k: f"{v:.2g}" for k, v in sorted(worst.items())})
     table = (out / "compatibility.md").read_text()
     for imp, why in avail.missing:  # never a silent skip: what is not here is listed with why
         assert f"- {importers.label(imp)}: {why}" in table
@@ -196,7 +200,9 @@ def test_each_importers_version_is_the_tools_own(importer_tree):
     for name, exe in cli.items():
         if (name, "linux") in found:
             said = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60).stdout
-            assert found[name, "linux"] in said.split()[-1] if name != "fmusim" else said.split()[1] == found[name, "linux"]
+            # "OMSimulator v3.0.0-114-gacb56d9-linux", "v0.7.2", "fmusim 0.0.39 (x86_64-linux)"
+            word = said.split()[1] if name == "fmusim" else said.split()[-1]
+            assert found[name, "linux"] in word, (name, said)
     if ("libcosim", "linux") in found:
         assert re.fullmatch(r"\d+\.\d+\.\d+", found["libcosim", "linux"])
 

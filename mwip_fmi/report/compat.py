@@ -75,6 +75,7 @@ class Outcome:
     detail: str
     out_csv: Path | None = None
     status: str = "passed"  # passed | failed | rejected (not run: the detail says why)
+    difference: float | None = None  # the largest relative difference from the reference
 
 
 @dataclass
@@ -153,13 +154,19 @@ def judge(out_csv: Path, ref: np.ndarray) -> tuple[bool, str]:
     """Passed: fmpy's cross-check test (``fmpy.cross_check.validate_result``, an epsilon band
     around the reference) and every signal within :data:`DIFF_TOL` of its reference, relative to
     the signal's largest magnitude (at least 1).  The detail names the largest difference."""
+    ok, detail, _ = compare(out_csv, ref)
+    return ok, detail
+
+
+def compare(out_csv: Path, ref: np.ndarray) -> tuple[bool, str, float | None]:
+    """:func:`judge`, and the largest relative difference (None: no result to compare)."""
     from fmpy.cross_check import validate_result
     from fmpy.cross_check.validate_vendor_repo import read_csv
 
     try:
         res = read_csv(str(out_csv))
     except Exception as e:  # a file the importer wrote but fmpy cannot read
-        return False, f"its result file cannot be read: {e}"
+        return False, f"its result file cannot be read: {e}", None
     problem = validate_result(result=res, reference=ref, t_start=START, t_stop=STOP)
     worst, where = 0.0, ""
     for n in ref.dtype.names[1:]:
@@ -170,7 +177,8 @@ def judge(out_csv: Path, ref: np.ndarray) -> tuple[bool, str]:
                 worst, where = d, n
     if problem is None and worst > DIFF_TOL:
         problem = f'"{where}" differs from the reference by {worst:.3g} (relative), more than {DIFF_TOL:g}'
-    return problem is None, problem or f"largest relative difference from the reference {worst:.3g} ({where})"
+    return (problem is None, problem or f"largest relative difference from the reference {worst:.3g} ({where})",
+            worst)
 
 
 def platforms(fmu: Fmu) -> dict[str, str]:
@@ -236,11 +244,11 @@ def run_importer(imp: importers.Importer, version_: str, fmu: Fmu, platform_: st
         with importers.scratch() as work:
             try:
                 imp.simulate(fmu.path, in_csv, outputs, out_csv, Path(work))
-                ok, detail = judge(out_csv, ref)
+                ok, detail, worst = compare(out_csv, ref)
             except importers.ImporterError as e:
-                ok, detail = False, f"did not run: {e}"
+                ok, detail, worst = False, f"did not run: {e}", None
         outcome = Outcome(importers.label(imp), version_, ok, detail, out_csv if out_csv.exists() else None,
-                          status="passed" if ok else "failed")
+                          status="passed" if ok else "failed", difference=worst)
     for name in ("passed", "failed", "rejected"):
         (res_dir / name).unlink(missing_ok=True)
     (res_dir / outcome.status).write_text("")
@@ -312,7 +320,7 @@ def _readme(e: Entry, folder: Path, system: str, md: Any, fed: list[str], avail:
                   "(there is no Windows Python here for fmpy), and the importers below that ran under wine "
                   "are compared with it.", ""]
     if fed:
-        lines += [f"Inputs (`{e.fmu.model}_in.csv`, at every communication point):", ""] + [f"- {s}" for s in fed] + [""]
+        lines += [f"Inputs (`{e.fmu.model}_in.csv`, at every communication point):", "", *(f"- {s}" for s in fed), ""]
     lines += ["## Importers it ran in", "",
               f"Passed: fmpy's epsilon band and every signal within {DIFF_TOL:g} of the reference, relative "
               "to its largest magnitude (at least 1).", "",

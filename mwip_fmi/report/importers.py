@@ -22,7 +22,6 @@ reason.  Each version is read from the tool itself.  The cache folders follow
 """
 from __future__ import annotations
 
-import csv
 import importlib.util
 import os
 import shutil
@@ -31,10 +30,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from .compat import Fmu
+from typing import Any
 
 START, STOP, STEP = 0.0, 1.0, 1e-3
 TIMEOUT = 600
@@ -67,21 +63,6 @@ def _tail(text: str, lines: int = 2) -> str:
     return " | ".join(ln.strip() for ln in text.strip().splitlines()[-lines:])
 
 
-def read_table(path: Path) -> tuple[list[str], list[list[float]]]:
-    """A CSV of the tree (``_in.csv``): its names (unquoted) and rows."""
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    return [n.strip().strip('"') for n in rows[0]], [[float(x) for x in r] for r in rows[1:] if r]
-
-
-def write_rows(path: Path, names: list[str], rows: list[list[float]]) -> None:
-    """A result in the Cross-Check CSV format (names quoted, numbers as C literals)."""
-    with path.open("w", newline="") as f:
-        f.write(",".join(f'"{n}"' for n in names) + "\n")
-        for r in rows:
-            f.write(",".join(repr(float(x)) for x in r) + "\n")
-
-
 @dataclass
 class Importer:
     """One importer: its name (the results folder's), the platform it runs binaries of and its
@@ -101,8 +82,8 @@ class Importer:
     def version(self) -> str:
         raise NotImplementedError
 
-    def refuses(self, fmu: Fmu) -> str | None:
-        """Why this importer does not run ``fmu`` (None: it does)."""
+    def refuses(self, fmu: Any) -> str | None:
+        """Why this importer does not run ``fmu`` (a ``compat.Fmu``; None: it does)."""
         if fmu.fmi not in self.fmi:
             return f"{self.name} reads FMI {' and '.join(self.fmi)} only, this is an FMI {fmu.fmi} FMU"
         return None
@@ -183,13 +164,6 @@ class FmuCheck(Importer):
             raise ImporterError(f"{self.exe} -v: no version in {_tail(r.stdout + r.stderr)!r}")
         return words[words.index("checker") + 1]
 
-    def refuses(self, fmu):
-        why = super().refuses(fmu)
-        if why is None and self.system == "windows" and fmu.family == "pythonfmu":
-            return ("its win64 binary runs the FMU's Python slave in a Windows CPython 3 (py launcher, PATH or "
-                    "the registry; see docs/IMPORT_GUIDE.md), and the wine prefix has none")
-        return why
-
     def simulate(self, fmu, in_csv, outputs, out_csv, work):
         path = windows_path if self.system == "windows" else str
         log = work / "fmucheck.log"
@@ -225,23 +199,36 @@ def wine_version() -> str:
 
 # -- the hosts with a Python API: a driver script run in the host's own Python -----------------
 
-OMS_DRIVER = r"""
+DRIVER_HEAD = r"""
 import csv, sys
-from OMSimulator import SSP, CRef, Capi
 fmu, inp, out, start, stop, h = sys.argv[1], sys.argv[2], sys.argv[3], *map(float, sys.argv[4:7])
 outs = sys.argv[7].split(",")
+names, table = ["time"], []  # the input file: its names (unquoted) and rows
+if inp != "-":
+    with open(inp, newline="") as f:
+        rows = list(csv.reader(f))
+    names, table = [n.strip().strip('"') for n in rows[0]], [[float(x) for x in r] for r in rows[1:] if r]
+
+
+def write_result(rows):
+    with open(out, "w") as f:
+        f.write(",".join(f'"{x}"' for x in ["time"] + outs) + "\n")
+        for r in rows:
+            f.write(",".join(repr(x) for x in r) + "\n")
+"""
+"""What every driver starts with: its arguments (FMU, input file or "-", result file, start, stop,
+step, outputs), the input table, and the writer of the Cross-Check CSV."""
+
+OMS_DRIVER = r"""
+from OMSimulator import SSP, CRef
 model = SSP()
 model.addResource(fmu, new_name="resources/model.fmu")
 model.addComponent(CRef("default", "model"), "resources/model.fmu")
-if inp != "-":  # the input file as a table component (a CSV without quotes), one connection per column
-    with open(inp, newline="") as f:
-        rows = list(csv.reader(f))
-    names = [n.strip().strip('"') for n in rows[0]]
-    rows = [r for r in rows[1:] if r]
+if table:  # the input file as a table component (a CSV without quotes), one connection per column
     # its table is out of range at its last time: one more row, the last held, one step after it
-    rows.append([repr(float(rows[-1][0]) + h)] + rows[-1][1:])
+    rows = table + [[table[-1][0] + h] + table[-1][1:]]
     with open("input.csv", "w") as f:
-        f.write("\n".join(",".join(r) for r in [names] + rows) + "\n")
+        f.write("\n".join(",".join(map(repr, r)) if k else ",".join(r) for k, r in enumerate([names] + rows)) + "\n")
     model.addResource("input.csv", new_name="resources/input.csv")
     model.addComponent(CRef("default", "input"), "resources/input.csv")
     for name in names[1:]:
@@ -267,23 +254,12 @@ if missing:
     sys.exit(f"OMSimulator's result has no {missing}")
 data = [[float(x) for x in r] for r in rows[1:] if r and float(r[0]) <= stop + h / 2]
 keep = [r for k, r in enumerate(data) if k == 0 or data[k - 1][0] != r[0]]
-with open(out, "w") as f:
-    f.write(",".join(f'"{n}"' for n in ["time"] + outs) + "\n")
-    for r in keep:
-        f.write(",".join(repr(x) for x in [r[0]] + [r[col[o]] for o in outs]) + "\n")
+write_result([[r[0]] + [r[col[o]] for o in outs] for r in keep])
 print("OMS-DONE", len(keep))
 """
 
 ECOS_DRIVER = r"""
-import csv, sys
 from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
-fmu, inp, out, start, stop, h = sys.argv[1], sys.argv[2], sys.argv[3], *map(float, sys.argv[4:7])
-outs = sys.argv[7].split(",")
-names, table = ["time"], []
-if inp != "-":
-    with open(inp, newline="") as f:
-        rows = list(csv.reader(f))
-    names, table = [n.strip().strip('"') for n in rows[0]], [[float(x) for x in r] for r in rows[1:] if r]
 EcosLib.set_log_level("warn")
 ss = EcosSimulationStructure()
 ss.add_model("model", fmu)
@@ -307,28 +283,17 @@ for k in range(n):
 sim.terminate()
 sim.free()
 ss.free()
-with open(out, "w") as f:
-    f.write(",".join(f'"{x}"' for x in ["time"] + outs) + "\n")
-    for r in res:
-        f.write(",".join(repr(x) for x in r) + "\n")
+write_result(res)
 print("ECOS-DONE", len(res))
 """
 
 LIBCOSIM_DRIVER = r"""
-import csv, sys
 from libcosimpy.CosimEnums import CosimVariableType
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimManipulator import CosimManipulator
 from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
-fmu, inp, out, start, stop, h = sys.argv[1], sys.argv[2], sys.argv[3], *map(float, sys.argv[4:7])
-outs = sys.argv[7].split(",")
-names, table = ["time"], []
-if inp != "-":
-    with open(inp, newline="") as f:
-        rows = list(csv.reader(f))
-    names, table = [n.strip().strip('"') for n in rows[0]], [[float(x) for x in r] for r in rows[1:] if r]
 log_output_level(CosimLogLevel.WARNING)
 ns, n = int(round(h * 1e9)), int(round((stop - start) / h))
 ex = CosimExecution.from_step_size(step_size=ns)
@@ -358,10 +323,7 @@ while True:
 cols = [list(obs.time_series_real_samples(idx, r, from_step=0, sample_count=n + 2)[2])[:n + 1] for r in orefs]
 if len(t) != n + 1:
     sys.exit(f"libcosim: {len(t)} samples after {k} steps, not {n + 1}")
-with open(out, "w") as f:
-    f.write(",".join(f'"{x}"' for x in ["time"] + outs) + "\n")
-    for i in range(n + 1):
-        f.write(",".join(repr(x) for x in [start + t[i] * 1e-9] + [c[i] for c in cols]) + "\n")
+write_result([[start + t[i] * 1e-9] + [c[i] for c in cols] for i in range(n + 1)])
 print("LIBCOSIM-DONE", n + 1, k)
 """
 
@@ -390,7 +352,7 @@ class Driven(Importer):
 
     def simulate(self, fmu, in_csv, outputs, out_csv, work):
         script = work / f"{self.name}_driver.py"
-        script.write_text(self.driver)
+        script.write_text(DRIVER_HEAD + self.driver)
         r = _run([str(self._python()), str(script), str(fmu.resolve()), str(in_csv.resolve()) if in_csv else "-",
                   str(out_csv.resolve()), repr(START), repr(STOP), repr(STEP), ",".join(outputs)], work)
         log = r.stdout + r.stderr
