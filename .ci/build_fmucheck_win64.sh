@@ -6,12 +6,14 @@
 # Idempotent: nothing to do when the binary is there.  About 2 min on 2 cores (C only).
 #
 # What the cross build changes in a copy of the sources (the tarball is left as it is):
-# - both CMake projects are C only (`project(... C)`): Debian's mingw-w64 C compiler comes without
-#   its C++ compiler, and no C++ file is built;
-# - FMI Library's ExternalProject and its expat's get the same toolchain file, and FMUCHK_FMI_PLATFORM=win64 (the
-#   platform folder it loads binaries from; it would take the build host's, linux64);
+# - the CMake projects (checker, FMI Library, its expat) are C only (`project(... C)`): Debian's
+#   mingw-w64 C compiler comes without its C++ compiler, and no C++ file is built;
+# - FMI Library's ExternalProject and its expat's get the same toolchain file, and
+#   FMUCHK_FMI_PLATFORM=win64 (the platform folder it loads binaries from; it would take the
+#   build host's, linux64);
 # - <Shlwapi.h> and -lShlwapi, as the sources spell them for Windows' case-blind file system,
 #   point at mingw-w64's shlwapi.h and libshlwapi.a; expat is linked statically (XML_STATIC).
+# The tarball comes from ../shared/tools/fmi-hosts beside the project (FMI_HOSTS_SRC: elsewhere).
 set -euo pipefail
 PREFIX=${1:?usage: $0 PREFIX}
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -29,13 +31,15 @@ tar -xzf "$TAR" -C "$WORK"
 SRC=$WORK/fmu-compliance-checker
 sed -i 's/^project (FMIComplianceChecker)/project (FMIComplianceChecker C)/' "$SRC/CMakeLists.txt"
 sed -i 's/^project (FMILibrary)/project (FMILibrary C)/' "$SRC/FMIL/CMakeLists.txt"
+sed -i 's/^project(expat)/project(expat C)/' "$SRC"/FMIL/ThirdParty/Expat/expat-*/CMakeLists.txt
 sed -i "s|^\t-DFMILIB_BUILD_TESTS:BOOLEAN=OFF|\t-DFMILIB_BUILD_TESTS:BOOLEAN=OFF\n\t-DCMAKE_TOOLCHAIN_FILE:PATH=$WORK/mingw.cmake|" \
     "$SRC/CMakeLists.txt"
 sed -i "s|^\t\t-DBUILD_tools:BOOLEAN=OFF|\t\t-DBUILD_tools:BOOLEAN=OFF\n\t\t-DCMAKE_TOOLCHAIN_FILE:PATH=$WORK/mingw.cmake|" \
     "$SRC/FMIL/Config.cmake/fmixml.cmake"
 grep -q "CMAKE_TOOLCHAIN_FILE:PATH" "$SRC/CMakeLists.txt" && grep -q "CMAKE_TOOLCHAIN_FILE:PATH" "$SRC/FMIL/Config.cmake/fmixml.cmake" || { echo "build_fmucheck_win64.sh: FMIL settings not found" >&2; exit 1; }
 ROOT=$(dirname "$(dirname "$CC")")/x86_64-w64-mingw32
-INC=$(echo '#include <shlwapi.h>' | "$CC" -E -M - | tr ' \\' '\n\n' | grep -m1 '/shlwapi\.h$' | xargs dirname)
+INC=$(echo '#include <shlwapi.h>' | "$CC" -E -M - | tr ' \\' '\n\n' | awk '/\/shlwapi\.h$/ && !f { print; f = 1 }')
+INC=$(dirname "${INC:-/usr/share/mingw-w64/include/shlwapi.h}")
 LIB=$("$CC" -print-file-name=libshlwapi.a)
 [ -f "$INC/shlwapi.h" ] && [ -f "$LIB" ] || { echo "build_fmucheck_win64.sh: no shlwapi.h / libshlwapi.a in mingw-w64" >&2; exit 1; }
 mkdir -p "$WORK/shim/include" "$WORK/shim/lib"

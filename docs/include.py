@@ -10,6 +10,7 @@ NAME is one of ``VALUES`` below, computed from a generated file:
 * ``report/REPORT.md``: ``mwip-fmi reproduce --readings --out report``;
 * ``docs/results/modelica_differences.csv``: ``mwip-fmi compare-modelica --out DIR``, then copy
   the CSV here;
+* ``docs/results/compatibility.md``: ``mwip-fmi compat OUT``, then copy OUT/compatibility.md here;
 * a bound a test asserts: a top-level constant of a test module (read, not imported).
 
 ``python docs/include.py`` rewrites every marked value in the docs; ``--check`` (run by
@@ -232,6 +233,18 @@ def _modelica_rows() -> list[dict[str, str]]:
         raise IncludeError("docs/results/modelica_differences.csv does not exist (mwip-fmi compare-modelica writes it)")
     with path.open() as f:
         return list(csv.DictReader(f))
+
+
+def _compat(pattern: str) -> str:
+    """A match in docs/results/compatibility.md: ``mwip-fmi compat OUT`` (every FMU, every importer
+    found), then copy OUT/compatibility.md here."""
+    path = ROOT / "docs" / "results" / "compatibility.md"
+    if not path.exists():
+        raise IncludeError("docs/results/compatibility.md does not exist (mwip-fmi compat OUT writes it)")
+    m = re.search(pattern, path.read_text())
+    if m is None:
+        raise IncludeError(f"docs/results/compatibility.md has no {pattern!r}")
+    return m.group(1)
 
 
 STATES = ("plant.th_w", "plant.th_b", "plant.dth_w", "plant.dth_b")
@@ -467,6 +480,9 @@ VALUES: dict[str, Callable[[], str]] = {
         next(b["us_per_run_step"] for b in _json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]
              if b["runs"] == 1024) / _json("benchmarks/results/numba_vs_numpy.json")["numba_single_run_us_per_run_step"]),
     # bounds the tests assert
+    # docs/results/compatibility.md (mwip-fmi compat)
+    "compat.runs": lambda: _compat(r"(\d+ of \d+ runs passed)"),
+    "compat.largest": lambda: _compat(r"per importer: ([^\n]+)\.\n"),
     "bound.libcosim": lambda: sci(asserted_constant("test_cosim.py", "LIBCOSIM_TOL")),
     "bound.fmpy_ssp": lambda: " to ".join(map(sci, asserted_constant("test_cosim.py", "FMPY_SSP_BAND"))),
     "bound.energy": lambda: sci(asserted_constant("test_core.py", "ENERGY_REL_TOL")),

@@ -43,7 +43,7 @@ DIFF_TOL = 1e-8
 signal's largest magnitude (at least 1), besides fmpy's band (which lets 10 % of the samples out).
 Every importer runs the same fixed-step loop as fmpy for one FMU, so what remains is rounding:
 OMSimulator's CSV has 12 significant digits; fmuCheck's and Ecos' times and inputs differ in the
-last bits (measured up to 2.3e-10 on the LQR's torque).  A step's shift of the inputs is 1e-3."""
+last bits (measured: about 2e-10 at most, docs/compat.md).  A step's shift of the inputs is 1e-3."""
 MAX_SIGNALS = 10  # "limit the file to at most 10 of the important variables" (rules 9.1.4)
 
 
@@ -359,6 +359,12 @@ def _table(entries: list[Entry], avail: Available) -> str:
             f"found here ({STOP:g} s, h = {STEP:g} s, the inputs of its `_in.csv`). Passed: fmpy's cross-check "
             f"band and every signal within {DIFF_TOL:g} of fmpy's reference run, relative to its largest "
             f"magnitude (at least 1). {passed} of {n} runs passed.\n\n" + "\n".join(rows) + "\n")
+    worst: dict[str, float] = {}
+    for o in (o for e in entries for o in e.outcomes if o.difference is not None):
+        worst[o.importer] = max(worst.get(o.importer, 0.0), o.difference)
+    if worst:
+        text += ("\nLargest relative difference from the reference, per importer: "
+                 + ", ".join(f"{k} {v:.2g}" for k, v in sorted(worst.items())) + ".\n")
     if reasons:
         text += "\nRejected (not run), and why:\n\n" + "".join(f"- {k}: {why}\n" for why, k in reasons.items())
     if avail.missing:
