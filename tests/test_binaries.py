@@ -23,6 +23,7 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -288,17 +289,30 @@ def wine() -> dict[str, str]:
     return env
 
 
+HOST_NO_COMPILER = {
+    "win64": "no mingw-w64 (x86_64-w64-mingw32-gcc) to build the Windows host",
+    "linux64": "no C compiler to build the host natively",
+}
+
+
+def build_host(platform: str, source: str, dest: Path) -> Path:
+    """A test host (``tests/<source>``) built for ``platform`` (linux64, win64, aarch64-linux) into
+    ``dest``, with the flags the FMUs' own binaries have for their arithmetic (no FMA contraction:
+    the ME host integrates, and aarch64's gcc contracts by default); skip when there is no compiler."""
+    cc = runtime.compiler(platform)
+    if cc is None:
+        pytest.skip(HOST_NO_COMPILER.get(platform) or f"{runtime.NO_COMPILER[platform]}: no host for {platform}")
+    exe = dest / (Path(source).stem + (".exe" if platform == "win64" else ""))
+    # win64: C99 printf, the rows' %.17g from libmingwex, not msvcrt's
+    extra = ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"] if platform == "win64" else ["-ldl", "-lm"]
+    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-std=gnu99", "-ffp-contract=off", "-fno-fast-math",
+                    f"-I{runtime.fmi_include()}", str(ROOT / "tests" / source), "-o", str(exe), *extra], check=True)
+    return exe
+
+
 @pytest.fixture(scope="session")
 def win_host(tmp_path_factory) -> Path:
-    cc = runtime.compiler("win64")
-    if cc is None:
-        pytest.skip("no mingw-w64 (x86_64-w64-mingw32-gcc) to build the Windows host")
-    exe = tmp_path_factory.mktemp("win_host") / "win_host.exe"
-    # C99 printf: the rows' %.17g from libmingwex, not msvcrt's
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-std=gnu99", "-D__USE_MINGW_ANSI_STDIO=1",
-                    f"-I{runtime.fmi_include()}",
-                    str(ROOT / "tests" / "win_host.c"), "-o", str(exe), "-static-libgcc"], check=True)
-    return exe
+    return build_host("win64", "win_host.c", tmp_path_factory.mktemp("win_host"))
 
 
 def _windows_path(p: Path) -> str:
@@ -407,13 +421,7 @@ def test_under_wine_a_python_in_the_registry_is_found(shipped, wine, win_host, f
 @pytest.fixture(scope="session")
 def native_host(tmp_path_factory) -> Path:
     """tests/win_host.c compiled for this machine (dlopen in place of LoadLibrary)."""
-    cc = runtime.compiler()
-    if cc is None:
-        pytest.skip("no C compiler to build the host natively")
-    exe = tmp_path_factory.mktemp("native_host") / "host"
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-std=gnu99", f"-I{runtime.fmi_include()}",
-                    str(ROOT / "tests" / "win_host.c"), "-o", str(exe), "-ldl"], check=True)
-    return exe
+    return build_host("linux64", "win_host.c", tmp_path_factory.mktemp("native_host"))
 
 
 def _variables(fmu: Path) -> tuple[str, dict[str, int]]:
@@ -525,3 +533,160 @@ def test_under_wine_each_standalone_dll_steps_to_its_linux_librarys_numbers(
         worst = max(worst, rel)
     print(f"FMI {fmi}: {len(cases)} runs, largest relative difference win64 - linux64: {worst:.3g}",
           {k: f"{v:.3g}" for k, v in MEASURED_DIFFERENCE.items() if k.startswith(fmi)})
+
+
+# -- the Model Exchange plant: the same integration on every platform that runs here --------
+
+ME_H = 2.5e-3
+"""The ME host's fixed step (s): the noise samples (every 1 ms) fall inside the steps, as time events."""
+ME_STOP = 1.0
+ME_CASES = {
+    # the co-simulation "plant" case's torque and push (every disturbance on): the fall is the
+    # state event that ends the run (terminateSimulation)
+    "fall": {"tau": 5.0, "tau1_t_on": 0.2, "tau1_t_off": 0.6},
+    # the same with fall_action = hold: past the state event the body lies still and the run goes on
+    "hold": {"tau": 5.0, "tau1_t_on": 0.2, "tau1_t_off": 0.6, "fall_action": 1},
+}
+ME_OUTS = ("th_b_meas", "dth_w_meas", "dth_b_meas", "distance", "tau1")
+ME_JAC_EVERY = 40
+"""The Jacobian of the derivatives and outputs by the states and inputs every 40 steps (0.1 s)."""
+ME_WINE_REL_TOL = 1e-12
+"""The largest difference win64 - linux64 of the ME host's rows and Jacobians, relative to each
+column's largest magnitude, that the wine test allows (the Windows math functions may round a
+result differently in the last bit)."""
+
+
+def me_host_args(fmu: Path, library: str, sets: dict[str, float], runs: int = 2) -> list[str]:
+    """tests/me_platform_host.c's arguments after the FMI version for ``fmu``'s ``library``: its
+    token, sizes, 1 s at :data:`ME_H` with ``sets``, the outputs :data:`ME_OUTS`, the Jacobian of
+    every derivative and those outputs by every state and input."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v for v in md.modelVariables}
+    kind = {"Real": "r", "Float64": "r", "Integer": "i", "Int32": "i", "Boolean": "b"}
+    states = [d.variable.derivative.name for d in md.derivatives]
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    refs = lambda names: ",".join(str(vr[n].valueReference) for n in names)  # noqa: E731
+    entry = ",".join(f"{kind[vr[n].type]}{vr[n].valueReference}={float(v)!r}" for n, v in sets.items()) or "-"
+    nz = md.numberOfEventIndicators or len(getattr(md, "eventIndicators", None) or [])
+    return [library, md.guid, str(len(states)), str(nz), str(runs), repr(ME_STOP), repr(ME_H), entry,
+            refs(ME_OUTS), refs([*states, *inputs]), refs([*(d.variable.name for d in md.derivatives), *ME_OUTS]),
+            str(ME_JAC_EVERY)]
+
+
+def me_rows(r: subprocess.CompletedProcess, runs: int = 2) -> dict[str, Any]:
+    """What a run of tests/me_platform_host.c that completed ``runs`` times wrote: ``rows`` (time,
+    states, derivatives, event indicator, outputs), ``jac`` (time, then one column of the Jacobian
+    per known), ``events`` [(time, kind)], ``stop`` (the time the FMU asked to terminate, or None)
+    and ``log`` (its messages); every run (load, integrate, free, unload, and again) the same."""
+    out = r.stdout.replace("\r\n", "\n")
+    assert r.returncode == 0, f"exit {r.returncode}\n{out[-3000:]}\n{r.stderr[-2000:]}"
+    assert not re.search(r"^(log [34] |failed )", out, re.M), out[-3000:]  # never Error or Fatal
+    assert re.findall(r"^run \d: .*$", out, re.M) == [f"run {i}: completed" for i in range(1, runs + 1)], out[-3000:]
+    parts = re.split(r"^run \d: completed$", out, flags=re.M)[:runs]
+    assert all(p.strip() == parts[0].strip() for p in parts), "the runs differ"
+    lines = parts[0].strip().splitlines()
+    table = lambda tag: np.array([[float(x) for x in ln[len(tag) + 1:].split(",")]  # noqa: E731
+                                  for ln in lines if ln.startswith(tag + " ")])
+    events = [(float(ln.split()[1]), ln.split()[2]) for ln in lines if ln.startswith("event ")]
+    stops = [float(ln.split()[1]) for ln in lines if ln.startswith("stop ")]
+    return {"rows": table("row"), "jac": table("jac"), "events": events, "stop": stops[0] if stops else None,
+            "log": [ln for ln in lines if ln.startswith("log ")]}
+
+
+def me_run_is_a_real_one(run: dict[str, Any], case: str) -> None:
+    """The linux64 run of ``case`` did what the case is for: every noise sample a time event, tau1's
+    two edges, the fall a state event (a Warning said once) that ends the run ("fall") or after which
+    the body lies still to the stop time ("hold"), and Jacobians that move along the run."""
+    rows, times = run["rows"], [t for t, kind in run["events"] if kind == "time"]
+    (fall,) = [t for t, kind in run["events"] if kind == "state"]
+    assert len(times) > 0.8 * fall / 1e-3 and any(abs(t - 0.2) < 1e-12 for t in times), len(times)
+    assert any(abs(t - 0.6) < 1e-12 for t in times)
+    (said,) = run["log"]
+    assert said.startswith("log 1 ") and "the body fell" in said, said
+    assert 0.8 < fall < ME_STOP and abs(rows[:, 2][rows[:, 0] >= fall]).min() >= np.pi / 2  # th_b
+    jac_t = run["jac"][:, 0]
+    if case == "fall":
+        assert run["stop"] == fall and rows[-1, 0] == fall
+    else:
+        assert run["stop"] is None and rows[-1, 0] == ME_STOP
+        after = rows[rows[:, 0] > fall]
+        assert len(after) > 40 and np.all(after[:, 3:5] == 0.0) and np.all(after[:, 5:9] == 0.0)  # rates, derivatives
+        jac = run["jac"][jac_t > fall][:, 1:].reshape(-1, 6, 4 + len(ME_OUTS))  # [time, known, unknown]
+        assert len(jac) and np.all(jac[:, :, :4] == 0.0)  # d der / d (states, inputs): 0 while it lies still
+    before = run["jac"][jac_t < fall]
+    assert len(before) >= 8 and np.ptp(before[:, 1:], axis=0).max() > 1.0
+
+
+def me_difference(a: dict[str, Any], b: dict[str, Any]) -> float:
+    """The largest difference of the rows and Jacobians of two runs of one case, relative to each
+    column's largest magnitude; the same events, stop and log (times to that relative difference)."""
+    assert [k for _, k in a["events"]] == [k for _, k in b["events"]] and a["log"] == b["log"]
+    assert a["rows"].shape == b["rows"].shape and a["jac"].shape == b["jac"].shape
+    assert (a["stop"] is None) == (b["stop"] is None)
+    worst = 0.0
+    for key in ("rows", "jac"):
+        scale = np.maximum(np.abs(b[key]).max(axis=0), np.finfo(float).tiny)
+        worst = max(worst, float((np.abs(a[key] - b[key]) / scale).max()))
+    return worst
+
+
+def run_me_case(cmd: list[str], fmu: Path, library: str, sets: dict[str, float], fmi: str,
+                env: dict[str, str] | None = None) -> dict[str, Any]:
+    r = subprocess.run([*cmd, fmi[0], *me_host_args(fmu, library, sets)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    return me_rows(r)
+
+
+ME_MEASURED: dict[str, float] = {}
+"""The largest relative difference win64 - linux64 per FMI version and ME case (printed)."""
+
+
+@pytest.fixture(scope="session")
+def win_me_host(tmp_path_factory) -> Path:
+    return build_host("win64", "me_platform_host.c", tmp_path_factory.mktemp("win_me_host"))
+
+
+@pytest.fixture(scope="session")
+def native_me_host(tmp_path_factory) -> Path:
+    """tests/me_platform_host.c compiled for this machine."""
+    return build_host("linux64", "me_platform_host.c", tmp_path_factory.mktemp("native_me_host"))
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_under_wine_the_me_plant_integrates_and_differentiates_to_its_linux_librarys_numbers(
+        shipped, wine, win_me_host, native_me_host, native_host, tmp_path, fmi):
+    """MwipPlantME.fmu's win64 DLL under wine in tests/me_platform_host.c (RK4 at 2.5 ms over the
+    FMU's derivatives, the noise samples and tau1's edges as time events, the fall a state event
+    located by bisection; the Jacobian by fmiXGetDirectionalDerivative every 0.1 s), 1 s twice in
+    one process, with the fall ending the run and with fall_action = hold; the same host source
+    compiled natively on the linux64 library: the same events, rows and Jacobians, within
+    ME_WINE_REL_TOL of each column's largest magnitude.  The linux64 run is checked for what it is
+    for, and its fall is within the co-simulation plant's step of that plant's fall in the same case."""
+    from mwip_fmi.fmu.standalone import standalone_dir
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
+    folder = standalone_dir(shipped, fmi)
+    fmu = folder / f"{ME_MODEL}.fmu"
+    wine_cmd = [_need("wine", "to run the win64 binaries"), str(win_me_host)]
+    falls = {}
+    for case, sets in ME_CASES.items():
+        runs = {}
+        for platform, cmd, env in (("win64", wine_cmd, wine), ("linux64", [str(native_me_host)], None)):
+            lib = _library(fmu, platform, tmp_path / platform)
+            runs[platform] = run_me_case(cmd, fmu, _windows_path(lib) if platform == "win64" else str(lib), sets, fmi,
+                                         env)
+        me_run_is_a_real_one(runs["linux64"], case)
+        falls[case] = next(t for t, kind in runs["linux64"]["events"] if kind == "state")
+        ME_MEASURED[f"{fmi} {case}"] = rel = me_difference(runs["win64"], runs["linux64"])
+        assert rel <= ME_WINE_REL_TOL, (case, rel)
+    # the co-simulation plant in the same case (1 ms steps) reports the fall at the end of its step
+    cs = [(folder / "MwipPlant.fmu", dict(ME_CASES["fall"]))]
+    first, rest = _host_args(cs, [str(_library(cs[0][0], "linux64", tmp_path / "cs"))])
+    _, (stop,) = _rows(subprocess.run([str(native_host), fmi[0], *first, "1", *rest], capture_output=True, text=True,
+                                      timeout=300), 1)
+    cs_fall = float(stop.split()[1])
+    assert falls["fall"] == falls["hold"] and cs_fall - 1e-3 < falls["fall"] <= cs_fall, (cs_fall, falls)
+    print(f"FMI {fmi}: ME plant under wine, largest relative difference win64 - linux64:",
+          {k: f"{v:.3g}" for k, v in ME_MEASURED.items() if k.startswith(fmi)})

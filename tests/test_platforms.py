@@ -25,7 +25,8 @@ from mwip_fmi.fmu.interface import PLANT, model_name
 from mwip_fmi.fmu.runtime import elf_versions, macho_info
 from mwip_fmi.fmu.standalone import CFLAGS, TARGET_FLAGS, c_files, standalone_dir
 
-from test_binaries import WINE_CASES, _binaries, standalone_cases, _host_args, _rows, native_host  # noqa: F401 (fixture)
+from test_binaries import (ME_CASES, WINE_CASES, _binaries, _host_args, _rows, build_host, me_difference,  # noqa: F401
+                           me_run_is_a_real_one, native_host, native_me_host, run_me_case, standalone_cases)
 from test_standalone import standalone, standalone_built
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,11 +58,15 @@ def _need_aarch64() -> tuple[str, str]:
 @pytest.fixture(scope="module")
 def aarch64_host(tmp_path_factory) -> Path:
     """tests/win_host.c built for aarch64 (dlopen)."""
-    cc, _ = _need_aarch64()
-    exe = tmp_path_factory.mktemp("aarch64_host") / "host"
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-std=gnu99", f"-I{runtime.fmi_include()}",
-                    str(ROOT / "tests" / "win_host.c"), "-o", str(exe), "-ldl"], check=True)
-    return exe
+    _need_aarch64()
+    return build_host("aarch64-linux", "win_host.c", tmp_path_factory.mktemp("aarch64_host"))
+
+
+@pytest.fixture(scope="module")
+def aarch64_me_host(tmp_path_factory) -> Path:
+    """tests/me_platform_host.c built for aarch64."""
+    _need_aarch64()
+    return build_host("aarch64-linux", "me_platform_host.c", tmp_path_factory.mktemp("aarch64_me_host"))
 
 
 def test_every_standalone_fmu_has_an_aarch64_library_for_glibc_2_17_exporting_only_fmi():
@@ -152,6 +157,37 @@ def test_chost_built_for_aarch64_runs_the_standalone_loop_under_qemu(tmp_path, f
     assert out["aarch64"].read_text().splitlines()[0] == out["x86_64"].read_text().splitlines()[0]
     assert arm.shape == x86.shape and len(x86) > 3500 and np.ptp(x86[:, 1]) > 0.1
     assert np.array_equal(arm, x86)
+
+
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_under_qemu_the_me_plant_integrates_and_differentiates_to_the_x86_64_numbers(
+        aarch64_me_host, native_me_host, tmp_path, fmi):
+    """MwipPlantME.fmu's aarch64 library in tests/me_platform_host.c built for aarch64 under
+    qemu-aarch64 and its x86_64 library in the same source compiled natively (the wine test's ME
+    cases: RK4 at 2.5 ms with the noise samples and tau1's edges as time events and the fall as a
+    state event, ending the run or, with fall_action = hold, the body lying still; the Jacobian by
+    fmiXGetDirectionalDerivative every 0.1 s; 1 s twice in one process): the same events, rows and
+    Jacobians bit for bit (measured: 0.0, as for the co-simulation FMUs: both glibc's libm, the
+    host and the FMU compiled without FMA contraction)."""
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
+    _, qemu = _need_aarch64()
+    standalone_built()
+    fmu = standalone_dir(DEFAULT_OUT, fmi) / f"{ME_MODEL}.fmu"
+    for case, sets in ME_CASES.items():
+        runs = {}
+        for platform, cmd in (("aarch64-linux", [qemu, "-L", str(SYSROOT), str(aarch64_me_host)]),
+                              ("linux64", [str(native_me_host)])):
+            with zipfile.ZipFile(fmu) as z:
+                (name,) = _binaries(z, platform)
+                lib = z.extract(name, tmp_path / platform)
+            runs[platform] = run_me_case(cmd, fmu, lib, sets, fmi)
+        arm, x86 = runs["aarch64-linux"], runs["linux64"]
+        me_run_is_a_real_one(x86, case)
+        MEASURED[f"{fmi} ME {case}"] = me_difference(arm, x86)
+        assert arm["events"] == x86["events"] and arm["stop"] == x86["stop"], case
+        assert np.array_equal(arm["rows"], x86["rows"]) and np.array_equal(arm["jac"], x86["jac"]), \
+            (case, MEASURED[f"{fmi} ME {case}"])
 
 
 # -- macOS: built with zig cc, checked structurally ----------------------------------------------
