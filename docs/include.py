@@ -472,6 +472,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "bound.energy": lambda: sci(asserted_constant("test_core.py", "ENERGY_REL_TOL")),
     "bound.care_scipy": lambda: sci(asserted_constant("test_care.py", "SCIPY_REL_TOL")),
     "bound.swap_foreign": lambda: sci(asserted_constant("test_swap_foreign.py", "TRAJECTORY_REL_TOL")),
+    "bound.me_wine": lambda: sci(asserted_constant("test_binaries.py", "ME_WINE_REL_TOL")),
 }
 
 
