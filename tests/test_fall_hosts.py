@@ -156,3 +156,42 @@ def test_fmusim_with_fall_action_hold_runs_to_the_stop_time(fmi, tmp_path):
     assert 10 < k < 1000 and np.all(rows["fallen"][k:] == 1)
     after = rows[k + 1:]
     assert np.all(after["th_b"] == rows["th_b"][k]) and np.all(after["dth_b"] == 0.0)
+
+
+FALLING_SETS = {f"plant.{k}": str(v).lower() for k, v in {**FALLING, "fall_action": HOLD}.items()}
+"""The SMC1 loop's plant falling within 2 s, with fall_action = hold (the run goes on)."""
+
+
+@pytest.mark.parametrize("loop", ["c", "python"])
+@pytest.mark.parametrize("family", ["pythonfmu", "standalone"])
+@pytest.mark.parametrize("fmi", FMIS)
+def test_the_master_records_fallen_from_the_fall_on_with_fall_action_hold(fmi, family, loop, monkeypatch):
+    """`fallen` is a held output (HeldOutputs: the master reads it only after a step that is refused
+    or in which the FMU logs a message); with hold the fall's step is OK and says the fall as a
+    Warning, so the master reads `fallen` there: true in every row from the first with |th_b| >=
+    90 deg on, false before (it stayed false before the master read held outputs after such a step)."""
+    from mwip_fmi.cosim import run
+    from mwip_fmi.fmu import standalone
+    from mwip_fmi.fmu.build import DEFAULT_OUT, ssp_path
+
+    monkeypatch.setenv("MWIP_FMI_LOOP", loop)
+    path = ssp_path("plant_smc1", fmi=fmi) if family == "pythonfmu" else standalone.ssp_path("plant_smc1", DEFAULT_OUT, fmi)
+    r = run(path, set=FALLING_SETS, stop=2.0, progress=False)
+    assert r.status == "completed" and r.settings["loop"].lower().startswith(loop), (r.status, r.settings["loop"])
+    fallen, down = r.data["plant.fallen"] == 1.0, np.abs(r.data["plant.th_b"]) >= np.pi / 2
+    assert 10 < down.sum() < len(down) - 100, down.sum()
+    assert np.array_equal(fallen, down) and np.all(fallen[int(np.argmax(fallen)):]), (fallen.sum(), down.sum())
+
+
+@pytest.mark.parametrize("fmi", FMIS)
+def test_the_loop_fmu_run_alone_records_fallen_from_the_fall_on_with_fall_action_hold(fmi):
+    """The same for the closed loop as one FMU (its held output is plant.fallen), run alone."""
+    from mwip_fmi.cosim.single import run_fmu
+    from mwip_fmi.fmu.build import DEFAULT_OUT
+
+    fmu = DEFAULT_OUT / "fmus" / "loop" / ("fmi3" if fmi == "3.0" else "") / "MwipLoop_smc1.fmu"
+    r = run_fmu(fmu, set=FALLING_SETS, stop=2.0, progress=False)
+    fallen = r.data["MwipLoop_smc1.plant.fallen"] == 1.0
+    down = np.abs(r.data["MwipLoop_smc1.plant.th_b"]) >= np.pi / 2
+    assert r.status == "completed" and 10 < down.sum() < len(down) - 100, (r.status, down.sum())
+    assert np.array_equal(fallen, down)

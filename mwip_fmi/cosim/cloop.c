@@ -6,9 +6,11 @@
  * PyInit function exists only because setuptools builds it as an extension module (which is how
  * it gets compiled on `pip install`).  The semantics are those of the Python loop in loop.py
  * (tests/test_cloop.py checks that both give the same bits): per step the planned calls (copies,
- * then one get or set), the record of the row, then doStep of every component in order; a status
- * above fmiXWarning stops it and says where; so does one that is not an FMI status at all (99,
- * -1: reported as it is, the run ends as for an Error). */
+ * then one get or set), the record of the row, then doStep of every component in order, and after a
+ * step in which a component logged a message the reads of the outputs it holds (HeldOutputs: they
+ * change only in a refused step or one in which the FMU says something); a status above
+ * fmiXWarning stops it and says where; so does one that is not an FMI status at all (99, -1:
+ * reported as it is, the run ends as for an Error). */
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -50,6 +52,9 @@ typedef struct {
     const long *log_count; /* the component's count of log messages (its logger counts) */
     long log_before;       /* out: that count before the step that failed */
     double last_time;      /* out: FMI 3.0 lastSuccessfulTime of that step */
+    const mwc_call *held;  /* the reads of its held outputs, after a step in which it logged */
+    int32_t n_held;
+    int32_t held_failed;   /* out: the index of the held read that failed */
 } mwc_stepper;
 
 typedef struct {
@@ -70,7 +75,7 @@ typedef struct {
 } mwc_loop;
 
 enum { MWC_DONE = 0, MWC_PAUSED = 1, MWC_CALL_FAILED = 2, MWC_RECORD_FAILED = 3, MWC_STEP_FAILED = 4,
-       MWC_NO_ROOM = 5, MWC_BAD_LOOP = 6 };
+       MWC_NO_ROOM = 5, MWC_BAD_LOOP = 6, MWC_HELD_FAILED = 7 };
 
 static int mwc_invoke(const mwc_call *c, double *row) {
     for (int32_t i = 0; i < c->n_copies; i++) row[c->copies[2 * i]] = row[c->copies[2 * i + 1]];
@@ -115,6 +120,8 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
     double *row = L->row;
     int step_only = resume == 2;
     if (resume) goto step;
+    for (int32_t i = 0; i < L->n_steppers; i++)
+        if (L->steppers[i].n_held < 0 || (L->steppers[i].n_held && !L->steppers[i].held)) return MWC_BAD_LOOP;
     for (;;) {
         for (int32_t i = 0; i < L->n_hot; i++) {
             int status = mwc_invoke(&L->hot[i], row);
@@ -149,11 +156,20 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
         }
     step:
         for (int32_t i = 0; i < L->n_steppers; i++) {
-            int status = mwc_do_step(&L->steppers[i], times[k - k_first], L->h);
+            mwc_stepper *s = &L->steppers[i];
+            int status = mwc_do_step(s, times[k - k_first], L->h);
             if (status < 0 || status > 1) {
                 L->k = k, L->failed = i, L->status = status;
                 return MWC_STEP_FAILED;
             }
+            if (s->n_held && *s->log_count != s->log_before) /* it said something: read what it holds */
+                for (int32_t j = 0; j < s->n_held; j++) {
+                    status = mwc_invoke(&s->held[j], row);
+                    if (status < 0 || status > 1) {
+                        L->k = k, L->failed = i, L->status = status, s->held_failed = j;
+                        return MWC_HELD_FAILED;
+                    }
+                }
         }
         k++;
         if (step_only) {
@@ -165,7 +181,9 @@ MWC_EXPORT int mwc_run(mwc_loop *L, const double *times, int64_t k_first, int64_
 
 /* What cloop.py checks before it uses this library: the size of the loop structure it fills
  * in (a library compiled from another version of this file is refused, not written past). */
-MWC_EXPORT int64_t mwc_abi(void) { return (int64_t)sizeof(mwc_loop) * 1000 + (int64_t)sizeof(mwc_call); }
+MWC_EXPORT int64_t mwc_abi(void) {
+    return (int64_t)sizeof(mwc_stepper) * 1000000 + (int64_t)sizeof(mwc_loop) * 1000 + (int64_t)sizeof(mwc_call);
+}
 
 /* Never called: setuptools' build of an extension module exports this name (on Windows it must
  * exist).  Importing the library as a module fails; cloop.py loads it with ctypes instead. */

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 from .component import FmiCall
 from .errors import CosimError
 
-DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED, NO_ROOM, BAD_LOOP = range(7)
+DONE, PAUSED, CALL_FAILED, RECORD_FAILED, STEP_FAILED, NO_ROOM, BAD_LOOP, HELD_FAILED = range(8)
 AS_IS, FROM_INT, FROM_BOOL = range(3)
 STEP_ONLY = 2
 """``resume`` of ``mwc_run``: one step, then a pause before the exchange (a value set at that point)."""
@@ -35,7 +35,8 @@ class Call(ctypes.Structure):
 class Stepper(ctypes.Structure):
     _fields_ = [("fn", ctypes.c_void_p), ("instance", ctypes.c_void_p), ("fmi3", ctypes.c_int32),
                 ("terminated", ctypes.c_int32), ("log_count", ctypes.POINTER(ctypes.c_long)),
-                ("log_before", ctypes.c_long), ("last_time", ctypes.c_double)]
+                ("log_before", ctypes.c_long), ("last_time", ctypes.c_double), ("held", ctypes.POINTER(Call)),
+                ("n_held", ctypes.c_int32), ("held_failed", ctypes.c_int32)]
 
 
 class Loop(ctypes.Structure):
@@ -61,7 +62,8 @@ def _load() -> tuple[Any, str]:
         return None, f"cannot load {spec.origin}: {e}"
     try:
         lib.mwc_abi.restype = ctypes.c_int64
-        abi, want = lib.mwc_abi(), ctypes.sizeof(Loop) * 1000 + ctypes.sizeof(Call)
+        abi = lib.mwc_abi()
+        want = ctypes.sizeof(Stepper) * 1000000 + ctypes.sizeof(Loop) * 1000 + ctypes.sizeof(Call)
     except AttributeError:
         return None, f"{spec.origin} is not the loop library of this mwip-fmi (no mwc_abi): reinstall mwip-fmi"
     if abi != want:
@@ -148,8 +150,10 @@ class NativeLoop:
 
 def prepare(row: ctypes.Array, ops: Sequence[tuple[list[tuple[int, int]], FmiCall]],
             record: Sequence[FmiCall], steppers: Sequence[Any], log_counts: Sequence[ctypes.c_long],
-            n_steps: int, record_every: int, h: float) -> tuple[NativeLoop | None, str]:
-    """The loop in C for these calls, or None and why it runs in Python."""
+            n_steps: int, record_every: int, h: float,
+            held: Sequence[Sequence[FmiCall]] = ()) -> tuple[NativeLoop | None, str]:
+    """The loop in C for these calls, or None and why it runs in Python.  ``held[i]``: the reads
+    of stepper i's held outputs, made after a step in which it logged a message."""
     lib, why = library()
     if lib is None:
         return None, why
@@ -170,11 +174,17 @@ def prepare(row: ctypes.Array, ops: Sequence[tuple[list[tuple[int, int]], FmiCal
             return None, f"{call.what} is not a bare C call"
         rec.append(c)
     steps = []
-    for step, count in zip(steppers, log_counts):
+    held = list(held) or [[] for _ in steppers]
+    for step, count, reads in zip(steppers, log_counts, held):
         native = getattr(step, "native", None)
         if native is None:
             return None, "a doStep is not a bare C call"
+        calls = [_bare(call) for call in reads]
+        if None in calls:
+            return None, f"{reads[calls.index(None)].what} is not a bare C call"
+        array = (Call * max(1, len(calls)))(*calls)
+        keep.append(array)
         fn, instance, fmi3 = native
         steps.append(Stepper(fn=ctypes.cast(fn, ctypes.c_void_p).value, instance=_address(instance), fmi3=fmi3,
-                             log_count=ctypes.pointer(count)))
+                             log_count=ctypes.pointer(count), held=array, n_held=len(calls)))
     return NativeLoop(lib, row, hot, rec, steps, n_steps, record_every, h, keep), ""

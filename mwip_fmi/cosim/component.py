@@ -116,7 +116,7 @@ class FmiCall:
     args: tuple
     what: str  # names the call in an error: "component 'plant': fmi2GetReal"
     comp: "FmuComponent"
-    held: bool = False  # outputs the FMU changes only in a step it refuses (see held_outputs)
+    held: bool = False  # outputs the FMU changes only in a step it refuses or logs in (see held_outputs)
     side: ctypes.Array | None = None  # a get of booleans/integers goes to this buffer first,
     spots: tuple[tuple[int, int], ...] = ()  # then row[i] = side[j] for every (i, j)
     row: ctypes.Array | None = None
@@ -262,10 +262,12 @@ class FmuComponent:
         return ("; FMU says: " + " | ".join(msgs)) if msgs else ""
 
     def _held_outputs(self) -> frozenset[str]:
-        """Outputs the FMU declares to change only in a step it refuses (fmiXDiscard or worse):
+        """Outputs the FMU declares to change only in a step it refuses (fmiXDiscard or worse) or in
+        a step in which it logs a message:
         ``<VendorAnnotations><Tool name="mwip-fmi"><HeldOutputs names="fallen"/>`` (FMI 2.0; in FMI
-        3.0 ``<Annotations><Annotation type="mwip-fmi">``), the plant's ``fallen``.  After a step
-        that succeeded the master need not read them again."""
+        3.0 ``<Annotations><Annotation type="mwip-fmi">``), the plant's ``fallen`` (its fall with
+        fall_action = hold is an OK step that logs a Warning).  After a step that succeeded
+        without a message the master need not read them again."""
         from .archive import parse_xml
 
         md_file = Path(self.unzipdir) / "modelDescription.xml"

@@ -150,14 +150,17 @@ class _Plan:
         self.get: dict[str, FmiCall] = {}
         self.get_other: dict[str, list[FmiCall]] = {}
         self.record_other: list[FmiCall] = []
+        self.held: dict[str, list[FmiCall]] = {}  # read again after a step in which the FMU logged
         self.set_in: dict[str, dict[str, Op]] = {}
         for name, n in nodes.items():
             c, row = n.comp, self.row
             if n.real_out:
                 self.get[name] = c.reader_into(n.real_out, row, n.col)
             self.get_other[name] = self._readers(c, n.other_out, n.col + len(n.real_out))
-            # what a kept row reads: not the outputs the FMU holds between refused steps
+            # what a kept row reads: not the outputs the FMU holds (they change only in a refused step
+            # or one in which it logs a message: read again after such a step)
             self.record_other += [r for r in self.get_other[name] if not r.held]
+            self.held[name] = [r for r in self.get_other[name] if r.held]
             w0 = n.col + len(n.out_names)
             copies = [(w0 + i, col[f"{src}.{out}"]) for i, (src, out) in enumerate(n.sources)]
             parts = {"all": (0, len(copies)), "pre": (0, n.pre), "post": (n.pre, len(copies))}
@@ -306,7 +309,8 @@ def step_loop(nodes: dict[str, Node], order: list[str], algorithm: str, t0: floa
     steppers = [(name, nodes[name].comp, nodes[name].comp.stepper()) for name in nodes]
     rec = _Recorder(columns, n_steps // record_every + 1 + (1 if n_steps % record_every else 0))
     native, why = cloop.prepare(row, ops, plan.record_other, [s for _, _, s in steppers],
-                                [c.log_count for _, c, _ in steppers], n_steps, record_every, h)
+                                [c.log_count for _, c, _ in steppers], n_steps, record_every, h,
+                                [plan.held[name] for name, _, _ in steppers])
     settings["loop"] = "C" if native is not None else f"Python ({why})"
     bar = _progress(n_steps, progress)
     try:
@@ -333,6 +337,7 @@ def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Reco
     row = plan.row
     hot = [(copies, call.fn, call.args, call) for copies, call in ops]  # Real gets/sets: no `then`
     recorded = [(c.fn, c.args, c.side, c.spots, c) for c in plan.record_other]
+    held = {name: [(c.fn, c.args, c.side, c.spots, c) for c in plan.held[name]] for name, _, _ in steppers}
     add = rec.add
     for k in range(n_steps + 1):
         t = t0 + k * h
@@ -362,6 +367,13 @@ def _python_loop(plan: _Plan, ops: list[Op], steppers: list[Stepped], rec: _Reco
             code = step(t, h)
             if not 0 <= code <= 1:  # 99 or -1 is no FMI status: an error
                 return _step_failed(plan, rec, name, comp, n_log, code, t, t0 + (k + 1) * h, k % record_every == 0)
+            if len(comp.log) > n_log:  # it said something (the fall with fall_action = hold): read what it holds
+                for fn, args, side, spots, call in held[name]:
+                    code = fn(*args)
+                    if not 0 <= code <= 1:
+                        return _call_failed(rec, call, code, t0 + (k + 1) * h)
+                    for i, j in spots:
+                        row[i] = side[j]
         if bar is not None and k % 200 == 0:
             bar.update(min(200, n_steps - bar.n))
     return "completed", ""
@@ -389,6 +401,8 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
             code = native.run(times, k, k, rec.address(), rec.n, rec.cap, cloop.STEP_ONLY)
             if code == cloop.STEP_FAILED:
                 return _native_step_failed(native, plan, steppers, rec, times, k, k, t0, h, record_every)
+            if code == cloop.HELD_FAILED:
+                return _native_held_failed(native, plan, steppers, rec, t0, h)
             if code != cloop.PAUSED:
                 raise CosimError(f"the C loop refused its arguments at step {k} (code {code}); "
                                  f"rerun with {cloop.ENV}=python and report this")
@@ -416,6 +430,8 @@ def _native_loop(native: cloop.NativeLoop, plan: _Plan, ops: list[Op], steppers:
             return _call_failed(rec, plan.record_other[loop.failed], loop.status, float(times[k - k_before]))
         if code == cloop.STEP_FAILED:
             return _native_step_failed(native, plan, steppers, rec, times, k, k_before, t0, h, record_every)
+        if code == cloop.HELD_FAILED:
+            return _native_held_failed(native, plan, steppers, rec, t0, h)
         if bar is not None:
             bar.update(k - k_before)
         if code == cloop.DONE:
@@ -438,6 +454,15 @@ def _native_step_failed(native: cloop.NativeLoop, plan: _Plan, steppers: list[St
         comp.asked_to_terminate(n_log, st.last_time)
     return _step_failed(plan, rec, name, comp, n_log, loop.status, float(times[k - k_first]),
                         t0 + (k + 1) * h, k % record_every == 0)
+
+
+def _native_held_failed(native: cloop.NativeLoop, plan: _Plan, steppers: list[Stepped], rec: _Recorder,
+                        t0: float, h: float) -> tuple[str, str]:
+    """The C loop's read of a held output after the step from point ``loop.k`` failed: said as the
+    Python loop says it."""
+    loop = native.loop
+    call = plan.held[steppers[loop.failed][0]][native.steppers[loop.failed].held_failed]
+    return _call_failed(rec, call, loop.status, t0 + (loop.k + 1) * h)
 
 
 def _interrupted(plan: _Plan, rec: _Recorder, k: int, t: float, record_every: int,

@@ -102,8 +102,10 @@ class PlantModel(Model):
     kind = PLANT
     plant: Plant
     held_outputs = (sig.FALLEN.name,)
-    """Outputs that change only in a step the model refuses (a fall is fmi2Discard): the model
-    description says so, so that a master need not read them after a step that succeeded."""
+    """Outputs that change only in a step the model refuses (a fall is fmi2Discard) or in a step in
+    which it logs a message (the fall with fall_action = hold: an OK step, said as a Warning): the
+    model description says so, so that a master need not read them after a step that succeeded
+    without a message."""
 
     def initialize(self, start_time: float) -> None:
         self.time = start_time

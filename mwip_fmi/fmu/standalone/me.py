@@ -197,8 +197,8 @@ def me_description(cs_md: bytes, fmi: str, source_files: Sequence[str]) -> bytes
     root.set("description", root.get("description", "") + "; Model Exchange (the host's solver integrates it)")
     if fmi == "2.0":
         root.set("numberOfEventIndicators", "1")
-    # the co-simulation plant's note to its master (`fallen` changes only in a refused step) is about
-    # steps: a Model Exchange plant takes none
+    # the co-simulation plant's note to its master (`fallen` changes only in a refused step or in one
+    # that logs a message) is about steps: a Model Exchange plant takes none
     for tag in ("VendorAnnotations", "Annotations"):
         if root.find(tag) is not None:
             root.remove(root.find(tag))
