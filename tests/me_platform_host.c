@@ -37,25 +37,9 @@
  * FMI call failed (the line "failed <function> <status>" says which), 2 for bad use or a library
  * that does not load.  Bounded: at most MAXN states, event indicators, outputs and knowns.
  */
-#ifdef _WIN32
-#include <windows.h>
-#else
-#include <dlfcn.h>
-typedef void *HMODULE;
-#define LoadLibraryA(path) dlopen((path), RTLD_NOW | RTLD_LOCAL)
-#define GetProcAddress dlsym
-#define FreeLibrary dlclose
-#define GetLastError() 0UL
-#endif
-
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
 
-#include "fmi2Functions.h"
-#include "fmi3Functions.h"
+#include "host_platform.h"
 
 #define MAXN 64
 #define MAX_BISECT 64
@@ -66,22 +50,6 @@ static HMODULE lib;
 static void *inst;
 static int version;
 static size_t nx, nz;
-
-static void logger2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                    fmi2String message, ...) {
-    va_list ap;
-    (void)env, (void)name;
-    printf("log %d [%s] ", (int)status, category ? category : "");
-    va_start(ap, message);
-    vprintf(message ? message : "", ap);
-    va_end(ap);
-    printf("\n");
-}
-
-static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
-    (void)env;
-    printf("log %d [%s] %s\n", (int)status, category ? category : "", message ? message : "");
-}
 
 /* a call's status: 0 (OK) or 1 (Warning) go on, anything else ends the run */
 static int ok(int status, const char *fn) {

@@ -22,44 +22,7 @@
  * steps (FMU 1, then FMU 2).  Each row: "row <t>,<outs of 1>,<outs of 2>" with %.17g; a step that
  * is not OK (a fall) ends the run with "stop <t> <status>".
  */
-#ifdef _WIN32
-#include <windows.h>
-#else
-#include <dlfcn.h>
-typedef void *HMODULE;
-#define LoadLibraryA(path) dlopen((path), RTLD_NOW | RTLD_LOCAL)
-#define GetProcAddress dlsym
-#define FreeLibrary dlclose
-#define GetLastError() 0UL
-#endif
-
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-#include "fmi2Functions.h"
-#include "fmi3Functions.h"
-
-static void logger2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                    fmi2String message, ...)
-{
-    va_list ap; /* FMI 2.0: the message is a printf format */
-    (void)env, (void)name;
-    printf("log %d [%s] ", (int)status, category ? category : "");
-    va_start(ap, message);
-    vprintf(message ? message : "", ap);
-    va_end(ap);
-    printf("\n");
-    fflush(stdout);
-}
-
-static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
-{
-    (void)env;
-    printf("log %d [%s] %s\n", (int)status, category ? category : "", message ? message : "");
-    fflush(stdout);
-}
+#include "host_platform.h"
 
 /* One run: load, instantiate, free, unload.  1 if it instantiated, 0 if not, -1 if the DLL or a
  * function is missing. */
