@@ -78,6 +78,11 @@ def test_the_c_loop_checks_what_it_is_given():
         cloop.NativeLoop(LIB, row, [], [], [], 10, 0, 0.1, [])
     with pytest.raises(CosimError, match="steps = 18446744073709551616"):
         cloop.NativeLoop(LIB, row, [], [], [], 2**64, 1, 0.1, [])
+    count = ctypes.c_long(0)
+    for n_held in (-1, 1):  # a negative count of held reads, or reads with no array: refused before any call
+        bad = cloop.Stepper(log_count=ctypes.pointer(count), n_held=n_held)
+        native = cloop.NativeLoop(LIB, row, [], [], [bad], 10, 1, 0.1, [])
+        assert native.run(times, 0, 10, rows.ctypes.data, 0, 4, False) == cloop.BAD_LOOP
 
 
 def _swap(fmi: str) -> dict[str, str]:
@@ -280,3 +285,33 @@ def test_out_of_memory_keeps_the_rows(monkeypatch, which):
     n = int(res.message.split("after ")[1].split(" rows")[0])
     assert 0 < n <= 3000 and len(res.data) == n
     assert np.all(np.diff(res.data["time"]) > 0)
+
+
+GETB2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                         ctypes.POINTER(ctypes.c_int))
+
+
+@pytest.mark.parametrize("which", LOOPS)
+def test_a_held_output_read_that_fails_after_a_step_that_logged_stops_as_an_error(monkeypatch, which):
+    """With fall_action = hold the fall's step is OK and logs a Warning, after which the loop reads
+    the held `fallen` again (fmi2GetBoolean); that read failing stops the run there in either loop,
+    naming the call and the time it was for, the rows up to the fall's step kept."""
+    from test_fall_hosts import FALLING_SETS
+
+    _loop(monkeypatch, which)
+    ref = run(standalone_ssp("plant_smc1", DEFAULT_OUT), stop=2.0, set=FALLING_SETS, progress=False)
+    fall = int(np.argmax(ref.data["plant.fallen"] == 1.0))
+    assert ref.status == "completed" and fall > 10
+    calls = [0]
+
+    def make(real):
+        def get(c, vr, n, values):
+            calls[0] += 1  # the first read is before the loop; the second after the fall's step
+            return 3 if calls[0] >= 2 else real(c, vr, n, values)
+        return GETB2(get)
+    _hostile(monkeypatch, "fmi2GetBoolean", make)
+    res = run(standalone_ssp("plant_smc1", DEFAULT_OUT), stop=2.0, set=FALLING_SETS, progress=False)
+    assert res.status == "error" and res.settings["loop"].startswith("C" if which == "C" else "Python")
+    t = ref.data["time"][fall]
+    assert f"component 'plant': fmi2GetBoolean returned ERROR at t = {t:.9g} s" in res.message, res.message
+    assert len(res.data) == fall and res.data.tobytes() == ref.data[:fall].tobytes()
