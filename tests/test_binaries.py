@@ -7,7 +7,9 @@
   looked at (no crash, no hang), twice in one process (load, free, unload, reload);
 * no file of a default build names a path of the building machine;
 * the standalone FMUs (C, no Python): the same checks, and their win64 DLLs, stepped under wine
-  in a Windows host, give their linux64 libraries' numbers in the same host compiled natively.
+  in a Windows host, give their linux64 libraries' numbers in the same host compiled natively;
+  so does the Model Exchange plant's, integrated with its events and differentiated by a Model
+  Exchange host (tests/me_platform_host.c).
 
 The FMUs checked are a default build (no ``--record-python``: pythonfmu FMUs, standalone FMUs and
 the SSP archives of both) made once for this module.

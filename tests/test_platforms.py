@@ -4,7 +4,8 @@ and macOS x86_64 / arm64 (zig cc; built and checked structurally, not run: no Ma
 * aarch64-linux: every standalone FMU carries ``binaries/aarch64-linux/<id>.so``, an aarch64 ELF
   that needs no glibc newer than 2.17 and exports only the FMI functions; stepped under
   ``qemu-aarch64`` by a host built for aarch64 (tests/win_host.c, the wine test's host, and the
-  user's chost/mwip_host.c), it gives the x86_64 numbers;
+  user's chost/mwip_host.c), it gives the x86_64 numbers; so does the Model Exchange plant,
+  integrated with its events and differentiated by tests/me_platform_host.c built for aarch64;
 * darwin64 / aarch64-darwin: Mach-O dylibs of the right CPU, exporting only fmi2*/fmi3*, linking
   only libSystem; and zig cc's Linux x86_64 output of the same sources gives gcc's numbers.
 """
