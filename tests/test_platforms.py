@@ -243,36 +243,57 @@ def test_the_macos_binaries_are_labelled_built_not_run_in_the_table_and_info(cap
         assert "aarch64-linux," in platforms and "aarch64-linux (built" not in platforms, platforms
 
 
+def _zig_linux_library(zig: str, fmu: Path, dest: Path) -> tuple[str, str]:
+    """``fmu``'s sources compiled by zig cc for Linux x86_64 (the macOS build's flags), and the
+    FMU's own gcc-built linux64 library: (zig's, gcc's)."""
+    src = dest / fmu.stem
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(src, [n for n in z.namelist() if n.startswith("sources/")])
+        (gcc_lib,) = _binaries(z, "linux64")
+        gcc = z.extract(gcc_lib, dest / "gcc" / fmu.stem)
+    src = src / "sources"
+    out = dest / f"{fmu.stem}_zig.so"
+    cflags, _ = TARGET_FLAGS["darwin64"]
+    r = subprocess.run([zig, "cc", "-target", "x86_64-linux-gnu.2.17", "-shared", *CFLAGS, *cflags, f"-I{src}",
+                        *(str(src / f) for f in c_files({p.name: b"" for p in src.iterdir()})), "-o", str(out),
+                        "-lm"], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return str(out), gcc
+
+
 def test_zig_cc_linux_output_gives_gccs_numbers(native_host, tmp_path):
     """The toolchain that builds the macOS binaries compiles this code correctly: zig cc's Linux
     x86_64 library of the plant and the SMC2 sources (the same flags as for macOS), stepped in
     the loop with every disturbance on, gives the gcc library's rows bit for bit."""
     zig = _need_zig()
-    libs = {}
-    fmus = []
-    for kind in (PLANT, "smc2"):
-        fmu = standalone(kind)
-        src = tmp_path / kind
-        with zipfile.ZipFile(fmu) as z:
-            names = [n for n in z.namelist() if n.startswith("sources/")]
-            z.extractall(src, names)
-            (gcc_lib,) = _binaries(z, "linux64")
-            libs.setdefault("gcc", []).append(z.extract(gcc_lib, tmp_path / "gcc" / kind))
-        src = src / "sources"
-        out = tmp_path / f"{kind}_zig.so"
-        cflags, _ = TARGET_FLAGS["darwin64"]
-        r = subprocess.run([zig, "cc", "-target", "x86_64-linux-gnu.2.17", "-shared", *CFLAGS, *cflags, f"-I{src}",
-                            *(str(src / f) for f in c_files({p.name: b"" for p in src.iterdir()})), "-o", str(out),
-                            "-lm"], capture_output=True, text=True, timeout=900)
-        assert r.returncode == 0, r.stderr[-2000:]
-        libs.setdefault("zig", []).append(str(out))
-        fmus.append(fmu)
+    libs = {"zig": [], "gcc": []}
+    fmus = [standalone(kind) for kind in (PLANT, "smc2")]
+    for fmu in fmus:
+        for label, lib in zip(("zig", "gcc"), _zig_linux_library(zig, fmu, tmp_path)):
+            libs[label].append(lib)
     parts = [(fmus[0], dict(WINE_CASES["closed loop"][0][1])), (fmus[1], {})]
     tables = {}
     for label in ("zig", "gcc"):
-        first, rest = _host_args(parts, [str(p) for p in libs[label]])
+        first, rest = _host_args(parts, libs[label])
         r = subprocess.run([str(native_host), "2", *first, "2", *rest], capture_output=True, text=True, timeout=300)
         tables[label] = _rows(r, 2)
     (z_rows, z_stop), (g_rows, g_stop) = tables["zig"], tables["gcc"]
     assert z_stop == g_stop and len(g_rows) > 500 and np.ptp(g_rows[:, 1:], axis=0).max() > 0
     assert np.array_equal(z_rows, g_rows), float(np.abs(z_rows - g_rows).max())
+
+
+def test_zig_cc_linux_output_of_the_me_plant_gives_gccs_numbers(native_me_host, tmp_path):
+    """The same for the Model Exchange plant (its macOS binaries are built, not run): zig cc's
+    Linux x86_64 library of its sources, in tests/me_platform_host.c (the ME cases: events, the
+    fall, the Jacobians), gives the gcc library's events, rows and Jacobians bit for bit."""
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
+    zig = _need_zig()
+    standalone_built()
+    fmu = standalone_dir(DEFAULT_OUT, "2.0") / f"{ME_MODEL}.fmu"
+    zig_lib, gcc_lib = _zig_linux_library(zig, fmu, tmp_path)
+    for case, sets in ME_CASES.items():
+        z, g = (run_me_case([str(native_me_host)], fmu, lib, sets, "2.0") for lib in (zig_lib, gcc_lib))
+        me_run_is_a_real_one(g, case)
+        assert z["events"] == g["events"] and z["stop"] == g["stop"], case
+        assert np.array_equal(z["rows"], g["rows"]) and np.array_equal(z["jac"], g["jac"]), (case, me_difference(z, g))
