@@ -35,7 +35,8 @@
  *
  * Exit status: 0 if every run completed (a termination requested by the FMU included), 3 if an
  * FMI call failed (the line "failed <function> <status>" says which), 2 for bad use or a library
- * that does not load.  Bounded: at most MAXN states, event indicators, outputs and knowns.
+ * that does not load.  Bounded: at most MAXN states, event indicators, outputs and knowns, 1e7
+ * steps, MAX_EVENTS_PER_STEP events per step, a time event never at or before the current time.
  */
 #include <math.h>
 
@@ -43,6 +44,7 @@
 
 #define MAXN 64
 #define MAX_BISECT 64
+#define MAX_EVENTS_PER_STEP 64 /* a bound on the loop: events (and the steps they cut) per step on average */
 #define EVENT_TOL 1e-12 /* s: the width to which a state event is located (tests/me_host.py EVENT_TOL) */
 #define SYM(type, name) ((type *)(void (*)(void))GetProcAddress(lib, (name)))
 
@@ -273,7 +275,7 @@ static int simulate(const args_t *a) {
     static fmi2CallbackFunctions cb = {logger2, calloc, free, NULL, NULL};
     double x0[MAXN], x1[MAXN], z0[MAXN], z1[MAXN], now = 0.0, next = 0.0;
     int terminate = 0, changed = 0, next_defined = 0, result = 0;
-    long k = 0, steps = (long)(a->t_stop / a->h + 0.5);
+    long k = 0, steps = (long)(a->t_stop / a->h + 0.5), iterations = 0;
     if (!(lib = LoadLibraryA(a->library))) {
         printf("cannot load %s (error %lu)\n", a->library, (unsigned long)GetLastError());
         return -1;
@@ -334,6 +336,14 @@ static int simulate(const args_t *a) {
         int timed = next_defined && next <= grid + tol, state = 0;
         fmi2Boolean enter2 = fmi2False, term2 = fmi2False;
         fmi3Boolean enter3 = fmi3False, term3 = fmi3False;
+        if (timed && !(next > now)) {
+            printf("failed nextEventTime %.17g is not after t = %.17g\n", next, now);
+            goto done;
+        }
+        if (++iterations > MAX_EVENTS_PER_STEP * (steps + 1)) {
+            printf("failed more than %d events per step\n", MAX_EVENTS_PER_STEP);
+            goto done;
+        }
         if (timed) target = next;
         if (!get_states(x0) || !get_indicators(z0) || !put(now, x0, target, x1, z1)) goto done;
         if (crossed(z0, z1)) { /* bisection: the first point past the crossing */
