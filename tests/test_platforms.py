@@ -4,7 +4,8 @@ and macOS x86_64 / arm64 (zig cc; built and checked structurally, not run: no Ma
 * aarch64-linux: every standalone FMU carries ``binaries/aarch64-linux/<id>.so``, an aarch64 ELF
   that needs no glibc newer than 2.17 and exports only the FMI functions; stepped under
   ``qemu-aarch64`` by a host built for aarch64 (tests/win_host.c, the wine test's host, and the
-  user's chost/mwip_host.c), it gives the x86_64 numbers;
+  user's chost/mwip_host.c), it gives the x86_64 numbers; so does the Model Exchange plant,
+  integrated with its events and differentiated by tests/me_platform_host.c built for aarch64;
 * darwin64 / aarch64-darwin: Mach-O dylibs of the right CPU, exporting only fmi2*/fmi3*, linking
   only libSystem; and zig cc's Linux x86_64 output of the same sources gives gcc's numbers.
 """
@@ -25,7 +26,8 @@ from mwip_fmi.fmu.interface import PLANT, model_name
 from mwip_fmi.fmu.runtime import elf_versions, macho_info
 from mwip_fmi.fmu.standalone import CFLAGS, TARGET_FLAGS, c_files, standalone_dir
 
-from test_binaries import WINE_CASES, _binaries, standalone_cases, _host_args, _rows, native_host  # noqa: F401 (fixture)
+from test_binaries import (ME_CASES, WINE_CASES, _binaries, _host_args, _rows, build_host, me_difference,  # noqa: F401
+                           me_run_is_a_real_one, native_host, native_me_host, run_me_case, standalone_cases)
 from test_standalone import standalone, standalone_built
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,11 +59,15 @@ def _need_aarch64() -> tuple[str, str]:
 @pytest.fixture(scope="module")
 def aarch64_host(tmp_path_factory) -> Path:
     """tests/win_host.c built for aarch64 (dlopen)."""
-    cc, _ = _need_aarch64()
-    exe = tmp_path_factory.mktemp("aarch64_host") / "host"
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-std=gnu99", f"-I{runtime.fmi_include()}",
-                    str(ROOT / "tests" / "win_host.c"), "-o", str(exe), "-ldl"], check=True)
-    return exe
+    _need_aarch64()
+    return build_host("aarch64-linux", "win_host.c", tmp_path_factory.mktemp("aarch64_host"))
+
+
+@pytest.fixture(scope="module")
+def aarch64_me_host(tmp_path_factory) -> Path:
+    """tests/me_platform_host.c built for aarch64."""
+    _need_aarch64()
+    return build_host("aarch64-linux", "me_platform_host.c", tmp_path_factory.mktemp("aarch64_me_host"))
 
 
 def test_every_standalone_fmu_has_an_aarch64_library_for_glibc_2_17_exporting_only_fmi():
@@ -154,6 +160,37 @@ def test_chost_built_for_aarch64_runs_the_standalone_loop_under_qemu(tmp_path, f
     assert np.array_equal(arm, x86)
 
 
+@pytest.mark.parametrize("fmi", ["2.0", "3.0"])
+def test_under_qemu_the_me_plant_integrates_and_differentiates_to_the_x86_64_numbers(
+        aarch64_me_host, native_me_host, tmp_path, fmi):
+    """MwipPlantME.fmu's aarch64 library in tests/me_platform_host.c built for aarch64 under
+    qemu-aarch64 and its x86_64 library in the same source compiled natively (the wine test's ME
+    cases: RK4 at 2.5 ms with the noise samples and tau1's edges as time events and the fall as a
+    state event, ending the run or, with fall_action = hold, the body lying still; the Jacobian by
+    fmiXGetDirectionalDerivative every 0.1 s; 1 s twice in one process): the same events, rows and
+    Jacobians bit for bit (measured: 0.0, as for the co-simulation FMUs: both glibc's libm, the
+    host and the FMU compiled without FMA contraction)."""
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
+    _, qemu = _need_aarch64()
+    standalone_built()
+    fmu = standalone_dir(DEFAULT_OUT, fmi) / f"{ME_MODEL}.fmu"
+    for case, sets in ME_CASES.items():
+        runs = {}
+        for platform, cmd in (("aarch64-linux", [qemu, "-L", str(SYSROOT), str(aarch64_me_host)]),
+                              ("linux64", [str(native_me_host)])):
+            with zipfile.ZipFile(fmu) as z:
+                (name,) = _binaries(z, platform)
+                lib = z.extract(name, tmp_path / platform)
+            runs[platform] = run_me_case(cmd, fmu, lib, sets, fmi)
+        arm, x86 = runs["aarch64-linux"], runs["linux64"]
+        me_run_is_a_real_one(x86, case)
+        MEASURED[f"{fmi} ME {case}"] = me_difference(arm, x86)
+        assert arm["events"] == x86["events"] and arm["stop"] == x86["stop"], case
+        assert np.array_equal(arm["rows"], x86["rows"]) and np.array_equal(arm["jac"], x86["jac"]), \
+            (case, MEASURED[f"{fmi} ME {case}"])
+
+
 # -- macOS: built with zig cc, checked structurally ----------------------------------------------
 
 def _need_zig() -> str:
@@ -206,36 +243,57 @@ def test_the_macos_binaries_are_labelled_built_not_run_in_the_table_and_info(cap
         assert "aarch64-linux," in platforms and "aarch64-linux (built" not in platforms, platforms
 
 
+def _zig_linux_library(zig: str, fmu: Path, dest: Path) -> tuple[str, str]:
+    """``fmu``'s sources compiled by zig cc for Linux x86_64 (the macOS build's flags), and the
+    FMU's own gcc-built linux64 library: (zig's, gcc's)."""
+    src = dest / fmu.stem
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(src, [n for n in z.namelist() if n.startswith("sources/")])
+        (gcc_lib,) = _binaries(z, "linux64")
+        gcc = z.extract(gcc_lib, dest / "gcc" / fmu.stem)
+    src = src / "sources"
+    out = dest / f"{fmu.stem}_zig.so"
+    cflags, _ = TARGET_FLAGS["darwin64"]
+    r = subprocess.run([zig, "cc", "-target", "x86_64-linux-gnu.2.17", "-shared", *CFLAGS, *cflags, f"-I{src}",
+                        *(str(src / f) for f in c_files({p.name: b"" for p in src.iterdir()})), "-o", str(out),
+                        "-lm"], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return str(out), gcc
+
+
 def test_zig_cc_linux_output_gives_gccs_numbers(native_host, tmp_path):
     """The toolchain that builds the macOS binaries compiles this code correctly: zig cc's Linux
     x86_64 library of the plant and the SMC2 sources (the same flags as for macOS), stepped in
     the loop with every disturbance on, gives the gcc library's rows bit for bit."""
     zig = _need_zig()
-    libs = {}
-    fmus = []
-    for kind in (PLANT, "smc2"):
-        fmu = standalone(kind)
-        src = tmp_path / kind
-        with zipfile.ZipFile(fmu) as z:
-            names = [n for n in z.namelist() if n.startswith("sources/")]
-            z.extractall(src, names)
-            (gcc_lib,) = _binaries(z, "linux64")
-            libs.setdefault("gcc", []).append(z.extract(gcc_lib, tmp_path / "gcc" / kind))
-        src = src / "sources"
-        out = tmp_path / f"{kind}_zig.so"
-        cflags, _ = TARGET_FLAGS["darwin64"]
-        r = subprocess.run([zig, "cc", "-target", "x86_64-linux-gnu.2.17", "-shared", *CFLAGS, *cflags, f"-I{src}",
-                            *(str(src / f) for f in c_files({p.name: b"" for p in src.iterdir()})), "-o", str(out),
-                            "-lm"], capture_output=True, text=True, timeout=900)
-        assert r.returncode == 0, r.stderr[-2000:]
-        libs.setdefault("zig", []).append(str(out))
-        fmus.append(fmu)
+    libs = {"zig": [], "gcc": []}
+    fmus = [standalone(kind) for kind in (PLANT, "smc2")]
+    for fmu in fmus:
+        for label, lib in zip(("zig", "gcc"), _zig_linux_library(zig, fmu, tmp_path)):
+            libs[label].append(lib)
     parts = [(fmus[0], dict(WINE_CASES["closed loop"][0][1])), (fmus[1], {})]
     tables = {}
     for label in ("zig", "gcc"):
-        first, rest = _host_args(parts, [str(p) for p in libs[label]])
+        first, rest = _host_args(parts, libs[label])
         r = subprocess.run([str(native_host), "2", *first, "2", *rest], capture_output=True, text=True, timeout=300)
         tables[label] = _rows(r, 2)
     (z_rows, z_stop), (g_rows, g_stop) = tables["zig"], tables["gcc"]
     assert z_stop == g_stop and len(g_rows) > 500 and np.ptp(g_rows[:, 1:], axis=0).max() > 0
     assert np.array_equal(z_rows, g_rows), float(np.abs(z_rows - g_rows).max())
+
+
+def test_zig_cc_linux_output_of_the_me_plant_gives_gccs_numbers(native_me_host, tmp_path):
+    """The same for the Model Exchange plant (its macOS binaries are built, not run): zig cc's
+    Linux x86_64 library of its sources, in tests/me_platform_host.c (the ME cases: events, the
+    fall, the Jacobians), gives the gcc library's events, rows and Jacobians bit for bit."""
+    from mwip_fmi.fmu.standalone.me import ME_MODEL
+
+    zig = _need_zig()
+    standalone_built()
+    fmu = standalone_dir(DEFAULT_OUT, "2.0") / f"{ME_MODEL}.fmu"
+    zig_lib, gcc_lib = _zig_linux_library(zig, fmu, tmp_path)
+    for case, sets in ME_CASES.items():
+        z, g = (run_me_case([str(native_me_host)], fmu, lib, sets, "2.0") for lib in (zig_lib, gcc_lib))
+        me_run_is_a_real_one(g, case)
+        assert z["events"] == g["events"] and z["stop"] == g["stop"], case
+        assert np.array_equal(z["rows"], g["rows"]) and np.array_equal(z["jac"], g["jac"]), (case, me_difference(z, g))
