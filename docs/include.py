@@ -460,6 +460,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "sweep.map_s": lambda: f"{_json('benchmarks/results/bench_sweep.json')['map']['wall_s']:.0f} s",
     "sweep.verdicts": lambda: ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in
                                         _json("benchmarks/results/bench_sweep.json")["checks"].items()),
+    "numba.machine": lambda: conditions(_json("benchmarks/results/numba_vs_numpy.json")["machine"]),
     "numba.single": lambda: f"{_json('benchmarks/results/numba_vs_numpy.json')['numba_single_run_us_per_run_step']:.2f} us",
     "numba.batch": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
     "numba.compiled": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]),

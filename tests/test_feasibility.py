@@ -182,6 +182,29 @@ def test_one_controller_per_run_gives_each_runs_own_numbers():
         simulate_batch([controller(scs[0]), controller(Scenario("l", "l", "l", "lqr"))], plants[:2], dists[:2])
 
 
+def test_the_compiled_loop_gives_the_rows_of_the_per_step_engine_bit_for_bit():
+    """Six points of the committed design, as the per-step engine (batch engine 1) computed them
+    (tests/data: the closest point of the design, the 45-deg claim held, the LQR failing on every
+    seed, a limit beyond 50 deg, points whose runs fall), recomputed with the whole loop compiled
+    at the full horizons: every field equal (verdicts, margins, texts, runs), no tolerance."""
+    import json
+    from pathlib import Path
+
+    from mwip_fmi.studies.batch import ENGINE_VERSION
+
+    assert ENGINE_VERSION == 2 and study.SLOPE_T_STOP == 40.0  # the real horizons, not the short ones below
+    doc = json.loads((Path(__file__).parent / "data" / "feasibility_engine1_rows.json").read_text())
+    want = {r["index"]: r for r in doc["rows"]}
+    got = F._chunk(F.Stage("design", F.FULL_POINTS, (0, 1, 2)), sorted(want))
+    assert {r["held"] for r in got} >= {0, 6} and any(math.isnan(r["slope_margin"]) for r in got)
+    for r in got:
+        old = want[r["index"]]
+        assert set(r) == set(old)
+        for k, v in r.items():
+            same = v == old[k] or (isinstance(v, float) and math.isnan(v) and math.isnan(old[k]))
+            assert same, (r["index"], k, v, old[k])
+
+
 # --- the search: tiny, with short horizons -----------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -256,8 +279,40 @@ def test_the_section_answers_first_and_replaces_an_older_one(whole, tmp_path):
     body = text.split(R.BEGIN, 1)[1]
     first = body.split("**", 2)[1]
     assert first.startswith(("Yes:", "No:")) and "6 points" in first
+    assert "**Below the size asked for:**" in body and "4 design points x 1 seeds (0.0 % of that)" in body
+    assert "the latest session (refine, 2 points," in body and "batch engine 2" in body  # its own CPU per point
     assert (tmp_path / "feasibility" / "claims.png").is_file()
     for d in F.SPACE:
         assert f"`{d.name}`" in body
     R.write(whole, report)  # again: replaced, not appended
     assert report.read_text().count(R.BEGIN) == 1 and report.read_text().startswith("# Report")
+
+
+def test_a_continued_design_gets_a_new_refinement(short, monkeypatch):
+    """The refinement is made around the design's closest points: once the design has grown (a run
+    stopped by --minutes, then continued), the stored refinement is not reused; a rerun of the same
+    design resumes it."""
+    import json
+
+    kw = dict(points=4, seeds=1, refine=1, jobs=1, chunk=2, progress=False, fmu_check=0, log=lambda s: None)
+    real, calls = F._chunk, {"n": 0}
+
+    def stop_second(stage, indices):
+        calls["n"] += 1
+        if calls["n"] == 2:  # Ctrl-C in the design's second chunk: 2 of 4 points done
+            raise KeyboardInterrupt
+        return real(stage, indices)
+
+    monkeypatch.setattr(F, "_chunk", stop_second)
+    assert F.run(short / "grow", **kw).interrupted
+    monkeypatch.setattr(F, "_chunk", real)
+    part = F.run(short / "grow", **kw, minutes=0)  # the design as it stands: 2 points, refined
+    meta = short / "grow" / "refine" / "study.json"
+    assert len(part.design.rows) == 2 and part.refine.ran == 1 and json.loads(meta.read_text())["design_rows"] == 2
+    grown = F.run(short / "grow", **kw)
+    assert len(grown.design.rows) == 4 and grown.refine.ran == 1 and json.loads(meta.read_text())["design_rows"] == 4
+    assert [list(p) for p in F.refine_points(grown.design.rows, 1)] == json.loads(meta.read_text())["plan"]["points"]
+    again = F.run(short / "grow", **kw)
+    assert again.refine.ran == 0 and _key(again.refine.rows) == _key(grown.refine.rows)
+    sessions = F.stored_cost(short / "grow" / "design", "sessions")
+    assert [x["points"] for x in sessions] == [2, 2] and all(x["cpu_s"] > 0 and x["engine"] == 2 for x in sessions)

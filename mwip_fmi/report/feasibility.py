@@ -190,6 +190,12 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
              + (f", then {len(r.rows)} of {r.total} refinement points" if r else "")
              + f", each once without disturbances and on {len(res.seeds)} seeds ({', '.join(map(str, res.seeds))}) "
              f"with them: {sum(int(x['runs']) for x in rows)} runs of 20 s (the 45-deg probes 40 s).")
+    if len(d.rows) < F.ISSUE_POINTS:
+        L += [f"**Below the size asked for:** issue 35 asks for a space-filling design of at least "
+              f"{F.ISSUE_POINTS:.0e} points (x seeds); this run covers {len(d.rows)} design points x "
+              f"{len(res.seeds)} seeds ({100 * len(d.rows) / F.ISSUE_POINTS:.1f} % of that), so the answer above "
+              "holds for the points searched, not yet for a design of that size (the cost of the rest is at the "
+              "end).", ""]
     L += ["What was searched: a scrambled Sobol design over the box below (seed "
           f"{F.DESIGN_SEED}), then new points around the closest points and around the points nearest each "
           f"claim's threshold. Covered: {cover} The runs are those of the readings study (`study.case_runs`), on "
@@ -278,8 +284,18 @@ def splice(report: Path, lines: list[str]) -> Path:
     return report
 
 
+def last_session(res: F.Result) -> dict[str, Any]:
+    """The latest session that computed points (design or refinement, as study.json records it),
+    with the stage's name; {} if none is recorded."""
+    sessions = [{**x, "stage": st} for st in ("design", "refine") for x in F.stored_cost(res.out / st, "sessions")]
+    # the refinement runs after the design: on a tie (the same second) it is the later
+    return max(reversed(sessions), key=lambda x: x.get("finished", ""), default={})
+
+
 def cost_text(res: F.Result) -> str:
-    """What the stages cost (as their study.json records it: every run that made them), with the load."""
+    """What the stages cost (as their study.json records it: every run that made them), the CPU per
+    point of the latest session (the engine that ran last) with its load, and what that makes of the
+    default and of the full design."""
     parts = []
     for stage in ("design", "refine"):
         c = F.stored_cost(res.out / stage)
@@ -289,16 +305,26 @@ def cost_text(res: F.Result) -> str:
                          f"({c['cores']} cores, load {c['load']:.1f} at the end)")
     if not parts:
         return ""
-    costs = [F.stored_cost(res.out / st) for st in ("design", "refine")]
-    pts = sum(c.get("points", 0) for c in costs)
-    per = sum(c.get("cpu_s", 0.0) for c in costs) / pts
+    last = last_session(res)
+    if last.get("points"):
+        per = last["cpu_s"] / last["points"]
+        measured = (f"the latest session ({last['stage']}, {last['points']} points, {last['stepper']} stepper, "
+                    f"batch engine {last['engine']}, {last['jobs']} workers at nice {last['nice']}, finished "
+                    f"{last['finished']}) took {per:.3f} s of CPU per point at load {last['load_start']:.1f} to "
+                    f"{last['load_end']:.1f} (15-min average {last['load15_end']:.1f}) on {last['cores']} cores")
+    else:  # a study from before sessions were recorded: the stages' sums
+        costs = [F.stored_cost(res.out / st) for st in ("design", "refine")]
+        per = sum(c.get("cpu_s", 0.0) for c in costs) / sum(c.get("points", 0) for c in costs)
+        measured = f"the stages took {per:.2f} s of CPU per point"
     default = (F.DEFAULT_POINTS + F.DEFAULT_REFINE) * per
+    rest = F.FULL_POINTS - len(res.design.rows)
     return ("Cost: " + "; ".join(parts) + f"; the FMU recheck and this section: part of the {res.seconds / 60:.1f} "
-            f"min of the last command. At {per:.2f} s of CPU per point (the runs of a chunk of points are stepped "
+            f"min of the last command. Per point, {measured}. At that rate (the runs of a chunk of points are stepped "
             f"together, so a point costs about the same at any design size) the default's "
             f"{F.DEFAULT_POINTS + F.DEFAULT_REFINE} points take {default / 60:.1f} min of CPU ({default / 120:.1f} min "
-            f"on 2 free cores), the full design of {F.FULL_POINTS} points {F.FULL_POINTS * per / 3600:.0f} h of CPU "
-            f"({F.FULL_POINTS * per / 7200:.0f} h on 2 free cores).")
+            f"on 2 free cores), the full design of {F.FULL_POINTS} points {F.FULL_POINTS * per / 3600:.1f} h of CPU "
+            f"({F.FULL_POINTS * per / 7200:.1f} h on 2 free cores), the {rest} points it still lacks "
+            f"{rest * per / 3600:.1f} h of CPU ({rest * per / 7200:.1f} h on 2 free cores).")
 
 
 def write(res: F.Result, report: Path) -> Path:

@@ -3,9 +3,10 @@
 Nothing here restates the model.  The plant is :func:`mwip_fmi.core.dynamics.rk4_step`, the
 controller is the core's own ``output``/``advance``, the disturbances are the runs' own
 :class:`~mwip_fmi.core.disturbances.Disturbances` (the same seeded streams, drawn in blocks), and the
-fall test is :func:`mwip_fmi.core.plant.upright`.  A step of every run is either compiled
-(:mod:`mwip_fmi.studies.kernel` traces those functions and numba compiles the record as one loop over
-runs) or those functions fed numpy arrays with one element per run instead of floats.  The loop
+fall test is :func:`mwip_fmi.core.plant.upright`.  The runs are either stepped by a compiled loop
+(:mod:`mwip_fmi.studies.kernel` traces those functions and numba compiles the record inside the
+whole time loop over steps and runs, :class:`_Fused`: one call per block of noise samples) or, step
+by step from Python, by those functions fed numpy arrays with one element per run.  The loop
 mirrors :func:`mwip_fmi.studies.reference.simulate` (Gauss-Seidel sample and hold, RK4 with
 ``substeps``), so every run equals its reference run with either stepper (tests: 1e-12;
 measured 0.0 on x86-64).  Runs that fall or fail leave the arrays at once.
@@ -25,7 +26,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..core.controllers.base import Controller, Measured
-from ..core.disturbances import Disturbances, in_window, sample_index
+from ..core.disturbances import TIME_EPS, Disturbances, in_window, sample_index
 from ..core.dynamics import rk4_step
 from ..core.params import DisturbanceParams, InitialState, PlantParams
 from ..core.plant import StepError, check_input, upright
@@ -34,6 +35,10 @@ from ..core.trace import TraceError
 from .monitor import PEAK_SKIP
 from .outcome import WINDOW, outcome
 
+ENGINE_VERSION = 2
+"""Of the stepping, not of the results (every version gives the same rows): 1 = the compiled step
+called from Python once per communication step; 2 = the whole loop compiled, one call per noise
+block (:class:`_Fused`).  Studies keep it with their cost."""
 NOISE_BLOCK = 256
 """Noise samples drawn per run at a time (memory: 3 x 8 B x block x runs)."""
 _PLANT = ("m11", "m12", "m22", "G_b", "Mt", "D_w", "D_b", "alpha")  # what dynamics reads
@@ -174,25 +179,29 @@ def simulate_batch(controller: Controller | Sequence[Controller], plants: Sequen
         """Runs that fell in substep ``sub`` (per run or one for all) leave with the reference's fall row."""
         record(k + 1, R.Q[1][fell], R.Q[2][fell], fell)
         t_sub = tp + (np.broadcast_to(sub, fell.shape) + 1) * dt
-        finish(fell, "fallen", lambda pos: _fall_message(R, pos, float(t_sub[pos])), k + 1)
+        finish(fell, "fallen", lambda pos: _fall_message(R.Q[:, pos], float(t_sub[pos])), k + 1)
 
-    with np.errstate(all="ignore"):  # fallen runs go through inf/nan before they leave
-        for k in range(n_steps + 1):
-            if not len(R.idx):
-                break
-            t = 0.0 + k * h
-            j = sample_index(tp, 0.0, period)
-            if j - j_lo >= R.noise.shape[0]:
-                j_lo = j
-                R.cols["noise"] = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max))
-                R.cols["ncol"] = np.arange(len(R.idx))
-            record(k, R.Q[1], R.Q[2])
-            if k == n_steps:
-                finish(np.ones(len(R.idx), bool), "completed", "", k)
-                break
-            step(t, tp, R.noise_at(j - j_lo), dt, substeps, k, refuse, fall)
-            controller.advance(h, dth_w_ref)
-            tp += h
+    if isinstance(step, _Fused):  # the whole loop compiled
+        step.simulate(controller, R, draws, n_steps, h, dt, substeps, period, j_max, dth_w_ref, tail, peak, wmax,
+                      ends, last_row)
+    else:
+        with np.errstate(all="ignore"):  # fallen runs go through inf/nan before they leave
+            for k in range(n_steps + 1):
+                if not len(R.idx):
+                    break
+                t = 0.0 + k * h
+                j = sample_index(tp, 0.0, period)
+                if j - j_lo >= R.noise.shape[0]:
+                    j_lo = j
+                    R.cols["noise"] = _noise_block(draws, R.idx, R.noise_on, j, min(j + NOISE_BLOCK - 1, j_max))
+                    R.cols["ncol"] = np.arange(len(R.idx))
+                record(k, R.Q[1], R.Q[2])
+                if k == n_steps:
+                    finish(np.ones(len(R.idx), bool), "completed", "", k)
+                    break
+                step(t, tp, R.noise_at(j - j_lo), dt, substeps, k, refuse, fall)
+                controller.advance(h, dth_w_ref)
+                tp += h
     out = [_row(i, ends[i], int(last_row[i]), tail, rows, peak.value(i, int(last_row[i])), h, dth_w_ref)
            for i in range(n)]
     if overshoot:
@@ -256,8 +265,9 @@ def _tau1(R: _Runs, tp: float) -> np.ndarray:
 
 
 def _stepper(controller: Controller | _Traced, ref: float, kernel: str | None, R: _Runs,
-             n: int) -> Callable[..., None]:
-    """One communication step of the runs still going: the compiled step, or the core on arrays.
+             n: int) -> _Fused | Callable[..., None]:
+    """The compiled loop over every step (:class:`_Fused`), or one communication step of the runs
+    still going with the core on arrays.
 
     With one controller per run the step is compiled with per-run constants (required: the
     caller has checked that numba is the stepper)."""
@@ -278,9 +288,8 @@ def _stepper(controller: Controller | _Traced, ref: float, kernel: str | None, R
                 raise K.KernelUnavailable(f"controller {controller.name!r} cannot be compiled: {e}") from e
         else:
             try:
-                first = controller[0] if per_run else controller
-                step = K.compile_step(src, per_run=True) if per_run else K.compile_step(src)
-                return _compiled(step, cc, cs, first, R, n)
+                run = K.compile_step(src, per_run=True) if per_run else K.compile_step(src)
+                return _Fused(run, cc, cs, R, n)
             except K.KernelUnavailable as e:
                 if asked == "numba":
                     raise
@@ -314,30 +323,54 @@ def _per_run_source(ctrls: list[Controller], ref: float) -> tuple[str, np.ndarra
     return src, np.ascontiguousarray(np.array(cols, dtype=np.float64).T), cs
 
 
-def _compiled(step: Callable[..., None], cc: np.ndarray, cs: np.ndarray, controller: Controller, R: _Runs,
-              n: int) -> Callable[..., None]:
-    R.cols["PP"] = np.array([np.broadcast_to(R.cols[f"P_{k}"], (n,)) for k in _PLANT], dtype=np.float64)
-    per_run = cc.ndim == 2
-    if per_run:
-        R.cols["CC"] = cc  # constants x runs, compacted with the runs
-    status, sub, tau = np.zeros(n, np.int8), np.zeros(n, np.int32), np.zeros(n)
+class _Fused:
+    """The compiled loop (:func:`mwip_fmi.studies.kernel.compile_step`): every step of every run in
+    one call per noise block, the rows recorded as they are made (the arrays of :class:`_TransientPeak`,
+    the ring buffer of dth_w, the largest dth_w), without Python between the steps.
 
-    def run(t: float, tp: float, nz: np.ndarray, dt: float, substeps: int, k: int, refuse: Any, fall: Any) -> None:
-        m = len(R.idx)
-        st, sb, tu = status[:m], sub[:m], tau[:m]
-        st[:] = 0
-        mem = np.array([float(v) for v in controller.memory().values()], dtype=np.float64)
-        step(R.Q, nz, _tau1(R, tp), R.PP, t, mem, R.CC if per_run else cc, cs, dt, substeps, st, sb, tu)
-        if st.any():  # rare: runs leave, in the reference's order (a refused torque before any step)
-            bad = st == 2
-            if bad.any():
-                sb, fell_at = sb[~bad], st[~bad] == 1
-                refuse(bad, tu.copy(), k)
+    What the stepped loop of :func:`simulate_batch` computes in Python between steps is computed
+    here before the first one, by the same code: the clocks (``0.0 + k h``, the plant's accumulated
+    ``tp``), the noise sample index of each step and the controller memory (its own ``advance``)."""
+
+    def __init__(self, run: Callable[..., Any], cc: np.ndarray, cs: np.ndarray, R: _Runs, n: int) -> None:
+        self.run, self.cs = run, cs
+        self.PP = np.array([np.broadcast_to(R.cols[f"P_{k}"], (n,)) for k in _PLANT], dtype=np.float64)
+        self.cc = cc  # constants (x runs, with one controller per run): runs are never compacted here
+
+    def simulate(self, controller: Controller, R: _Runs, draws: list[Disturbances], n_steps: int, h: float,
+                 dt: float, substeps: int, period: float, j_max: int, ref: float, tail: np.ndarray,
+                 peak: _TransientPeak, wmax: np.ndarray, ends: list, last_row: np.ndarray) -> None:
+        n = len(R.idx)
+        T = np.arange(n_steps + 1) * h + 0.0  # 0.0 + k h
+        TP, J = np.empty(n_steps + 1), np.empty(n_steps + 1, np.int64)
+        mem = list(controller.memory())
+        MEM = np.zeros((n_steps + 1, len(mem)))
+        tp = 0.0
+        for k in range(n_steps + 1):
+            TP[k], J[k] = tp, sample_index(tp, 0.0, period)
+            if mem:
+                MEM[k] = [float(v) for v in controller.memory().values()]
+            controller.advance(h, ref)
+            tp += h
+        status, sub, tau = np.zeros(n, np.int8), np.zeros(n, np.int32), np.zeros(n)
+        live, n_live, k = np.arange(n, dtype=np.int64), n, 0
+        noise, ncol, j_lo = np.zeros((0, 3, n)), np.zeros(n, np.int64), 0
+        while k <= n_steps and n_live:
+            k, n_live = self.run(R.Q, self.PP, self.cc, self.cs, T, TP, MEM, J, noise, ncol, j_lo, R.tau1_on, R.t_on,
+                                 R.t_off, R.amp, TIME_EPS, dt, substeps, k, n_steps, live, n_live, status, last_row,
+                                 sub, tau, tail, peak.crossed, peak.after_cross, peak.after_skip, peak.last,
+                                 peak.k_skip, peak.sign0, wmax)
+            if k <= n_steps and n_live:  # the noise block ran out: the next one, for the runs still going
+                j_lo, idx = int(J[k]), live[:n_live]
+                noise = _noise_block(draws, idx, R.noise_on[idx], j_lo, min(j_lo + NOISE_BLOCK - 1, j_max))
+                ncol[idx] = np.arange(n_live)
+        for i in range(n):
+            if status[i] == 2:
+                ends[i] = ("error", _input_error(float(tau[i])))
+            elif status[i] == 1:  # at plant time tp + (sub + 1) dt of the step before its last row
+                ends[i] = ("fallen", _fall_message(R.Q[:, i], float(TP[last_row[i] - 1] + (int(sub[i]) + 1) * dt)))
             else:
-                fell_at = st == 1
-            if fell_at.any():
-                fall(fell_at, sb.copy(), k)
-    return run
+                ends[i] = ("completed", "")
 
 
 def _numpy(controller: Controller, ref: float, R: _Runs) -> Callable[..., None]:
@@ -385,8 +418,9 @@ def _input_error(v: float) -> str:
     return ""
 
 
-def _fall_message(R: _Runs, pos: int, t: float) -> str:
-    finite = bool(np.all(np.isfinite(R.Q[:, pos])))
+def _fall_message(q: np.ndarray, t: float) -> str:
+    """The reference's fall message, from the state ``q`` the run fell in."""
+    finite = bool(np.all(np.isfinite(q)))
     return f"the body fell ({'|th_b| >= 90 deg' if finite else 'non-finite state'}) at t = {t:.6g} s"
 
 

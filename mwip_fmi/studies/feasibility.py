@@ -43,6 +43,8 @@ from .monitor import Metrics
 Log = Callable[[str], None]
 VERSION = 1
 """Of the space, the design and the row layout: a stored study of another version is not resumed."""
+ISSUE_POINTS = 10 ** 5
+"""The design size issue 35 asks for (">= 10^5 points x seeds"): a smaller run says it is below it."""
 DESIGN_SEED = 35
 """Seed of the scrambled Sobol sequence (the issue's number)."""
 
@@ -339,7 +341,11 @@ def _chunk(stage: Stage, indices: list[int]) -> list[dict[str, Any]]:
 
 
 def _init_worker() -> None:
+    """Ctrl-C is the parent's to handle; SIGTERM (the parent's ``terminate``) ends a worker at once
+    (forked workers would otherwise inherit the parent's handler, turn it into KeyboardInterrupt in
+    the task and go on with the next one, so that stopping a run waited for the chunks in flight)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 @dataclass
@@ -357,14 +363,23 @@ class StageResult:
 
 
 def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64, fresh: bool = False,
-              progress: bool | None = None, log: Log = print, minutes: float | None = None) -> StageResult:
+              progress: bool | None = None, log: Log = print, minutes: float | None = None,
+              note: dict[str, Any] | None = None) -> StageResult:
     """Run (or resume) one stage into ``out``; Ctrl-C (or SIGTERM) keeps every finished chunk.
 
-    ``minutes``: submit no new chunk after that long (those running finish; a rerun continues)."""
+    ``minutes``: submit no new chunk after that long (those running finish; a rerun continues).
+    ``note``: facts to keep in the stage's study.json (the refinement: the design it was made from).
+
+    study.json keeps the cost: ``cost``, summed over every session that computed points, and
+    ``sessions``, one entry per such session (points, wall and CPU seconds, the stepper, chunk,
+    workers, niceness, the load average at its start and end), so that the CPU per point of the
+    engine that ran last is known apart from that of earlier ones."""
     from .progress import Progress
     from .store import Store
 
     store = Store(out, stage.spec(), name=stage.name, fresh=fresh, runs=stage.n)
+    if note:
+        store.note(**note)
     done = store.done()
     todo = [i for i in range(stage.n) if i not in done]
     if done:
@@ -372,7 +387,7 @@ def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64,
     jobs = jobs or min(2, os.cpu_count() or 1)
     chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
     bar = Progress(len(todo), "point", f"feasibility {stage.name}", enabled=progress)
-    t0, c0 = time.perf_counter(), _cpu()
+    t0, c0, load0 = time.perf_counter(), _cpu(), os.getloadavg()
     ran, interrupted = 0, False
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker) if jobs > 1 else None
@@ -400,24 +415,36 @@ def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64,
     from .store import read_table
 
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    if ran:  # what the stage has cost so far, over all the runs that made it
+    if ran:  # what the stage has cost so far, over all the runs that made it, and this session apart
         import json
 
-        old = json.loads(store.meta.read_text()).get("cost", {})
+        from .batch import ENGINE_VERSION, stepper_choice
+
+        meta = json.loads(store.meta.read_text())
+        old, load1 = meta.get("cost", {}), os.getloadavg()
         store.note(cost={"points": old.get("points", 0) + ran, "wall_s": old.get("wall_s", 0.0) + wall,
-                         "cpu_s": old.get("cpu_s", 0.0) + cpu, "load": os.getloadavg()[0], "cores": os.cpu_count()})
+                         "cpu_s": old.get("cpu_s", 0.0) + cpu, "load": load1[0], "cores": os.cpu_count()},
+                   sessions=list(meta.get("sessions", [])) + [{
+                       "points": ran, "wall_s": wall, "cpu_s": cpu, "stepper": stepper_choice(None),
+                       "engine": ENGINE_VERSION,
+                       "chunk": chunk, "jobs": jobs, "nice": os.nice(0), "load_start": load0[0], "load_end": load1[0],
+                       "load15_end": load1[2], "cores": os.cpu_count(),
+                       "finished": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}])
     rows = read_table(path)
     return StageResult(rows, stage.n, ran, wall, cpu, interrupted)
 
 
-def stored_cost(folder: Path) -> dict[str, Any]:
-    """The cost a stage's study.json records (points, wall_s, cpu_s, load, cores), or {}."""
+def stored_cost(folder: Path, key: str = "cost") -> Any:
+    """The cost a stage's study.json records: ``cost`` (points, wall_s, cpu_s, load, cores; {} if
+    none) or ``sessions`` (the list of :func:`run_stage`'s sessions; [] if none)."""
     import json
 
+    empty: Any = [] if key == "sessions" else {}
     try:
-        return dict(json.loads((folder / "study.json").read_text()).get("cost", {}))
+        got = json.loads((folder / "study.json").read_text()).get(key, empty)
     except (OSError, ValueError):
-        return {}
+        return empty
+    return got if isinstance(got, type(empty)) else empty
 
 
 def _raise_interrupt(signum, frame):
@@ -659,16 +686,20 @@ class Result:
         return self.design.interrupted or (self.refine is not None and self.refine.interrupted)
 
 
-def _stored_points(folder: Path) -> tuple[tuple[float, ...], ...] | None:
-    """The refinement's points as a stored study lists them (so a resume runs the same points)."""
+def _stored_points(folder: Path, design_rows: int) -> tuple[tuple[float, ...], ...] | None:
+    """The refinement's points as a stored study lists them (so a resume runs the same points), if
+    they were made from a design of ``design_rows`` points (a design continued since gets new ones)."""
     import json
 
     meta = folder / "study.json"
     if not meta.is_file():
         return None
     try:
-        pts = json.loads(meta.read_text())["plan"]["points"]
+        data = json.loads(meta.read_text())
+        pts = data["plan"]["points"]
     except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if data.get("design_rows") != design_rows:
         return None
     return tuple(tuple(float(v) for v in p) for p in pts) if isinstance(pts, list) else None
 
@@ -694,10 +725,13 @@ def run(out: str | Path = "out/feasibility", points: int = DEFAULT_POINTS, seeds
     if design.interrupted:
         return Result(out, design, None, summarize(design.rows), [], sd, points, time.perf_counter() - t0, _cpu() - c0)
     if design.rows and refine:
-        stored = None if fresh else _stored_points(out / "refine")
-        pts = stored if stored is not None and len(stored) == refine else refine_points(design.rows, refine)
-        log(f"feasibility: refinement, {len(pts)} points around the closest and the boundary points")
-        ref = run_stage(Stage("refine", len(pts), sd, pts), out / "refine", jobs, chunk, fresh, progress, log)
+        stored = None if fresh else _stored_points(out / "refine", len(design.rows))
+        again = stored is not None and len(stored) == refine
+        pts = stored if again else refine_points(design.rows, refine)
+        log(f"feasibility: refinement, {len(pts)} points around the closest and the boundary points of "
+            f"{len(design.rows)} design points")
+        ref = run_stage(Stage("refine", len(pts), sd, pts), out / "refine", jobs, chunk, fresh or not again, progress,
+                        log, note={"design_rows": len(design.rows)})
         if ref.interrupted:
             return Result(out, design, ref, summarize(design.rows + ref.rows), [], sd, points,
                           time.perf_counter() - t0, _cpu() - c0)

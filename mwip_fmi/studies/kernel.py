@@ -5,7 +5,9 @@ The core is traced, not restated: :func:`mwip_fmi.core.dynamics.rk4_step`, the c
 in place of the state, the noise, the per-run plant parameters and the controller memory.
 Every arithmetic operation they perform is recorded in order; every plain number they use
 (gains, the nominal model, 2.0 of RK4) becomes a slot of a constant vector.  The record is
-emitted as one loop over runs and compiled with numba (``pip install 'mwip-fmi[batch]'``).
+emitted inside the batch engine's whole loop (steps, then runs; the rows recorded, falls and
+refused torques ended, until a block of noise samples runs out) and compiled with numba
+(``pip install 'mwip-fmi[batch]'``): no Python between steps.
 The emitted code performs the same IEEE operations in the same order as the scalar core
 (``math.sin``/``math.cos`` of the C library, no fast-math, numpy's division rules), so a run
 equals its reference run (tests: 1e-12; measured 0.0 on x86-64).
@@ -64,8 +66,8 @@ def generate(controller: Any, measure: Callable[..., Any], ref: float, rk4: Call
     tau = trace_control(controller, measure, ref, ctl)
     new, ok = trace_substep(rk4, upright, plant_names, sst)
     params = [f"p_{k} = PP[{i}, r]" for i, k in enumerate(plant_names)]
-    src = _TEMPLATE.format(cache=cache, control=_indent(ctl.lines, 8), tau=tau, params=_indent(params, 8),
-                           substep=_indent(sst.lines, 12), new=", ".join(new), ok=ok)
+    src = _TEMPLATE.format(cache=cache, control=_indent(ctl.lines, 12), tau=tau, params=_indent(params, 12),
+                           substep=_indent(sst.lines, 16), new=", ".join(new), ok=ok)
     return src, np.array(ctl.consts, dtype=np.float64), np.array(sst.consts, dtype=np.float64)
 
 
@@ -108,13 +110,14 @@ def compile_step(src: str, per_run: bool = False) -> Callable[..., Any]:
     sys.modules[spec.name] = module  # numba's disk cache finds the step's globals by module name
     spec.loader.exec_module(module)
     try:  # compile now, on no runs, with the argument types of mwip_fmi.studies.batch (one compiled version)
-        f, i = np.empty((0, 0)), np.empty(0)
-        module.step(f, f, i, f, 0.0, i, f if per_run else i, i, 1e-3, 1, np.empty(0, np.int8), np.empty(0, np.int32), i)
+        f, i, n, b = np.empty((0, 0)), np.empty(0), np.empty(0, np.int64), np.empty(0, np.bool_)
+        module.run(f, f, f if per_run else i, i, i, i, f, n, np.empty((0, 3, 0)), n, 0, b, i, i, i, 1e-9, 1e-3, 1, 0,
+                   0, n, 0, np.empty(0, np.int8), n, np.empty(0, np.int32), i, f, b, i, i, i, 0, 1.0, i)
     except Exception as e:  # noqa: BLE001 - a numba error is a generator bug: say so, let the caller fall back
         raise KernelUnavailable(f"numba could not compile the generated step {path.name}: "
                                 f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e
-    _COMPILED[key] = module.step
-    return module.step
+    _COMPILED[key] = module.run
+    return module.run
 
 
 def requested(kernel: str | None = None) -> str:
