@@ -78,3 +78,20 @@ def test_transient_peak_edge_cases_equal_reference(kernel, th_b0):
     if th_b0:
         assert ref.status == "fallen" and ref.stop_time < PEAK_SKIP
     assert_rows_equal(rows[0], of_result(ref))
+
+
+@pytest.mark.parametrize("kernel", KERNELS[:1])  # numba (the numpy stepper steps from Python, no blocks)
+def test_the_compiled_loop_carries_its_clocks_across_blocks(kernel, monkeypatch):
+    """The compiled loop gets the clocks, noise indices and SMC2's memory 333 steps at a time
+    (CLOCK_BLOCK): runs of 4000 steps, falls inside a block included, give the rows of one block
+    for the whole run bit for bit, and equal the reference."""
+    import mwip_fmi.studies.batch as B
+
+    plants, dists = zip(*CASES)
+    whole = simulate_batch(make_controller("smc2"), plants, dists, t_stop=4.0, kernel=kernel)
+    monkeypatch.setattr(B, "CLOCK_BLOCK", 333)
+    blocks = simulate_batch(make_controller("smc2"), plants, dists, t_stop=4.0, kernel=kernel)
+    assert {r["status"] for r in blocks} == {"completed", "fallen"}
+    for a, b, (p, d) in zip(blocks, whole, CASES):
+        assert_rows_equal(a, b, tol=0.0)
+        assert_rows_equal(a, of_result(simulate(make_controller("smc2"), plant=p, dist=d, t_stop=4.0)))

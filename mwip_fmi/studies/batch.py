@@ -39,6 +39,8 @@ ENGINE_VERSION = 2
 """Of the stepping, not of the results (every version gives the same rows): 1 = the compiled step
 called from Python once per communication step; 2 = the whole loop compiled, one call per noise
 block (:class:`_Fused`).  Studies keep it with their cost."""
+CLOCK_BLOCK = 4096
+"""Steps whose clocks and controller memory the compiled loop gets at a time (memory: 4 x 8 B x block)."""
 NOISE_BLOCK = 256
 """Noise samples drawn per run at a time (memory: 3 x 8 B x block x runs)."""
 _PLANT = ("m11", "m12", "m22", "G_b", "Mt", "D_w", "D_b", "alpha")  # what dynamics reads
@@ -329,8 +331,9 @@ class _Fused:
     the ring buffer of dth_w, the largest dth_w), without Python between the steps.
 
     What the stepped loop of :func:`simulate_batch` computes in Python between steps is computed
-    here before the first one, by the same code: the clocks (``0.0 + k h``, the plant's accumulated
-    ``tp``), the noise sample index of each step and the controller memory (its own ``advance``)."""
+    here for :data:`CLOCK_BLOCK` steps at a time, by the same code: the clocks (``0.0 + k h``, the
+    plant's accumulated ``tp``), the noise sample index of each step and the controller memory (its
+    own ``advance``)."""
 
     def __init__(self, run: Callable[..., Any], cc: np.ndarray, cs: np.ndarray, R: _Runs, n: int) -> None:
         self.run, self.cs = run, cs
@@ -341,34 +344,39 @@ class _Fused:
                  dt: float, substeps: int, period: float, j_max: int, ref: float, tail: np.ndarray,
                  peak: _TransientPeak, wmax: np.ndarray, ends: list, last_row: np.ndarray) -> None:
         n = len(R.idx)
-        T = np.arange(n_steps + 1) * h + 0.0  # 0.0 + k h
-        TP, J = np.empty(n_steps + 1), np.empty(n_steps + 1, np.int64)
         mem = list(controller.memory())
-        MEM = np.zeros((n_steps + 1, len(mem)))
-        tp = 0.0
-        for k in range(n_steps + 1):
-            TP[k], J[k] = tp, sample_index(tp, 0.0, period)
-            if mem:
-                MEM[k] = [float(v) for v in controller.memory().values()]
-            controller.advance(h, ref)
-            tp += h
+        B = min(CLOCK_BLOCK, n_steps + 1)
+        TP, J, MEM = np.empty(B), np.empty(B, np.int64), np.zeros((B, len(mem)))
+        tp, fall_tp = 0.0, np.zeros(n)  # fall_tp: the plant time at the start of a run's last step
         status, sub, tau = np.zeros(n, np.int8), np.zeros(n, np.int32), np.zeros(n)
-        live, n_live, k = np.arange(n, dtype=np.int64), n, 0
+        live, n_live, k, k_base, k_end = np.arange(n, dtype=np.int64), n, 0, 0, 0
         noise, ncol, j_lo = np.zeros((0, 3, n)), np.zeros(n, np.int64), 0
         while k <= n_steps and n_live:
-            k, n_live = self.run(R.Q, self.PP, self.cc, self.cs, T, TP, MEM, J, noise, ncol, j_lo, R.tau1_on, R.t_on,
-                                 R.t_off, R.amp, TIME_EPS, dt, substeps, k, n_steps, live, n_live, status, last_row,
-                                 sub, tau, tail, peak.crossed, peak.after_cross, peak.after_skip, peak.last,
-                                 peak.k_skip, peak.sign0, wmax)
-            if k <= n_steps and n_live:  # the noise block ran out: the next one, for the runs still going
-                j_lo, idx = int(J[k]), live[:n_live]
+            if k == k_end:  # the clocks of the next steps
+                k_base, k_end = k, min(n_steps + 1, k + CLOCK_BLOCK)
+                for i in range(k_end - k_base):
+                    TP[i], J[i] = tp, sample_index(tp, 0.0, period)
+                    if mem:
+                        MEM[i] = [float(v) for v in controller.memory().values()]
+                    controller.advance(h, ref)
+                    tp += h
+                T = np.arange(k_base, k_base + B) * h + 0.0  # 0.0 + k h
+            was = status.copy()
+            k, n_live = self.run(R.Q, self.PP, self.cc, self.cs, T, TP, MEM, J, k_base, k_end, noise, ncol, j_lo,
+                                 R.tau1_on, R.t_on, R.t_off, R.amp, TIME_EPS, dt, substeps, k, n_steps, live, n_live,
+                                 status, last_row, sub, tau, tail, peak.crossed, peak.after_cross, peak.after_skip,
+                                 peak.last, peak.k_skip, peak.sign0, wmax)
+            fell = (status == 1) & (was == 0)
+            fall_tp[fell] = TP[last_row[fell] - 1 - k_base]
+            if k < k_end and n_live:  # the noise block ran out: the next one, for the runs still going
+                j_lo, idx = int(J[k - k_base]), live[:n_live]
                 noise = _noise_block(draws, idx, R.noise_on[idx], j_lo, min(j_lo + NOISE_BLOCK - 1, j_max))
                 ncol[idx] = np.arange(n_live)
         for i in range(n):
             if status[i] == 2:
                 ends[i] = ("error", _input_error(float(tau[i])))
             elif status[i] == 1:  # at plant time tp + (sub + 1) dt of the step before its last row
-                ends[i] = ("fallen", _fall_message(R.Q[:, i], float(TP[last_row[i] - 1] + (int(sub[i]) + 1) * dt)))
+                ends[i] = ("fallen", _fall_message(R.Q[:, i], float(fall_tp[i] + (int(sub[i]) + 1) * dt)))
             else:
                 ends[i] = ("completed", "")
 

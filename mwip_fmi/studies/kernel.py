@@ -111,8 +111,8 @@ def compile_step(src: str, per_run: bool = False) -> Callable[..., Any]:
     spec.loader.exec_module(module)
     try:  # compile now, on no runs, with the argument types of mwip_fmi.studies.batch (one compiled version)
         f, i, n, b = np.empty((0, 0)), np.empty(0), np.empty(0, np.int64), np.empty(0, np.bool_)
-        module.run(f, f, f if per_run else i, i, i, i, f, n, np.empty((0, 3, 0)), n, 0, b, i, i, i, 1e-9, 1e-3, 1, 0,
-                   0, n, 0, np.empty(0, np.int8), n, np.empty(0, np.int32), i, f, b, i, i, i, 0, 1.0, i)
+        module.run(f, f, f if per_run else i, i, i, i, f, n, 0, 0, np.empty((0, 3, 0)), n, 0, b, i, i, i, 1e-9, 1e-3,
+                   1, 0, 0, n, 0, np.empty(0, np.int8), n, np.empty(0, np.int32), i, f, b, i, i, i, 0, 1.0, i)
     except Exception as e:  # noqa: BLE001 - a numba error is a generator bug: say so, let the caller fall back
         raise KernelUnavailable(f"numba could not compile the generated step {path.name}: "
                                 f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e
