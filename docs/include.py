@@ -305,6 +305,13 @@ def report_match(pattern: str, group: int = 1, rel: str = "report/REPORT.md") ->
     return m.group(group)
 
 
+def _feasibility_size() -> str:
+    """The committed feasibility design against the size issue 35 asks for (the section's own words)."""
+    m = re.search(r"\*\*Below the size asked for:\*\* [^;]*; this run covers ([^(]*\([^)]*\))",
+                  (ROOT / "report/REPORT.md").read_text())
+    return f"below the size issue 35 asks for: {m.group(1)}" if m else "of the size issue 35 asks for"
+
+
 def _score(reading: str) -> str:
     return cell((f"`{reading}`",), "score")
 
@@ -422,6 +429,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
     "report.feasibility": lambda: report_match(r"\(feasibility search\)\n\n\*\*((?:Yes|No): [^*\n]*)\*\*"),
+    "report.feasibility_size": _feasibility_size,
     "report.feasibility_points": lambda: report_match(r"Covered: (\d+ of the \d+ points of the design)"),
     # parameter tables of docs/MODEL.md, from mwip_fmi.core.params.SPECS
     "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),

@@ -192,7 +192,7 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
              f"with them: {sum(int(x['runs']) for x in rows)} runs of 20 s (the 45-deg probes 40 s).")
     if len(d.rows) < F.ISSUE_POINTS:
         L += [f"**Below the size asked for:** issue 35 asks for a space-filling design of at least "
-              f"{F.ISSUE_POINTS:.0e} points (x seeds); this run covers {len(d.rows)} design points x "
+              f"{F.ISSUE_POINTS:,} points (x seeds); this run covers {len(d.rows)} design points x "
               f"{len(res.seeds)} seeds ({100 * len(d.rows) / F.ISSUE_POINTS:.1f} % of that), so the answer above "
               "holds for the points searched, not yet for a design of that size (the cost of the rest is at the "
               "end).", ""]
@@ -300,7 +300,8 @@ def cost_text(res: F.Result) -> str:
     for stage in ("design", "refine"):
         c = F.stored_cost(res.out / stage)
         if c.get("points"):
-            parts.append(f"{stage}: {c['points']} points computed in {c['wall_s'] / 60:.1f} min wall, "
+            parts.append(f"{stage}: {c['points']} points computed (by the runs that recorded their cost) in "
+                         f"{c['wall_s'] / 60:.1f} min wall, "
                          f"{c['cpu_s'] / 60:.1f} min CPU, {c['cpu_s'] / c['points']:.2f} s of CPU per point "
                          f"({c['cores']} cores, load {c['load']:.1f} at the end)")
     if not parts:
