@@ -318,6 +318,13 @@ def report_match(pattern: str, group: int = 1, rel: str = "report/REPORT.md") ->
     return m.group(group)
 
 
+def _feasibility_size() -> str:
+    """The committed feasibility design against the size issue 35 asks for (the section's own words)."""
+    m = re.search(r"\*\*Below the size asked for:\*\* [^;]*; this run covers ([^(]*\([^)]*\))",
+                  (ROOT / "report/REPORT.md").read_text())
+    return f"below the size issue 35 asks for: {m.group(1)}" if m else "of the size issue 35 asks for"
+
+
 def _score(reading: str) -> str:
     return cell((f"`{reading}`",), "score")
 
@@ -435,6 +442,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
     "report.feasibility": lambda: report_match(r"\(feasibility search\)\n\n\*\*((?:Yes|No): [^*\n]*)\*\*"),
+    "report.feasibility_size": _feasibility_size,
     "report.feasibility_points": lambda: report_match(r"Covered: (\d+ of the \d+ points of the design)"),
     # parameter tables of docs/MODEL.md, from mwip_fmi.core.params.SPECS
     "table.plant": lambda: _spec_table(_fields("PlantParams"), with_nominal=True),
@@ -473,6 +481,7 @@ VALUES: dict[str, Callable[[], str]] = {
     "sweep.map_s": lambda: f"{_json('benchmarks/results/bench_sweep.json')['map']['wall_s']:.0f} s",
     "sweep.verdicts": lambda: ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in
                                         _json("benchmarks/results/bench_sweep.json")["checks"].items()),
+    "numba.machine": lambda: conditions(_json("benchmarks/results/numba_vs_numpy.json")["machine"]),
     "numba.single": lambda: f"{_json('benchmarks/results/numba_vs_numpy.json')['numba_single_run_us_per_run_step']:.2f} us",
     "numba.batch": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["numpy_batch"]),
     "numba.compiled": lambda: _costs(_json("benchmarks/results/numba_vs_numpy.json")["compiled_batch"]),
