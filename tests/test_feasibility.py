@@ -221,8 +221,10 @@ def short(tmp_path_factory):
 @pytest.fixture(scope="module")
 def whole(short):
     """An uninterrupted tiny run: 4 design points, 2 refinement points, 1 seed, one FMU recheck."""
+    from mwip_fmi.report.feasibility import prepare_fmus
+
     return F.run(short / "whole", points=4, seeds=1, refine=2, jobs=1, chunk=2, progress=False, fmu_check=1,
-                 log=lambda s: None)
+                 log=lambda s: None, prepare_fmus=prepare_fmus)
 
 
 def _key(rows):
@@ -277,8 +279,8 @@ def test_the_section_answers_first_and_replaces_an_older_one(whole, tmp_path):
     text = report.read_text()
     assert text.startswith("# Report\n\nkept text\n") and text.count(R.BEGIN) == 1
     body = text.split(R.BEGIN, 1)[1]
-    first = body.split("**", 2)[1]
-    assert first.startswith(("Yes:", "No:")) and "6 points" in first
+    first = body.split("\n\n", 2)[1]  # the first paragraph after the heading: the answer, verdict in bold
+    assert first.startswith(("**Yes:**", "**No:**")) and "6 points" in first and first.count("**") == 2
     assert "**Below the size asked for:**" in body and "4 design points x 1 seeds (0.0 % of that)" in body
     assert "the latest session (refine, 2 points," in body and "batch engine 2" in body  # its own CPU per point
     assert (tmp_path / "feasibility" / "claims.png").is_file()

@@ -173,15 +173,15 @@ def test_standalone_and_pythonfmu_give_the_same_report(tmp_path, monkeypatch):
 
 def test_reproduce_without_the_standalone_ssp_says_what_to_do(tmp_path, monkeypatch):
     """A missing standalone system is an error naming it and the way out (--fmus pythonfmu)."""
-    from mwip_fmi.report import reproduce as reproduce_module
+    from mwip_fmi.report import prebuild
     from mwip_fmi.report.output import OutputError
 
     ensure_built()
     gone = tmp_path / "plant_smc1_standalone.ssp"
-    monkeypatch.setattr(reproduce_module, "system_path", lambda controller, fmus: gone)
+    monkeypatch.setattr(prebuild, "system_path", lambda controller, fmus: gone)
     with pytest.raises(OutputError, match=f"missing {gone}.*--fmus pythonfmu"):
-        reproduce_module._check_build("standalone", {"smc1"})
-    reproduce_module._check_build("pythonfmu", {"smc1"})  # the pythonfmu path does not need it
+        prebuild.check_build("standalone", {"smc1"})
+    prebuild.check_build("pythonfmu", {"smc1"})  # the pythonfmu path does not need it
 
 
 def test_slope_searches_on_the_batch_engine_equal_the_reference_engine():

@@ -172,6 +172,13 @@ def answer(res: F.Result) -> str:
             f"{why}{pair}.")
 
 
+def _bold_verdict(text: str) -> str:
+    """The answer with its verdict ("Yes:", "No:") in bold: the sentence itself is too long for an
+    emphasis (the site's check), and the verdict is what a reader looks for."""
+    verdict, sep, rest = text.partition(": ")
+    return f"**{verdict}:** {rest}" if sep else text
+
+
 def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None = None) -> list[str]:
     """The section's lines (figures written under ``report_dir``/feasibility)."""
     s, rows = res.summary, res.rows
@@ -184,7 +191,7 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
         figs.append(plot_tension(rows, mten[0][0], mten[0][1], [n for n, _, _ in trade], fig_dir / "tension.png"))
     d, r = res.design, res.refine
     L = [BEGIN, "## Is there any reading under which all seven claims hold? (feasibility search)", "",
-         f"**{answer(res)}**", ""]
+         _bold_verdict(answer(res)), ""]
     cover = (f"{len(d.rows)} of the {d.total} points of the design" + (" (the run was stopped there; rerun the "
              "command to continue it)" if d.partial else "")
              + (f", then {len(r.rows)} of {r.total} refinement points" if r else "")
@@ -333,6 +340,13 @@ def write(res: F.Result, report: Path) -> Path:
     return splice(report, section(res, report.parent, cost_text(res), report))
 
 
+def prepare_fmus() -> None:
+    """Build what is stale of the standalone FMUs the recheck runs, and validate them."""
+    from .prebuild import check_build
+
+    check_build("standalone", {"smc1", "smc2", "lqr"})
+
+
 def _cli(args) -> int:
     import sys
 
@@ -340,7 +354,7 @@ def _cli(args) -> int:
 
     res = F.run(args.out, points=args.points, seeds=args.seeds, refine=args.refine, jobs=args.jobs, chunk=args.chunk,
                 fresh=args.fresh, progress=False if args.no_progress else None, fmu_check=args.fmu_check,
-                minutes=args.minutes)
+                minutes=args.minutes, prepare_fmus=prepare_fmus)
     if res.interrupted:
         print(f"interrupted: the finished points are kept in {args.out}; run the same command again to resume",
               file=sys.stderr)

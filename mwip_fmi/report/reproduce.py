@@ -21,10 +21,10 @@ from ..core.equilibria import NoEquilibrium, closed_loop_equilibrium, x_bar_star
 from ..core.params import SPECS, ParameterError, SMC1Params
 from ..core.scenarios import FIGURES, REF, Scenario, paper_scenarios
 from ..studies import study
-from ..studies.engine import FMU_FAMILIES, run_scenario, system_path
+from ..studies.engine import FMU_FAMILIES, run_scenario
 from ..studies.monitor import metrics, monitor, nominal_model, realized_plant
 from ..studies.progress import Progress
-from .output import OutputError
+from .prebuild import check_build
 from .records import Claim, Outputs, Run
 
 
@@ -317,7 +317,7 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
 
     w = STAGE_SECONDS
     if engine == "fmu":
-        _check_build(fmus, {sc.controller for sc in scenarios})
+        check_build(fmus, {sc.controller for sc in scenarios})
     log(f"scenarios (reading '{reading}'" + (f", {fmus} FMUs):" if engine == "fmu" else "):"))
     pending = iter(scenarios)
     runs = run_all(scenarios, engine, log, done=lambda: advance(per_second * next(pending).t_stop), fmus=fmus)
@@ -363,40 +363,12 @@ def _reproduce(out: Path, engine: str, gifs: bool, reading: str, readings: bool,
         from . import feasibility as feas_report
 
         log("feasibility search (batch engine, a sample checked through the FMUs):")
-        res = feas.run(out / "feasibility", jobs=jobs, progress=False, log=log)
+        res = feas.run(out / "feasibility", jobs=jobs, progress=False, log=log, prepare_fmus=feas_report.prepare_fmus)
         if res.interrupted:
             raise KeyboardInterrupt
         feas_report.write(res, out / "REPORT.md")
         advance(w["feasibility"])
     return cl, out / "REPORT.md"
-
-
-def _check_build(fmus: str, controllers: set[str]) -> None:
-    """Build what is stale and validate it: the pythonfmu FMUs and their SSPs, and with ``fmus =
-    standalone`` the standalone FMUs (made from those) and their SSPs; an error names what is missing."""
-    from ..fmu.build import build_fmus, build_ssps
-
-    if not (all(i.ok for i in build_fmus()) and all(i.ok for i in build_ssps())):
-        raise OutputError("the FMUs or SSP archives do not validate (see the tables above); "
-                          "fix the build, then run `python build_fmu.py`")
-    if fmus != "standalone":
-        return
-    from ..fmu.build import DEFAULT_OUT
-    from ..fmu.standalone import build_ssps as build_standalone_ssps
-    from ..fmu.standalone import build_standalone
-
-    from ..fmu.interface import PLANT
-
-    alone = build_standalone(DEFAULT_OUT)
-    bad = [i for i in alone if i.fmi_version == "2.0" and not i.ok and i.kind in controllers | {PLANT}]
-    used = {system_path(c, fmus) for c in controllers}
-    ssps = [i for i in build_standalone_ssps(DEFAULT_OUT, alone) if i.path in used]
-    missing = sorted(str(p) for p in used if not p.exists())
-    if bad or missing or not all(i.ok for i in ssps):
-        why = "; ".join([*(f"{i.kind}: {i.note or '; '.join(i.problems)}" for i in bad),
-                         *(f"missing {m}" for m in missing)]) or "an SSP archive does not validate"
-        raise OutputError(f"the standalone FMUs or their SSP archives are not usable ({why}); fix the build "
-                          "(`python build_fmu.py`), or run the pythonfmu FMUs: `mwip-fmi reproduce --fmus pythonfmu`")
 
 
 def _cli(args) -> int:

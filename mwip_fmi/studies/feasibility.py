@@ -706,11 +706,14 @@ def _stored_points(folder: Path, design_rows: int) -> tuple[tuple[float, ...], .
 
 def run(out: str | Path = "out/feasibility", points: int = DEFAULT_POINTS, seeds: int = DEFAULT_SEEDS,
         refine: int = DEFAULT_REFINE, jobs: int | None = None, chunk: int = 64, fresh: bool = False,
-        progress: bool | None = None, fmu_check: int = 3, minutes: float | None = None, log: Log = print) -> Result:
+        progress: bool | None = None, fmu_check: int = 3, minutes: float | None = None, log: Log = print,
+        prepare_fmus: Callable[[], None] | None = None) -> Result:
     """The design, the refinement around it, the summary and the FMU recheck, into ``out``.
 
     ``minutes``: stop submitting design chunks after that long (the design is then partial: the
-    refinement and the summary use the points done, and a rerun continues the design)."""
+    refinement and the summary use the points done, and a rerun continues the design).
+    ``prepare_fmus``: called before the FMU recheck (the command builds and validates the
+    standalone FMUs there; this layer does not build)."""
     if minutes is not None and not minutes >= 0:
         raise ParameterError(f"--minutes {minutes}: must be a number of minutes >= 0")
     if points < 1 or seeds < 1 or refine < 0 or chunk < 1 or fmu_check < 0:
@@ -738,9 +741,8 @@ def run(out: str | Path = "out/feasibility", points: int = DEFAULT_POINTS, seeds
     res = Result(out, design, ref, summarize(design.rows + (ref.rows if ref else [])), [], sd, points,
                  0.0, 0.0)
     if fmu_check and res.rows:
-        from ..report.reproduce import _check_build
-
-        _check_build("standalone", {"smc1", "smc2", "lqr"})
+        if prepare_fmus is not None:
+            prepare_fmus()
         check_rows = res.summary.joint[:fmu_check] or res.summary.best[:fmu_check]
         log(f"feasibility: {len(check_rows)} points rerun through the standalone FMUs")
         res.checks = recheck(check_rows, sd, log=log)
