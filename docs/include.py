@@ -441,7 +441,8 @@ VALUES: dict[str, Callable[[], str]] = {
     "report.up_printed": lambda: cell(("`printed`",), "stays up").split(": ", 1)[-1],
     "report.up_best": lambda: cell(("`" + VALUES["report.best_reading"]() + "`",), "stays up").split(": ", 1)[-1],
     "report.wall": lambda: report_match(r"Wall time ([\d.]+ min)"),
-    "report.feasibility": lambda: report_match(r"\(feasibility search\)\n\n\*\*((?:Yes|No): [^*\n]*)\*\*"),
+    "report.feasibility": lambda: "{}: {}".format(report_match(r"\(feasibility search\)\n\n\*\*(Yes|No):\*\* ([^\n]*)"),
+                                                  report_match(r"\(feasibility search\)\n\n\*\*(?:Yes|No):\*\* ([^\n]*)")),
     "report.feasibility_size": _feasibility_size,
     "report.feasibility_points": lambda: report_match(r"Covered: (\d+ of the \d+ points of the design)"),
     # parameter tables of docs/MODEL.md, from mwip_fmi.core.params.SPECS
