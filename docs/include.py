@@ -319,10 +319,13 @@ def report_match(pattern: str, group: int = 1, rel: str = "report/REPORT.md") ->
 
 
 def _feasibility_size() -> str:
-    """The committed feasibility design against the size issue 35 asks for (the section's own words)."""
+    """The committed feasibility design against the size the search is meant to have (the section's own words)."""
     m = re.search(r"\*\*Below the size asked for:\*\* [^;]*; this run covers ([^(]*\([^)]*\))",
                   (ROOT / "report/REPORT.md").read_text())
-    return f"below the size issue 35 asks for: {m.group(1)}" if m else "of the size issue 35 asks for"
+    from mwip_fmi.studies.feasibility import ISSUE_POINTS
+
+    return f"below the size the search is meant to have (at least {ISSUE_POINTS:,} design points): {m.group(1)}" if m \
+        else "of the size the search is meant to have"
 
 
 def _score(reading: str) -> str:

@@ -198,7 +198,7 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
              + f", each once without disturbances and on {len(res.seeds)} seeds ({', '.join(map(str, res.seeds))}) "
              f"with them: {sum(int(x['runs']) for x in rows)} runs of 20 s (the 45-deg probes 40 s).")
     if len(d.rows) < F.ISSUE_POINTS:
-        L += [f"**Below the size asked for:** issue 35 asks for a space-filling design of at least "
+        L += [f"**Below the size asked for:** the search is meant as a space-filling design of at least "
               f"{F.ISSUE_POINTS:,} points (x seeds); this run covers {len(d.rows)} design points x "
               f"{len(res.seeds)} seeds ({100 * len(d.rows) / F.ISSUE_POINTS:.1f} % of that), so the answer above "
               "holds for the points searched, not yet for a design of that size (the cost of the rest is at the "
