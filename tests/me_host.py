@@ -15,8 +15,7 @@ from pathlib import Path
 from fmpy import extract
 
 from mwip_fmi.cosim.archive import model_description
-from mwip_fmi.cosim.component import FMI, FmuComponent, failed, not_exchanged
-from mwip_fmi.cosim.units import ssp_type
+from mwip_fmi.cosim.component import FmuComponent, failed
 
 EVENT_TOL = 1e-12
 """Width (s) to which a state event is located."""
@@ -29,16 +28,7 @@ class MeComponent(FmuComponent):
         self.name, self.path, self.start_time, self.substeps = name, Path(fmu), start_time, substeps
         self.md = model_description(self.path, self.path.name)
         assert self.md.modelExchange is not None, f"{self.path.name} is not a Model Exchange FMU"
-        self.api = FMI[self.md.fmiVersion]
-        self.fmi_version = self.api.version
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.skipped = not_exchanged(self.md)  # as FmuComponent: types the master does not exchange
-        self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input"]
-        self.feedthrough = self._feedthrough()
-        self.log: list[tuple[str, str]] = []
-        self.log_count = ctypes.c_long(0)
+        self._describe()  # as FmuComponent: variables, inputs, outputs, dependencies, log
         self.unzipdir = extract(str(self.path))
         self.held_outputs = frozenset()
         self.nx = len(self.md.derivatives)

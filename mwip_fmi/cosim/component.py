@@ -237,18 +237,8 @@ class FmuComponent:
         problem = unsupported(self.md, self.path.name)
         if problem:
             raise CosimError(f"component {name!r}: {problem}")
-        self.api = FMI[self.md.fmiVersion]
-        self.fmi_version = self.api.version
         self.start_time = start_time
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
-        self.skipped = not_exchanged(self.md)  # at their start values: never connected, set or recorded
-        scalars = [v for v in self.md.modelVariables if v.name not in self.skipped]
-        self.outputs = [v.name for v in scalars if v.causality == "output"]
-        self.inputs = [v.name for v in scalars if v.causality == "input"]
-        self.feedthrough = self._feedthrough()
-        self.log: list[tuple[str, str]] = []
-        self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step
+        self._describe()
         global pythonfmu_binary_loaded
         kind = binary_kind(self.path)
         pythonfmu_binary_loaded |= not (is_native(kind) or is_standalone(kind))
@@ -296,6 +286,21 @@ class FmuComponent:
         self.log_count.value += 1
         self.log.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
                          message.decode("utf-8", "replace")))
+
+    def _describe(self) -> None:
+        """What the master reads off ``self.md``: the API, the variables by name and type, the
+        exchanged inputs and outputs and their direct dependencies, and an empty log."""
+        self.api = FMI[self.md.fmiVersion]
+        self.fmi_version = self.api.version
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.types = {v.name: ssp_type(v) for v in self.md.modelVariables}  # Real, Integer, Boolean
+        self.skipped = not_exchanged(self.md)  # at their start values: never connected, set or recorded
+        scalars = [v for v in self.md.modelVariables if v.name not in self.skipped]
+        self.outputs = [v.name for v in scalars if v.causality == "output"]
+        self.inputs = [v.name for v in scalars if v.causality == "input"]
+        self.feedthrough = self._feedthrough()
+        self.log: list[tuple[str, str]] = []
+        self.log_count = ctypes.c_long(0)  # messages the FMU has logged: the C loop reads it before a step
 
     def last_log(self, n: int = 2) -> str:
         msgs = [m for s, m in self.log[-n:] if s != "OK"]
