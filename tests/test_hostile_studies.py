@@ -455,3 +455,4 @@ def test_an_unreachable_scheduler_is_exit_1_with_a_message(tmp_path):
                         "--no-progress"], capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 1, r.stderr
     assert "tcp://127.0.0.1:9" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert "after 2 s" in r.stderr, r.stderr  # Dask's setting is the user's to change, not overridden

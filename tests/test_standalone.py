@@ -94,6 +94,31 @@ def test_every_kind_has_a_standalone_fmu_with_zero_problems():
 
 
 @pytest.mark.parametrize("fmi", FMI_VERSIONS)
+def test_the_token_comes_from_the_interface_and_the_code_not_the_build(fmi):
+    """The same sources give the same token (and so the same C and binaries) in every build: the
+    pythonfmu FMU's own guid and time, new in each build, are not part of it."""
+    import uuid
+
+    from mwip_fmi.fmu.standalone import token
+    from mwip_fmi.fmu.standalone.generate import plant_source
+
+    attr = "guid" if fmi == "2.0" else "instantiationToken"
+    with zipfile.ZipFile(fmu_path(PLANT, fmi=fmi)) as z:
+        xml = z.read("modelDescription.xml").decode()
+    with zipfile.ZipFile(standalone(PLANT, fmi)) as z:
+        built = re.search(rf'\s{attr}="([^"]*)"', z.read("modelDescription.xml").decode()).group(1)
+    blank = plant_source(model_name(PLANT), "", fmi)
+    assert token(xml.encode(), blank) == built  # what the build put in the FMU
+    other = re.sub(rf'\s{attr}="[^"]*"', f' {attr}="{uuid.uuid4()}"', xml, count=1)
+    other = re.sub(r'generationDateAndTime="[^"]*"', 'generationDateAndTime="2001-01-01T00:00:00Z"', other, count=1)
+    assert other != xml and token(other.encode(), blank) == built  # another build of the same sources
+    moved = xml.replace('description="', 'description="x', 2)  # another interface
+    assert token(moved.encode(), blank) != built
+    c = blank.c.replace("#include", "/* */\n#include", 1)
+    assert token(xml.encode(), type(blank)(**{**blank.__dict__, "c": c})) != built  # other code
+
+
+@pytest.mark.parametrize("fmi", FMI_VERSIONS)
 @pytest.mark.parametrize("kind", [PLANT, *REGISTRY.kinds()])
 def test_interface_is_the_pythonfmu_fmus(kind, fmi):
     """Every variable with the same attributes; only the execution tool, the token and the

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -55,18 +56,20 @@ def atomic_file(dest: Path) -> Iterator[Path]:
         raise
 
 
-_HELD: dict[str, int] = {}
+_HELD: dict[tuple[int, str], int] = {}
 
 
 @contextmanager
-def folder_lock(folder: Path) -> Iterator[None]:
+def folder_lock(folder: Path, name: str = ".lock") -> Iterator[None]:
     """One writer at a time into ``folder`` across the processes of a machine (two shells that run
-    ``mwip-fmi build``, the workers of ``pytest -n``): an advisory lock on ``folder/.lock``, held
-    until the block ends.  Reentrant within a process.  Where the platform has no ``fcntl``
-    (Windows) it is ``msvcrt.locking`` on the same file."""
+    ``mwip-fmi build``, the workers of ``pytest -n``): an advisory lock on ``folder/name``, held
+    until the block ends (another ``name``: one of several things in the folder).  Reentrant
+    within a thread; another thread of the process waits as another process does (the lock is
+    taken on a file descriptor of its own).  Where the platform has no ``fcntl`` (Windows) it is
+    ``msvcrt.locking`` on the same file."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    key = str(folder.resolve())
+    key = (threading.get_ident(), str(folder.resolve() / name))
     if _HELD.get(key):
         _HELD[key] += 1
         try:
@@ -74,7 +77,7 @@ def folder_lock(folder: Path) -> Iterator[None]:
         finally:
             _HELD[key] -= 1
         return
-    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+    fd = os.open(folder / name, os.O_RDWR | os.O_CREAT, 0o666)
     try:
         try:
             import fcntl

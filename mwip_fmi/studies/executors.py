@@ -89,7 +89,9 @@ class DaskExecutor:
             raise ParameterError(DASK_MISSING) from None
         self.cluster = None
         if scheduler:
-            self.client = Client(scheduler, timeout="20s")
+            # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s unless configured,
+            # e.g. DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=5s): one setting for the user to change
+            self.client = Client(scheduler)
         else:
             opts = dict(n_workers=workers, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR)
             opts.update(cluster)

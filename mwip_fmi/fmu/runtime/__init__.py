@@ -160,9 +160,8 @@ def fmi3_stubs(impl: "Path | tuple[Path, ...]" = HERE / "fmi3.c", unsupported: s
 COMPILE_CACHE_ENV = "MWIP_FMI_COMPILE_CACHE"
 """A folder where builds keep each binary they compile, by what it is compiled from, and copy it from
 there when the same binary is asked for again (the test suite sets it for its run, so that its
-builds into several folders compile the runtime once; a standalone FMU's model file carries the
-token of the pythonfmu FMU it is made beside, new in each build, so it compiles in each build).
-Unset: every build compiles."""
+builds into several folders, side by side, compile each binary once: a build that asks for a
+binary another is compiling waits for it).  Unset: every build compiles."""
 
 
 def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], folders: Iterable[Path] = ()
@@ -183,15 +182,18 @@ def compile_cached(cmd: list[str], out: Path, inputs: Iterable[Path], folders: I
     for path in sorted({Path(p) for p in inputs}):
         h.update(f"\0{path.name}\0".encode() + path.read_bytes())
     kept = Path(cache) / h.hexdigest()
-    if kept.is_file():
-        shutil.copyfile(kept, out)
-        return subprocess.CompletedProcess(cmd, 0, "", "")
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode == 0 and out.is_file():
-        kept.parent.mkdir(parents=True, exist_ok=True)
-        part = kept.with_name(f"{kept.name}.{os.getpid()}.{id(r)}.part")
-        shutil.copyfile(out, part)
-        os.replace(part, kept)  # concurrent builds: each writes whole files
+    from ...cosim.files import folder_lock
+
+    # one compile of a binary at a time: a second build asking for it waits, then copies it
+    with folder_lock(kept.parent, f"{kept.name}.lock"):
+        if kept.is_file():
+            shutil.copyfile(kept, out)
+            return subprocess.CompletedProcess(cmd, 0, "", "")
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode == 0 and out.is_file():
+            part = kept.with_name(f"{kept.name}.{os.getpid()}.{id(r)}.part")
+            shutil.copyfile(out, part)
+            os.replace(part, kept)  # whole files only, also for a reader without the lock
     return r
 
 

@@ -151,9 +151,15 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
     return f"{compiler_version(cc)}, {describe_binary(out, target)}"
 
 
+_PER_BUILD = re.compile(rb'\s(?:guid|instantiationToken|generationDateAndTime)="[^"]*"')
+"""The attributes of a pythonfmu description that are new in each build (a uuid1, the time)."""
+
+
 def token(pythonfmu_xml: bytes, model: ModelSource) -> str:
-    """The standalone FMU's guid / instantiation token: from its interface and its model code."""
-    h = hashlib.sha256(pythonfmu_xml + model.c.encode()).digest()
+    """The standalone FMU's guid / instantiation token: from its interface and its model code
+    only, not from the pythonfmu FMU's per-build guid and time, so that the same sources give the
+    same token, the same C and the same binaries in every build (reproducible; a build cache hits)."""
+    h = hashlib.sha256(_PER_BUILD.sub(b"", pythonfmu_xml, count=3) + model.c.encode()).digest()
     return "{" + str(uuid.UUID(bytes=h[:16], version=5)) + "}"
 
 
@@ -328,7 +334,7 @@ def build_model(kind: str, name: str, xml: bytes, source: "Callable[[str], Model
 
 def _key(md: bytes, files: dict[str, bytes]) -> str:
     """What a standalone FMU is built from: its description, its sources, the compilers and flags."""
-    h = hashlib.sha256(md + ls_ref.manifest(sorted(f"sources/{n}" for n in files)))
+    h = hashlib.sha256(_PER_BUILD.sub(b"", md, count=3) + ls_ref.manifest(sorted(f"sources/{n}" for n in files)))
     for name, data in sorted(files.items()):
         h.update(name.encode() + b"\0" + data)
     h.update(GLIBC_FLOOR.read_bytes())
