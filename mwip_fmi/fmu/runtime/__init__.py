@@ -215,10 +215,12 @@ def _command(cc: str, dest: Path, sources: list[str], out: Path, platform: str) 
                 "-Wl,--no-as-needed", "-l:libdl.so.2", "-l:libpthread.so.0", "-Wl,--as-needed"]
     # win64: FMI2_Export / FMI3_Export are __declspec(dllexport), so only those are exported;
     # -static-libgcc: no libgcc_s_seh-1.dll; __USE_MINGW_ANSI_STDIO: C99 printf (%zu) from the
-    # static libmingwex, not msvcrt's; --no-insert-timestamp: the same sources give the same bytes;
-    # -s: no symbol table (the marker string stays).  Imports: KERNEL32, ADVAPI32, msvcrt.
+    # static libmingwex, not msvcrt's; --no-insert-timestamp and the default image base (not one
+    # hashed from the output's path; DYNAMIC_BASE relocates it): the same sources give the same
+    # bytes in any folder; -s: no symbol table (the marker string stays).  Imports: KERNEL32,
+    # ADVAPI32, msvcrt.
     return [cc, *common, "-D__USE_MINGW_ANSI_STDIO=1", "-D_WIN32_WINNT=0x0601", *sources, "-o", str(out),
-            "-static-libgcc", "-s", "-Wl,--no-insert-timestamp", "-ladvapi32"]
+            "-static-libgcc", "-s", "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base", "-ladvapi32"]
 
 
 def check(out: Path, platform: str, fmi: str) -> str | None:

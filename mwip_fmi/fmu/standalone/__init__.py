@@ -55,8 +55,10 @@ TARGET_FLAGS = {
                 ("-Wl,-Bsymbolic", "-Wl,--no-undefined", "-lm")),
     # the FMI headers make fmi2*/fmi3* __declspec(dllexport), so only they are exported; C99
     # printf (%zu, %.17g) from the static libmingwex, not msvcrt's; no libgcc_s_seh-1.dll; the
-    # same sources give the same bytes (no timestamp); no symbol table (the marker stays)
-    "win64": (("-D__USE_MINGW_ANSI_STDIO=1",), ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp")),
+    # same sources give the same bytes (no timestamp, and the default image base, not one hashed
+    # from the output's temporary path: DYNAMIC_BASE relocates it); no symbol table (the marker stays)
+    "win64": (("-D__USE_MINGW_ANSI_STDIO=1",), ("-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
+                                                "-Wl,--disable-auto-image-base")),
     # as linux64; glibc_floor.h binds exp & co. to GLIBC_2.17, aarch64's first glibc
     "aarch64-linux": (("-fPIC", "-fvisibility=hidden", "-include", str(GLIBC_FLOOR)),
                       ("-Wl,-Bsymbolic", "-Wl,--no-undefined", "-lm")),
@@ -137,11 +139,12 @@ def compile_binary(src: Path, files: list[str], out: Path, target: str = "linux6
         raise NoCompiler(NO_COMPILER[target])
     cflags, ldflags = TARGET_FLAGS[target]
     if target in ZIG_TARGETS:
-        cc_cmd = [cc, "cc", "-target", ZIG_TARGETS[target]]
+        # the install name: the file's own name, not the build's temporary path
+        cc_cmd, ldflags = [cc, "cc", "-target", ZIG_TARGETS[target]], (*ldflags, f"-Wl,-install_name,@rpath/{out.name}")
     else:
         cc_cmd = [cc]
     cmd = [*cc_cmd, "-shared", *CFLAGS, *cflags, f"-I{src}", *(str(src / f) for f in files), "-o", str(out), *ldflags]
-    # no -g: no folder's name gets into the binary but its own path (a macOS install name, under src)
+    # no -g: no folder's name gets into the binary
     r = compile_cached(cmd, out, [*(p for p in src.iterdir() if p.is_file()), GLIBC_FLOOR], [src, RUNTIME_DIR])
     if r.returncode != 0:
         raise RuntimeError(f"{Path(cc).name} failed for {target}: {r.stderr.strip()[-2000:]}")
