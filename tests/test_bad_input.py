@@ -145,10 +145,39 @@ def test_ctrl_c_stops_the_run_between_steps(tmp_path):
     assert float(last[0]) == pytest.approx(summary["stop_time"])
 
 
+_SIGINT_AFTER_LOOP = textwrap.dedent("""
+    import os, signal, sys
+    from mwip_fmi.cosim import master
+    loop = master.step_loop
+    def then_ctrl_c(*a, **k):
+        result = loop(*a, **k)
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C after the last step, before the FMUs are freed
+        return result
+    master.step_loop = then_ctrl_c
+    from mwip_fmi.cli import entry
+    sys.argv = ["mwip-fmi"] + sys.argv[1:]
+    entry()
+""")
+
+
+def test_ctrl_c_after_the_last_step_is_not_lost(tmp_path):
+    """A Ctrl-C that arrives once the loop has ended, while the FMUs are freed, stops the command
+    (exit 130, the rows complete) instead of being swallowed (before: exit 0, so `reproduce` went
+    on with its next run)."""
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", _SIGINT_AFTER_LOOP, "run", str(ssp_path("plant_lqr")), "--stop", "1",
+                        "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=120,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert r.returncode == 130, r.stdout + r.stderr
+    assert "after the last step" in r.stdout + r.stderr and "Traceback" not in r.stderr, r.stdout + r.stderr
+    assert len((out / "plant_lqr.csv").read_text().splitlines()) == 1 + 1001  # every row kept
+
+
 def test_ctrl_c_stops_reproduce_without_a_traceback(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _SIGINT_CHILD, "reproduce", "--out", str(tmp_path / "r"),
                              "--no-slopes", "--no-gifs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+                            text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     while (line := proc.stdout.readline()) and line.strip() != "loop":
         pass  # the report's own output before its first FMU run
     proc.send_signal(signal.SIGINT)

@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import stat
+import sys
 
 import numpy as np
 import pytest
@@ -456,3 +457,57 @@ def test_an_unreachable_scheduler_is_exit_1_with_a_message(tmp_path):
     assert r.returncode == 1, r.stderr
     assert "tcp://127.0.0.1:9" in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert "after 2 s" in r.stderr, r.stderr  # Dask's setting is the user's to change, not overridden
+
+
+_POOL_CHILD = """
+import sys, time
+from mwip_fmi.studies.executors import pool_of
+with pool_of(2) as pool:
+    futures = [pool.submit(time.sleep, 120) for _ in range(2)]
+    while len(pool._processes) < 2:
+        time.sleep(0.05)
+    print(" ".join(map(str, pool._processes)), flush=True)
+    futures[0].result()
+"""
+
+
+def _gone(pids: list[int], seconds: float = 20.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        alive = []
+        for pid in pids:
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    if f.read().split(") ", 1)[1].split()[0] != "Z":
+                        alive.append(pid)
+            except FileNotFoundError:
+                pass
+        if not alive:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG and /proc are Linux's")
+@pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
+def test_a_studys_workers_end_with_ctrl_c_and_with_its_process(how):
+    """The studies' process pools (reproduce's LQR sweep, the readings study, the slope searches):
+    Ctrl-C ends busy workers at once instead of waiting for their tasks, and a killed parent
+    leaves none behind (before: Ctrl-C of `reproduce` under load left two workers holding its
+    stdout, forever)."""
+    import subprocess
+    import time
+
+    p = subprocess.Popen([sys.executable, "-c", _POOL_CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    pids = [int(x) for x in p.stdout.readline().split()]
+    assert len(pids) == 2, p.stderr.read()
+    t0 = time.monotonic()
+    p.send_signal(getattr(signal, how))
+    p.wait(timeout=60)
+    assert time.monotonic() - t0 < 30  # not the tasks' 120 s
+    assert _gone(pids), f"workers {pids} outlived their parent ({how})"
+    if how == "SIGINT":
+        assert p.returncode != 0 and "KeyboardInterrupt" in p.stderr.read()

@@ -229,9 +229,6 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
         stop_request.check()  # Ctrl-C before the first step: nothing recorded yet
         result = step_loop(nodes, order, algorithm, t0, h, n_steps, settings, progress, initial_exchange,
                            record_every, stop_request, changes)
-        if result.status == "interrupted":
-            settings["signal"] = getattr(stop_request, "name", "SIGINT")  # SIGINT or SIGTERM: the exit code follows it
-        return result
     finally:
         for c in comps.values():
             if pool is not None:
@@ -239,6 +236,12 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
             else:
                 c.free()
         stop_request.restore()  # only now: freeing runs FMU code too
+    if result.status == "completed" and stop_request.hit:  # Ctrl-C after the last step: said, not lost
+        result = SimResult(result.data, "interrupted", result.stop_time, f"interrupted ({stop_request.name}) at "
+                           f"t = {result.stop_time:.9g} s, after the last step; the rows are complete", settings)
+    if result.status == "interrupted":
+        settings["signal"] = getattr(stop_request, "name", "SIGINT")  # SIGINT or SIGTERM: the exit code follows it
+    return result
 
 
 def check_times(desc: SystemDescription, start: Any, stop: Any, step: Any) -> tuple[float, float, float, int]:

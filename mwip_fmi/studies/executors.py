@@ -45,6 +45,35 @@ def _worker_init(parent: int) -> None:
         os._exit(1)
 
 
+def worker_pool(jobs: int) -> ProcessPoolExecutor:
+    """A process pool of ``jobs`` workers that leave Ctrl-C to this process and end when it ends,
+    however it ends (:func:`_worker_init`)."""
+    import os
+
+    return ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(os.getpid(),))
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """End the pool's workers now, busy or not (ProcessPoolExecutor cannot end busy workers; without
+    this a Ctrl-C waits for every running task)."""
+    for p in list((getattr(pool, "_processes", None) or {}).values()):
+        p.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def pool_of(jobs: int) -> Iterator[ProcessPoolExecutor]:
+    """:func:`worker_pool` for a ``with`` block: an exception in the block (Ctrl-C) ends the
+    workers at once instead of waiting for their tasks."""
+    pool = worker_pool(jobs)
+    try:
+        yield pool
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
 class InProcess:
     """One chunk after another in this process (``--jobs 1``)."""
 
@@ -63,9 +92,7 @@ class LocalPool:
 
     def __init__(self, jobs: int) -> None:
         self.workers = jobs
-        import os
-
-        self.pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(os.getpid(),))
+        self.pool = worker_pool(jobs)
 
     def map(self, spec: dict[str, Any], chunks: Iterable[Sequence[int]]) -> Iterator[Rows]:
         return _bounded(lambda c: self.pool.submit(run_chunk, spec, list(c)), chunks, 2 * self.workers,
@@ -73,10 +100,9 @@ class LocalPool:
 
     def close(self, cancel: bool = False) -> None:
         if cancel:
-            # ProcessPoolExecutor cannot end busy workers; without this a Ctrl-C waits for every running chunk
-            for p in list(getattr(self.pool, "_processes", {}).values()):
-                p.terminate()
-        self.pool.shutdown(wait=True, cancel_futures=cancel)
+            stop_pool(self.pool)
+        else:
+            self.pool.shutdown(wait=True)
 
 
 class DaskExecutor:

@@ -340,14 +340,6 @@ def _chunk(stage: Stage, indices: list[int]) -> list[dict[str, Any]]:
     return [row(i, stage.name, p, vs, n) for i, p, (vs, n) in zip(indices, u, evaluate(rds, stage.seeds, 1))]
 
 
-def _init_worker() -> None:
-    """Ctrl-C is the parent's to handle; SIGTERM (the parent's ``terminate``) ends a worker at once
-    (forked workers would otherwise inherit the parent's handler, turn it into KeyboardInterrupt in
-    the task and go on with the next one, so that stopping a run waited for the chunks in flight)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
 @dataclass
 class StageResult:
     rows: list[dict[str, Any]]
@@ -390,7 +382,9 @@ def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64,
     t0, c0, load0 = time.perf_counter(), _cpu(), os.getloadavg()
     ran, interrupted = 0, False
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker) if jobs > 1 else None
+    from .executors import stop_pool, worker_pool
+
+    pool = worker_pool(jobs) if jobs > 1 else None  # Ctrl-C is ours; SIGTERM ends a worker at once
     try:
         stop = None if minutes is None else time.monotonic() + 60.0 * minutes
         for rows in _map(pool, stage, chunks, stop):
@@ -404,9 +398,9 @@ def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64,
         try:
             if pool is not None:
                 if interrupted:
-                    for p in list(getattr(pool, "_processes", {}).values()):
-                        p.terminate()
-                pool.shutdown(wait=True, cancel_futures=True)
+                    stop_pool(pool)
+                else:
+                    pool.shutdown(wait=True, cancel_futures=True)
             bar.close()
             path = store.table()
         finally:

@@ -16,7 +16,6 @@ import dataclasses
 import itertools
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -63,7 +62,9 @@ def run_many(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]:
     if jobs <= 1 or len(items) <= 1:
         done = {k: _metrics(sc) for k, sc in items}
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        from .executors import pool_of
+
+        with pool_of(jobs) as pool:  # Ctrl-C ends the workers; they end with this process
             chunk = max(1, len(items) // (8 * jobs))
             done = dict(zip((k for k, _ in items), pool.map(_metrics, [sc for _, sc in items], chunksize=chunk)))
     return [done[k] for k in keys]
@@ -116,7 +117,9 @@ def run_batch(scs: Sequence[Scenario], jobs: int | None = None) -> list[Metrics]
     if jobs <= 1:
         results = [_batch_group(g) for g in todo]
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        from .executors import pool_of
+
+        with pool_of(jobs) as pool:
             results = list(pool.map(_batch_group, todo))
     done = {k: m for g, ms in zip(groups.values(), results) for k, m in zip(g, ms)}
     return [done[k] for k in keys]

@@ -229,10 +229,12 @@ def run_points(scenarios: list[Scenario], engine: str = "reference", jobs: int |
                ) -> Iterator[tuple[int, dict[str, Any] | Exception]]:
     """Run arbitrary scenarios in worker processes; yields (index, outcome) as they finish."""
     import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     jobs = jobs or max(1, os.cpu_count() or 1)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    from .executors import pool_of
+
+    with pool_of(jobs) as pool:
         futures = {pool.submit(_point, sc, engine): i for i, sc in enumerate(scenarios)}
         for fut in as_completed(futures):
             try:
