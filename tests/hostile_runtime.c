@@ -7,10 +7,12 @@
  *
  * Usage: hostile_runtime RESOURCES_DIR [fork N]   (the resources folder of an extracted plant FMU)
  * Prints "ok NAME" or "FAIL NAME: why" per case; exit status 0 when every case is ok.
- * With "fork N": a second thread steps an instance without pause while the main thread forks
- * N times; each child must complete an FMI call on that instance within 10 s.
+ * With "fork N": a second thread steps an instance and a third calls with a foreign handle, both
+ * without pause, while the main thread forks N times (N at most 256); each child must complete
+ * an FMI call on that instance within 10 s (SIGALRM otherwise: "child K: signal 14").
  */
 #define _GNU_SOURCE
+#include <errno.h>
 #include <pthread.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -78,30 +80,68 @@ static void *stepper(void *c)
     return NULL;
 }
 
-/* Fork n times while another thread is inside the FMU; the number of children that hung. */
+/* Calls with a foreign handle without pause: each is refused at the handle check (the
+ * live-instance lookup, under its own lock and outside the GIL), so this thread is inside that
+ * lookup at many forks (a child that inherited the lock held used to block in its first call:
+ * before the fix more than a quarter of the children did). */
+static void *prober(void *unused)
+{
+    static char fake[512];
+    (void)unused;
+    memset(fake, 0x6d, sizeof fake);
+    while (!g_stop)
+        one_call(fake);
+    return NULL;
+}
+
+/* Fork n times while two other threads are inside the FMU; the number of children that hung
+ * or could not be forked.
+ * The children run side by side (each ends within its 10 s alarm), so a run that fails
+ * still ends in about 10 s, and each failing child prints a line. */
 static int fork_test(void *c, int n)
 {
-    pthread_t th;
+    pthread_t th[2];
+    pid_t pids[256];
     int k, hung = 0;
-    pthread_create(&th, NULL, stepper, c);
+    if (n < 1 || n > (int)(sizeof pids / sizeof pids[0])) {
+        printf("FAIL fork_while_in_fmu: the fork count %d is not in 1..%d\n", n, (int)(sizeof pids / sizeof pids[0]));
+        return -1;
+    }
+    fflush(stdout); /* nothing buffered is inherited by a child */
+    pthread_create(&th[0], NULL, stepper, c);
+    pthread_create(&th[1], NULL, prober, NULL);
     for (k = 0; k < n; k++) {
-        pid_t pid;
-        int status = 0;
-        usleep(2000 + 997 * (k % 7)); /* fork at varying points of the other thread's calls */
-        pid = fork();
-        if (pid == 0) {
+        usleep(2000 + 997 * (k % 7)); /* fork at varying points of the other threads' calls */
+        pids[k] = fork();
+        if (pids[k] == 0) {
             alarm(10); /* a deadlock ends with SIGALRM */
             _exit(one_call(c) == 0 ? 0 : 3);
         }
-        waitpid(pid, &status, 0);
-        if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+        if (pids[k] < 0) {
+            hung++;
+            printf("child %d: fork failed: %s\n", k, strerror(errno));
+        }
+    }
+    g_stop = 1;
+    pthread_join(th[0], NULL);
+    pthread_join(th[1], NULL);
+    for (k = 0; k < n; k++) {
+        int status = 0;
+        pid_t r;
+        if (pids[k] < 0)
+            continue;
+        while ((r = waitpid(pids[k], &status, 0)) < 0 && errno == EINTR)
+            ;
+        if (r != pids[k]) {
+            hung++;
+            printf("child %d: waitpid failed: %s\n", k, strerror(errno));
+        } else if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
             hung++;
             printf("child %d: %s %d\n", k, WIFSIGNALED(status) ? "signal" : "exit",
                    WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
         }
     }
-    g_stop = 1;
-    pthread_join(th, NULL);
+    fflush(stdout);
     return hung;
 }
 
@@ -158,7 +198,7 @@ int main(int argc, char **argv)
             fmi2EnterInitializationMode(c) != fmi2OK || fmi2ExitInitializationMode(c) != fmi2OK)
             return 1;
         hung = fork_test(c, atoi(argv[3]));
-        check(hung == 0, "fork_while_in_fmu", "children hung");
+        check(hung == 0, "fork_while_in_fmu", "a child hung or failed");
         return failures ? 1 : 0;
     }
     snprintf(uri, sizeof uri, "file://%s", argv[1]);
@@ -268,7 +308,7 @@ int main(int argc, char **argv)
             fmi3ExitInitializationMode(c) != fmi3OK)
             return 1;
         hung = fork_test(c, atoi(argv[3]));
-        check(hung == 0, "fork_while_in_fmu", "children hung");
+        check(hung == 0, "fork_while_in_fmu", "a child hung or failed");
         return failures ? 1 : 0;
     }
     snprintf(bad, sizeof bad, "%s/nowhere", argv[1]);

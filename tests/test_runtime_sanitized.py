@@ -4,8 +4,11 @@ UndefinedBehaviorSanitizer (tests/hostile_runtime.c, FMI 2.0 and FMI 3.0).
 Huge value counts, NULL arrays, foreign pointers, calls after fmiXFreeInstance, a double free,
 re-initialisation after Terminate and a wrong resource location must each answer Error with a
 message; any invalid memory access or undefined behaviour aborts the sanitized process and
-fails the test.  A host that forks while another thread is inside the FMU must get children
-whose first FMI call completes (before the fix about one fork in five deadlocked).
+fails the test.  A host that forks while other threads are inside the FMU (one stepping an
+instance, one calling with a foreign handle) must get children whose first FMI call completes:
+before the GIL was held across the fork about one fork in five deadlocked; before the instance
+registry's lock was, a child of one run in 20 (sanitized, FMI 2.0) hung in the handle check, and
+with the foreign-handle thread more than a quarter of the children of every run did.
 """
 from __future__ import annotations
 

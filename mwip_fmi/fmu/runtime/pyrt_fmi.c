@@ -28,8 +28,35 @@ static SRWLOCK g_live_lock = SRWLOCK_INIT;
 #define LIVE_LOCK() AcquireSRWLockExclusive(&g_live_lock)
 #define LIVE_UNLOCK() ReleaseSRWLockExclusive(&g_live_lock)
 #else
+/* Every FMI call looks its handle up here before it takes the GIL, so a fork() while another
+ * thread held this lock left it held in the child, whose first FMI call then blocked for ever.
+ * The forking thread holds it across fork(), whoever started Python (a Python host's os.fork
+ * too).  A leaf lock: its holders wait for nothing else, so its prepare handler cannot deadlock
+ * (registered before the GIL's handlers, at the first lookup, it runs after theirs). */
 static pthread_mutex_t g_live_lock = PTHREAD_MUTEX_INITIALIZER;
-#define LIVE_LOCK() pthread_mutex_lock(&g_live_lock)
+
+static void live_fork_prepare(void)
+{
+    pthread_mutex_lock(&g_live_lock);
+}
+
+static void live_fork_after(void)
+{
+    pthread_mutex_unlock(&g_live_lock);
+}
+
+static void live_fork_handlers(void)
+{
+    pthread_atfork(live_fork_prepare, live_fork_after, live_fork_after);
+}
+
+static void live_lock(void)
+{
+    static pthread_once_t once = PTHREAD_ONCE_INIT;
+    pthread_once(&once, live_fork_handlers);
+    pthread_mutex_lock(&g_live_lock);
+}
+#define LIVE_LOCK() live_lock()
 #define LIVE_UNLOCK() pthread_mutex_unlock(&g_live_lock)
 #endif
 static void **g_live;
