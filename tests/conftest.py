@@ -65,16 +65,19 @@ BUILD_FREE = {"test_batch.py", "test_care.py", "test_core.py", "test_figure_obje
 nothing): test_wheel.py's wheel and its build in an empty folder, test_registry.py's FMUs of
 throw-away controllers, the RNG's drivers."""
 WEIGHT = {
-    "test_sweep.py": 120, "test_binaries.py": 110, "test_conformance.py": 100, "test_docs.py": 90, "test_chost.py": 90,
-    "test_hostile_standalone.py": 90, "test_fmus.py": 80, "test_hostile_loop.py": 70, "test_modelica.py": 70,
-    "test_site.py": 60, "test_reproduce.py": 60, "test_judges.py": 60, "test_standalone_hosts.py": 50,
-    "test_runtime.py": 45, "test_fmi3.py": 45, "test_platforms.py": 40, "test_loop_fmu.py": 35, "test_batch.py": 30,
-    "test_runtime_sanitized.py": 30, "test_tunable.py": 25, "test_cosim.py": 25, "test_one_validation.py": 25,
-    "test_registry.py": 20, "test_fast_path.py": 15, "test_runtime_env.py": 15, "test_hostile_studies.py": 12,
-    "test_standalone.py": 10, "test_rng.py": 5, "test_core.py": 4, "test_wheel.py": 100,
+    "test_wheel.py": 140, "test_binaries.py": 130, "test_compat.py": 107, "test_reproduce.py": 95, "test_docs.py": 72,
+    "test_conformance.py": 71, "test_hostile_standalone.py": 46, "test_loop_fmu.py": 41, "test_fmus.py": 31,
+    "test_chost.py": 28, "test_fmi3.py": 27, "test_standalone_hosts.py": 26, "test_sweep.py": 20, "test_modelica.py": 18,
+    "test_batch.py": 18, "test_judges.py": 17, "test_site.py": 16, "test_registry.py": 14, "test_platforms.py": 13,
+    "test_runtime.py": 13, "test_kernel.py": 13, "test_cosim.py": 11, "test_care.py": 11, "test_core.py": 10,
+    "test_bad_input.py": 10, "test_hostile_studies.py": 10, "test_hostile_loop.py": 10, "test_rng.py": 9,
+    "test_standalone.py": 8, "test_runtime_sanitized.py": 8, "test_runtime_env.py": 7, "test_tunable.py": 5,
+    "test_stability.py": 5, "test_feasibility.py": 4, "test_hostile.py": 4, "test_one_validation.py": 4,
 }
-"""About how many seconds a module's tests take on 2 cores (``--durations=0``, 2026-12-22; the
-suite's build excluded) for the heavier ones; any other counts 1."""
+"""About how many seconds a module's tests take on 2 cores (the sum of ``--durations=0`` per
+module, 2026-12-22, on a loaded machine scaled by 0.6 to an unloaded one; the suite's build
+excluded); any other counts 1.  Only the order matters: a heavy module handed out last keeps
+one worker busy while the other has nothing left."""
 
 
 def pytest_configure(config):
