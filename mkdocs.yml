@@ -44,6 +44,11 @@ markdown_extensions:
   - pymdownx.highlight:
       use_pygments: true
   - pymdownx.superfences
+  # lists nested by 2 spaces, as the pages (and GitHub) write them; Python-Markdown alone wants 4
+  # and flattens the rest into the parent list
+  - mdx_truly_sane_lists:
+      nested_indent: 2
+      truly_sane: false
 nav:
   - Home: index.md
   - Getting started:

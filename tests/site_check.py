@@ -89,6 +89,12 @@ def structure_problems(name: str, main, source: str) -> list[str]:
     found = len(main.findall(".//table"))
     if found < tables:
         problems.append(f"{name}: {tables} tables in the Markdown, {found} in the page")
+    # a list item indented under another: nested in the page too (Python-Markdown alone wants 4
+    # spaces and flattens a 2-space one into its parent's list)
+    nested = sum(1 for line in lines if re.match(r"^ {2,}(?:[-*+]|\d+\.) \S", line))
+    found = len(main.findall(".//li//li"))
+    if found < nested:
+        problems.append(f"{name}: {nested} nested list items in the Markdown, {found} in the page")
     return problems
 
 

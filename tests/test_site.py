@@ -119,12 +119,18 @@ See :class:`~mwip_fmi.cosim.component.ComponentPool`.
 | a | b |
 |---|---|
 | 1 | 2 |
+
+## Nested
+
+- a parent
+  - a child
 """
 
 
 def test_the_checker_finds_each_fault_of_a_page(tmp_path):
     """A page with the faults the site had (a list without a blank line before it, value markers,
-    math stars, a raw role), built without the project's hooks: the checker names each one."""
+    math stars, a raw role, a list nested by 2 spaces), built without the project's hooks and
+    extensions: the checker names each one."""
     from site_check import site_problems
 
     (tmp_path / "docs").mkdir()
@@ -136,7 +142,7 @@ def test_the_checker_finds_each_fault_of_a_page(tmp_path):
     text = "\n".join(problems)
     for kind in ("a list inside a paragraph", "a comment marker in the text", "a value marker left in the page",
                  "an unintended emphasis", "a raw Sphinx role", "the heading 'A heading the page lacks'",
-                 "2 tables in the Markdown, 1 in the page"):
+                 "2 tables in the Markdown, 1 in the page", "1 nested list items in the Markdown, 0 in the page"):
         assert kind in text, (kind, problems)
 
 
