@@ -16,7 +16,7 @@ from helpers import ensure_built
 from mwip_fmi.cli import main
 from mwip_fmi.core.params import ParameterError
 from mwip_fmi.studies.engine import run_scenario
-from mwip_fmi.studies.executors import _bounded, make
+from mwip_fmi.studies.executors import _bounded, deferred_signals, make
 from mwip_fmi.studies.monitor import metrics
 from mwip_fmi.studies.plan import Axis, Plan
 from mwip_fmi.studies.store import Store, StudyMismatch, default_format, read_table
@@ -222,6 +222,58 @@ def test_ctrl_c_stops_keeps_finished_runs_and_the_same_command_resumes(tmp_path,
     whole = run_study(Plan("smc1", (), range(n), engine="batch", t_stop=1.0), tmp_path / "whole", jobs=1,
                       progress=False, verify=0, log=lambda s: None)
     _same(_without(read_table(out / "sweep.parquet"), "engine"), _without(read_table(whole.path), "engine"))
+
+
+_DASK_WINDOW = """
+import os, signal, threading, time
+from mwip_fmi.studies import executors
+
+def slow_chunk(spec, idx):
+    time.sleep(30)
+
+executors.run_chunk = slow_chunk
+ex = executors.DaskExecutor(workers=1, processes=False)
+# Ctrl-C while Dask's event loop has not yet started the wait: the window where distributed's own
+# cancel fails with a NameError and prints a traceback
+ex.client.loop.add_callback(time.sleep, 1.5)
+threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+t0 = time.monotonic()
+try:
+    next(ex.map({}, [[0]]))
+except KeyboardInterrupt:
+    print(f"interrupted after {time.monotonic() - t0:.2f} s", flush=True)
+time.sleep(1.5)  # the event loop runs what the interrupt scheduled
+ex.close(cancel=True)
+"""
+
+
+def test_a_signal_in_a_deferred_block_runs_its_handler_when_the_block_ends():
+    got = []
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)  # the test runner may ignore it
+    try:
+        with deferred_signals():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+            assert got == []  # held
+        assert got == [signal.SIGTERM]
+        with pytest.raises(KeyboardInterrupt), deferred_signals():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGINT, old_int)
+
+
+def test_ctrl_c_inside_a_dask_wait_is_an_ordinary_interrupt():
+    pytest.importorskip("distributed", reason="Dask distributed not installed (the dask extra)")
+    r = subprocess.run([sys.executable, "-c", _DASK_WINDOW], capture_output=True, text=True, timeout=120,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert r.returncode == 0 and "interrupted after" in r.stdout, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "NameError" not in r.stderr, r.stderr
+    # acted on as soon as the loop is free (1.5 s) and the poll returns, not when the chunk ends (30 s)
+    assert float(r.stdout.split()[2]) < 5, r.stdout
 
 
 @pytest.fixture(scope="module")

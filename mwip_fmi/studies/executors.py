@@ -129,8 +129,20 @@ class DaskExecutor:
     def map(self, spec: dict[str, Any], chunks: Iterable[Sequence[int]]) -> Iterator[Rows]:
         from distributed import wait as dwait
 
+        def wait_some(fs: set) -> set:
+            while True:  # polled: a Ctrl-C held during one wait is acted on when it returns
+                with deferred_signals():
+                    try:
+                        return dwait(fs, timeout=POLL_S, return_when="FIRST_COMPLETED").done
+                    except TimeoutError:
+                        pass
+
+        def result(f: Any) -> Rows:
+            with deferred_signals():
+                return f.result()
+
         return _bounded(lambda c: self.client.submit(run_chunk, spec, list(c), pure=False), chunks,
-                        2 * self.workers, lambda fs: dwait(fs, return_when="FIRST_COMPLETED").done)
+                        2 * self.workers, wait_some, result)
 
     def close(self, cancel: bool = False) -> None:
         self.client.close()
@@ -154,8 +166,41 @@ def _workers_ignore_sigint() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+POLL_S = 0.25
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold Ctrl-C and a Python SIGTERM handler until the block ends, then run the handler.
+
+    Dask's blocking calls (``wait``, ``Future.result``) wait in ``distributed.utils.sync``; a
+    KeyboardInterrupt raised inside it schedules a ``cancel`` on the event loop that, before the
+    loop has started the call, fails with a NameError and prints its traceback (distributed
+    2026.11).  Raised here, after the call has returned, the interrupt is an ordinary one.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread gets signals (and may set their handlers)
+        return
+    caught: list[tuple[int, Callable]] = []
+    held = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            held[sig] = handler
+            signal.signal(sig, lambda signum, frame, h=handler: caught.append((signum, h)))
+    try:
+        yield
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
+        if caught:
+            signum, handler = caught[0]
+            handler(signum, None)
+
+
 def _bounded(submit: Callable[[Sequence[int]], Any], chunks: Iterable[Sequence[int]], inflight: int,
-             wait_some: Callable[[set], set]) -> Iterator[Rows]:
+             wait_some: Callable[[set], set], result: Callable[[Any], Rows] = lambda f: f.result()
+             ) -> Iterator[Rows]:
     """Keep at most ``inflight`` chunks submitted; yield each one's rows as it finishes."""
     it = iter(chunks)
     pending: set = set()
@@ -170,7 +215,7 @@ def _bounded(submit: Callable[[Sequence[int]], Any], chunks: Iterable[Sequence[i
                 return
             for f in wait_some(pending):
                 pending.discard(f)
-                yield f.result()
+                yield result(f)
     finally:
         for f in pending:
             f.cancel()
