@@ -175,8 +175,9 @@ def test_ctrl_c_after_the_last_step_is_not_lost(tmp_path):
 
 def test_ctrl_c_stops_reproduce_without_a_traceback(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _SIGINT_CHILD, "reproduce", "--out", str(tmp_path / "r"),
-                             "--no-slopes", "--no-gifs"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+                             # no studies first (a Ctrl-C in a study: test_hostile_studies.py)
+                             "--no-slopes", "--no-gifs", "--no-maps", "--no-lqr-sweep"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     while (line := proc.stdout.readline()) and line.strip() != "loop":
         pass  # the report's own output before its first FMU run

@@ -265,30 +265,30 @@ def test_no_file_of_a_default_build_names_a_path_of_this_machine(shipped):
 
 
 def test_the_same_sources_give_the_same_binary_in_any_folder(tmp_path, monkeypatch):
-    """Reproducible binaries: a standalone FMU's C and the native runtime, each compiled in two
-    folders of other names and lengths, give the same bytes on every platform this machine has a
-    compiler for (before: the win64 image base was hashed from the output's path and the macOS
-    install name was that path)."""
+    """Reproducible binaries: a standalone FMU's ``sources/`` compiled again in a folder of another
+    name and length give the bytes the FMU ships (the build compiled them in a temporary folder),
+    on every platform this machine has a compiler for; so does the native runtime compiled in two
+    folders (before: the win64 image base was hashed from the output's path and the macOS install
+    name was that path)."""
     from mwip_fmi.fmu.build import DEFAULT_OUT
+    from mwip_fmi.fmu.runtime import PLATFORM_DIRS, SUFFIX
     from mwip_fmi.fmu.standalone import STANDALONE_PLATFORMS, c_files, compile_binary, compiler, standalone_dir
 
     monkeypatch.delenv(runtime.COMPILE_CACHE_ENV, raising=False)  # compile, do not copy
     folders = [tmp_path / "a", tmp_path / "some_other_longer_folder" / "b"]
     with zipfile.ZipFile(standalone_dir(DEFAULT_OUT) / "MwipSMC1.fmu") as z:
-        for f in folders:
-            z.extractall(f, [n for n in z.namelist() if n.startswith("sources/")])
+        z.extractall(folders[1], [n for n in z.namelist() if n.startswith("sources/")])
+        shipped = {n: z.read(n) for n in z.namelist() if n.startswith("binaries/")}
+    src = folders[1] / "sources"
     compared = []
     for platform in STANDALONE_PLATFORMS:
         if compiler(platform) is None:
             continue
-        blobs = []
-        for f in folders:
-            src = f / "sources"
-            out = f / platform / "MwipSMC1.bin"
-            out.parent.mkdir()
-            compile_binary(src, c_files({p.name: b"" for p in src.iterdir()}), out, platform)
-            blobs.append(out.read_bytes())
-        assert blobs[0] == blobs[1], f"the standalone {platform} binary depends on the folder it is built in"
+        out = folders[1] / platform / f"MwipSMC1{SUFFIX[platform]}"  # a DLL's export table names its file
+        out.parent.mkdir()
+        compile_binary(src, c_files({p.name: b"" for p in src.iterdir()}), out, platform)
+        name = f"{PLATFORM_DIRS['2.0', platform]}{out.name}"
+        assert out.read_bytes() == shipped[name], f"the standalone {platform} binary depends on the folder it is built in"
         compared.append(platform)
     for platform in runtime.PLATFORMS:
         built = [runtime.build(f / f"rt_{platform}", "2.0", platform) for f in folders]

@@ -160,11 +160,14 @@ def test_harness_checks_what_the_comments_claim(tmp_path):
     root = fresh_folder(tmp_path / "repo")
     readme = (ROOT / "README.md").read_text()
     assert "the body falls at 3.9 s, exits 3" in readme and "--vary m_b=" in readme and "--swap controller=" in readme
-    problems = _tour(root, readme.replace("the body falls at 3.9 s", "the body falls at 12.0 s"), tmp_path / "a")
+    # two tours: a failing block does not stop the next blocks, but it stops at its failing command
+    # (--swap comes before --vary in one block)
+    broken = readme.replace("the body falls at 3.9 s", "the body falls at 12.0 s").replace("--vary m_b=", "--vary mb=")
+    problems = _tour(root, broken, tmp_path / "a")
     assert any("the docs say it falls at 12.0 s; it fell at 3.89" in p for p in problems), problems
-    problems = _tour(root, readme.replace("--vary m_b=", "--vary mb="), tmp_path / "b")
     assert any("exit status 1, the docs say 0" in p and "--vary mb=" in p for p in problems), problems
-    problems = _tour(root, readme.replace("--swap controller=", "--swap controler="), tmp_path / "c")
+    assert len(problems) == 2, problems  # nothing else broken by them
+    problems = _tour(root, readme.replace("--swap controller=", "--swap controler="), tmp_path / "b")
     assert any("exit status 1, the docs say 0" in p and "controler" in p for p in problems), problems
 
 
