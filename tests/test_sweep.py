@@ -120,6 +120,33 @@ def test_huge_seed_ranges_are_lazy_and_bounded():
     assert got == list(range(50)) and len(pulled) <= 50 + 4
 
 
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_compacted_parts_are_the_tables_bytes_and_resume(tmp_path, fmt):
+    if fmt == "parquet":
+        pytest.importorskip("pyarrow")
+    spec = {"study": "compact"}
+    store = Store(tmp_path, spec, fmt, name="t", runs=10)
+    for k in (3, 0, 6):  # out of order, as chunks finish
+        store.write([{"index": i, "x": i * 0.1} for i in range(k, k + 3)])
+    store.table()  # no compaction by itself (sweep, map)
+    assert len(list((tmp_path / "parts").iterdir())) == 3
+    table = store.table()
+    store.compact(table)
+    (part,) = (tmp_path / "parts").iterdir()
+    assert part.read_bytes() == table.read_bytes()
+    listed = json.loads((tmp_path / "study.json").read_text())["parts"]
+    assert list(listed) == [part.name]
+    again = Store(tmp_path, spec, fmt, name="t", runs=10)  # resumes from the one part
+    assert again.done() == set(range(9))
+    again.write([{"index": 9, "x": 0.9}])
+    again.compact(again.table())
+    assert [r["index"] for r in read_table(again.table())] == list(range(10))
+    assert len(list((tmp_path / "parts").iterdir())) == 1
+    kept = part.parent / sorted(p.name for p in part.parent.iterdir())[0]
+    again.compact(again.table())  # nothing to do: the same one part
+    assert list((tmp_path / "parts").iterdir()) == [kept]
+
+
 def test_rerun_resumes_instead_of_truncating(tmp_path):
     plan = Plan("smc1", (), range(0, 4), t_stop=0.5)
     first = run_study(plan, tmp_path, jobs=1, progress=False, log=lambda s: None)

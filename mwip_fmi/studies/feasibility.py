@@ -403,6 +403,7 @@ def run_stage(stage: Stage, out: Path, jobs: int | None = None, chunk: int = 64,
                     pool.shutdown(wait=True, cancel_futures=True)
             bar.close()
             path = store.table()
+            store.compact(path)  # the committed study keeps its rows once
         finally:
             signal.signal(signal.SIGINT, signal.default_int_handler)
             signal.signal(signal.SIGTERM, old_term)

@@ -228,6 +228,33 @@ class Store:
             raise
         return path
 
+    def compact(self, table: Path) -> None:
+        """Replace the parts by one part with the bytes of ``table`` (:meth:`table`'s file): the
+        rows are then stored once, also in git, which keeps one copy of identical files (the
+        feasibility study commits its folder).  Resuming reads that one part."""
+        old = self._part_files()
+        data = table.read_bytes()
+        if not old or (len(old) == 1 and old[0].read_bytes() == data):
+            return
+        self._n += 1
+        final = self.parts / f"part-{self._n:06d}.{self.fmt}"
+        fd, tmp = tempfile.mkstemp(prefix=".part-", suffix=".tmp", dir=self.parts)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.chmod(tmp, self._mode)
+            self._listed[final.name] = _sha256(Path(tmp))
+            self.note(parts=self._listed)
+            os.replace(tmp, final)  # a kill from here on leaves rows twice (one per index is read)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        for p in old:  # removed, then unlisted: a kill in between leaves listed parts that are missing
+            p.unlink()
+        for p in old:
+            self._listed.pop(p.name, None)
+        self.note(parts=self._listed)
+
     def note(self, **info: Any) -> None:
         """Add facts to ``study.json`` (e.g. the verification)."""
         data = json.loads(self.meta.read_text())
