@@ -308,7 +308,8 @@ def test_fmus_run_in_fresh_venv_without_mwip_fmi(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / ("Scripts/python.exe" if sys.platform == "win32" else "bin/python")
-    subprocess.run([str(py), "-m", "pip", "install", "-q", "numpy", "scipy", "fmpy"], check=True,
+    # --no-compile: the .pyc of what is imported are written on import, not those of all of scipy
+    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-compile", "numpy", "scipy", "fmpy"], check=True,
                    timeout=600)
     script = tmp_path / "host.py"
     script.write_text(FRESH_HOST)
