@@ -269,7 +269,9 @@ def _run(args: argparse.Namespace) -> int:
     if earlier & {Path(p) for p in paths.values()}:
         print(f"  note: these replace the files of an earlier run of {Path(args.ssp).stem} in {args.out}/ "
               "(give each run its own --out DIR to keep both)")
-    if result.status == "interrupted":
+    if result.interrupted:
+        if result.status != "interrupted":  # the signal came in the step that ended the run
+            print(f"  note: {ref['signal']} came as the run stopped ({result.status}); the rows are complete")
         return exits.TERMINATED if ref.get("signal") == "SIGTERM" else exits.INTERRUPTED
     return exits.OK if result.ok else exits.STOPPED  # a fall or an FMU error; the results are written
 

@@ -173,6 +173,30 @@ def test_ctrl_c_after_the_last_step_is_not_lost(tmp_path):
     assert len((out / "plant_lqr.csv").read_text().splitlines()) == 1 + 1001  # every row kept
 
 
+def test_ctrl_c_in_the_step_of_a_fall_stops_the_command(tmp_path, monkeypatch):
+    """The run keeps its status "fallen" (its rows and fall time are what happened), but the
+    command stops: `run` exits 130 saying so, and `reproduce` makes no further run (before: exit 3,
+    and `reproduce` went on)."""
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", _SIGINT_AFTER_LOOP, "run", str(ssp_path("plant_smc2")), "--stop", "5",
+                        "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=120,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert r.returncode == 130, r.stdout + r.stderr
+    assert "fallen at t = 3.894" in r.stdout and "note: SIGINT came as the run stopped (fallen)" in r.stdout, r.stdout
+    assert "Traceback" not in r.stderr, r.stderr
+    assert json.loads((out / "plant_smc2.json").read_text())["status"] == "fallen"
+    from mwip_fmi.cosim.results import SimResult
+    from mwip_fmi.studies import engine
+    from mwip_fmi.core.scenarios import paper_scenarios
+
+    class Session:
+        def run(self, *a, **k):
+            return SimResult(np.zeros(0, dtype=[("time", float)]), "fallen", 3.9, "fell", {"signal": "SIGINT"})
+    monkeypatch.setattr(engine, "fmu_session", lambda: Session())
+    with pytest.raises(KeyboardInterrupt):  # reproduce's runs: the next one is not started
+        engine._fmu(paper_scenarios()[0], "standalone")
+
+
 def test_ctrl_c_stops_reproduce_without_a_traceback(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _SIGINT_CHILD, "reproduce", "--out", str(tmp_path / "r"),
                              # no studies first (a Ctrl-C in a study: test_hostile_studies.py)

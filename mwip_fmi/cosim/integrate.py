@@ -126,9 +126,10 @@ def run_model_exchange(path: Path, md: Any, name: str, t0: float, t1: float, h: 
                 print(f"fmpy: {line}", file=sys.stderr)
         table = _rows(data, columns, name)
         t_end = clock["t"]
+        if stop_request.hit:  # also one in the step of a fall or an error: the command stops too
+            settings["signal"] = stop_request.name
         if status == "completed" and stop_request.hit:
             status = "interrupted"
-            settings["signal"] = stop_request.name
             message = (f"interrupted ({stop_request.name}) at t = {table['time'][-1]:.9g} s; "
                        "rows up to there are complete")
         elif status == "completed" and not _close(float(table["time"][-1]), t_end):

@@ -239,7 +239,7 @@ def _run(desc: SystemDescription, start: float | None, stop: float | None, step:
     if result.status == "completed" and stop_request.hit:  # Ctrl-C after the last step: said, not lost
         result = SimResult(result.data, "interrupted", result.stop_time, f"interrupted ({stop_request.name}) at "
                            f"t = {result.stop_time:.9g} s, after the last step; the rows are complete", settings)
-    if result.status == "interrupted":
+    if result.status == "interrupted" or stop_request.hit:  # also one in the step of a fall or an error
         settings["signal"] = getattr(stop_request, "name", "SIGINT")  # SIGINT or SIGTERM: the exit code follows it
     return result
 

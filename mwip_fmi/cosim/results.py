@@ -53,6 +53,12 @@ class SimResult:
     def ok(self) -> bool:
         return self.status == "completed"
 
+    @property
+    def interrupted(self) -> bool:
+        """Ctrl-C or SIGTERM stopped the run, or came in the step where it fell or failed (its
+        status stays "fallen" or "error"): either way the command stops, not only this run."""
+        return self.status == "interrupted" or "signal" in self.settings
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[name]
 

@@ -165,6 +165,6 @@ def _fmu(sc: Scenario, fmus: str) -> SimResult:
     ssv = [] if sc.disturbances == "paper" else [f"plant=resources/disturbances_{sc.disturbances}.ssv"]
     res = fmu_session().run(system_path(sc.controller, fmus), stop=sc.t_stop, step=sc.h, set=sets,
                             ssv=ssv, progress=False)
-    if res.status == "interrupted":  # Ctrl-C stopped the run between steps: stop the caller too
+    if res.interrupted:  # Ctrl-C stopped the run (or came as it fell): stop the caller too
         raise KeyboardInterrupt
     return res
