@@ -23,7 +23,7 @@ import shutil
 import stat
 import tempfile
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from ..core.params import ParameterError
 
@@ -194,14 +194,17 @@ class Store:
 
     def write(self, rows: list[dict[str, Any]]) -> None:
         """One part, atomically (temporary file in the same folder, then rename)."""
-        if not rows:
-            return
+        if rows:
+            self._add_part(lambda tmp: _write(tmp, rows, self.fmt))
+
+    def _add_part(self, fill: Callable[[Path], Any]) -> None:
+        """A new part: ``fill`` writes it as a temporary file in ``parts/``, which gets its name last."""
         self._n += 1
         final = self.parts / f"part-{self._n:06d}.{self.fmt}"
         fd, tmp = tempfile.mkstemp(prefix=".part-", suffix=".tmp", dir=self.parts)
         os.close(fd)
         try:
-            _write(Path(tmp), rows, self.fmt)
+            fill(Path(tmp))
             os.chmod(tmp, self._mode)
             # listed before it gets its name: a kill in between leaves a listed part that is missing
             # (forgotten on resume), never a part that is not listed
@@ -233,22 +236,10 @@ class Store:
         rows are then stored once, also in git, which keeps one copy of identical files (the
         feasibility study commits its folder).  Resuming reads that one part."""
         old = self._part_files()
-        data = table.read_bytes()
-        if not old or (len(old) == 1 and old[0].read_bytes() == data):
+        if not old or (len(old) == 1 and _sha256(old[0]) == _sha256(table)):
             return
-        self._n += 1
-        final = self.parts / f"part-{self._n:06d}.{self.fmt}"
-        fd, tmp = tempfile.mkstemp(prefix=".part-", suffix=".tmp", dir=self.parts)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.chmod(tmp, self._mode)
-            self._listed[final.name] = _sha256(Path(tmp))
-            self.note(parts=self._listed)
-            os.replace(tmp, final)  # a kill from here on leaves rows twice (one per index is read)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        # a kill after this part gets its name leaves the rows twice (one per index is read)
+        self._add_part(lambda tmp: shutil.copyfile(table, tmp))
         for p in old:  # removed, then unlisted: a kill in between leaves listed parts that are missing
             p.unlink()
         for p in old:
