@@ -191,6 +191,15 @@ def _cmd_time_last(name: str) -> str:
             f"{r['machine']['date'][:10]})")
 
 
+def _ci_pytest() -> str:
+    """pytest's own wall time inside the fresh-clone `.ci/run` records (its last line)."""
+    recs = [r for r in _cmd("ci") if "pytest" in r]
+    if not recs:
+        raise IncludeError("benchmarks/results/commands.json: no 'ci' record with pytest's summary line")
+    return (f"{_minutes_or_seconds([r['pytest']['wall_s'] for r in recs])} "
+            f"({recs[-1]['pytest']['summary']} in the last)")
+
+
 def _cmd_time(name: str) -> str:
     if not any(r["exit"] == 0 for r in _json("benchmarks/results/commands.json").get(name, [])):
         return f"not measured yet (`python benchmarks/time_commands.py --only {name}`)"
@@ -405,6 +414,9 @@ VALUES: dict[str, Callable[[], str]] = {
     "time.tests": lambda: _cmd_time("tests"),
     "time.tests_fast": lambda: _cmd_time("tests_fast"),
     "time.tests_last": lambda: _cmd_time_last("tests"),
+    "time.ci": lambda: _cmd_time("ci"),
+    "time.ci_pytest": lambda: _ci_pytest(),
+    "time.readme_main": lambda: _cmd_time("readme_main"),
     "time.test_modelica": lambda: _cmd_time("test_modelica"),
     "time.test_docs": lambda: _cmd_time("test_docs"),
     "time.compare_modelica": lambda: _cmd_time("compare_modelica"),
