@@ -95,7 +95,26 @@ def structure_problems(name: str, main, source: str) -> list[str]:
     found = len(main.findall(".//li//li"))
     if found < nested:
         problems.append(f"{name}: {nested} nested list items in the Markdown, {found} in the page")
+    problems += [f"{name}: {line.strip()[:50]!r} starts with a number and a dot but no item before it has the "
+                 "number before it: the site makes it a numbered list (reflow the line)" for line in _stray_numbers(lines)]
     return problems
+
+
+def _stray_numbers(lines: list[str]) -> list[str]:
+    """Lines "N. ..." (N > 1) with no "N-1. ..." at their indent since the last heading: a wrapped
+    line of a sentence ("... exits\n  130. SIGTERM ..."), which the list extension reads as a list."""
+    stray, seen = [], set()
+    for line in lines:
+        if re.match(r"^#{1,6}\s", line):
+            seen = set()
+            continue
+        m = re.match(r"^( *)(\d+)\. \S", line)
+        if m:
+            at = (len(m.group(1)), int(m.group(2)))
+            if at[1] != 1 and (at[0], at[1] - 1) not in seen:
+                stray.append(line)
+            seen.add(at)
+    return stray
 
 
 def site_problems(site: Path, sources: dict[str, str]) -> list[str]:

@@ -124,13 +124,15 @@ See :class:`~mwip_fmi.cosim.component.ComponentPool`.
 
 - a parent
   - a child
+- a Ctrl-C exits
+  130. Then it stops.
 """
 
 
 def test_the_checker_finds_each_fault_of_a_page(tmp_path):
     """A page with the faults the site had (a list without a blank line before it, value markers,
-    math stars, a raw role, a list nested by 2 spaces), built without the project's hooks and
-    extensions: the checker names each one."""
+    math stars, a raw role, a list nested by 2 spaces, a wrapped line that starts with "130."),
+    built without the project's hooks and extensions: the checker names each one."""
     from site_check import site_problems
 
     (tmp_path / "docs").mkdir()
@@ -142,7 +144,8 @@ def test_the_checker_finds_each_fault_of_a_page(tmp_path):
     text = "\n".join(problems)
     for kind in ("a list inside a paragraph", "a comment marker in the text", "a value marker left in the page",
                  "an unintended emphasis", "a raw Sphinx role", "the heading 'A heading the page lacks'",
-                 "2 tables in the Markdown, 1 in the page", "1 nested list items in the Markdown, 0 in the page"):
+                 "2 tables in the Markdown, 1 in the page", "nested list items in the Markdown, 0 in the page",
+                 "'130. Then it stops.' starts with a number and a dot"):
         assert kind in text, (kind, problems)
 
 
