@@ -318,3 +318,20 @@ def test_a_continued_design_gets_a_new_refinement(short, monkeypatch):
     assert again.refine.ran == 0 and _key(again.refine.rows) == _key(grown.refine.rows)
     sessions = F.stored_cost(short / "grow" / "design", "sessions")
     assert [x["points"] for x in sessions] == [2, 2] and all(x["cpu_s"] > 0 and x["engine"] == 2 for x in sessions)
+
+
+def test_where_the_feasible_points_lie_names_the_bounds_they_reach():
+    from mwip_fmi.report.feasibility import where_text
+    from mwip_fmi.studies import feasibility as F
+
+    def point(u, stage):  # every quantity at unit coordinate u, m_b at its upper bound
+        p = {d.name: d.value(u) for d in F.SPACE}
+        p["m_b"] = F.DIMS["m_b"].high
+        return {**p, "stage": stage}
+
+    text = where_text([point(0.40, "design"), point(0.50, "refine")])
+    assert text.startswith("Where the 2 points lie (1 design, 1 refine): `m_b` 388.2 - 388.2 (0 % of its range)")
+    assert "`I_b` " in text and "(10 % of its range)" in text
+    assert "`m_b` its upper bound (388.2 kg)" in text and "its lower bound" not in text
+    inside = [{**point(0.5, "design"), "m_b": F.DIMS["m_b"].value(0.5)}]
+    assert "reach" not in where_text(inside)  # nowhere near a bound: nothing said

@@ -249,6 +249,8 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
                  f"{', '.join(TITLE[k] for k in missed) or 'none'}): {vals}.")
         L += [f"   - {TITLE[k]}: {_miss_text(p, k)}" for k in missed]
     L.append("")
+    if s.joint:
+        L += [where_text(s.joint), ""]
     if res.checks:
         worst = max(c.max_difference for c in res.checks)
         mism = sum(c.status_mismatches for c in res.checks)
@@ -275,6 +277,36 @@ def section(res: F.Result, report_dir: Path, cost: str = "", report: Path | None
           "chunk and the same command continues; `--minutes M` stops the design after M minutes (the refinement "
           "and this section then use the points done)." + (f" {cost}" if cost else ""), END]
     return L
+
+
+EDGE = 0.01
+"""A quantity with a feasible point within this share of its range from a bound "reaches" it."""
+
+
+def where_text(joint: Sequence[dict[str, Any]]) -> str:
+    """Where the points that hold all seven claims lie: each quantity's span among them, and the
+    bounds of the box they reach (where the region may go on beyond what was searched)."""
+    spans, edges = [], []
+    for dim in F.SPACE:
+        vals = [float(p[dim.name]) for p in joint]
+        if dim.scale in ("levels", "choice"):
+            spans.append(f"`{dim.name}` {', '.join(dim.show(v) for v in sorted(set(vals)))}")
+            continue
+        u = [dim.unit_of(v) for v in vals]
+        spans.append(f"`{dim.name}` {dim.show(min(vals))} - {dim.show(max(vals))} "
+                     f"({100 * (max(u) - min(u)):.0f} % of its range)")
+        unit = f" {dim.unit}" if dim.unit else ""
+        if max(u) >= 1 - EDGE:
+            edges.append(f"`{dim.name}` its upper bound ({dim.high:.4g}{unit})")
+        if min(u) <= EDGE:
+            edges.append(f"`{dim.name}` its lower bound ({dim.low:.4g}{unit})")
+    stages = {st: sum(p["stage"] == st for p in joint) for st in dict.fromkeys(p["stage"] for p in joint)}
+    text = (f"Where the {len(joint)} points lie ({', '.join(f'{n} {st}' for st, n in stages.items())}): "
+            + "; ".join(spans) + ".")
+    if edges:
+        text += (" They reach, within 1 % of the range, " + ", ".join(edges) + ": the region may go on beyond "
+                 "those bounds, which this search does not cover.")
+    return text
 
 
 def splice(report: Path, lines: list[str]) -> Path:
