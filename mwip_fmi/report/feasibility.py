@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -300,12 +301,12 @@ def where_text(joint: Sequence[dict[str, Any]]) -> str:
             edges.append(f"`{dim.name}` its upper bound ({dim.high:.4g}{unit})")
         if min(u) <= EDGE:
             edges.append(f"`{dim.name}` its lower bound ({dim.low:.4g}{unit})")
-    stages = {st: sum(p["stage"] == st for p in joint) for st in dict.fromkeys(p["stage"] for p in joint)}
+    stages = Counter(p["stage"] for p in joint)  # in the order first seen
     text = (f"Where the {len(joint)} points lie ({', '.join(f'{n} {st}' for st, n in stages.items())}): "
             + "; ".join(spans) + ".")
     if edges:
-        text += (" They reach, within 1 % of the range, " + ", ".join(edges) + ": the region may go on beyond "
-                 "those bounds, which this search does not cover.")
+        text += (f" They reach, within {100 * EDGE:g} % of the range, " + ", ".join(edges) + ": the region may go "
+                 "on beyond those bounds, which this search does not cover.")
     return text
 
 
